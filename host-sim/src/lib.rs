@@ -1,0 +1,4 @@
+//! # yopo-host
+//!
+//! The std host harness around [`yopo_core`]: everything that runs on a workstation rather
+//! than on the flight co-processor (simulator, recordings, float reference, quantization).

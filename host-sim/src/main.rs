@@ -1,0 +1,38 @@
+//! `yopo`: the host command line of the yopo planner.
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(name = "yopo", version, about = "YOPO-MINCO planner: host tools")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Print the planner configuration (upstream defaults, deploy-speed scaling).
+    Config {
+        /// Deploy speed (m/s).
+        #[arg(long, default_value_t = 6.0)]
+        speed: f32,
+    },
+}
+
+fn main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Config { speed } => {
+            let c = yopo_core::config::PlannerConfig::at_speed(speed);
+            c.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
+            println!("{c:#?}");
+            println!(
+                "vel_max {:.3} m/s, acc_max {:.3} m/s^2, piece duration {:.3} s",
+                c.vel_max(),
+                c.acc_max(),
+                c.piece_duration_init()
+            );
+        }
+    }
+    Ok(())
+}
