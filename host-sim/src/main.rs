@@ -17,6 +17,10 @@ enum Command {
         #[arg(long, default_value_t = 6.0)]
         speed: f32,
     },
+    /// Draw a generated world from above and the depth frame seen from the start (PNG).
+    World(yopo_host::world::cli::WorldArgs),
+    /// Measure depth rendering frames per second in the generated worlds.
+    BenchRender(yopo_host::world::cli::BenchRenderArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -33,6 +37,8 @@ fn main() -> anyhow::Result<()> {
                 c.piece_duration_init()
             );
         }
+        Command::World(args) => yopo_host::world::cli::run_world(&args)?,
+        Command::BenchRender(args) => yopo_host::world::cli::run_bench_render(&args)?,
     }
     Ok(())
 }

@@ -20,6 +20,7 @@
 //! outwards until the best distance found is no larger than the distance to any unvisited
 //! cell, so it returns bit-for-bit the brute-force minimum ([`World::sdf_brute`]).
 
+pub mod cli;
 mod generate;
 pub mod grid;
 pub mod primitive;
