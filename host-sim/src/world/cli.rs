@@ -89,8 +89,14 @@ pub fn run_bench_render(args: &BenchRenderArgs) -> anyhow::Result<()> {
         if args.noise { ", with noise" } else { "" }
     );
     println!(
-        "{:<8} {:>7} {:>14} {:>13} {:>12} {:>11}",
-        "kind", "solids", "frames/s wall", "frames/s cpu", "ms/frame cpu", "valid px %"
+        "{:<8} {:>7} {:>14} {:>13} {:>12} {:>11} {:>15}",
+        "kind",
+        "solids",
+        "frames/s wall",
+        "frames/s cpu",
+        "ms/frame cpu",
+        "valid px %",
+        "sdf_grad/s cpu"
     );
     let mut frame = RawDepth::new(0, 0);
     for kind in kinds {
@@ -113,14 +119,45 @@ pub fn run_bench_render(args: &BenchRenderArgs) -> anyhow::Result<()> {
             (Some(a), Some(b)) if b > a => b - a,
             _ => dt,
         };
+        // Signed-distance queries at points in the arena between 0.5 and 4 m (a fixed LCG
+        // stream, so every run queries the same points).
+        let b = world.bounds();
+        let mut s: u64 = 0x2545_F491_4F6C_DD1D;
+        let mut next = || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (s >> 40) as f32 / (1u64 << 24) as f32
+        };
+        let pts: Vec<Vec3> = (0..200_000)
+            .map(|_| {
+                Vec3::new(
+                    b.min.x + (b.max.x - b.min.x) * next(),
+                    b.min.y + (b.max.y - b.min.y) * next(),
+                    0.5 + 3.5 * next(),
+                )
+            })
+            .collect();
+        let q0 = thread_cpu_seconds();
+        let tq = Instant::now();
+        let mut acc = 0.0f32;
+        for &p in &pts {
+            acc += world.sdf_grad(p).0;
+        }
+        let qdt = match (q0, thread_cpu_seconds()) {
+            (Some(a), Some(b)) if b > a => b - a,
+            _ => tq.elapsed().as_secs_f64(),
+        };
+        std::hint::black_box(acc);
         println!(
-            "{:<8} {:>7} {:>14.0} {:>13.0} {:>12.3} {:>11.1}",
+            "{:<8} {:>7} {:>14.0} {:>13.0} {:>12.3} {:>11.1} {:>15.2e}",
             kind.name(),
             world.primitives().len(),
             n as f64 / dt,
             n as f64 / cpu,
             1e3 * cpu / n as f64,
-            100.0 * valid as f64 / (n * frame.metres.len()) as f64
+            100.0 * valid as f64 / (n * frame.metres.len()) as f64,
+            pts.len() as f64 / qdt
         );
     }
     Ok(())
@@ -293,10 +330,9 @@ fn write_mono16(path: &Path, frame: &RawDepth) -> anyhow::Result<()> {
 
 /// `yopo world`.
 pub fn run_world(args: &WorldArgs) -> anyhow::Result<()> {
-    anyhow::ensure!(args.density > 0.0, "--density must be positive");
     let mut params = WorldParams::new(args.kind, args.seed);
     params.density = args.density;
-    let world = World::generate(&params);
+    let world = World::try_generate(&params).context("--density")?;
     let mut cam = DepthCamera::new(Intrinsics::UPSTREAM, 20.0, args.pitch.to_radians());
     if args.noise {
         cam.noise = Some(NoiseModel {

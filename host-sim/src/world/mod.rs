@@ -8,7 +8,8 @@
 //!
 //! Worlds are generated from a [`WorldParams`] (maze kind after the upstream simulator's maze
 //! types, seed, density multiplier, bounds, ground, ceiling). The same parameters give the
-//! same world on every machine (ChaCha8 stream, f32 arithmetic without platform intrinsics).
+//! same world (ChaCha8 stream, f32 arithmetic; the few `sin`/`cos`/`atan2` calls come from
+//! the platform's math library, so bit-identity across platforms holds where it agrees).
 //! Points listed in [`WorldParams::free_points`] (start (0,0,2), goals (20,0,2), (40,0,2) and
 //! the upstream switching goal (10,15,2)) keep at least [`WorldParams::clear_radius`] of free
 //! space, so episodes start and end in the open.
@@ -122,6 +123,76 @@ impl WorldParams {
     }
 }
 
+/// Why a [`WorldParams`] cannot be generated.
+#[derive(Clone, Debug, PartialEq)]
+pub enum WorldParamsError {
+    /// `density` is not a finite positive number.
+    Density(f32),
+    /// `bounds` is empty or not finite in x or y.
+    Bounds(Aabb),
+    /// The ceiling is not above the ground.
+    CeilingBelowGround {
+        /// Ground height (m).
+        ground: f32,
+        /// Ceiling height (m).
+        ceiling: f32,
+    },
+    /// `cell_size` is not a finite positive number, or gives more than 2^24 cells.
+    CellSize(f32),
+    /// `clear_radius` is negative or not finite.
+    ClearRadius(f32),
+}
+
+impl std::fmt::Display for WorldParamsError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Density(d) => write!(f, "density must be finite and positive, got {d}"),
+            Self::Bounds(b) => write!(
+                f,
+                "bounds must be finite with min < max in x and y, got {b:?}"
+            ),
+            Self::CeilingBelowGround { ground, ceiling } => {
+                write!(f, "ceiling {ceiling} m must be above the ground {ground} m")
+            }
+            Self::CellSize(c) => write!(
+                f,
+                "cell size must be finite, positive and give at most 2^24 cells, got {c}"
+            ),
+            Self::ClearRadius(r) => write!(f, "clear radius must be finite and >= 0, got {r}"),
+        }
+    }
+}
+
+impl std::error::Error for WorldParamsError {}
+
+impl WorldParams {
+    /// Check that a world can be generated from these parameters.
+    pub fn validate(&self) -> Result<(), WorldParamsError> {
+        if !(self.density.is_finite() && self.density > 0.0) {
+            return Err(WorldParamsError::Density(self.density));
+        }
+        let b = self.bounds;
+        let finite = b.min.is_finite() && b.max.is_finite();
+        if !finite || b.min.x >= b.max.x || b.min.y >= b.max.y || b.min.z > b.max.z {
+            return Err(WorldParamsError::Bounds(b));
+        }
+        if let (Some(ground), Some(ceiling)) = (self.ground, self.ceiling) {
+            if ceiling.partial_cmp(&ground) != Some(std::cmp::Ordering::Greater) {
+                return Err(WorldParamsError::CeilingBelowGround { ground, ceiling });
+            }
+        }
+        let cells = ((b.max.x - b.min.x) / self.cell_size).ceil()
+            * ((b.max.y - b.min.y) / self.cell_size).ceil();
+        if !(self.cell_size.is_finite() && self.cell_size > 0.0 && cells <= (1u32 << 24) as f32) {
+            return Err(WorldParamsError::CellSize(self.cell_size));
+        }
+        if !(self.clear_radius.is_finite() && self.clear_radius >= 0.0) {
+            return Err(WorldParamsError::ClearRadius(self.clear_radius));
+        }
+        Ok(())
+    }
+}
+
 /// Which part of the world is closest to a query point.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Part {
@@ -170,9 +241,22 @@ pub struct World {
 
 impl World {
     /// Generate the world described by `params`.
-    pub fn generate(params: &WorldParams) -> World {
+    pub fn try_generate(params: &WorldParams) -> Result<World, WorldParamsError> {
+        params.validate()?;
         let prims = generate::generate(params);
-        World::from_primitives(params.clone(), prims)
+        Ok(World::from_primitives(params.clone(), prims))
+    }
+
+    /// [`World::try_generate`] for parameters known to be valid (such as
+    /// [`WorldParams::new`]'s, with any positive density).
+    ///
+    /// # Panics
+    /// If `params` fails [`WorldParams::validate`].
+    pub fn generate(params: &WorldParams) -> World {
+        match World::try_generate(params) {
+            Ok(w) => w,
+            Err(e) => panic!("invalid world parameters: {e}"),
+        }
     }
 
     /// A world made of the given primitives (plus `params`' ground and ceiling); `params.kind`
@@ -517,6 +601,36 @@ mod tests {
             );
             assert!(nh > nl, "{kind}: {nl} vs {nh}");
         }
+    }
+
+    #[test]
+    fn invalid_parameters_are_rejected() {
+        let ok = WorldParams::new(MazeKind::Cave, 1);
+        assert_eq!(ok.validate(), Ok(()));
+        let mut p = ok.clone();
+        p.density = 0.0;
+        assert_eq!(
+            World::try_generate(&p).err(),
+            Some(WorldParamsError::Density(0.0))
+        );
+        let mut p = ok.clone();
+        p.bounds.max.x = p.bounds.min.x;
+        assert!(matches!(p.validate(), Err(WorldParamsError::Bounds(_))));
+        let mut p = ok.clone();
+        p.ceiling = Some(-1.0);
+        assert!(matches!(
+            p.validate(),
+            Err(WorldParamsError::CeilingBelowGround { .. })
+        ));
+        let mut p = ok.clone();
+        p.cell_size = 1e-6;
+        assert!(matches!(p.validate(), Err(WorldParamsError::CellSize(_))));
+        let mut p = ok;
+        p.clear_radius = f32::NAN;
+        assert!(matches!(
+            p.validate(),
+            Err(WorldParamsError::ClearRadius(_))
+        ));
     }
 
     #[test]
