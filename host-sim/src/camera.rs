@@ -73,6 +73,26 @@ impl Intrinsics {
         2.0 * (self.height as f32 / (2.0 * self.fy)).atan()
     }
 
+    /// ROS `CameraInfo.k`: the 3x3 intrinsic matrix, row-major, `[fx 0 cx; 0 fy cy; 0 0 1]`
+    /// (for the optical frame: z forward, x right, y down; the image is the same).
+    pub fn k(&self) -> [f64; 9] {
+        let (fx, fy, cx, cy) = (
+            f64::from(self.fx),
+            f64::from(self.fy),
+            f64::from(self.cx),
+            f64::from(self.cy),
+        );
+        [fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0]
+    }
+
+    /// ROS `CameraInfo.p`: the 3x4 projection matrix of a monocular camera, row-major.
+    pub fn p(&self) -> [f64; 12] {
+        let k = self.k();
+        [
+            k[0], k[1], k[2], 0.0, k[3], k[4], k[5], 0.0, k[6], k[7], k[8], 0.0,
+        ]
+    }
+
     /// Camera-frame (FLU) ray of pixel `(u, v)` with unit x component.
     pub fn ray(&self, u: f32, v: f32) -> Vec3 {
         Vec3::new(1.0, (self.cx - u) / self.fx, (self.cy - v) / self.fy)
@@ -997,6 +1017,8 @@ mod tests {
         assert!((k.vfov().to_degrees() - 58.7155).abs() < 1e-3);
         let cam = DepthCamera::upstream();
         assert_eq!(cam.max_depth, 20.0);
+        assert_eq!(k.k(), [80.0, 0.0, 80.0, 0.0, 80.0, 45.0, 0.0, 0.0, 1.0]);
+        assert_eq!(k.p()[2..4], [80.0, 0.0]);
         // Principal point looks along body +x; column 0 is 45 deg to the left (+y); row 0 up.
         assert_eq!(cam.rays()[45 * 160 + 80], Vec3::X);
         assert_eq!(cam.rays()[45 * 160], Vec3::new(1.0, 1.0, 0.0));
