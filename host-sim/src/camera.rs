@@ -506,13 +506,14 @@ impl DepthCamera {
         if !inside {
             let (tiles_x, tiles_y) = (w.div_ceil(TILE), h.div_ceil(TILE));
             let mut tile_max = vec![0.0f32; tiles_x * tiles_y];
+            let mut spans = Vec::with_capacity(h);
             for ty in 0..tiles_y {
                 for tx in 0..tiles_x {
                     tile_max[ty * tiles_x + tx] = tile_max_of(buf, w, h, tx, ty);
                 }
             }
             for (_, pc) in &todo {
-                self.draw(pc, buf, &mut tile_max, fx, fy, cx, cy, cull);
+                self.draw(pc, buf, &mut tile_max, &mut spans, fx, fy, cx, cy, cull);
             }
         }
 
@@ -534,6 +535,7 @@ impl DepthCamera {
         pc: &Primitive,
         buf: &mut [f32],
         tile_max: &mut [f32],
+        spans: &mut Vec<(usize, usize)>,
         fx: f32,
         fy: f32,
         cx: f32,
@@ -571,48 +573,40 @@ impl DepthCamera {
             }
             return;
         }
-        // Coarse depth test per tile first (the tile's farthest depth), then per pixel.
-        let tiles_x = w.div_ceil(TILE);
-        for ty in v0 / TILE..=v1 / TILE {
-            for tx in u0 / TILE..=u1 / TILE {
-                let tile = ty * tiles_x + tx;
-                if tile_max[tile] <= near {
-                    continue;
-                }
-                let mut written = false;
-                for v in v0.max(ty * TILE)..=v1.min(ty * TILE + TILE - 1) {
-                    let row = v * w;
-                    let (mut a, mut b) = (u0.max(tx * TILE), u1.min(tx * TILE + TILE - 1));
-                    {
-                        match ball.row_span((cy - v as f32) / fy) {
-                            Some((s_lo, s_hi)) => {
-                                let ua = (cx - fx * s_hi).ceil() - 1.0;
-                                let ub = (cx - fx * s_lo).floor() + 1.0;
-                                if ub < a as f32 || ua > b as f32 {
-                                    continue;
-                                }
-                                a = a.max(ua.max(0.0) as usize);
-                                b = b.min(ub as usize);
-                            }
-                            None => continue,
-                        }
-                    }
-                    for u in a..=b {
-                        let i = row + u;
-                        if buf[i] <= near {
-                            continue;
-                        }
-                        let t = prep.hit(self.rays[i], self.ray_len2[i]);
-                        if t < buf[i] {
-                            buf[i] = t;
-                            written = true;
-                        }
-                    }
-                }
-                if written {
-                    tile_max[tile] = tile_max_of(buf, w, h, tx, ty);
-                }
+        // Columns of each row that the bounding ball's projection can cover.
+        spans.clear();
+        for v in 0..=v1 {
+            if v < v0 {
+                spans.push((1, 0));
+                continue;
             }
+            spans.push(match ball.row_span((cy - v as f32) / fy) {
+                Some((s_lo, s_hi)) => {
+                    let ua = (cx - fx * s_hi).ceil() - 1.0;
+                    let ub = (cx - fx * s_lo).floor() + 1.0;
+                    if ub < u0 as f32 || ua > u1 as f32 {
+                        (1, 0)
+                    } else {
+                        (u0.max(ua.max(0.0) as usize), u1.min(ub as usize))
+                    }
+                }
+                None => (1, 0),
+            });
+        }
+        let r = Raster {
+            w,
+            h,
+            rect: (u0, u1, v0, v1),
+            near,
+            rays: &self.rays,
+            ray_len2: &self.ray_len2,
+        };
+        // One monomorphised pixel loop per primitive kind.
+        match &prep {
+            Prepared::Sphere(p) => r.run(buf, tile_max, spans, |d, dd| p.hit(d, dd)),
+            Prepared::Box { .. } => r.run(buf, tile_max, spans, |d, dd| prep.box_hit(d, dd)),
+            Prepared::Capsule { .. } => r.run(buf, tile_max, spans, |d, dd| prep.hit(d, dd)),
+            Prepared::Cylinder { .. } => r.run(buf, tile_max, spans, |d, dd| prep.hit(d, dd)),
         }
     }
 
@@ -715,16 +709,65 @@ fn screen_bounds(pc: &Primitive) -> Option<[f32; 4]> {
 
 /// A ball containing the solid (the solid itself for a sphere).
 fn bounding_ball(pc: &Primitive) -> SphereHit {
-    match *pc {
-        Primitive::Sphere { center, radius } => SphereHit::new(center, radius),
-        Primitive::Capsule { a, b, radius } => {
-            SphereHit::new(0.5 * (a + b), 0.5 * (b - a).length() + radius)
+    let (c, r) = pc.bounding_ball();
+    SphereHit::new(c, r)
+}
+
+/// The pixel loop of one primitive: its rectangle, nearest depth and the camera rays.
+struct Raster<'a> {
+    w: usize,
+    h: usize,
+    rect: (usize, usize, usize, usize),
+    near: f32,
+    rays: &'a [Vec3],
+    ray_len2: &'a [f32],
+}
+
+impl Raster<'_> {
+    /// Coarse depth test per tile first (the tile's farthest depth), then per pixel within
+    /// the row spans; `hit` gives the depth of a ray (`+inf` on a miss).
+    #[inline(always)]
+    fn run(
+        &self,
+        buf: &mut [f32],
+        tile_max: &mut [f32],
+        spans: &[(usize, usize)],
+        hit: impl Fn(Vec3, f32) -> f32,
+    ) {
+        let (u0, u1, v0, v1) = self.rect;
+        let (w, near) = (self.w, self.near);
+        let tiles_x = w.div_ceil(TILE);
+        for ty in v0 / TILE..=v1 / TILE {
+            for tx in u0 / TILE..=u1 / TILE {
+                let tile = ty * tiles_x + tx;
+                if tile_max[tile] <= near {
+                    continue;
+                }
+                let mut written = false;
+                let (va, vb) = (v0.max(ty * TILE), v1.min(ty * TILE + TILE - 1));
+                for (v, &(sa, sb)) in spans.iter().enumerate().take(vb + 1).skip(va) {
+                    let (a, b) = (sa.max(tx * TILE), sb.min(tx * TILE + TILE - 1));
+                    if a > b {
+                        continue;
+                    }
+                    let px = v * w + a..=v * w + b;
+                    let rays = self.rays[px.clone()].iter().zip(&self.ray_len2[px.clone()]);
+                    for (d, (ray, dd)) in buf[px].iter_mut().zip(rays) {
+                        if *d <= near {
+                            continue;
+                        }
+                        let t = hit(*ray, *dd);
+                        if t < *d {
+                            *d = t;
+                            written = true;
+                        }
+                    }
+                }
+                if written {
+                    tile_max[tile] = tile_max_of(buf, w, self.h, tx, ty);
+                }
+            }
         }
-        Primitive::Cylinder { a, b, radius } => {
-            let hl = 0.5 * (b - a).length();
-            SphereHit::new(0.5 * (a + b), (hl * hl + radius * radius).sqrt())
-        }
-        Primitive::Box { center, half, .. } => SphereHit::new(center, half.length()),
     }
 }
 
@@ -925,7 +968,7 @@ impl Prepared {
     }
 
     /// Ray parameter (= depth for rays with unit x) of the first hit, `+inf` for a miss.
-    #[inline]
+    #[inline(always)]
     fn hit(&self, d: Vec3, dd: f32) -> f32 {
         match self {
             Prepared::Sphere(s) => s.hit(d, dd),
@@ -964,33 +1007,40 @@ impl Prepared {
                     Some(Err(_)) => cap(a, *au).min(cap(b, *bu)),
                 }
             }
-            Prepared::Box { rt, lo, half } => {
-                let ld = *rt * d;
-                let mut tnear = f32::NEG_INFINITY;
-                let mut tfar = f32::INFINITY;
-                for (oi, di, hi) in [
-                    (lo.x, ld.x, half.x),
-                    (lo.y, ld.y, half.y),
-                    (lo.z, ld.z, half.z),
-                ] {
-                    if di.abs() <= 1e-20 {
-                        if oi.abs() > hi {
-                            return f32::INFINITY;
-                        }
-                    } else {
-                        let inv = 1.0 / di;
-                        let t1 = (-hi - oi) * inv;
-                        let t2 = (hi - oi) * inv;
-                        tnear = tnear.max(t1.min(t2));
-                        tfar = tfar.min(t1.max(t2));
-                    }
+            Prepared::Box { .. } => self.box_hit(d, dd),
+        }
+    }
+
+    /// Slab test of a prepared box (`+inf` for other kinds).
+    #[inline(always)]
+    fn box_hit(&self, d: Vec3, _dd: f32) -> f32 {
+        let Prepared::Box { rt, lo, half } = self else {
+            return f32::INFINITY;
+        };
+        let ld = *rt * d;
+        let mut tnear = f32::NEG_INFINITY;
+        let mut tfar = f32::INFINITY;
+        for (oi, di, hi) in [
+            (lo.x, ld.x, half.x),
+            (lo.y, ld.y, half.y),
+            (lo.z, ld.z, half.z),
+        ] {
+            if di.abs() <= 1e-20 {
+                if oi.abs() > hi {
+                    return f32::INFINITY;
                 }
-                if tnear <= tfar && tnear >= 0.0 {
-                    tnear
-                } else {
-                    f32::INFINITY
-                }
+            } else {
+                let inv = 1.0 / di;
+                let t1 = (-hi - oi) * inv;
+                let t2 = (hi - oi) * inv;
+                tnear = tnear.max(t1.min(t2));
+                tfar = tfar.min(t1.max(t2));
             }
+        }
+        if tnear <= tfar && tnear >= 0.0 {
+            tnear
+        } else {
+            f32::INFINITY
         }
     }
 }

@@ -236,6 +236,8 @@ pub struct World {
     params: WorldParams,
     primitives: Vec<Primitive>,
     aabbs: Vec<Aabb>,
+    /// Bounding ball (centre, radius) of each primitive: a cheap lower bound of its distance.
+    balls: Vec<(Vec3, f32)>,
     grid: Grid,
 }
 
@@ -263,12 +265,14 @@ impl World {
     /// and `params.seed` are then only labels.
     pub fn from_primitives(params: WorldParams, primitives: Vec<Primitive>) -> World {
         let aabbs: Vec<Aabb> = primitives.iter().map(Primitive::aabb).collect();
+        let balls = primitives.iter().map(Primitive::bounding_ball).collect();
         let extent = aabbs.iter().fold(params.bounds, |acc, b| acc.union(b));
         let grid = Grid::build(extent, params.cell_size, &aabbs);
         World {
             params,
             primitives,
             aabbs,
+            balls,
             grid,
         }
     }
@@ -333,6 +337,12 @@ impl World {
         loop {
             self.grid.for_ring(cx, cy, k, |i| {
                 let i = i as usize;
+                // Skip solids whose bounding ball is clearly farther than the best so far (the
+                // margin covers rounding, so the result stays the brute-force minimum).
+                let (c, r) = self.balls[i];
+                if (p - c).length() - r > best.d + 1e-4 * (1.0 + best.d.abs()) {
+                    return;
+                }
                 best.offer(self.primitives[i].sdf(p), Part::Primitive(i));
             });
             if self.grid.ring_covers_all(cx, cy, k) || best.d <= self.grid.ring_bound(p, cx, cy, k)

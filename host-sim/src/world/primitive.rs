@@ -309,6 +309,19 @@ impl Primitive {
         }
     }
 
+    /// A ball containing the solid: (centre, radius) (m).
+    pub fn bounding_ball(&self) -> (Vec3, f32) {
+        match *self {
+            Primitive::Sphere { center, radius } => (center, radius),
+            Primitive::Capsule { a, b, radius } => (0.5 * (a + b), 0.5 * (b - a).length() + radius),
+            Primitive::Cylinder { a, b, radius } => {
+                let hl = 0.5 * (b - a).length();
+                (0.5 * (a + b), (hl * hl + radius * radius).sqrt())
+            }
+            Primitive::Box { center, half, .. } => (center, half.length()),
+        }
+    }
+
     /// Axis-aligned bounds (m).
     pub fn aabb(&self) -> Aabb {
         match *self {
