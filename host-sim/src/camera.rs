@@ -111,22 +111,24 @@ pub struct NoiseModel {
     pub sigma_quadratic: f32,
     /// Probability that a valid pixel drops out (becomes NaN).
     pub dropout: f32,
-    /// Depth jump to a 4-neighbour that marks a pixel as an edge (m).
-    pub edge_jump: f32,
+    /// Relative depth jump to a nearer 4-neighbour that marks a pixel as the far side of an
+    /// edge: `depth - neighbour > edge_ratio * neighbour` (relative, so that the steady
+    /// growth of ground depth towards the horizon is not an edge).
+    pub edge_ratio: f32,
     /// Probability that the far side of an edge becomes a hole (NaN).
     pub edge_hole: f32,
 }
 
 impl Default for NoiseModel {
     /// A modest stereo-like sensor: 5 mm + 1 mm/m^2 (0.1 m at 10 m), 0.5 % dropouts, half the
-    /// far-side edge pixels (jump > 0.5 m) lost.
+    /// far-side edge pixels (jump > 30 % of the nearer depth) lost.
     fn default() -> Self {
         Self {
             seed: 0,
             sigma_base: 0.005,
             sigma_quadratic: 0.001,
             dropout: 0.005,
-            edge_jump: 0.5,
+            edge_ratio: 0.3,
             edge_hole: 0.5,
         }
     }
@@ -148,6 +150,7 @@ impl NoiseModel {
         let height = metres.len() / width.max(1);
         // Edge holes are decided on the clean depth.
         let clean = metres.to_vec();
+        let unit = Normal::new(0.0f32, 1.0).ok();
         let at = |u: usize, v: usize| clean[v * width + u];
         for v in 0..height {
             for u in 0..width {
@@ -160,7 +163,7 @@ impl NoiseModel {
                 let mut check = |n: f32| {
                     // The far side of a jump (a neighbour much closer, or with no return
                     // while we are not: only the closer neighbour shadows us).
-                    if n.is_finite() && d - n > self.edge_jump {
+                    if n.is_finite() && d - n > self.edge_ratio * n {
                         edge = true;
                     }
                 };
@@ -179,7 +182,7 @@ impl NoiseModel {
                 // Always draw the same number of variates per pixel so streams stay aligned.
                 let r_edge: f32 = rng.random();
                 let r_drop: f32 = rng.random();
-                let z: f32 = Normal::new(0.0, 1.0).map_or(0.0, |n| n.sample(&mut rng));
+                let z: f32 = unit.map_or(0.0, |n| n.sample(&mut rng));
                 if (edge && r_edge < self.edge_hole) || r_drop < self.dropout {
                     metres[i] = f32::NAN;
                     continue;
