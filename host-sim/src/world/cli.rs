@@ -49,6 +49,9 @@ pub struct BenchRenderArgs {
     /// Apply the default noise model (measures it too).
     #[arg(long)]
     pub noise: bool,
+    /// Acceleration grid cell edge (m).
+    #[arg(long, default_value_t = 2.0)]
+    pub cell: f32,
 }
 
 /// Poses along the benchmark corridor: x from 0 to 40 m at 2 m, weaving in y and yaw.
@@ -100,7 +103,9 @@ pub fn run_bench_render(args: &BenchRenderArgs) -> anyhow::Result<()> {
     );
     let mut frame = RawDepth::new(0, 0);
     for kind in kinds {
-        let world = World::generate(&WorldParams::new(kind, args.seed));
+        let mut params = WorldParams::new(kind, args.seed);
+        params.cell_size = args.cell;
+        let world = World::try_generate(&params).context("--cell")?;
         let n = args.frames.max(1);
         let mut valid = 0usize;
         let t0 = Instant::now();
