@@ -17,6 +17,21 @@
 //! Frames: world frame, right-handed, z up, metres. The default arena spans
 //! x in [-5, 50], y in [-20, 20], z in [0, 8].
 //!
+//! ```
+//! use glam::{Quat, Vec3};
+//! use yopo_host::camera::DepthCamera;
+//! use yopo_host::world::{MazeKind, World, WorldParams, START};
+//!
+//! let world = World::generate(&WorldParams::new(MazeKind::Forest, 1));
+//! let (d, grad) = world.sdf_grad(Vec3::new(5.0, 1.0, 2.0)); // metres, unit gradient
+//! assert!(grad.is_normalized() && d.is_finite());
+//! assert!(world.sdf(START) >= 2.0); // the start keeps its free region
+//!
+//! let frame = DepthCamera::upstream().render(&world, START, Quat::IDENTITY);
+//! assert_eq!(frame.millimetres.len(), 160 * 90); // 16UC1, 0 = no return
+//! assert_eq!(frame.network_frame(20.0).len(), 160 * 96); // what the network consumes
+//! ```
+//!
 //! Queries go through a uniform x-y [`grid::Grid`]; [`World::sdf`] searches rings of cells
 //! outwards until the best distance found is no larger than the distance to any unvisited
 //! cell, so it returns bit-for-bit the brute-force minimum ([`World::sdf_brute`]).
