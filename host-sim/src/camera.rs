@@ -1221,6 +1221,36 @@ mod tests {
         }
     }
 
+    /// Culling exactness over many random poses: `cargo test --release -p yopo-host -- --ignored`.
+    #[test]
+    #[ignore = "long; run in release"]
+    fn culling_is_exact_at_scale() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        for kind in MazeKind::ALL {
+            let w = World::generate(&WorldParams::new(kind, 6));
+            for _ in 0..60 {
+                let p = Vec3::new(
+                    rng.random_range(-5.0..50.0),
+                    rng.random_range(-20.0..20.0),
+                    rng.random_range(0.3..5.0),
+                );
+                let q = Quat::from_euler(
+                    glam::EulerRot::ZYX,
+                    rng.random_range(-3.2..3.2),
+                    rng.random_range(-0.6..0.6),
+                    rng.random_range(-0.6..0.6),
+                );
+                let cam = DepthCamera::new(Intrinsics::UPSTREAM, 20.0, rng.random_range(-0.3..0.3));
+                assert_eq!(
+                    cam.render(&w, p, q),
+                    cam.render_unculled(&w, p, q),
+                    "{kind} {p} {q}"
+                );
+            }
+        }
+    }
+
     #[test]
     fn inside_a_solid_sees_nothing_valid() {
         let ball = Primitive::Sphere {

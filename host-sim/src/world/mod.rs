@@ -542,6 +542,40 @@ mod tests {
         }
     }
 
+    /// The same check at scale: `cargo test --release -p yopo-host -- --ignored`.
+    #[test]
+    #[ignore = "long; run in release"]
+    fn sdf_and_raycast_equal_brute_force_at_scale() {
+        let mut rng = ChaCha8Rng::seed_from_u64(70);
+        for kind in MazeKind::ALL {
+            for seed in 0..5 {
+                let mut p = WorldParams::new(kind, seed);
+                p.density = [0.5, 1.0, 2.0][seed as usize % 3];
+                let w = World::generate(&p);
+                for _ in 0..40_000 {
+                    let q = random_point(&mut rng, &w.bounds());
+                    let (d, g) = w.sdf_grad(q);
+                    let (db, gb) = w.sdf_grad_brute(q);
+                    assert_eq!(
+                        (d.to_bits(), g),
+                        (db.to_bits(), gb),
+                        "{kind} seed {seed} at {q}"
+                    );
+                    let dir = Vec3::new(
+                        rng.random_range(-1.0..1.0),
+                        rng.random_range(-1.0..1.0),
+                        rng.random_range(-0.5..0.5),
+                    );
+                    assert_eq!(
+                        w.raycast(q, dir, 30.0),
+                        w.raycast_brute(q, dir, 30.0),
+                        "{kind} {q} {dir}"
+                    );
+                }
+            }
+        }
+    }
+
     #[test]
     fn world_gradient_matches_finite_differences() {
         let mut rng = ChaCha8Rng::seed_from_u64(8);
