@@ -105,7 +105,7 @@ pub fn run_bench_render(args: &BenchRenderArgs) -> anyhow::Result<()> {
     for kind in kinds {
         let mut params = WorldParams::new(kind, args.seed);
         params.cell_size = args.cell;
-        let world = World::try_generate(&params).context("--cell")?;
+        let world = World::try_generate(&params).context("invalid world parameters (--cell)")?;
         let n = args.frames.max(1);
         let mut valid = 0usize;
         let t0 = Instant::now();
@@ -337,7 +337,7 @@ fn write_mono16(path: &Path, frame: &RawDepth) -> anyhow::Result<()> {
 pub fn run_world(args: &WorldArgs) -> anyhow::Result<()> {
     let mut params = WorldParams::new(args.kind, args.seed);
     params.density = args.density;
-    let world = World::try_generate(&params).context("--density")?;
+    let world = World::try_generate(&params).context("invalid world parameters (--density)")?;
     let mut cam = DepthCamera::new(Intrinsics::UPSTREAM, 20.0, args.pitch.to_radians());
     if args.noise {
         cam.noise = Some(NoiseModel {
@@ -351,14 +351,28 @@ pub fn run_world(args: &WorldArgs) -> anyhow::Result<()> {
     }
     picture(&world, &frame, cam.max_depth, cam.intrinsics().hfov()).save(&args.out)?;
     let valid = frame.millimetres.iter().filter(|&&m| m != 0).count();
+    let clearance = |q: Vec3| {
+        let (d, part) = world.sdf_part(q);
+        let what = match part {
+            super::Part::Primitive(i) => format!("solid {i}"),
+            super::Part::Ground => "ground".to_string(),
+            super::Part::Ceiling => "ceiling".to_string(),
+        };
+        let solids = world
+            .primitives()
+            .iter()
+            .map(|p| p.sdf(q))
+            .fold(f32::INFINITY, f32::min);
+        format!("{d:.2} m ({what}; nearest solid {solids:.2} m)")
+    };
     println!(
-        "{} world, seed {}, density {}: {} solids, clearance at start {:.2} m, goal {:.2} m",
+        "{} world, seed {}, density {}: {} solids; clearance at start {}, at goal {}",
         args.kind,
         args.seed,
         args.density,
         world.primitives().len(),
-        world.sdf(START),
-        world.sdf(GOAL)
+        clearance(START),
+        clearance(GOAL)
     );
     println!(
         "start frame: {} of {} pixels with a return; picture: {} (left: top view, dark = solid at z = 2 m, \
