@@ -50,4 +50,6 @@
     )
 )]
 
+pub mod anchor;
 pub mod config;
+pub mod minco;
