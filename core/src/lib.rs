@@ -52,4 +52,6 @@
 
 pub mod anchor;
 pub mod config;
+pub mod decode;
 pub mod minco;
+pub mod observe;
