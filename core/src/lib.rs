@@ -55,3 +55,5 @@ pub mod config;
 pub mod decode;
 pub mod minco;
 pub mod observe;
+pub mod plan;
+pub mod select;
