@@ -17,6 +17,8 @@ enum Command {
         #[arg(long, default_value_t = 6.0)]
         speed: f32,
     },
+    /// Decode a raw head output (file or generated) and print the candidates and the plan.
+    Decode(yopo_host::decode_cmd::DecodeArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -33,6 +35,7 @@ fn main() -> anyhow::Result<()> {
                 c.piece_duration_init()
             );
         }
+        Command::Decode(args) => yopo_host::decode_cmd::run(args)?,
     }
     Ok(())
 }
