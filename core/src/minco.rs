@@ -281,6 +281,16 @@ impl Trajectory {
         }
     }
 
+    /// Checks a trajectory that did not come from [`Trajectory::solve`] (e.g. one received
+    /// over a link): durations in range, control points finite. The sampler never panics, but
+    /// only a valid trajectory samples to finite values.
+    pub fn validate(&self) -> Result<(), MincoError> {
+        if !self.durations.iter().all(|&t| duration_ok(t)) {
+            return Err(MincoError::Duration);
+        }
+        self.checked().map(|_| ())
+    }
+
     /// A trajectory that brings `head` to rest: one quintic (split into two equal pieces) to a
     /// resting tail at `head.p + head.v T/2 + head.a T^2/12`, with
     /// `T = max(2 |v| / acc_max, t_min)` (s). Used as the braking fallback when no candidate
@@ -977,6 +987,22 @@ mod tests {
         assert_eq!(tr.time_scaled(f32::NAN), Err(MincoError::Scale));
         assert_eq!(tr.time_scaled(0.0), Err(MincoError::Scale));
         assert_eq!(tr.time_scaled(1e9), Err(MincoError::Scale));
+    }
+
+    #[test]
+    fn validate_rejects_foreign_garbage() {
+        let good = Trajectory::solve(&Pva::default(), [1.0; 3], &Pva::default(), [1.0; 2]).unwrap();
+        assert_eq!(good.validate(), Ok(()));
+        let mut bad = good;
+        bad.durations[1] = 0.0;
+        assert_eq!(bad.validate(), Err(MincoError::Duration));
+        let mut bad = good;
+        bad.control[1][2][3] = f32::NAN;
+        assert_eq!(bad.validate(), Err(MincoError::Overflow));
+        // Sampling garbage does not panic.
+        let z = Trajectory::default();
+        let _ = z.sample(0.5);
+        let _ = (z.max_speed(), z.jerk_energy());
     }
 
     #[test]

@@ -44,13 +44,13 @@ pub struct DecodeArgs {
     #[arg(long, default_value_t = 1)]
     pub topk: u8,
     /// Body-frame velocity at plan time, m/s: x,y,z.
-    #[arg(long, value_delimiter = ',', num_args = 3, default_values_t = [4.0, 0.0, 0.0], allow_negative_numbers = true)]
+    #[arg(long, value_delimiter = ',', default_values_t = [4.0, 0.0, 0.0], allow_negative_numbers = true)]
     pub vel: Vec<f32>,
     /// Body-frame acceleration at plan time, m/s^2: x,y,z.
-    #[arg(long, value_delimiter = ',', num_args = 3, default_values_t = [0.0, 0.0, 0.0], allow_negative_numbers = true)]
+    #[arg(long, value_delimiter = ',', default_values_t = [0.0, 0.0, 0.0], allow_negative_numbers = true)]
     pub acc: Vec<f32>,
     /// Goal relative to the drone, body frame, m: x,y,z.
-    #[arg(long, value_delimiter = ',', num_args = 3, default_values_t = [20.0, 0.0, 0.0], allow_negative_numbers = true)]
+    #[arg(long, value_delimiter = ',', default_values_t = [20.0, 0.0, 0.0], allow_negative_numbers = true)]
     pub goal: Vec<f32>,
 }
 
