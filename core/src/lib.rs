@@ -50,4 +50,10 @@
     )
 )]
 
+pub mod anchor;
 pub mod config;
+pub mod decode;
+pub mod minco;
+pub mod observe;
+pub mod plan;
+pub mod select;

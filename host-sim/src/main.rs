@@ -17,6 +17,8 @@ enum Command {
         #[arg(long, default_value_t = 6.0)]
         speed: f32,
     },
+    /// Decode a raw head output (file or generated) and print the candidates and the plan.
+    Decode(yopo_host::decode_cmd::DecodeArgs),
     /// Draw a generated world from above and the depth frame seen from the start (PNG).
     World(yopo_host::world::cli::WorldArgs),
     /// Measure depth rendering frames per second in the generated worlds.
@@ -37,6 +39,7 @@ fn main() -> anyhow::Result<()> {
                 c.piece_duration_init()
             );
         }
+        Command::Decode(args) => yopo_host::decode_cmd::run(args)?,
         Command::World(args) => yopo_host::world::cli::run_world(&args)?,
         Command::BenchRender(args) => yopo_host::world::cli::run_bench_render(&args)?,
     }
