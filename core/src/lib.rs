@@ -50,4 +50,6 @@
     )
 )]
 
+pub mod blob;
 pub mod config;
+pub mod nn;

@@ -1,0 +1,252 @@
+//! Fixed-point requantization: TFLite **single rounding**.
+//!
+//! A convolution accumulates in `i32` at the scale `s_in * s_w[c]`; the output tensor has the
+//! scale `s_out`. The real rescale factor `r = s_in * s_w[c] / s_out` is stored offline as a
+//! Q31 multiplier `M` and a power-of-two exponent `shift` with `r ~= M * 2^(shift - 31)`
+//! ([`quantize_multiplier`]). At run time, with `total_shift = 31 - shift`:
+//!
+//! ```text
+//! requantize(acc, M, shift) = sat_i32((acc * M  +  2^(total_shift - 1))  >>  total_shift)
+//! ```
+//!
+//! computed in `i64` with an arithmetic (flooring) right shift, so ties round **half up**
+//! (towards +inf): `-2.5 -> -2`, `2.5 -> 3`. This is TFLite's `TFLITE_SINGLE_ROUNDING` and
+//! CMSIS-NN's `CMSIS_NN_USE_SINGLE_ROUNDING` (`embedded-int8.md` 1.2). One 64-bit multiply, one
+//! add, one shift: no double rounding.
+//!
+//! Valid parameters: `M` in `[0, 2^31)` and `shift` in `[-31, 30]` (so `total_shift` in
+//! `[1, 62]`). With those the `i64` arithmetic cannot overflow for any `i32` accumulator
+//! (`|acc * M| <= 2^62`, the rounding term `<= 2^61`). The blob loader rejects other values;
+//! the functions here clamp `shift` into range so that no input can make them panic.
+//!
+//! The split head convolution sums two accumulators at different scales (observation and
+//! image features) with **one** rounding: [`requantize_pair`].
+
+/// Smallest accepted `shift` (`total_shift = 62`).
+pub const SHIFT_MIN: i32 = -31;
+/// Largest accepted `shift` (`total_shift = 1`).
+pub const SHIFT_MAX: i32 = 30;
+
+#[inline(always)]
+fn total_shift(shift: i32) -> u32 {
+    // `31 - clamp(shift)` is in [1, 62].
+    (31 - shift.clamp(SHIFT_MIN, SHIFT_MAX)) as u32
+}
+
+#[inline(always)]
+fn round_shift_saturate(x: i64, total_shift: u32) -> i32 {
+    let rounded = x.saturating_add(1i64 << (total_shift - 1)) >> total_shift;
+    rounded.clamp(i32::MIN as i64, i32::MAX as i64) as i32
+}
+
+/// `sat_i32((acc * multiplier + 2^(30 - shift)) >> (31 - shift))`: TFLite single-rounding
+/// `MultiplyByQuantizedMultiplier`. See the module documentation.
+#[inline(always)]
+pub fn requantize(acc: i32, multiplier: i32, shift: i32) -> i32 {
+    let ts = total_shift(shift);
+    round_shift_saturate(acc as i64 * multiplier as i64, ts)
+}
+
+/// Two accumulators, two multipliers, one shared shift, **one** rounding:
+/// `sat_i32((acc_a * m_a + acc_b * m_b + 2^(30 - shift)) >> (31 - shift))`.
+///
+/// Used by the split head convolution: `acc_a` is the image-feature part (scale
+/// `s_feat * s_w[c]`), `acc_b` the observation part (scale `s_obs * s_wobs[c]`); both real
+/// factors are expressed against the same `shift` by [`quantize_multiplier_pair`]. The sum is
+/// saturating in `i64`; with the accumulator bounds the loader enforces it never saturates.
+#[inline(always)]
+pub fn requantize_pair(acc_a: i32, m_a: i32, acc_b: i32, m_b: i32, shift: i32) -> i32 {
+    let ts = total_shift(shift);
+    let sum = (acc_a as i64 * m_a as i64).saturating_add(acc_b as i64 * m_b as i64);
+    round_shift_saturate(sum, ts)
+}
+
+/// Converts a real rescale factor `r >= 0` into `(M, shift)` with `r ~= M * 2^(shift - 31)`
+/// and `M` in `[2^30, 2^31)` (TFLite `QuantizeMultiplier`: `frexp`, round the mantissa to
+/// Q31, renormalise if it rounds up to `2^31`).
+///
+/// Returns `(0, 0)` for `r == 0` or for factors too small to represent (`r < 2^-32`), and
+/// `None` for negative, non-finite or too large (`r >= 2^30`) factors. Usable on the host and
+/// in `no_std` (it uses `libm`).
+pub fn quantize_multiplier(real: f64) -> Option<(i32, i32)> {
+    if !real.is_finite() || real < 0.0 {
+        return None;
+    }
+    if real == 0.0 {
+        return Some((0, 0));
+    }
+    let (mantissa, exponent) = libm::frexp(real); // real = mantissa * 2^exponent, mantissa in [0.5, 1)
+    let mut q = libm::round(mantissa * (1u64 << 31) as f64) as i64;
+    let mut shift = exponent;
+    if q == 1i64 << 31 {
+        q /= 2;
+        shift += 1;
+    }
+    if shift < SHIFT_MIN {
+        return Some((0, 0));
+    }
+    if shift > SHIFT_MAX {
+        return None;
+    }
+    Some((q as i32, shift))
+}
+
+/// Expresses two real factors against one shared shift for [`requantize_pair`]:
+/// returns `(m_a, m_b, shift)` with `r_a ~= m_a * 2^(shift - 31)` and `r_b ~= m_b * 2^(shift - 31)`.
+/// The larger factor gets a full Q31 mantissa, the smaller one `31 - log2(r_big / r_small)`
+/// significant bits. `None` under the same conditions as [`quantize_multiplier`].
+pub fn quantize_multiplier_pair(real_a: f64, real_b: f64) -> Option<(i32, i32, i32)> {
+    if !real_a.is_finite() || !real_b.is_finite() || real_a < 0.0 || real_b < 0.0 {
+        return None;
+    }
+    let big = if real_a >= real_b { real_a } else { real_b };
+    let (_, shift) = quantize_multiplier(big)?;
+    let to_q = |r: f64| -> Option<i32> {
+        let q = libm::round(libm::ldexp(r, 31 - shift));
+        if q > i32::MAX as f64 {
+            None
+        } else {
+            Some(q as i32)
+        }
+    };
+    Some((to_q(real_a)?, to_q(real_b)?, shift))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Exact rational reference: round-half-up of `acc * m / 2^(31 - shift)` in i128.
+    fn exact(acc: i32, m: i32, shift: i32) -> i32 {
+        let ts = 31 - shift;
+        let num = acc as i128 * m as i128;
+        let den = 1i128 << ts;
+        // floor((num + den/2) / den)
+        let v = (num + den / 2).div_euclid(den);
+        v.clamp(i32::MIN as i128, i32::MAX as i128) as i32
+    }
+
+    #[test]
+    fn ties_round_half_up_like_tflite_single_rounding() {
+        // multiplier 0.5 (M = 2^30, shift 0), the ORT-vs-TFLite tie test of embedded-int8.md 1.4.
+        let got: [i32; 11] = core::array::from_fn(|i| requantize(i as i32 - 5, 1 << 30, 0));
+        assert_eq!(got, [-2, -2, -1, -1, 0, 0, 1, 1, 2, 2, 3]);
+    }
+
+    #[test]
+    fn negative_values_and_identity() {
+        // M = 2^30, shift 1 is the factor 1.0.
+        for x in [
+            -1_000_000,
+            -129,
+            -1,
+            0,
+            1,
+            127,
+            1_000_000,
+            i32::MIN,
+            i32::MAX,
+        ] {
+            assert_eq!(requantize(x, 1 << 30, 1), x);
+        }
+        // -3 * 0.25 = -0.75 -> -1 ; -2 * 0.25 = -0.5 -> 0 (half up) ; -6 * 0.25 = -1.5 -> -1.
+        assert_eq!(requantize(-3, 1 << 30, -1), -1);
+        assert_eq!(requantize(-2, 1 << 30, -1), 0);
+        assert_eq!(requantize(-6, 1 << 30, -1), -1);
+    }
+
+    #[test]
+    fn extreme_shifts() {
+        // total_shift 62: everything rounds to 0 except the largest magnitudes.
+        assert_eq!(
+            requantize(i32::MAX, i32::MAX, SHIFT_MIN),
+            exact(i32::MAX, i32::MAX, SHIFT_MIN)
+        );
+        assert_eq!(
+            requantize(i32::MIN, i32::MAX, SHIFT_MIN),
+            exact(i32::MIN, i32::MAX, SHIFT_MIN)
+        );
+        assert_eq!(requantize(1, i32::MAX, SHIFT_MIN), 0);
+        // total_shift 1: factor ~2^30.
+        assert_eq!(requantize(1, 1 << 30, SHIFT_MAX), 1 << 29);
+        // Out-of-range shifts are clamped, never a panic.
+        assert_eq!(
+            requantize(5, 1 << 30, 100),
+            requantize(5, 1 << 30, SHIFT_MAX)
+        );
+        assert_eq!(
+            requantize(5, 1 << 30, -100),
+            requantize(5, 1 << 30, SHIFT_MIN)
+        );
+    }
+
+    #[test]
+    fn saturation() {
+        assert_eq!(requantize(i32::MAX, i32::MAX, SHIFT_MAX), i32::MAX);
+        assert_eq!(requantize(i32::MIN, i32::MAX, SHIFT_MAX), i32::MIN);
+        assert_eq!(requantize(i32::MIN, i32::MIN, SHIFT_MAX), i32::MAX);
+        assert_eq!(
+            requantize_pair(i32::MAX, i32::MAX, i32::MAX, i32::MAX, SHIFT_MAX),
+            i32::MAX
+        );
+        assert_eq!(
+            requantize_pair(i32::MIN, i32::MAX, i32::MIN, i32::MAX, SHIFT_MAX),
+            i32::MIN
+        );
+    }
+
+    #[test]
+    fn matches_exact_rational_rounding_on_random_inputs() {
+        let mut rng = fastrand::Rng::with_seed(0x5eed_0001);
+        for _ in 0..200_000 {
+            let acc = rng.i32(..) >> rng.u32(0..31);
+            let m = rng.i32(0..=i32::MAX);
+            let shift = rng.i32(SHIFT_MIN..=SHIFT_MAX);
+            assert_eq!(
+                requantize(acc, m, shift),
+                exact(acc, m, shift),
+                "{acc} {m} {shift}"
+            );
+            let acc_b = rng.i32(..) >> rng.u32(0..31);
+            let m_b = rng.i32(0..=i32::MAX);
+            let ts = 31 - shift;
+            let num = acc as i128 * m as i128 + acc_b as i128 * m_b as i128;
+            let den = 1i128 << ts;
+            let want = (num + den / 2)
+                .div_euclid(den)
+                .clamp(i32::MIN as i128, i32::MAX as i128);
+            assert_eq!(requantize_pair(acc, m, acc_b, m_b, shift) as i128, want);
+        }
+    }
+
+    #[test]
+    fn quantize_multiplier_round_trips() {
+        assert_eq!(quantize_multiplier(0.5), Some((1 << 30, 0)));
+        assert_eq!(quantize_multiplier(1.0), Some((1 << 30, 1)));
+        assert_eq!(quantize_multiplier(0.0), Some((0, 0)));
+        assert_eq!(quantize_multiplier(-1.0), None);
+        assert_eq!(quantize_multiplier(f64::NAN), None);
+        assert_eq!(quantize_multiplier(1e12), None);
+        assert_eq!(quantize_multiplier(1e-12), Some((0, 0)));
+        // Mantissa rounding up to 2^31 renormalises.
+        let (m, s) = quantize_multiplier(1.0 - 1e-12).unwrap();
+        assert_eq!((m, s), (1 << 30, 1));
+        let mut rng = fastrand::Rng::with_seed(7);
+        for _ in 0..10_000 {
+            let r = libm::exp(rng.f64() * 20.0 - 15.0);
+            let (m, s) = quantize_multiplier(r).unwrap();
+            assert!((1 << 30..=i32::MAX).contains(&m));
+            let back = m as f64 * libm::ldexp(1.0, s - 31);
+            assert!(((back - r) / r).abs() < 1e-9);
+            // On a large accumulator the fixed-point result is within 1 of the real product.
+            let acc = 1_000_000;
+            let want = acc as f64 * r;
+            if want.abs() < 1e9 {
+                assert!((requantize(acc, m, s) as f64 - want).abs() <= 1.0);
+            }
+        }
+        let (a, b, s) = quantize_multiplier_pair(0.01, 0.002).unwrap();
+        assert_eq!((a, s), quantize_multiplier(0.01).unwrap());
+        assert!((b as f64 * libm::ldexp(1.0, s - 31) - 0.002).abs() < 1e-11);
+    }
+}
