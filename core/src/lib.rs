@@ -53,3 +53,4 @@
 pub mod blob;
 pub mod config;
 pub mod nn;
+pub mod preprocess;

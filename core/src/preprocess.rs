@@ -1,0 +1,611 @@
+//! Depth preprocessing: a raw depth frame in, the network's 96 x 160 input out.
+//!
+//! Steps, following upstream inference (`yopo-minco-upstream.md` section 6):
+//!
+//! 1. **Decode** a `16UC1` frame (millimetres, 0 = invalid) or a `32FC1` frame (metres,
+//!    NaN/inf = invalid), little- or big-endian, with any row stride (`step`, bytes per row,
+//!    as in `sensor_msgs/Image`).
+//! 2. **Nearest resampling** to 160 x 96 with OpenCV's `INTER_NEAREST` index mapping:
+//!    `src = floor(dst * src_size / dst_size)`, in integers. Supported frame sizes are the
+//!    upstream simulator's 160 x 90, the network's 160 x 96, RealSense-style 480 x 270 and
+//!    640 x 480; others are rejected with [`PreprocessError::UnsupportedSize`] (their aspect
+//!    or scale is not one the model was trained on).
+//! 3. **Validity**: a sample is invalid if it is non-finite, or nearer than
+//!    `min_valid_depth` (0.04 m upstream, which also covers 0 and negative values).
+//! 4. **Clip and normalise**: `d = min(depth, max_depth) / max_depth` in `[0, 1]`.
+//! 5. **Quantize** to the model input: `q = clamp(round(d / scale) + zp)` (the same
+//!    conversion as the observation map, [`crate::nn::exec::quantize_value`]); or keep `f32`
+//!    ([`preprocess_f32`], for the float reference).
+//! 6. **Hole filling** (replaces upstream's `cv2.inpaint`, which also runs on 8-bit values):
+//!    iterative 4-neighbour passes. In each pass every invalid pixel that has at least one
+//!    valid 4-neighbour (valid *at the start of the pass*) takes the mean of those neighbours
+//!    (integer mean rounded half up for `i8`, `f32` mean in the fixed order up, left, right,
+//!    down); the filled pixels become valid for the next pass. A hole of radius `r` closes
+//!    in `r` passes; since every pass only reads the previous pass's pixels, the result does
+//!    not depend on scan order. At most 256 passes (the 160 + 96 Manhattan diameter), each one
+//!    scan of 15 360 pixels; bookkeeping is two 1 920-byte bitmasks on the stack. A frame
+//!    without any valid pixel is filled with `empty_fill` (0 = obstacle at the camera: the
+//!    conservative choice).
+//! 7. **Report** the invalid fraction (of the 15 360 resampled samples, before filling) and
+//!    the degraded flag (`invalid_fraction > degraded_fraction`, 0.5 by default).
+//!
+//! Memory: only caller-owned output buffers (15 360 bytes for `i8`) and ~4 KiB of stack.
+
+use crate::config::{PlannerConfig, INPUT_HEIGHT, INPUT_WIDTH};
+use crate::nn::exec::quantize_value;
+use crate::nn::graph::QuantParams;
+
+/// Pixels of the network input (96 x 160).
+pub const INPUT_PIXELS: usize = INPUT_HEIGHT * INPUT_WIDTH;
+/// Supported raw frame sizes `(width, height)`.
+pub const SUPPORTED_SIZES: [(u16, u16); 4] = [(160, 90), (160, 96), (480, 270), (640, 480)];
+const MASK_WORDS: usize = INPUT_PIXELS.div_ceil(32);
+const MAX_PASSES: u16 = 256;
+
+/// Pixel encoding of a raw depth frame.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DepthEncoding {
+    /// `16UC1`: unsigned 16-bit millimetres, 0 = no measurement.
+    Mono16Mm,
+    /// `32FC1`: 32-bit float metres, NaN or infinite = no measurement.
+    Float32M,
+}
+
+impl DepthEncoding {
+    /// Bytes per pixel.
+    pub const fn bytes_per_pixel(self) -> usize {
+        match self {
+            DepthEncoding::Mono16Mm => 2,
+            DepthEncoding::Float32M => 4,
+        }
+    }
+}
+
+/// A borrowed raw depth frame (row 0 at the top, column 0 at the left = +y side).
+#[derive(Clone, Copy, Debug)]
+pub struct DepthFrame<'a> {
+    /// Columns.
+    pub width: u16,
+    /// Rows.
+    pub height: u16,
+    /// Pixel encoding.
+    pub encoding: DepthEncoding,
+    /// Bytes per row; 0 means tightly packed (`width * bytes_per_pixel`).
+    pub step: usize,
+    /// Pixel bytes are big-endian (`sensor_msgs/Image::is_bigendian`).
+    pub big_endian: bool,
+    /// Pixel data, at least `step * (height - 1) + width * bytes_per_pixel` bytes.
+    pub data: &'a [u8],
+}
+
+/// Preprocessing parameters.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PreprocessConfig {
+    /// Depth range; farther values are clipped to it, and depth is normalised by it (m).
+    pub max_depth: f32,
+    /// Nearer values are invalid (m); upstream 0.04.
+    pub min_valid_depth: f32,
+    /// A frame whose invalid fraction exceeds this is degraded (0..1).
+    pub degraded_fraction: f32,
+    /// Normalised value written when no pixel is valid (0 = obstacle at the camera).
+    pub empty_fill: f32,
+}
+
+impl PreprocessConfig {
+    /// Upstream values: 20 m range, 0.04 m minimum, degraded above 50 % invalid.
+    pub const UPSTREAM: PreprocessConfig = PreprocessConfig {
+        max_depth: 20.0,
+        min_valid_depth: 0.04,
+        degraded_fraction: 0.5,
+        empty_fill: 0.0,
+    };
+
+    /// Upstream values with the range of a planner configuration.
+    pub fn from_planner(config: &PlannerConfig) -> Self {
+        PreprocessConfig {
+            max_depth: config.max_depth,
+            ..Self::UPSTREAM
+        }
+    }
+
+    fn validate(&self) -> Result<(), PreprocessError> {
+        let ok = self.max_depth.is_finite()
+            && self.max_depth > 0.0
+            && self.min_valid_depth.is_finite()
+            && self.min_valid_depth >= 0.0
+            && self.min_valid_depth < self.max_depth
+            && (0.0..=1.0).contains(&self.degraded_fraction)
+            && (0.0..=1.0).contains(&self.empty_fill);
+        if ok {
+            Ok(())
+        } else {
+            Err(PreprocessError::BadConfig)
+        }
+    }
+}
+
+impl Default for PreprocessConfig {
+    fn default() -> Self {
+        Self::UPSTREAM
+    }
+}
+
+/// What preprocessing found in a frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DepthStats {
+    /// Invalid samples among the 15 360 resampled ones, before hole filling.
+    pub invalid_pixels: u32,
+    /// `invalid_pixels / 15 360`.
+    pub invalid_fraction: f32,
+    /// `invalid_fraction > degraded_fraction`.
+    pub degraded: bool,
+    /// Hole-filling passes run.
+    pub fill_passes: u16,
+}
+
+/// Why a frame was rejected.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PreprocessError {
+    /// The frame size is not one of [`SUPPORTED_SIZES`].
+    UnsupportedSize {
+        /// Columns.
+        width: u16,
+        /// Rows.
+        height: u16,
+    },
+    /// `step` is smaller than a packed row.
+    StrideTooSmall {
+        /// Step given.
+        step: usize,
+        /// Smallest valid step.
+        min: usize,
+    },
+    /// `data` is shorter than the frame.
+    DataTooShort {
+        /// Bytes needed.
+        need: usize,
+        /// Bytes given.
+        have: usize,
+    },
+    /// The output buffer is not 15 360 elements.
+    OutputLength {
+        /// Elements given.
+        found: usize,
+    },
+    /// A configuration value is out of range (or the input scale is not positive).
+    BadConfig,
+}
+
+impl core::fmt::Display for PreprocessError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(f, "depth frame rejected: {self:?}")
+    }
+}
+
+/// A sample type the pipeline can produce: `i8` (quantized) or `f32` (normalised).
+trait Sample: Copy {
+    fn mean(values: &[Self; 4], n: usize) -> Self;
+}
+
+impl Sample for i8 {
+    fn mean(values: &[i8; 4], n: usize) -> i8 {
+        let sum: i32 = values.iter().take(n).map(|&v| v as i32).sum();
+        let n = n.max(1) as i32;
+        // Round half up: floor((2 sum + n) / 2n).
+        (2 * sum + n).div_euclid(2 * n).clamp(-128, 127) as i8
+    }
+}
+
+impl Sample for f32 {
+    fn mean(values: &[f32; 4], n: usize) -> f32 {
+        let mut sum = 0.0f32;
+        for &v in values.iter().take(n) {
+            sum += v;
+        }
+        sum / n.max(1) as f32
+    }
+}
+
+fn frame_geometry(frame: &DepthFrame<'_>) -> Result<usize, PreprocessError> {
+    if !SUPPORTED_SIZES.contains(&(frame.width, frame.height)) {
+        return Err(PreprocessError::UnsupportedSize {
+            width: frame.width,
+            height: frame.height,
+        });
+    }
+    let row = frame.width as usize * frame.encoding.bytes_per_pixel();
+    let step = if frame.step == 0 { row } else { frame.step };
+    if step < row {
+        return Err(PreprocessError::StrideTooSmall { step, min: row });
+    }
+    let need = step
+        .checked_mul(frame.height as usize - 1)
+        .and_then(|v| v.checked_add(row))
+        .ok_or(PreprocessError::DataTooShort {
+            need: usize::MAX,
+            have: frame.data.len(),
+        })?;
+    if frame.data.len() < need {
+        return Err(PreprocessError::DataTooShort {
+            need,
+            have: frame.data.len(),
+        });
+    }
+    Ok(step)
+}
+
+/// Depth in metres of pixel `(x, y)`, or `None` if invalid (non-finite or missing).
+fn read_depth(frame: &DepthFrame<'_>, step: usize, x: usize, y: usize) -> Option<f32> {
+    let bpp = frame.encoding.bytes_per_pixel();
+    let at = y * step + x * bpp;
+    let b = frame.data.get(at..at + bpp)?;
+    let d = match frame.encoding {
+        DepthEncoding::Mono16Mm => {
+            let raw = [*b.first()?, *b.get(1)?];
+            let mm = if frame.big_endian {
+                u16::from_be_bytes(raw)
+            } else {
+                u16::from_le_bytes(raw)
+            };
+            mm as f32 * 0.001
+        }
+        DepthEncoding::Float32M => {
+            let raw = [*b.first()?, *b.get(1)?, *b.get(2)?, *b.get(3)?];
+            if frame.big_endian {
+                f32::from_be_bytes(raw)
+            } else {
+                f32::from_le_bytes(raw)
+            }
+        }
+    };
+    d.is_finite().then_some(d)
+}
+
+fn bit(mask: &[u32; MASK_WORDS], i: usize) -> bool {
+    mask.get(i / 32).is_some_and(|w| w & (1 << (i % 32)) != 0)
+}
+
+fn set_bit(mask: &mut [u32; MASK_WORDS], i: usize) {
+    if let Some(w) = mask.get_mut(i / 32) {
+        *w |= 1 << (i % 32);
+    }
+}
+
+fn run<T: Sample>(
+    frame: &DepthFrame<'_>,
+    config: &PreprocessConfig,
+    out: &mut [T],
+    convert: impl Fn(f32) -> T,
+) -> Result<DepthStats, PreprocessError> {
+    config.validate()?;
+    if out.len() != INPUT_PIXELS {
+        return Err(PreprocessError::OutputLength { found: out.len() });
+    }
+    let step = frame_geometry(frame)?;
+    let (sw, sh) = (frame.width as usize, frame.height as usize);
+    // `valid` is the set of pixels with a value (measured or filled).
+    let mut valid = [0u32; MASK_WORDS];
+    let mut invalid = 0u32;
+    for (dy, row) in out.chunks_exact_mut(INPUT_WIDTH).enumerate() {
+        let y = dy * sh / INPUT_HEIGHT;
+        for (dx, slot) in row.iter_mut().enumerate() {
+            let x = dx * sw / INPUT_WIDTH;
+            match read_depth(frame, step, x, y) {
+                Some(d) if d >= config.min_valid_depth => {
+                    *slot = convert(d.min(config.max_depth) / config.max_depth);
+                    set_bit(&mut valid, dy * INPUT_WIDTH + dx);
+                }
+                _ => {
+                    *slot = convert(config.empty_fill);
+                    invalid += 1;
+                }
+            }
+        }
+    }
+    let mut passes = 0u16;
+    if invalid > 0 && invalid < INPUT_PIXELS as u32 {
+        let mut remaining = invalid;
+        while remaining > 0 && passes < MAX_PASSES {
+            passes += 1;
+            let mut filled = [0u32; MASK_WORDS];
+            for i in 0..INPUT_PIXELS {
+                if bit(&valid, i) {
+                    continue;
+                }
+                let (y, x) = (i / INPUT_WIDTH, i % INPUT_WIDTH);
+                let mut vals = [convert(0.0); 4];
+                let mut n = 0;
+                let neighbours = [
+                    (y > 0).then(|| i - INPUT_WIDTH),
+                    (x > 0).then(|| i - 1),
+                    (x + 1 < INPUT_WIDTH).then_some(i + 1),
+                    (y + 1 < INPUT_HEIGHT).then_some(i + INPUT_WIDTH),
+                ];
+                for j in neighbours.into_iter().flatten() {
+                    if bit(&valid, j) {
+                        if let (Some(v), Some(slot)) = (out.get(j), vals.get_mut(n)) {
+                            *slot = *v;
+                            n += 1;
+                        }
+                    }
+                }
+                if n > 0 {
+                    if let Some(slot) = out.get_mut(i) {
+                        *slot = T::mean(&vals, n);
+                    }
+                    set_bit(&mut filled, i);
+                    remaining -= 1;
+                }
+            }
+            for (v, f) in valid.iter_mut().zip(filled) {
+                *v |= f;
+            }
+        }
+    }
+    let invalid_fraction = invalid as f32 / INPUT_PIXELS as f32;
+    Ok(DepthStats {
+        invalid_pixels: invalid,
+        invalid_fraction,
+        degraded: invalid_fraction > config.degraded_fraction,
+        fill_passes: passes,
+    })
+}
+
+/// Preprocesses `frame` into the quantized network input `out` (96 x 160, row-major) with
+/// the model's depth quantization (`Model::depth_quant`). See the module documentation.
+pub fn preprocess(
+    frame: &DepthFrame<'_>,
+    config: &PreprocessConfig,
+    quant: QuantParams,
+    out: &mut [i8],
+) -> Result<DepthStats, PreprocessError> {
+    if !(quant.scale.is_finite() && quant.scale > 0.0) {
+        return Err(PreprocessError::BadConfig);
+    }
+    run(frame, config, out, |d| {
+        quantize_value(d, quant.scale, quant.zero_point)
+    })
+}
+
+/// Preprocesses `frame` into normalised depth in `[0, 1]` (96 x 160, row-major), for the float
+/// reference. Same resampling, validity and hole filling as [`preprocess`], in `f32`.
+pub fn preprocess_f32(
+    frame: &DepthFrame<'_>,
+    config: &PreprocessConfig,
+    out: &mut [f32],
+) -> Result<DepthStats, PreprocessError> {
+    run(frame, config, out, |d| d)
+}
+
+#[cfg(test)]
+mod tests {
+    extern crate std;
+    use super::*;
+    use std::vec;
+    use std::vec::Vec;
+
+    const Q: QuantParams = QuantParams {
+        scale: 1.0 / 255.0,
+        zero_point: -128,
+    };
+
+    fn mono16(w: usize, h: usize, f: impl Fn(usize, usize) -> u16, be: bool) -> Vec<u8> {
+        let mut v = Vec::with_capacity(w * h * 2);
+        for y in 0..h {
+            for x in 0..w {
+                let d = f(x, y);
+                v.extend_from_slice(&if be { d.to_be_bytes() } else { d.to_le_bytes() });
+            }
+        }
+        v
+    }
+
+    fn frame(w: u16, h: u16, enc: DepthEncoding, data: &[u8]) -> DepthFrame<'_> {
+        DepthFrame {
+            width: w,
+            height: h,
+            encoding: enc,
+            step: 0,
+            big_endian: false,
+            data,
+        }
+    }
+
+    #[test]
+    fn nearest_index_mapping_matches_opencv() {
+        // Each pixel's value encodes its source coordinates.
+        for &(w, h) in &SUPPORTED_SIZES {
+            let (w, h) = (w as usize, h as usize);
+            let mut data = Vec::new();
+            for y in 0..h {
+                for x in 0..w {
+                    data.extend_from_slice(&((y * 1000 + x) as f32 * 1e-3 + 0.05).to_le_bytes());
+                }
+            }
+            let cfg = PreprocessConfig {
+                max_depth: 1000.0,
+                ..PreprocessConfig::UPSTREAM
+            };
+            let mut out = vec![0f32; INPUT_PIXELS];
+            let f = frame(w as u16, h as u16, DepthEncoding::Float32M, &data);
+            let st = preprocess_f32(&f, &cfg, &mut out).unwrap();
+            assert_eq!(st.invalid_pixels, 0);
+            for dy in [0, 1, 47, 95] {
+                for dx in [0, 1, 80, 159] {
+                    let (sx, sy) = (dx * w / 160, dy * h / 96);
+                    let want = ((sy * 1000 + sx) as f32 * 1e-3 + 0.05) / 1000.0;
+                    assert_eq!(out[dy * 160 + dx], want, "{w}x{h} ({dx},{dy})");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn clip_normalise_quantize() {
+        let data = mono16(
+            160,
+            96,
+            |x, _| [0, 30, 40, 10_000, 20_000, 65_535][x % 6],
+            false,
+        );
+        let mut out = vec![0i8; INPUT_PIXELS];
+        let f = frame(160, 96, DepthEncoding::Mono16Mm, &data);
+        let st = preprocess(&f, &PreprocessConfig::UPSTREAM, Q, &mut out).unwrap();
+        // 0 mm and 30 mm are invalid (< 0.04 m): two of six columns.
+        let invalid_cols = (0..160).filter(|x| x % 6 < 2).count();
+        assert_eq!(st.invalid_pixels as usize, invalid_cols * 96);
+        assert_eq!(out[2], quantize_value(0.002, Q.scale, Q.zero_point));
+        assert_eq!(out[3], quantize_value(0.5, Q.scale, Q.zero_point)); // 10 m
+        assert_eq!(out[4], 127);
+        assert_eq!(out[5], 127); // clipped at 20 m
+        assert!(!st.degraded);
+    }
+
+    #[test]
+    fn float_invalid_values_and_big_endian() {
+        let vals = [f32::NAN, f32::INFINITY, -1.0, 0.01, 5.0, f32::NEG_INFINITY];
+        let mut data = Vec::new();
+        for _y in 0..90 {
+            for x in 0..160 {
+                data.extend_from_slice(&vals[x % 6].to_be_bytes());
+            }
+        }
+        let mut f = frame(160, 90, DepthEncoding::Float32M, &data);
+        f.big_endian = true;
+        let mut out = vec![0f32; INPUT_PIXELS];
+        let st = preprocess_f32(&f, &PreprocessConfig::UPSTREAM, &mut out).unwrap();
+        let valid_cols = (0..160).filter(|x| x % 6 == 4).count();
+        assert_eq!(st.invalid_pixels as usize, (160 - valid_cols) * 96);
+        assert!(st.degraded);
+        // Every hole is filled from the 5 m columns.
+        assert!(out.iter().all(|&v| v == 0.25), "{:?}", &out[..12]);
+    }
+
+    #[test]
+    fn hole_filling_is_local_and_deterministic() {
+        // Left half 2 m, right half 10 m, a hole of 10x10 in the middle of each half.
+        let data = mono16(
+            160,
+            96,
+            |x, y| {
+                let hole =
+                    (40..50).contains(&y) && ((30..40).contains(&x) || (110..120).contains(&x));
+                if hole {
+                    0
+                } else if x < 80 {
+                    2000
+                } else {
+                    10_000
+                }
+            },
+            true,
+        );
+        let mut f = frame(160, 96, DepthEncoding::Mono16Mm, &data);
+        f.big_endian = true;
+        let mut a = vec![0i8; INPUT_PIXELS];
+        let st = preprocess(&f, &PreprocessConfig::UPSTREAM, Q, &mut a).unwrap();
+        assert_eq!(st.invalid_pixels, 200);
+        assert_eq!(st.fill_passes, 5);
+        let near = quantize_value(0.1, Q.scale, Q.zero_point);
+        let far = quantize_value(0.5, Q.scale, Q.zero_point);
+        assert!(a[..INPUT_PIXELS]
+            .chunks(160)
+            .all(|r| r[..80].iter().all(|&v| v == near)));
+        assert!(a.chunks(160).all(|r| r[80..].iter().all(|&v| v == far)));
+    }
+
+    #[test]
+    fn stride_and_errors() {
+        // Padded rows (step 400 > 320).
+        let mut data = vec![0xEEu8; 400 * 95 + 320];
+        for y in 0..96 {
+            for x in 0..160 {
+                data[y * 400 + x * 2..y * 400 + x * 2 + 2].copy_from_slice(&5000u16.to_le_bytes());
+            }
+        }
+        let mut f = frame(160, 96, DepthEncoding::Mono16Mm, &data);
+        f.step = 400;
+        let mut out = vec![0i8; INPUT_PIXELS];
+        let st = preprocess(&f, &PreprocessConfig::UPSTREAM, Q, &mut out).unwrap();
+        assert_eq!(st.invalid_pixels, 0);
+        assert!(out
+            .iter()
+            .all(|&v| v == quantize_value(0.25, Q.scale, Q.zero_point)));
+
+        f.step = 300;
+        assert_eq!(
+            preprocess(&f, &PreprocessConfig::UPSTREAM, Q, &mut out),
+            Err(PreprocessError::StrideTooSmall {
+                step: 300,
+                min: 320
+            })
+        );
+        f.step = 400;
+        f.data = &data[..data.len() - 1];
+        assert!(matches!(
+            preprocess(&f, &PreprocessConfig::UPSTREAM, Q, &mut out),
+            Err(PreprocessError::DataTooShort { .. })
+        ));
+        f.data = &data;
+        f.width = 320;
+        f.height = 240;
+        assert_eq!(
+            preprocess(&f, &PreprocessConfig::UPSTREAM, Q, &mut out),
+            Err(PreprocessError::UnsupportedSize {
+                width: 320,
+                height: 240
+            })
+        );
+        f.width = 160;
+        f.height = 96;
+        assert_eq!(
+            preprocess(&f, &PreprocessConfig::UPSTREAM, Q, &mut out[1..]),
+            Err(PreprocessError::OutputLength {
+                found: INPUT_PIXELS - 1
+            })
+        );
+        let bad = PreprocessConfig {
+            max_depth: f32::NAN,
+            ..PreprocessConfig::UPSTREAM
+        };
+        assert_eq!(
+            preprocess(&f, &bad, Q, &mut out),
+            Err(PreprocessError::BadConfig)
+        );
+    }
+
+    #[test]
+    fn empty_frame_is_degraded_and_conservative() {
+        let data = vec![0u8; 640 * 480 * 2];
+        let f = frame(640, 480, DepthEncoding::Mono16Mm, &data);
+        let mut out = vec![0i8; INPUT_PIXELS];
+        let st = preprocess(&f, &PreprocessConfig::UPSTREAM, Q, &mut out).unwrap();
+        assert_eq!(st.invalid_pixels as usize, INPUT_PIXELS);
+        assert_eq!(st.invalid_fraction, 1.0);
+        assert!(st.degraded);
+        assert!(out.iter().all(|&v| v == -128));
+    }
+
+    #[test]
+    fn random_frames_never_panic() {
+        let mut rng = fastrand::Rng::with_seed(99);
+        let mut out = vec![0i8; INPUT_PIXELS];
+        for _ in 0..40 {
+            let (w, h) = SUPPORTED_SIZES[rng.usize(0..4)];
+            let enc = if rng.bool() {
+                DepthEncoding::Mono16Mm
+            } else {
+                DepthEncoding::Float32M
+            };
+            let n = w as usize * h as usize * enc.bytes_per_pixel();
+            let data: Vec<u8> = (0..n).map(|_| rng.u8(..)).collect();
+            let mut f = frame(w, h, enc, &data);
+            f.big_endian = rng.bool();
+            let st = preprocess(&f, &PreprocessConfig::UPSTREAM, Q, &mut out).unwrap();
+            assert!(st.invalid_fraction >= 0.0 && st.invalid_fraction <= 1.0);
+            // Truncated data is an error, not a panic.
+            f.data = &data[..rng.usize(0..n)];
+            assert!(preprocess(&f, &PreprocessConfig::UPSTREAM, Q, &mut out).is_err());
+        }
+    }
+}
