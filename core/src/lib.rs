@@ -58,5 +58,6 @@ pub mod minco;
 pub mod nn;
 pub mod observe;
 pub mod plan;
+pub mod planner;
 pub mod preprocess;
 pub mod select;

@@ -1,0 +1,363 @@
+//! The planner API: one depth frame and the state in, one [`Plan`] out, in fixed memory.
+//!
+//! ```text
+//! DepthFrame --preprocess--> i8 96x160 --Model::run--> head f32 3x5x35 --plan_from_head--> Plan
+//! State -----observation_map--> obs 3x5x9 --^
+//! ```
+//!
+//! All working memory is one caller-owned arena: the first [`DEPTH_BYTES`] bytes hold the
+//! quantized depth image, the rest is the model's activation arena
+//! ([`Model::arena_bytes`]). [`Planner::arena_bytes`] states the total. The planner keeps the
+//! previous plan for top-k continuity ([`PlannerConfig::topk`]).
+//!
+//! Structural problems (unsupported frame, short arena, non-finite state, invalid
+//! configuration) are typed errors; a frame that is mostly invalid still plans, with
+//! [`PlanFlags::degraded_input`] set, and the decoding half sets `braking` when no candidate is
+//! admitted (see [`crate::plan`]).
+
+use crate::blob::Model;
+use crate::config::{ConfigError, PlannerConfig, HEAD_CHANNELS, N_ANCHORS};
+use crate::nn::exec::RunError;
+use crate::observe::{observation_map, ObserveError, State};
+use crate::plan::{plan_from_head, Plan, PlanFlags};
+use crate::preprocess::{
+    preprocess, DepthFrame, DepthStats, PreprocessConfig, PreprocessError, INPUT_PIXELS,
+};
+
+/// Arena bytes reserved for the quantized depth image (96 x 160, 4-aligned).
+pub const DEPTH_BYTES: usize = INPUT_PIXELS.next_multiple_of(4);
+
+/// Why no plan was made.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum PlannerError {
+    /// The planner configuration does not validate.
+    Config(ConfigError),
+    /// The depth frame was rejected.
+    Preprocess(PreprocessError),
+    /// The state cannot be observed (non-finite or out of range).
+    Observe(ObserveError),
+    /// The caller's arena is smaller than [`Planner::arena_bytes`].
+    ArenaTooSmall {
+        /// Bytes needed.
+        need: usize,
+        /// Bytes given.
+        have: usize,
+    },
+    /// The network failed (cannot happen for a validated model and a large enough arena).
+    Run(RunError),
+}
+
+impl core::fmt::Display for PlannerError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            PlannerError::ArenaTooSmall { need, have } => {
+                write!(f, "planner arena too small: need {need} bytes, have {have}")
+            }
+            other => write!(f, "planning failed: {other:?}"),
+        }
+    }
+}
+
+/// One planning step's result.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PlanReport {
+    /// The plan for the flight controller (body FLU frame at plan time).
+    pub plan: Plan,
+    /// What preprocessing found in the frame (`None` for [`Planner::plan_input`]).
+    pub depth: Option<DepthStats>,
+    /// The raw head output the plan was decoded from (HWC, `k * 35 + ch`).
+    pub head: [f32; N_ANCHORS * HEAD_CHANNELS],
+}
+
+/// The int8 YOPO-MINCO planner over a validated model.
+#[derive(Clone, Debug)]
+pub struct Planner<'a> {
+    config: PlannerConfig,
+    preprocess: PreprocessConfig,
+    model: Model<'a>,
+    previous: Option<Plan>,
+}
+
+impl<'a> Planner<'a> {
+    /// A planner with `config` (validated) and the upstream preprocessing at its `max_depth`.
+    pub fn new(config: PlannerConfig, model: Model<'a>) -> Result<Self, PlannerError> {
+        config.validate().map_err(PlannerError::Config)?;
+        Ok(Planner {
+            preprocess: PreprocessConfig::from_planner(&config),
+            config,
+            model,
+            previous: None,
+        })
+    }
+
+    /// Replaces the preprocessing parameters.
+    pub fn with_preprocess(mut self, preprocess: PreprocessConfig) -> Self {
+        self.preprocess = preprocess;
+        self
+    }
+
+    /// Arena bytes [`Planner::plan`] needs: [`DEPTH_BYTES`] plus the model's arena.
+    pub fn arena_bytes(&self) -> usize {
+        DEPTH_BYTES + self.model.arena_bytes()
+    }
+
+    /// The model.
+    pub fn model(&self) -> &Model<'a> {
+        &self.model
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &PlannerConfig {
+        &self.config
+    }
+
+    /// The previous plan (used for top-k continuity).
+    pub fn previous(&self) -> Option<&Plan> {
+        self.previous.as_ref()
+    }
+
+    /// Forgets the previous plan.
+    pub fn reset(&mut self) {
+        self.previous = None;
+    }
+
+    fn split<'b>(&self, arena: &'b mut [u8]) -> Result<(&'b mut [u8], &'b mut [u8]), PlannerError> {
+        let need = self.arena_bytes();
+        let have = arena.len();
+        if have < need {
+            return Err(PlannerError::ArenaTooSmall { need, have });
+        }
+        arena
+            .split_at_mut_checked(DEPTH_BYTES)
+            .ok_or(PlannerError::ArenaTooSmall { need, have })
+    }
+
+    /// Preprocesses `frame`, runs the network and decodes the plan for `state`.
+    pub fn plan(
+        &mut self,
+        arena: &mut [u8],
+        frame: &DepthFrame<'_>,
+        state: &State,
+    ) -> Result<PlanReport, PlannerError> {
+        let (depth_bytes, model_arena) = self.split(arena)?;
+        let depth: &mut [i8] = bytemuck::must_cast_slice_mut(depth_bytes);
+        let depth = depth
+            .get_mut(..INPUT_PIXELS)
+            .ok_or(PlannerError::Preprocess(PreprocessError::OutputLength {
+                found: 0,
+            }))?;
+        let stats = preprocess(frame, &self.preprocess, self.model.depth_quant(), depth)
+            .map_err(PlannerError::Preprocess)?;
+        let flags = PlanFlags {
+            degraded_input: stats.degraded,
+            ..PlanFlags::default()
+        };
+        let mut report = self.plan_quantized(model_arena, depth, state, flags)?;
+        report.depth = Some(stats);
+        Ok(report)
+    }
+
+    /// Runs the network on an already quantized depth image (`Model::depth_quant`, 96 x 160)
+    /// and decodes the plan; `flags_in` is passed through (e.g. `degraded_input`). Needs only
+    /// [`Model::arena_bytes`] of arena.
+    pub fn plan_input(
+        &mut self,
+        arena: &mut [u8],
+        depth_q: &[i8],
+        state: &State,
+        flags_in: PlanFlags,
+    ) -> Result<PlanReport, PlannerError> {
+        self.plan_quantized(arena, depth_q, state, flags_in)
+    }
+
+    fn plan_quantized(
+        &mut self,
+        model_arena: &mut [u8],
+        depth_q: &[i8],
+        state: &State,
+        flags_in: PlanFlags,
+    ) -> Result<PlanReport, PlannerError> {
+        let obs = observation_map(&self.config, state).map_err(PlannerError::Observe)?;
+        let mut head = [0f32; N_ANCHORS * HEAD_CHANNELS];
+        self.model
+            .run(model_arena, depth_q, &obs, &mut head)
+            .map_err(|e| match e {
+                RunError::ArenaTooSmall { need, have } => PlannerError::ArenaTooSmall {
+                    need: need + DEPTH_BYTES,
+                    have: have + DEPTH_BYTES,
+                },
+                other => PlannerError::Run(other),
+            })?;
+        let plan = plan_from_head(&self.config, state, &head, self.previous.as_ref(), flags_in);
+        self.previous = Some(plan);
+        Ok(PlanReport {
+            plan,
+            depth: None,
+            head,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    extern crate std;
+    use super::*;
+    use crate::nn::synth::{tiny_model, TINY_WEIGHTS_BYTES};
+    use crate::plan::NO_ANCHOR;
+    use crate::preprocess::DepthEncoding;
+    use std::vec;
+    use std::vec::Vec;
+
+    fn blob() -> Vec<u8> {
+        let mut w = vec![0u8; TINY_WEIGHTS_BYTES];
+        let mut b = vec![0u8; TINY_WEIGHTS_BYTES + 16 * 1024];
+        let n = tiny_model(11, 1, &mut w, &mut b).unwrap();
+        b.truncate(n);
+        b
+    }
+
+    /// A 160 x 90 simulator-style frame: a wall at 8 m with a near column on the left.
+    fn frame_data(hole_fraction: f32) -> Vec<u8> {
+        let mut rng = fastrand::Rng::with_seed(5);
+        let mut v = Vec::new();
+        for _y in 0..90 {
+            for x in 0..160u32 {
+                let mm: u16 = if rng.f32() < hole_fraction {
+                    0
+                } else if (30..50).contains(&x) {
+                    1500
+                } else {
+                    8000 + 10 * x as u16
+                };
+                v.extend_from_slice(&mm.to_le_bytes());
+            }
+        }
+        v
+    }
+
+    fn frame(data: &[u8]) -> DepthFrame<'_> {
+        DepthFrame {
+            width: 160,
+            height: 90,
+            encoding: DepthEncoding::Mono16Mm,
+            step: 0,
+            big_endian: false,
+            data,
+        }
+    }
+
+    const STATE: State = State {
+        vel: [3.0, 0.2, 0.0],
+        acc: [0.1, 0.0, 0.0],
+        goal: [25.0, -3.0, 1.0],
+    };
+
+    #[test]
+    fn end_to_end_plan_in_fixed_memory() {
+        let blob = blob();
+        let model = Model::from_bytes(&blob).unwrap();
+        let mut planner = Planner::new(PlannerConfig::UPSTREAM, model.clone()).unwrap();
+        let mut arena = vec![0u8; planner.arena_bytes()];
+        let data = frame_data(0.02);
+        let report = planner.plan(&mut arena, &frame(&data), &STATE).unwrap();
+        let stats = report.depth.unwrap();
+        assert!(stats.invalid_pixels > 0 && !stats.degraded);
+        assert!(!report.plan.flags.degraded_input);
+        assert!(report.plan.anchor < 15 || report.plan.anchor == NO_ANCHOR);
+        assert!(report.plan.duration() > 0.0);
+        let (start, _) = report.plan.sample(0.0);
+        assert_eq!(start.p, [0.0; 3]);
+        // The same head as running the stages by hand.
+        let mut depth = vec![0i8; INPUT_PIXELS];
+        preprocess(
+            &frame(&data),
+            &PreprocessConfig::UPSTREAM,
+            model.depth_quant(),
+            &mut depth,
+        )
+        .unwrap();
+        let obs = observation_map(&PlannerConfig::UPSTREAM, &STATE).unwrap();
+        let mut head = [0f32; 525];
+        let mut arena2 = vec![0u8; model.arena_bytes()];
+        model.run(&mut arena2, &depth, &obs, &mut head).unwrap();
+        assert_eq!(head.map(f32::to_bits), report.head.map(f32::to_bits));
+        assert_eq!(
+            report.plan,
+            plan_from_head(
+                &PlannerConfig::UPSTREAM,
+                &STATE,
+                &head,
+                None,
+                PlanFlags::default()
+            )
+        );
+        // Deterministic, and the previous plan is kept.
+        let mut again = Planner::new(PlannerConfig::UPSTREAM, model).unwrap();
+        let r2 = again.plan(&mut arena, &frame(&data), &STATE).unwrap();
+        assert_eq!(r2.plan, report.plan);
+        assert_eq!(again.previous(), Some(&r2.plan));
+    }
+
+    #[test]
+    fn degraded_frames_still_plan_with_the_flag() {
+        let blob = blob();
+        let mut planner =
+            Planner::new(PlannerConfig::UPSTREAM, Model::from_bytes(&blob).unwrap()).unwrap();
+        let mut arena = vec![0u8; planner.arena_bytes()];
+        let data = frame_data(0.8);
+        let report = planner.plan(&mut arena, &frame(&data), &STATE).unwrap();
+        assert!(report.depth.unwrap().degraded);
+        assert!(report.plan.flags.degraded_input);
+    }
+
+    #[test]
+    fn errors_are_typed() {
+        let blob = blob();
+        let model = Model::from_bytes(&blob).unwrap();
+        let mut bad_cfg = PlannerConfig::UPSTREAM;
+        bad_cfg.topk = 0;
+        assert!(matches!(
+            Planner::new(bad_cfg, model.clone()),
+            Err(PlannerError::Config(_))
+        ));
+        let mut planner = Planner::new(PlannerConfig::UPSTREAM, model).unwrap();
+        let need = planner.arena_bytes();
+        let data = frame_data(0.0);
+        let mut small = vec![0u8; need - 1];
+        assert_eq!(
+            planner.plan(&mut small, &frame(&data), &STATE),
+            Err(PlannerError::ArenaTooSmall {
+                need,
+                have: need - 1
+            })
+        );
+        let mut arena = vec![0u8; need];
+        let mut f = frame(&data);
+        f.height = 100;
+        assert!(matches!(
+            planner.plan(&mut arena, &f, &STATE),
+            Err(PlannerError::Preprocess(
+                PreprocessError::UnsupportedSize { .. }
+            ))
+        ));
+        let nan = State {
+            vel: [f32::NAN, 0.0, 0.0],
+            ..STATE
+        };
+        assert!(matches!(
+            planner.plan(&mut arena, &frame(&data), &nan),
+            Err(PlannerError::Observe(_))
+        ));
+        // plan_input needs only the model arena.
+        let depth = vec![0i8; INPUT_PIXELS];
+        let model_need = planner.model().arena_bytes();
+        let mut model_arena = vec![0u8; model_need];
+        planner
+            .plan_input(&mut model_arena, &depth, &STATE, PlanFlags::default())
+            .unwrap();
+        assert!(matches!(
+            planner.plan_input(&mut model_arena[1..], &depth, &STATE, PlanFlags::default()),
+            Err(PlannerError::ArenaTooSmall { .. })
+        ));
+    }
+}
