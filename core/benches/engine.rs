@@ -1,0 +1,137 @@
+#![allow(
+    missing_docs,
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::indexing_slicing
+)]
+//! Throughput of the int8 engine: reference vs fast kernels on representative layer shapes,
+//! and a full synthetic random-weight model (`nn::synth::tiny_model`), reported as MAC/s
+//! (criterion's element throughput: one element = one multiply-accumulate).
+//!
+//! Run: `cargo bench -p yopo-core --bench engine`.
+
+use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
+use std::hint::black_box;
+use yopo_core::blob::Model;
+use yopo_core::nn::exec::Kernels;
+use yopo_core::nn::graph::{ChannelParams, ParamTable};
+use yopo_core::nn::reference::{ConvGeometry, ConvQuant};
+use yopo_core::nn::synth::{tiny_model, SplitMix64, TINY_WEIGHTS_BYTES};
+use yopo_core::nn::{fast, reference};
+
+struct Layer {
+    name: &'static str,
+    g: ConvGeometry,
+}
+
+fn layer(name: &'static str, hw: (usize, usize), c: (usize, usize), k: usize, s: usize) -> Layer {
+    let pad = k / 2;
+    let out = |n: usize| (n + 2 * pad - k) / s + 1;
+    Layer {
+        name,
+        g: ConvGeometry {
+            in_h: hw.0,
+            in_w: hw.1,
+            in_c: c.0,
+            out_h: out(hw.0),
+            out_w: out(hw.1),
+            out_c: c.1,
+            kernel_h: k,
+            kernel_w: k,
+            stride: s,
+            pad_top: pad,
+            pad_left: pad,
+        },
+    }
+}
+
+fn kernels(c: &mut Criterion) {
+    let layers = [
+        layer("stem7x7s2_1to16_96x160", (96, 160), (1, 16), 7, 2),
+        layer("conv3x3s1_32to32_24x40", (24, 40), (32, 32), 3, 1),
+        layer("conv3x3s2_64to128_12x20", (12, 20), (64, 128), 3, 2),
+        layer("pointwise_128to128_6x10", (6, 10), (128, 128), 1, 1),
+    ];
+    let mut group = c.benchmark_group("conv2d");
+    group.sample_size(10);
+    let mut rng = SplitMix64(1);
+    for l in &layers {
+        let g = l.g;
+        let input: Vec<i8> = (0..g.in_h * g.in_w * g.in_c)
+            .map(|_| rng.range_i32(-128, 127) as i8)
+            .collect();
+        let weights: Vec<i8> = (0..g.out_c * g.kernel_h * g.kernel_w * g.in_c)
+            .map(|_| rng.range_i32(-127, 127) as i8)
+            .collect();
+        let params: Vec<u8> = (0..g.out_c)
+            .flat_map(|_| {
+                ChannelParams {
+                    bias: rng.range_i32(-1000, 1000),
+                    multiplier: 1 << 30,
+                    shift: -8,
+                }
+                .to_le_bytes()
+            })
+            .collect();
+        let q = ConvQuant {
+            in_zp: -5,
+            out_zp: -128,
+            act_min: -128,
+            act_max: 127,
+        };
+        let macs = (g.out_h * g.out_w * g.out_c * g.kernel_h * g.kernel_w * g.in_c) as u64;
+        group.throughput(Throughput::Elements(macs));
+        let mut out = vec![0i8; g.out_h * g.out_w * g.out_c];
+        group.bench_with_input(BenchmarkId::new("reference", l.name), &g, |b, g| {
+            b.iter(|| {
+                reference::conv2d(g, &q, &input, &weights, ParamTable(&params), None, &mut out)
+                    .unwrap();
+                black_box(&out);
+            })
+        });
+        group.bench_with_input(BenchmarkId::new("fast", l.name), &g, |b, g| {
+            b.iter(|| {
+                fast::conv2d(g, &q, &input, &weights, ParamTable(&params), None, &mut out).unwrap();
+                black_box(&out);
+            })
+        });
+    }
+    group.finish();
+}
+
+fn model(c: &mut Criterion) {
+    let mut group = c.benchmark_group("tiny_model");
+    group.sample_size(10);
+    for width in [1usize, 4] {
+        let mut w = vec![0u8; TINY_WEIGHTS_BYTES];
+        let mut blob = vec![0u8; TINY_WEIGHTS_BYTES + 16 * 1024];
+        let n = tiny_model(7, width, &mut w, &mut blob).unwrap();
+        let model = Model::from_bytes(&blob[..n]).unwrap();
+        let mut arena = vec![0u8; model.arena_bytes()];
+        let depth: Vec<i8> = (0..96 * 160).map(|i| (i % 251) as i8).collect();
+        let obs = [[0.25f32; 9]; 15];
+        let mut out = [0f32; 525];
+        eprintln!(
+            "tiny_model width {width}: {} MACs, {} parameters, arena {} bytes, blob {} bytes",
+            model.macs(),
+            model.graph().parameters(),
+            model.arena_bytes(),
+            n
+        );
+        group.throughput(Throughput::Elements(model.macs()));
+        for (name, k) in [("reference", Kernels::Reference), ("fast", Kernels::Fast)] {
+            group.bench_function(BenchmarkId::new(name, format!("width{width}")), |b| {
+                b.iter(|| {
+                    model
+                        .run_with(k, &mut arena, &depth, &obs, &mut out)
+                        .unwrap();
+                    black_box(&out);
+                })
+            });
+        }
+    }
+    group.finish();
+}
+
+criterion_group!(benches, kernels, model);
+criterion_main!(benches);
