@@ -114,6 +114,8 @@ impl core::fmt::Display for BlobError {
     }
 }
 
+impl core::error::Error for BlobError {}
+
 fn align4(n: usize) -> Option<usize> {
     n.checked_add(3).map(|v| v & !3)
 }

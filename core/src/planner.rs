@@ -58,6 +58,8 @@ impl core::fmt::Display for PlannerError {
     }
 }
 
+impl core::error::Error for PlannerError {}
+
 /// One planning step's result.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PlanReport {
@@ -300,6 +302,22 @@ mod tests {
 
     #[test]
     fn degraded_frames_still_plan_with_the_flag() {
+        // Memory footprint of the planner state (reported in docs/ENGINE.md).
+        std::eprintln!(
+            "size_of Model {} Planner {} PlanReport {}",
+            core::mem::size_of::<Model<'static>>(),
+            core::mem::size_of::<Planner<'static>>(),
+            core::mem::size_of::<PlanReport>()
+        );
+        assert_eq!(
+            DepthEncoding::from_ros("16UC1"),
+            Some(DepthEncoding::Mono16Mm)
+        );
+        assert_eq!(
+            DepthEncoding::from_ros("32FC1"),
+            Some(DepthEncoding::Float32M)
+        );
+        assert_eq!(DepthEncoding::from_ros("bgr8"), None);
         let blob = blob();
         let mut planner =
             Planner::new(PlannerConfig::UPSTREAM, Model::from_bytes(&blob).unwrap()).unwrap();

@@ -52,6 +52,16 @@ pub enum DepthEncoding {
 }
 
 impl DepthEncoding {
+    /// The encoding named by a ROS `sensor_msgs/Image::encoding` string (`16UC1`, `mono16`,
+    /// `32FC1`), if supported.
+    pub fn from_ros(encoding: &str) -> Option<Self> {
+        match encoding {
+            "16UC1" | "mono16" => Some(DepthEncoding::Mono16Mm),
+            "32FC1" => Some(DepthEncoding::Float32M),
+            _ => None,
+        }
+    }
+
     /// Bytes per pixel.
     pub const fn bytes_per_pixel(self) -> usize {
         match self {
@@ -181,6 +191,8 @@ impl core::fmt::Display for PreprocessError {
         write!(f, "depth frame rejected: {self:?}")
     }
 }
+
+impl core::error::Error for PreprocessError {}
 
 /// A sample type the pipeline can produce: `i8` (quantized) or `f32` (normalised).
 trait Sample: Copy {

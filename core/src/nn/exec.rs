@@ -72,6 +72,8 @@ impl core::fmt::Display for RunError {
     }
 }
 
+impl core::error::Error for RunError {}
+
 /// Quantizes one real value: `clamp(round_half_away(x / scale) + zp, -128, 127)`.
 #[inline]
 pub fn quantize_value(x: f32, scale: f32, zero_point: i8) -> i8 {

@@ -303,6 +303,8 @@ impl core::fmt::Display for GraphError {
     }
 }
 
+impl core::error::Error for GraphError {}
+
 /// Computed output size of one axis: `floor((n + pad - k) / s) + 1`.
 pub fn conv_out_dim(n: usize, k: usize, stride: usize, pad: usize) -> Option<usize> {
     let padded = n.checked_add(pad)?;

@@ -475,6 +475,7 @@ fn randomly_mutated_blobs_never_panic() {
             Err(_) => rejected += 1,
         }
     }
+    std::eprintln!("mutated blobs: {rejected} rejected, {accepted} accepted and run");
     assert!(rejected > 1000, "{rejected} rejected, {accepted} accepted");
 }
 
