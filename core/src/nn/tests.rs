@@ -490,3 +490,44 @@ fn synthetic_model_is_deterministic_and_wider_is_bigger() {
     assert!(b.macs() > 3 * a.macs());
     assert!(b.arena_bytes() > a.arena_bytes());
 }
+
+fn fnv1a(bytes: impl IntoIterator<Item = u8>) -> u64 {
+    let mut h = 0xcbf2_9ce4_8422_2325u64;
+    for b in bytes {
+        h = (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    h
+}
+
+/// Golden regression: the blob bytes and the head output of the seeded synthetic model on a
+/// fixed input. The values were produced by this engine (x86_64) when the arithmetic was
+/// fixed; any change to requantization, kernels, the graph encoding or the synthetic
+/// generator changes them. Integer arithmetic plus libm makes them target-independent.
+#[test]
+fn golden_synthetic_model_output() {
+    let blob = tiny_blob(1, 1);
+    let model = Model::from_bytes(&blob).unwrap();
+    let mut arena = vec![0u8; model.arena_bytes()];
+    // Inputs from the crate's own SplitMix64 (independent of dev-dependency versions).
+    let mut rng = crate::nn::synth::SplitMix64(2026);
+    let depth: Vec<i8> = (0..96 * 160)
+        .map(|_| rng.range_i32(-128, 127) as i8)
+        .collect();
+    let obs: [[f32; 9]; 15] = core::array::from_fn(|_| core::array::from_fn(|_| rng.signed_unit()));
+    let mut out = [0f32; 525];
+    model.run(&mut arena, &depth, &obs, &mut out).unwrap();
+    let mut out_ref = [0f32; 525];
+    model
+        .run_with(Kernels::Reference, &mut arena, &depth, &obs, &mut out_ref)
+        .unwrap();
+    assert_eq!(out.map(f32::to_bits), out_ref.map(f32::to_bits));
+    let blob_hash = fnv1a(blob.iter().copied());
+    let head_hash = fnv1a(out.iter().flat_map(|v| v.to_bits().to_le_bytes()));
+    std::eprintln!(
+        "golden: blob {} bytes fnv {blob_hash:#018x}, head fnv {head_hash:#018x}",
+        blob.len()
+    );
+    assert_eq!((blob.len(), blob_hash, head_hash), GOLDEN);
+}
+
+const GOLDEN: (usize, u64, u64) = (32_636, 0xc998_5329_7734_fc4f, 0xc2c9_2be1_98e2_c263);
