@@ -133,5 +133,48 @@ fn model(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, kernels, model);
+fn depth(c: &mut Criterion) {
+    use yopo_core::nn::synth::DEPTH_QUANT;
+    use yopo_core::preprocess::{preprocess, DepthEncoding, DepthFrame, PreprocessConfig};
+    let mut group = c.benchmark_group("preprocess");
+    group.sample_size(10);
+    let mut rng = SplitMix64(3);
+    // 480x270 16UC1 with 2 % dropouts; and the worst case: one valid pixel in a corner.
+    let typical: Vec<u8> = (0..480 * 270)
+        .flat_map(|i: usize| {
+            let mm: u16 = if rng.next_u64().is_multiple_of(50) {
+                0
+            } else {
+                3000 + (i % 480) as u16 * 10
+            };
+            mm.to_le_bytes()
+        })
+        .collect();
+    let mut worst = vec![0u8; 480 * 270 * 2];
+    worst[0..2].copy_from_slice(&5000u16.to_le_bytes());
+    let mut out = vec![0i8; 96 * 160];
+    for (name, data) in [
+        ("480x270_2pct_holes", &typical),
+        ("480x270_one_valid_pixel", &worst),
+    ] {
+        let frame = DepthFrame {
+            width: 480,
+            height: 270,
+            encoding: DepthEncoding::Mono16Mm,
+            step: 0,
+            big_endian: false,
+            data,
+        };
+        group.bench_function(name, |b| {
+            b.iter(|| {
+                black_box(
+                    preprocess(&frame, &PreprocessConfig::UPSTREAM, DEPTH_QUANT, &mut out).unwrap(),
+                );
+            })
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, kernels, model, depth);
 criterion_main!(benches);

@@ -22,10 +22,14 @@
 //!    (integer mean rounded half up for `i8`, `f32` mean in the fixed order up, left, right,
 //!    down); the filled pixels become valid for the next pass. A hole of radius `r` closes
 //!    in `r` passes; since every pass only reads the previous pass's pixels, the result does
-//!    not depend on scan order. At most 256 passes (the 160 + 96 Manhattan diameter), each one
-//!    scan of 15 360 pixels; bookkeeping is two 1 920-byte bitmasks on the stack. A frame
-//!    without any valid pixel is filled with `empty_fill` (0 = obstacle at the camera: the
-//!    conservative choice).
+//!    not depend on scan order. At most `max_fill_passes` passes (16 by default); a pass
+//!    skips whole 32-pixel words that are valid and costs about one neighbour check per
+//!    invalid pixel. Holes still open after them (wider than 32 pixels) are closed by a
+//!    **scan fill**: each invalid pixel takes the nearest valid pixel of its row (tie: mean),
+//!    then rows without any valid pixel copy the nearest such row (tie: mean); O(pixels).
+//!    So the worst case is bounded (16 passes + 2 scans). Bookkeeping is two 1 920-byte
+//!    bitmasks and 320 bytes of row indices on the stack. A frame without any valid pixel is
+//!    filled with `empty_fill` (0 = obstacle at the camera: the conservative choice).
 //! 7. **Report** the invalid fraction (of the 15 360 resampled samples, before filling) and
 //!    the degraded flag (`invalid_fraction > degraded_fraction`, 0.5 by default).
 //!
@@ -99,6 +103,10 @@ pub struct PreprocessConfig {
     pub degraded_fraction: f32,
     /// Normalised value written when no pixel is valid (0 = obstacle at the camera).
     pub empty_fill: f32,
+    /// Most 4-neighbour mean passes (each closes holes by one pixel, 16 by default); holes
+    /// still open after them are closed by the row/column scan fill. Bounds the time on
+    /// pathological frames.
+    pub max_fill_passes: u16,
 }
 
 impl PreprocessConfig {
@@ -108,6 +116,7 @@ impl PreprocessConfig {
         min_valid_depth: 0.04,
         degraded_fraction: 0.5,
         empty_fill: 0.0,
+        max_fill_passes: 16,
     };
 
     /// Upstream values with the range of a planner configuration.
@@ -151,6 +160,8 @@ pub struct DepthStats {
     pub degraded: bool,
     /// Hole-filling passes run.
     pub fill_passes: u16,
+    /// Pixels filled by the row/column scan after the neighbour passes (large holes).
+    pub scan_filled_pixels: u32,
 }
 
 /// Why a frame was rejected.
@@ -283,6 +294,90 @@ fn set_bit(mask: &mut [u32; MASK_WORDS], i: usize) {
     }
 }
 
+/// Nearest of two candidates at distances `da`, `db` (either may be missing); a tie takes
+/// their mean.
+fn nearest<T: Sample>(a: Option<(usize, T)>, b: Option<(usize, T)>) -> Option<T> {
+    match (a, b) {
+        (Some((da, va)), Some((db, vb))) => Some(if da < db {
+            va
+        } else if db < da {
+            vb
+        } else {
+            T::mean(&[va, vb, va, vb], 2)
+        }),
+        (Some((_, v)), None) | (None, Some((_, v))) => Some(v),
+        (None, None) => None,
+    }
+}
+
+/// Closes every remaining hole (the image has at least one valid pixel): each invalid pixel
+/// of a row with valid pixels takes the nearest valid pixel of its row (tie: mean of both);
+/// then each row without any valid pixel copies the nearest such row (tie: mean). O(pixels).
+fn scan_fill<T: Sample>(out: &mut [T], valid: &[u32; MASK_WORDS]) {
+    let mut row_ok = [false; INPUT_HEIGHT];
+    for (y, (row, ok)) in out
+        .chunks_exact_mut(INPUT_WIDTH)
+        .zip(row_ok.iter_mut())
+        .enumerate()
+    {
+        let base = y * INPUT_WIDTH;
+        let mut left: [Option<u8>; INPUT_WIDTH] = [None; INPUT_WIDTH];
+        let mut right: [Option<u8>; INPUT_WIDTH] = [None; INPUT_WIDTH];
+        let mut last = None;
+        for (x, l) in left.iter_mut().enumerate() {
+            if bit(valid, base + x) {
+                last = Some(x as u8);
+            }
+            *l = last;
+        }
+        last = None;
+        for (x, r) in right.iter_mut().enumerate().rev() {
+            if bit(valid, base + x) {
+                last = Some(x as u8);
+            }
+            *r = last;
+        }
+        *ok = last.is_some();
+        if !*ok {
+            continue;
+        }
+        for x in 0..INPUT_WIDTH {
+            if bit(valid, base + x) {
+                continue;
+            }
+            let pick = |i: Option<&Option<u8>>| {
+                let j = (*i?)? as usize;
+                Some((j.abs_diff(x), *row.get(j)?))
+            };
+            if let Some(v) = nearest(pick(left.get(x)), pick(right.get(x))) {
+                if let Some(slot) = row.get_mut(x) {
+                    *slot = v;
+                }
+            }
+        }
+    }
+    for y in 0..INPUT_HEIGHT {
+        if row_ok.get(y).copied().unwrap_or(true) {
+            continue;
+        }
+        let above = (0..y)
+            .rev()
+            .find(|&r| row_ok.get(r).copied().unwrap_or(false));
+        let below = (y + 1..INPUT_HEIGHT).find(|&r| row_ok.get(r).copied().unwrap_or(false));
+        for x in 0..INPUT_WIDTH {
+            let pick = |r: Option<usize>| {
+                let r = r?;
+                Some((r.abs_diff(y), *out.get(r * INPUT_WIDTH + x)?))
+            };
+            if let Some(v) = nearest(pick(above), pick(below)) {
+                if let Some(slot) = out.get_mut(y * INPUT_WIDTH + x) {
+                    *slot = v;
+                }
+            }
+        }
+    }
+}
+
 fn run<T: Sample>(
     frame: &DepthFrame<'_>,
     config: &PreprocessConfig,
@@ -315,13 +410,16 @@ fn run<T: Sample>(
         }
     }
     let mut passes = 0u16;
+    let mut remaining = invalid;
     if invalid > 0 && invalid < INPUT_PIXELS as u32 {
-        let mut remaining = invalid;
-        while remaining > 0 && passes < MAX_PASSES {
+        let cap = config.max_fill_passes.min(MAX_PASSES);
+        while remaining > 0 && passes < cap {
             passes += 1;
             let mut filled = [0u32; MASK_WORDS];
             for i in 0..INPUT_PIXELS {
-                if bit(&valid, i) {
+                // Whole words of valid pixels are skipped; a pass costs about one check per
+                // invalid pixel plus 480 word tests.
+                if valid.get(i / 32).is_some_and(|&w| w == u32::MAX) || bit(&valid, i) {
                     continue;
                 }
                 let (y, x) = (i / INPUT_WIDTH, i % INPUT_WIDTH);
@@ -354,12 +452,18 @@ fn run<T: Sample>(
             }
         }
     }
+    let mut scan_filled_pixels = 0;
+    if remaining > 0 && invalid < INPUT_PIXELS as u32 {
+        scan_fill(out, &valid);
+        scan_filled_pixels = remaining;
+    }
     let invalid_fraction = invalid as f32 / INPUT_PIXELS as f32;
     Ok(DepthStats {
         invalid_pixels: invalid,
         invalid_fraction,
         degraded: invalid_fraction > config.degraded_fraction,
         fill_passes: passes,
+        scan_filled_pixels,
     })
 }
 
@@ -518,12 +622,57 @@ mod tests {
         let st = preprocess(&f, &PreprocessConfig::UPSTREAM, Q, &mut a).unwrap();
         assert_eq!(st.invalid_pixels, 200);
         assert_eq!(st.fill_passes, 5);
+        assert_eq!(st.scan_filled_pixels, 0);
+        // With a pass cap of 2 the 6x6 cores of the 10x10 holes are closed by the scan fill.
+        let capped = PreprocessConfig {
+            max_fill_passes: 2,
+            ..PreprocessConfig::UPSTREAM
+        };
+        let mut c = vec![0i8; INPUT_PIXELS];
+        let st2 = preprocess(&f, &capped, Q, &mut c).unwrap();
+        assert_eq!((st2.fill_passes, st2.scan_filled_pixels), (2, 2 * 36));
+        assert_eq!(c, a);
         let near = quantize_value(0.1, Q.scale, Q.zero_point);
         let far = quantize_value(0.5, Q.scale, Q.zero_point);
         assert!(a[..INPUT_PIXELS]
             .chunks(160)
             .all(|r| r[..80].iter().all(|&v| v == near)));
         assert!(a.chunks(160).all(|r| r[80..].iter().all(|&v| v == far)));
+    }
+
+    #[test]
+    fn scan_fill_closes_large_regions_nearest_first() {
+        // Only column 10 (2 m) and column 150 (10 m) of rows 20..30 are valid.
+        let data = mono16(
+            160,
+            96,
+            |x, y| match (x, (20..30).contains(&y)) {
+                (10, true) => 2000,
+                (150, true) => 10_000,
+                _ => 0,
+            },
+            false,
+        );
+        let f = frame(160, 96, DepthEncoding::Mono16Mm, &data);
+        let mut out = vec![0f32; INPUT_PIXELS];
+        let cfg = PreprocessConfig {
+            max_fill_passes: 0,
+            ..PreprocessConfig::UPSTREAM
+        };
+        let st = preprocess_f32(&f, &cfg, &mut out).unwrap();
+        assert_eq!(st.scan_filled_pixels as usize, INPUT_PIXELS - 20);
+        for y in [0, 25, 95] {
+            let row = &out[y * 160..(y + 1) * 160];
+            assert_eq!(row[0], 0.1);
+            assert_eq!(row[79], 0.1); // 69 from column 10, 71 from column 150
+            assert_eq!(row[80], 0.3); // tie: 70 and 70 -> mean
+            assert_eq!(row[81], 0.5);
+            assert_eq!(row[159], 0.5);
+        }
+        // The default pass count fills the same frame without panicking and within bounds.
+        let st = preprocess_f32(&f, &PreprocessConfig::UPSTREAM, &mut out).unwrap();
+        assert_eq!(st.fill_passes, 16);
+        assert!(out.iter().all(|&v| (0.1..=0.5).contains(&v)));
     }
 
     #[test]
@@ -594,6 +743,7 @@ mod tests {
         let st = preprocess(&f, &PreprocessConfig::UPSTREAM, Q, &mut out).unwrap();
         assert_eq!(st.invalid_pixels as usize, INPUT_PIXELS);
         assert_eq!(st.invalid_fraction, 1.0);
+        assert_eq!(st.scan_filled_pixels, 0);
         assert!(st.degraded);
         assert!(out.iter().all(|&v| v == -128));
     }
