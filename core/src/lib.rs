@@ -51,9 +51,13 @@
 )]
 
 pub mod anchor;
+pub mod blob;
 pub mod config;
 pub mod decode;
 pub mod minco;
+pub mod nn;
 pub mod observe;
 pub mod plan;
+pub mod planner;
+pub mod preprocess;
 pub mod select;
