@@ -2,3 +2,9 @@
 //!
 //! The std host harness around [`yopo_core`]: everything that runs on a workstation rather
 //! than on the flight co-processor (simulator, recordings, float reference, quantization).
+
+pub mod arch;
+pub mod arch_cmd;
+pub mod calib;
+pub mod float_ref;
+pub mod init;

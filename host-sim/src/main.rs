@@ -17,6 +17,10 @@ enum Command {
         #[arg(long, default_value_t = 6.0)]
         speed: f32,
     },
+    /// Architecture cost: per-layer MACs, parameters, activation arena; compact budgets.
+    Arch(yopo_host::arch_cmd::ArchArgs),
+    /// Write deterministic random float weights (safetensors) for an architecture.
+    RandomWeights(yopo_host::arch_cmd::RandomWeightsArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -33,6 +37,8 @@ fn main() -> anyhow::Result<()> {
                 c.piece_duration_init()
             );
         }
+        Command::Arch(args) => yopo_host::arch_cmd::run(args)?,
+        Command::RandomWeights(args) => yopo_host::arch_cmd::run_random_weights(args)?,
     }
     Ok(())
 }

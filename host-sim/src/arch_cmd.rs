@@ -1,0 +1,176 @@
+//! `yopo arch` (per-layer MACs / parameters / arena and the compact budgets) and
+//! `yopo random-weights` (deterministic random float weights as safetensors).
+
+use std::path::PathBuf;
+
+use anyhow::{bail, Result};
+use clap::Args;
+
+use crate::arch::{budget, builder, Arch};
+use crate::calib::synthetic_samples;
+use crate::init::random_params;
+
+/// `yopo arch`.
+#[derive(Args, Debug)]
+pub struct ArchArgs {
+    /// Architecture file (default: both `weights/arch/compact.json` and
+    /// `weights/arch/upstream-r18.json`).
+    pub file: Option<PathBuf>,
+    /// Fail (exit 1) if the architecture exceeds the compact budgets.
+    #[arg(long)]
+    pub check: bool,
+    /// Only print the totals.
+    #[arg(long)]
+    pub summary: bool,
+    /// Regenerate the built-in architecture files into `weights/arch/`.
+    #[arg(long)]
+    pub write_builtin: bool,
+}
+
+/// Totals of an architecture.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Totals {
+    /// MACs per frame.
+    pub macs: u64,
+    /// Parameters (BN folded).
+    pub params: u64,
+    /// Peak live int8 activation bytes (lifetime-based).
+    pub arena: usize,
+}
+
+/// Computes the totals of an architecture.
+pub fn totals(arch: &Arch) -> Result<Totals> {
+    let costs = arch.costs()?;
+    Ok(Totals {
+        macs: costs.iter().map(|c| c.macs).sum(),
+        params: costs.iter().map(|c| c.params).sum(),
+        arena: arch.peak_live_bytes()?,
+    })
+}
+
+fn report(arch: &Arch, summary: bool) -> Result<Totals> {
+    let t = totals(arch)?;
+    println!("== {} ({} layers)", arch.name, arch.layers.len());
+    if !summary {
+        println!(
+            "{:<16} {:<10} {:>12} {:>12} {:>10} {:>10}",
+            "layer", "op", "out HxWxC", "MACs", "params", "out bytes"
+        );
+        for c in arch.costs()? {
+            println!(
+                "{:<16} {:<10} {:>12} {:>12} {:>10} {:>10}",
+                c.name,
+                c.op,
+                format!("{}x{}x{}", c.out.h, c.out.w, c.out.c),
+                c.macs,
+                c.params,
+                c.out.len()
+            );
+        }
+    }
+    println!(
+        "total: {:.2} M MACs, {:.1} K params ({:.1} KiB int8 weights), activation arena {:.1} KiB \
+         (peak of live int8 tensors)",
+        t.macs as f64 / 1e6,
+        t.params as f64 / 1e3,
+        t.params as f64 / 1024.0,
+        t.arena as f64 / 1024.0
+    );
+    Ok(t)
+}
+
+/// Checks totals against the compact budgets; returns the violations.
+pub fn budget_violations(t: &Totals) -> Vec<String> {
+    let mut v = Vec::new();
+    if t.macs > budget::MAX_MACS {
+        v.push(format!("MACs {} > {}", t.macs, budget::MAX_MACS));
+    }
+    if t.params > budget::MAX_PARAMS {
+        v.push(format!("params {} > {}", t.params, budget::MAX_PARAMS));
+    }
+    if t.arena > budget::MAX_ARENA {
+        v.push(format!("arena {} B > {} B", t.arena, budget::MAX_ARENA));
+    }
+    v
+}
+
+/// Runs `yopo arch`.
+pub fn run(args: ArchArgs) -> Result<()> {
+    if args.write_builtin {
+        for a in [builder::upstream_r18(), builder::compact()] {
+            let path = crate::arch::repo_path(&format!("weights/arch/{}.json", a.name));
+            std::fs::create_dir_all(path.parent().unwrap_or(&path))?;
+            std::fs::write(&path, a.to_json())?;
+            println!("wrote {}", path.display());
+        }
+    }
+    let files = match args.file {
+        Some(f) => vec![f],
+        None => vec![
+            crate::arch::repo_path("weights/arch/compact.json"),
+            crate::arch::repo_path("weights/arch/upstream-r18.json"),
+        ],
+    };
+    let mut failed = false;
+    for f in files {
+        let arch = Arch::load(&f)?;
+        let t = report(&arch, args.summary)?;
+        let v = budget_violations(&t);
+        if v.is_empty() {
+            println!(
+                "budgets (<= {} M MACs, <= {} K params, <= {} KiB arena): PASS",
+                budget::MAX_MACS / 1_000_000,
+                budget::MAX_PARAMS / 1000,
+                budget::MAX_ARENA / 1024
+            );
+        } else {
+            println!("budgets: EXCEEDED: {}", v.join(", "));
+            failed |= args.check;
+        }
+        println!();
+    }
+    if failed {
+        bail!("architecture exceeds the compact budgets");
+    }
+    Ok(())
+}
+
+/// `yopo random-weights`.
+#[derive(Args, Debug)]
+pub struct RandomWeightsArgs {
+    /// Architecture file.
+    #[arg(long, default_value = "weights/arch/compact.json")]
+    pub arch: PathBuf,
+    /// RNG seed.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Synthetic frames used to set the batch-norm statistics.
+    #[arg(long, default_value_t = 8)]
+    pub frames: usize,
+    /// Output safetensors file (default `weights/random/<arch name>.safetensors`).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+/// Runs `yopo random-weights`.
+pub fn run_random_weights(args: RandomWeightsArgs) -> Result<()> {
+    let arch = Arch::load(&crate::arch::resolve(&args.arch))?;
+    let samples = synthetic_samples(0, args.frames);
+    let params = random_params(&arch, args.seed, &samples)?;
+    let out = args.out.unwrap_or_else(|| {
+        crate::arch::repo_path(&format!("weights/random/{}.safetensors", arch.name))
+    });
+    let meta = [
+        ("arch".to_string(), arch.name.clone()),
+        ("seed".to_string(), args.seed.to_string()),
+        (
+            "init".to_string(),
+            format!("he-normal, bn stats on {} synthetic frames", args.frames),
+        ),
+    ]
+    .into_iter()
+    .collect();
+    params.save(&out, Some(meta))?;
+    println!("wrote {} ({} tensors)", out.display(), params.tensors.len());
+    Ok(())
+}
