@@ -12,9 +12,7 @@
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use yopo_core::config::{
-    PlannerConfig, GRID_COLS, INPUT_HEIGHT, INPUT_WIDTH, N_ANCHORS, OBS_CHANNELS,
-};
+use yopo_core::config::{PlannerConfig, INPUT_HEIGHT, INPUT_WIDTH, N_ANCHORS, OBS_CHANNELS};
 
 use crate::float_ref::ObsMap;
 
@@ -167,38 +165,13 @@ pub fn random_state(seed: u64) -> [[f32; 3]; 3] {
     [vel, acc, goal]
 }
 
-/// The observation map of a state: velocity / vel_max, acceleration / acc_max, goal clipped
-/// to `goal_length`, each rotated into anchor k's frame (`Rbp_k^T r`).
+/// The observation map of a state (the core's [`yopo_core::observe::observation_map`] with
+/// the upstream configuration).
 pub fn observation_map(state: &[[f32; 3]; 3]) -> ObsMap {
-    let cfg = PlannerConfig::UPSTREAM;
-    let [v, a, g] = *state;
-    let gn = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2])
-        .sqrt()
-        .max(cfg.goal_length);
-    let rows = [
-        v.map(|x| x / cfg.vel_max_train),
-        a.map(|x| x / cfg.acc_max_train),
-        g.map(|x| x / gn),
-    ];
-    let mut obs = [[0.0f32; OBS_CHANNELS]; N_ANCHORS];
-    for (k, cell) in obs.iter_mut().enumerate() {
-        let (r, c) = (k / GRID_COLS, k % GRID_COLS);
-        let alpha = (36.0 - 18.0 * c as f32).to_radians();
-        let beta = (20.0 - 20.0 * r as f32).to_radians();
-        let (sa, ca, sb, cb) = (alpha.sin(), alpha.cos(), beta.sin(), beta.cos());
-        // Rbp = Rz(alpha) Ry(-beta), row-major.
-        let rbp = [
-            [ca * cb, -sa, -ca * sb],
-            [sa * cb, ca, -sa * sb],
-            [sb, 0.0, cb],
-        ];
-        for (j, row) in rows.iter().enumerate() {
-            for i in 0..3 {
-                cell[3 * j + i] = (0..3).map(|m| rbp[m][i] * row[m]).sum();
-            }
-        }
-    }
-    obs
+    let [vel, acc, goal] = *state;
+    let s = yopo_core::observe::State { vel, acc, goal };
+    yopo_core::observe::observation_map(&PlannerConfig::UPSTREAM, &s)
+        .unwrap_or([[0.0; OBS_CHANNELS]; N_ANCHORS])
 }
 
 /// Deterministic synthetic samples `first..first + n` (calibration uses 0.., held-out

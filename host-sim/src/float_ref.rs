@@ -19,7 +19,7 @@ use yopo_core::config::{HEAD_CHANNELS, INPUT_HEIGHT, INPUT_WIDTH, N_ANCHORS, OBS
 use crate::arch::{Arch, Conv, Layer, Shape, DEPTH, OBS};
 
 /// The 3x5x9 observation map, cell-major (HWC): `obs[k][ch]`, k = r*5 + c.
-pub type ObsMap = [[f32; OBS_CHANNELS]; N_ANCHORS];
+pub use yopo_core::observe::ObsMap;
 
 /// Raw head output, HWC: index = k*35 + ch.
 pub type HeadOut = [f32; N_ANCHORS * HEAD_CHANNELS];

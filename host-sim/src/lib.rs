@@ -5,6 +5,9 @@
 
 pub mod arch;
 pub mod arch_cmd;
+pub mod bench_nn;
 pub mod calib;
 pub mod float_ref;
 pub mod init;
+pub mod quant_compare;
+pub mod quantize;

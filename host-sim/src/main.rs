@@ -21,6 +21,10 @@ enum Command {
     Arch(yopo_host::arch_cmd::ArchArgs),
     /// Write deterministic random float weights (safetensors) for an architecture.
     RandomWeights(yopo_host::arch_cmd::RandomWeightsArgs),
+    /// Post-training quantization: calibrate, write the int8 blob, report SQNR and agreement.
+    Quantize(yopo_host::quantize::QuantizeArgs),
+    /// Benchmark float reference and int8 engine: frames/s and MAC/s per architecture.
+    BenchNn(yopo_host::bench_nn::BenchArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -39,6 +43,8 @@ fn main() -> anyhow::Result<()> {
         }
         Command::Arch(args) => yopo_host::arch_cmd::run(args)?,
         Command::RandomWeights(args) => yopo_host::arch_cmd::run_random_weights(args)?,
+        Command::Quantize(args) => yopo_host::quantize::run(args)?,
+        Command::BenchNn(args) => yopo_host::bench_nn::run(args)?,
     }
     Ok(())
 }
