@@ -34,7 +34,9 @@ pub struct Totals {
     pub macs: u64,
     /// Parameters (BN folded).
     pub params: u64,
-    /// Peak live int8 activation bytes (lifetime-based).
+    /// Peak live int8 activation bytes (lifetime-based lower bound).
+    pub live_peak: usize,
+    /// The engine's arena requirement (`Model::arena_bytes`, greedy lifetime plan).
     pub arena: usize,
 }
 
@@ -44,7 +46,8 @@ pub fn totals(arch: &Arch) -> Result<Totals> {
     Ok(Totals {
         macs: costs.iter().map(|c| c.macs).sum(),
         params: costs.iter().map(|c| c.params).sum(),
-        arena: arch.peak_live_bytes()?,
+        live_peak: arch.peak_live_bytes()?,
+        arena: crate::quantize::engine_arena_bytes(arch)?,
     })
 }
 
@@ -69,12 +72,13 @@ fn report(arch: &Arch, summary: bool) -> Result<Totals> {
         }
     }
     println!(
-        "total: {:.2} M MACs, {:.1} K params ({:.1} KiB int8 weights), activation arena {:.1} KiB \
-         (peak of live int8 tensors)",
+        "total: {:.2} M MACs, {:.1} K params; activation arena {} B = {:.1} KiB \
+         (engine plan; lower bound from lifetimes {:.1} KiB)",
         t.macs as f64 / 1e6,
         t.params as f64 / 1e3,
-        t.params as f64 / 1024.0,
-        t.arena as f64 / 1024.0
+        t.arena,
+        t.arena as f64 / 1024.0,
+        t.live_peak as f64 / 1024.0
     );
     Ok(t)
 }

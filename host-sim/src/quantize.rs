@@ -550,6 +550,41 @@ pub fn run(args: QuantizeArgs) -> Result<()> {
     Ok(())
 }
 
+/// The engine's arena requirement for `arch` (its greedy lifetime plan, `Model::arena_bytes`),
+/// from a blob built with placeholder weights: the plan depends on shapes only.
+pub fn engine_arena_bytes(arch: &Arch) -> Result<usize> {
+    let mut params = FloatParams::default();
+    for c in arch.convs() {
+        let (o, i, k) = (c.out_channels, c.in_channels, c.kernel);
+        params.insert(
+            format!("{}.weight", c.name),
+            vec![o, i, k, k],
+            vec![0.0; o * i * k * k],
+        );
+        if c.bias {
+            params.insert(format!("{}.bias", c.name), vec![o], vec![0.0; o]);
+        }
+        if c.bn {
+            for (n, v) in [
+                ("weight", 1.0),
+                ("bias", 0.0),
+                ("running_mean", 0.0),
+                ("running_var", 1.0),
+            ] {
+                params.insert(format!("{}.bn.{n}", c.name), vec![o], vec![v; o]);
+            }
+        }
+    }
+    let float = FloatModel::new(arch, &params)?;
+    let cal = Calibration {
+        layers: vec![(-1.0, 1.0); arch.layers.len()],
+        obs: (-1.0, 1.0),
+    };
+    let q = quantize(&float, &cal)?;
+    let model = Model::from_bytes(&q.blob).map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    Ok(model.arena_bytes())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -568,6 +603,16 @@ mod tests {
         let (w, s) = quantize_weights(&[0.5, -1.0, 0.25, 0.0, 0.0, 0.0], 3);
         assert_eq!(w, vec![64, -127, 32, 0, 0, 0]);
         assert_eq!(s[1], 1.0);
+    }
+
+    #[test]
+    fn compact_engine_arena_within_budget() {
+        let arena = engine_arena_bytes(&builder::compact()).unwrap();
+        let bound = builder::compact().peak_live_bytes().unwrap();
+        assert!(
+            arena >= bound - 4 && arena <= crate::arch::budget::MAX_ARENA,
+            "{arena} vs {bound}"
+        );
     }
 
     #[test]
