@@ -189,6 +189,76 @@ pub fn synthetic_samples(first: u64, n: usize) -> Vec<Sample> {
         .collect()
 }
 
+/// Reads a depth PNG (8- or 16-bit grayscale) in the upstream dataset convention
+/// (`value / max` = depth / 20 m) and resamples it to 160x96 by nearest neighbour, like the
+/// upstream loader (`INTER_NEAREST`).
+pub fn load_depth_png(path: &std::path::Path) -> anyhow::Result<Vec<f32>> {
+    use anyhow::{bail, Context};
+    let file = std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?;
+    let mut decoder = png::Decoder::new(std::io::BufReader::new(file));
+    decoder.set_transformations(png::Transformations::IDENTITY);
+    let mut reader = decoder
+        .read_info()
+        .with_context(|| format!("PNG header of {}", path.display()))?;
+    let mut buf = vec![0u8; reader.output_buffer_size().context("PNG too large")?];
+    let info = reader
+        .next_frame(&mut buf)
+        .with_context(|| format!("decoding {}", path.display()))?;
+    if info.color_type != png::ColorType::Grayscale {
+        bail!(
+            "{}: {:?} PNG, expected grayscale depth",
+            path.display(),
+            info.color_type
+        );
+    }
+    let (w, h) = (info.width as usize, info.height as usize);
+    let px: Vec<f32> = match info.bit_depth {
+        png::BitDepth::Sixteen => buf[..w * h * 2]
+            .chunks_exact(2)
+            .map(|b| u16::from_be_bytes([b[0], b[1]]) as f32 / 65535.0)
+            .collect(),
+        png::BitDepth::Eight => buf[..w * h].iter().map(|&b| b as f32 / 255.0).collect(),
+        d => bail!("{}: {d:?}-bit PNG, expected 8 or 16", path.display()),
+    };
+    let mut out = Vec::with_capacity(INPUT_WIDTH * INPUT_HEIGHT);
+    for v in 0..INPUT_HEIGHT {
+        let y = (v * h / INPUT_HEIGHT).min(h - 1);
+        for u in 0..INPUT_WIDTH {
+            let x = (u * w / INPUT_WIDTH).min(w - 1);
+            out.push(px[y * w + x].clamp(0.0, 1.0));
+        }
+    }
+    Ok(out)
+}
+
+/// Samples from the depth PNGs of `dir` (sorted by name, at most `n`), each paired with the
+/// random state of its index.
+pub fn samples_from_dir(dir: &std::path::Path, n: usize) -> anyhow::Result<Vec<Sample>> {
+    use anyhow::Context;
+    let mut files: Vec<_> = std::fs::read_dir(dir)
+        .with_context(|| format!("reading {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|e| e.eq_ignore_ascii_case("png")))
+        .collect();
+    files.sort();
+    if files.is_empty() {
+        anyhow::bail!("no .png depth frames in {}", dir.display());
+    }
+    files
+        .iter()
+        .take(n)
+        .enumerate()
+        .map(|(i, f)| {
+            let state = random_state(i as u64);
+            Ok(Sample {
+                depth: load_depth_png(f)?,
+                obs: observation_map(&state),
+                state,
+            })
+        })
+        .collect()
+}
+
 /// First sample index of the held-out evaluation set.
 pub const HELD_OUT: u64 = 1_000_000;
 
@@ -199,6 +269,38 @@ pub enum Method {
     Minmax,
     /// The `p` and `100 - p` percentiles (p = 0.01 % by default) of all observed values.
     Percentile,
+    /// The min/max range shrunk by the factor (1.0, 0.975, ... 0.2) that minimises the int8
+    /// quantize-dequantize mean squared error over the observed values.
+    Mse,
+}
+
+/// Mean squared error of quantizing `values` to int8 over `[lo, hi]` (affine, 256 levels).
+pub fn int8_mse(values: &[f32], lo: f32, hi: f32) -> f64 {
+    let scale = ((hi - lo) / 255.0).max(1e-12);
+    let zp = (-128.0 - lo / scale).round().clamp(-128.0, 127.0);
+    let mut e = 0.0f64;
+    for &v in values {
+        let q = ((v / scale).round() + zp).clamp(-128.0, 127.0);
+        let d = v - (q - zp) * scale;
+        e += (d as f64) * (d as f64);
+    }
+    e / values.len().max(1) as f64
+}
+
+/// At most `cap` values of `x`, drawn uniformly with replacement by a xorshift generator
+/// (deterministic for a given state); all of `x` when it is small enough.
+pub fn subsample(x: &[f32], cap: usize, state: &mut u64) -> Vec<f32> {
+    if x.len() <= cap {
+        return x.to_vec();
+    }
+    (0..cap)
+        .map(|_| {
+            *state ^= *state << 13;
+            *state ^= *state >> 7;
+            *state ^= *state << 17;
+            x[(*state % x.len() as u64) as usize]
+        })
+        .collect()
 }
 
 /// Collects the values of one tensor over calibration frames and reports its range.
@@ -208,6 +310,7 @@ pub struct RangeObserver {
     max: f32,
     values: Vec<f32>,
     seen: bool,
+    rng: u64,
     /// Keep at most this many values per frame for percentiles (strided subsample).
     pub per_frame_cap: usize,
 }
@@ -232,14 +335,30 @@ impl RangeObserver {
             self.min = self.min.min(v);
             self.max = self.max.max(v);
         }
-        let stride = x.len().div_ceil(self.per_frame_cap.max(1)).max(1);
-        self.values.extend(x.iter().step_by(stride));
+        // Random (not strided) subsample: a stride would alias with the HWC channel count and
+        // keep only some channels.
+        self.values
+            .extend(subsample(x, self.per_frame_cap, &mut self.rng));
     }
 
     /// The range `[lo, hi]`, always containing 0 (TFLite requires real 0 to be exact).
     pub fn range(&self, method: Method, percentile: f32) -> (f32, f32) {
         let (lo, hi) = match method {
             Method::Minmax => (self.min, self.max),
+            Method::Mse => {
+                let (lo, hi) = (self.min.min(0.0), self.max.max(0.0));
+                let mut rng = 0x9E37_79B9_7F4A_7C15u64;
+                let v = subsample(&self.values, 262_144, &mut rng);
+                let mut best = (int8_mse(&v, lo, hi), 1.0f32);
+                for i in 1..=32 {
+                    let a = 1.0 - 0.025 * i as f32;
+                    let e = int8_mse(&v, a * lo, a * hi);
+                    if e < best.0 {
+                        best = (e, a);
+                    }
+                }
+                (best.1 * lo, best.1 * hi)
+            }
             Method::Percentile => {
                 if self.values.is_empty() {
                     (0.0, 0.0)
@@ -289,6 +408,32 @@ mod tests {
     }
 
     #[test]
+    fn png_frames_round_trip_and_resample() {
+        let dir = std::env::temp_dir().join(format!("yopo-calib-png-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        // A 160x90 16-bit frame (the simulator camera), left half near, right half far.
+        let (w, h) = (160u32, 90u32);
+        let mut data = Vec::new();
+        for _y in 0..h {
+            for x in 0..w {
+                let v: u16 = if x < w / 2 { 6553 } else { 65535 };
+                data.extend_from_slice(&v.to_be_bytes());
+            }
+        }
+        let path = dir.join("frame_000.png");
+        let mut enc = png::Encoder::new(std::fs::File::create(&path).unwrap(), w, h);
+        enc.set_color(png::ColorType::Grayscale);
+        enc.set_depth(png::BitDepth::Sixteen);
+        enc.write_header().unwrap().write_image_data(&data).unwrap();
+        let s = samples_from_dir(&dir, 8).unwrap();
+        assert_eq!(s.len(), 1);
+        assert_eq!(s[0].depth.len(), INPUT_WIDTH * INPUT_HEIGHT);
+        assert!((s[0].depth[0] - 0.1).abs() < 1e-4 && s[0].depth[INPUT_WIDTH - 1] == 1.0);
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert!(samples_from_dir(&dir, 8).is_err());
+    }
+
+    #[test]
     fn ranges() {
         let mut r = RangeObserver::new();
         r.observe(&[1.0, 2.0, 3.0, 100.0]);
@@ -298,5 +443,14 @@ mod tests {
         r.observe(&v);
         let (lo, hi) = r.range(Method::Percentile, 1.0);
         assert!((lo + 4900.0).abs() < 2.0 && (hi - 4900.0).abs() < 2.0);
+        // A heavy outlier: the MSE range clips it, and its error is no worse than min/max.
+        let mut r = RangeObserver::new();
+        let mut v: Vec<f32> = (0..10_000).map(|i| (i % 100) as f32 / 100.0).collect();
+        v.push(50.0);
+        r.observe(&v);
+        let (lo, hi) = r.range(Method::Mse, 0.01);
+        assert_eq!(lo, 0.0);
+        assert!(hi < 50.0, "{hi}");
+        assert!(int8_mse(&v, lo, hi) <= int8_mse(&v, 0.0, 50.0));
     }
 }

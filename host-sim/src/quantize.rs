@@ -477,9 +477,13 @@ pub struct QuantizeArgs {
     /// Seed of the random weights when `--weights` is not given.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Calibration frames: a count of synthetic frames.
+    /// Calibration frames: how many (synthetic, or the first of `--calib-dir`).
     #[arg(long, default_value_t = 32)]
     pub calib: usize,
+    /// Directory of depth PNGs (8/16-bit grayscale, value = depth / 20 m) to calibrate on
+    /// instead of synthetic frames.
+    #[arg(long)]
+    pub calib_dir: Option<PathBuf>,
     /// Range estimator.
     #[arg(long, value_enum, default_value_t = Method::Minmax)]
     pub method: Method,
@@ -519,16 +523,20 @@ pub fn run(args: QuantizeArgs) -> Result<()> {
         }
     };
     let float = FloatModel::new(&arch, &params)?;
-    let calib = synthetic_samples(0, args.calib);
+    let calib = match &args.calib_dir {
+        Some(d) => crate::calib::samples_from_dir(&crate::arch::resolve(d), args.calib)?,
+        None => synthetic_samples(0, args.calib),
+    };
     let t0 = std::time::Instant::now();
     let cal = calibrate(&float, &calib, args.method, args.percentile, true)?;
     let q = quantize(&float, &cal)?;
     let model = Model::from_bytes(&q.blob).map_err(|e| anyhow::anyhow!("{e:?}"))?;
     println!(
-        "{}: {} calibration frames ({:?}), blob {} bytes, arena {} bytes ({:.1} KiB), {:.2} M MACs, {:.1} s",
+        "{}: {} calibration frames ({:?}, {}), blob {} bytes, arena {} bytes ({:.1} KiB), {:.2} M MACs, {:.1} s",
         arch.name,
-        args.calib,
+        calib.len(),
         args.method,
+        args.calib_dir.as_ref().map_or("synthetic".to_string(), |d| d.display().to_string()),
         q.blob.len(),
         model.arena_bytes(),
         model.arena_bytes() as f64 / 1024.0,
