@@ -200,7 +200,7 @@ pub fn load_depth_png(path: &std::path::Path) -> anyhow::Result<Vec<f32>> {
     let mut reader = decoder
         .read_info()
         .with_context(|| format!("PNG header of {}", path.display()))?;
-    let mut buf = vec![0u8; reader.output_buffer_size().context("PNG too large")?];
+    let mut buf = vec![0u8; reader.output_buffer_size()];
     let info = reader
         .next_frame(&mut buf)
         .with_context(|| format!("decoding {}", path.display()))?;
@@ -255,6 +255,54 @@ pub fn samples_from_dir(dir: &std::path::Path, n: usize) -> anyhow::Result<Vec<S
                 obs: observation_map(&state),
                 state,
             })
+        })
+        .collect()
+}
+
+/// Samples rendered by the simulator's upstream depth camera (`crate::camera`, 160x90 ->
+/// 160x96 nearest) in generated worlds (`crate::world`): sample `i` uses maze kind `i mod 4`
+/// and world seed `(i / 4) mod 4`, a seeded collision-free pose along the course (x 0..30 m,
+/// |y| < 8 m, z 1..3 m, at least 0.6 m from obstacles) with yaw ~ N(0, 20 deg), small roll and
+/// pitch, and the random state of its index.
+pub fn sim_samples(first: u64, n: usize) -> Vec<Sample> {
+    use crate::camera::DepthCamera;
+    use crate::world::{MazeKind, World, WorldParams};
+    use glam::{EulerRot, Quat, Vec3};
+    let cam = DepthCamera::upstream();
+    let max_depth = PlannerConfig::UPSTREAM.max_depth;
+    let mut worlds: std::collections::HashMap<(usize, u64), World> =
+        std::collections::HashMap::new();
+    (first..first + n as u64)
+        .map(|i| {
+            let kind_i = (i % 4) as usize;
+            let seed = (i / 4) % 4;
+            let world = worlds
+                .entry((kind_i, seed))
+                .or_insert_with(|| World::generate(&WorldParams::new(MazeKind::ALL[kind_i], seed)));
+            let mut rng = ChaCha8Rng::seed_from_u64(i ^ 0x51A1_CA11);
+            let mut pos = Vec3::new(0.0, 0.0, 2.0);
+            for _ in 0..100 {
+                let p = Vec3::new(
+                    rng.random_range(0.0..30.0),
+                    rng.random_range(-8.0..8.0),
+                    rng.random_range(1.0..3.0),
+                );
+                if world.sdf(p) > 0.6 {
+                    pos = p;
+                    break;
+                }
+            }
+            let yaw = 20f32.to_radians() * normal(&mut rng);
+            let pitch = 5f32.to_radians() * normal(&mut rng);
+            let roll = 5f32.to_radians() * normal(&mut rng);
+            let att = Quat::from_euler(EulerRot::ZYX, yaw, pitch, roll);
+            let depth = cam.render(world, pos, att).network_frame(max_depth);
+            let state = random_state(i);
+            Sample {
+                depth,
+                obs: observation_map(&state),
+                state,
+            }
         })
         .collect()
 }
@@ -431,6 +479,17 @@ mod tests {
         assert!((s[0].depth[0] - 0.1).abs() < 1e-4 && s[0].depth[INPUT_WIDTH - 1] == 1.0);
         std::fs::remove_dir_all(&dir).unwrap();
         assert!(samples_from_dir(&dir, 8).is_err());
+    }
+
+    #[test]
+    fn sim_frames_are_valid_network_frames() {
+        let s = sim_samples(0, 2);
+        assert_eq!(s.len(), 2);
+        for x in &s {
+            assert_eq!(x.depth.len(), INPUT_WIDTH * INPUT_HEIGHT);
+            assert!(x.depth.iter().all(|v| (0.0..=1.0).contains(v)));
+        }
+        assert_ne!(s[0].depth, s[1].depth);
     }
 
     #[test]

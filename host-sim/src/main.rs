@@ -25,6 +25,10 @@ enum Command {
     Quantize(yopo_host::quantize::QuantizeArgs),
     /// Benchmark float reference and int8 engine: frames/s and MAC/s per architecture.
     BenchNn(yopo_host::bench_nn::BenchArgs),
+    /// Draw a generated world from above and the depth frame seen from the start (PNG).
+    World(yopo_host::world::cli::WorldArgs),
+    /// Measure depth rendering frames per second in the generated worlds.
+    BenchRender(yopo_host::world::cli::BenchRenderArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -45,6 +49,8 @@ fn main() -> anyhow::Result<()> {
         Command::RandomWeights(args) => yopo_host::arch_cmd::run_random_weights(args)?,
         Command::Quantize(args) => yopo_host::quantize::run(args)?,
         Command::BenchNn(args) => yopo_host::bench_nn::run(args)?,
+        Command::World(args) => yopo_host::world::cli::run_world(&args)?,
+        Command::BenchRender(args) => yopo_host::world::cli::run_bench_render(&args)?,
     }
     Ok(())
 }

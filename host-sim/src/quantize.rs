@@ -480,6 +480,10 @@ pub struct QuantizeArgs {
     /// Calibration frames: how many (synthetic, or the first of `--calib-dir`).
     #[arg(long, default_value_t = 32)]
     pub calib: usize,
+    /// Calibrate and evaluate on frames rendered by the simulator camera in generated worlds
+    /// instead of the analytic synthetic scenes.
+    #[arg(long)]
+    pub sim: bool,
     /// Directory of depth PNGs (8/16-bit grayscale, value = depth / 20 m) to calibrate on
     /// instead of synthetic frames.
     #[arg(long)]
@@ -525,6 +529,7 @@ pub fn run(args: QuantizeArgs) -> Result<()> {
     let float = FloatModel::new(&arch, &params)?;
     let calib = match &args.calib_dir {
         Some(d) => crate::calib::samples_from_dir(&crate::arch::resolve(d), args.calib)?,
+        None if args.sim => crate::calib::sim_samples(0, args.calib),
         None => synthetic_samples(0, args.calib),
     };
     let t0 = std::time::Instant::now();
@@ -536,7 +541,10 @@ pub fn run(args: QuantizeArgs) -> Result<()> {
         arch.name,
         calib.len(),
         args.method,
-        args.calib_dir.as_ref().map_or("synthetic".to_string(), |d| d.display().to_string()),
+        args.calib_dir.as_ref().map_or(
+            if args.sim { "simulator camera".to_string() } else { "synthetic".to_string() },
+            |d| d.display().to_string()
+        ),
         q.blob.len(),
         model.arena_bytes(),
         model.arena_bytes() as f64 / 1024.0,
@@ -552,7 +560,11 @@ pub fn run(args: QuantizeArgs) -> Result<()> {
     }
     std::fs::write(&out, &q.blob).with_context(|| format!("writing {}", out.display()))?;
     println!("wrote {}", out.display());
-    let held = synthetic_samples(HELD_OUT, args.eval);
+    let held = if args.sim {
+        crate::calib::sim_samples(HELD_OUT, args.eval)
+    } else {
+        synthetic_samples(HELD_OUT, args.eval)
+    };
     let report = evaluate(&float, &q, &held, true)?;
     report.print(!args.summary);
     Ok(())
