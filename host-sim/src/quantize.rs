@@ -625,6 +625,30 @@ mod tests {
         assert_eq!(s[1], 1.0);
     }
 
+    /// `weights/compact-random.blob` is what `yopo quantize` (defaults) writes: the compact
+    /// network with random weights of seed 1. It must load and still match that float model.
+    #[test]
+    fn committed_compact_blob_matches_its_float_model() {
+        let bytes = std::fs::read(crate::arch::repo_path("weights/compact-random.blob")).unwrap();
+        let model = Model::from_bytes(&bytes).unwrap();
+        assert!(model.arena_bytes() <= crate::arch::budget::MAX_ARENA);
+        assert!(model.macs() <= crate::arch::budget::MAX_MACS);
+        let arch = builder::compact();
+        let params = crate::init::random_params(&arch, 1, &synthetic_samples(0, 8)).unwrap();
+        let float = FloatModel::new(&arch, &params).unwrap();
+        let ids = (0..arch.layers.len()).map(|_| None).collect();
+        let q = Quantized {
+            blob: bytes,
+            tensor_of_layer: ids,
+        };
+        let report = evaluate(&float, &q, &synthetic_samples(HELD_OUT, 2), false).unwrap();
+        assert!(
+            report.head_sqnr_db > 10.0,
+            "head {:.1} dB: regenerate with `yopo quantize`",
+            report.head_sqnr_db
+        );
+    }
+
     #[test]
     fn compact_engine_arena_within_budget() {
         let arena = engine_arena_bytes(&builder::compact()).unwrap();
