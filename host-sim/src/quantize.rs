@@ -494,7 +494,8 @@ pub struct QuantizeArgs {
     /// Tail percentage clipped on each side by `--method percentile`.
     #[arg(long, default_value_t = 0.01)]
     pub percentile: f32,
-    /// Held-out frames for the report (synthetic, disjoint from calibration).
+    /// Held-out frames for the report: synthetic (simulator with `--sim`), disjoint from the
+    /// calibration frames.
     #[arg(long, default_value_t = 16)]
     pub eval: usize,
     /// Output blob (default `weights/<arch name>-random.blob` or `weights/<weights stem>.blob`).
