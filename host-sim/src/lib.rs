@@ -8,6 +8,7 @@ pub mod arch_cmd;
 pub mod bench_nn;
 pub mod calib;
 pub mod camera;
+pub mod decode_cmd;
 pub mod float_ref;
 pub mod init;
 pub mod quant_compare;

@@ -29,6 +29,8 @@ enum Command {
     World(yopo_host::world::cli::WorldArgs),
     /// Measure depth rendering frames per second in the generated worlds.
     BenchRender(yopo_host::world::cli::BenchRenderArgs),
+    /// Decode a raw head output (file or generated) and print the candidates and the plan.
+    Decode(yopo_host::decode_cmd::DecodeArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -51,6 +53,7 @@ fn main() -> anyhow::Result<()> {
         Command::BenchNn(args) => yopo_host::bench_nn::run(args)?,
         Command::World(args) => yopo_host::world::cli::run_world(&args)?,
         Command::BenchRender(args) => yopo_host::world::cli::run_bench_render(&args)?,
+        Command::Decode(args) => yopo_host::decode_cmd::run(args)?,
     }
     Ok(())
 }
