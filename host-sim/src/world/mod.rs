@@ -17,6 +17,21 @@
 //! Frames: world frame, right-handed, z up, metres. The default arena spans
 //! x in [-5, 50], y in [-20, 20], z in [0, 8].
 //!
+//! ```
+//! use glam::{Quat, Vec3};
+//! use yopo_host::camera::DepthCamera;
+//! use yopo_host::world::{MazeKind, World, WorldParams, START};
+//!
+//! let world = World::generate(&WorldParams::new(MazeKind::Forest, 1));
+//! let (d, grad) = world.sdf_grad(Vec3::new(5.0, 1.0, 2.0)); // metres, unit gradient
+//! assert!(grad.is_normalized() && d.is_finite());
+//! assert!(world.sdf(START) >= 2.0); // the start keeps its free region
+//!
+//! let frame = DepthCamera::upstream().render(&world, START, Quat::IDENTITY);
+//! assert_eq!(frame.millimetres.len(), 160 * 90); // 16UC1, 0 = no return
+//! assert_eq!(frame.network_frame(20.0).len(), 160 * 96); // what the network consumes
+//! ```
+//!
 //! Queries go through a uniform x-y [`grid::Grid`]; [`World::sdf`] searches rings of cells
 //! outwards until the best distance found is no larger than the distance to any unvisited
 //! cell, so it returns bit-for-bit the brute-force minimum ([`World::sdf_brute`]).
@@ -236,6 +251,8 @@ pub struct World {
     params: WorldParams,
     primitives: Vec<Primitive>,
     aabbs: Vec<Aabb>,
+    /// Bounding ball (centre, radius) of each primitive: a cheap lower bound of its distance.
+    balls: Vec<(Vec3, f32)>,
     grid: Grid,
 }
 
@@ -263,12 +280,14 @@ impl World {
     /// and `params.seed` are then only labels.
     pub fn from_primitives(params: WorldParams, primitives: Vec<Primitive>) -> World {
         let aabbs: Vec<Aabb> = primitives.iter().map(Primitive::aabb).collect();
+        let balls = primitives.iter().map(Primitive::bounding_ball).collect();
         let extent = aabbs.iter().fold(params.bounds, |acc, b| acc.union(b));
         let grid = Grid::build(extent, params.cell_size, &aabbs);
         World {
             params,
             primitives,
             aabbs,
+            balls,
             grid,
         }
     }
@@ -333,6 +352,12 @@ impl World {
         loop {
             self.grid.for_ring(cx, cy, k, |i| {
                 let i = i as usize;
+                // Skip solids whose bounding ball is clearly farther than the best so far (the
+                // margin covers rounding, so the result stays the brute-force minimum).
+                let (c, r) = self.balls[i];
+                if (p - c).length() - r > best.d + 1e-4 * (1.0 + best.d.abs()) {
+                    return;
+                }
                 best.offer(self.primitives[i].sdf(p), Part::Primitive(i));
             });
             if self.grid.ring_covers_all(cx, cy, k) || best.d <= self.grid.ring_bound(p, cx, cy, k)
@@ -512,6 +537,40 @@ mod tests {
                     assert_eq!(d.to_bits(), db.to_bits(), "{kind} seed {seed} at {p}");
                     assert_eq!(g, gb, "{kind} seed {seed} at {p}");
                     assert_eq!(w.sdf(p).to_bits(), d.to_bits());
+                }
+            }
+        }
+    }
+
+    /// The same check at scale: `cargo test --release -p yopo-host -- --ignored`.
+    #[test]
+    #[ignore = "long; run in release"]
+    fn sdf_and_raycast_equal_brute_force_at_scale() {
+        let mut rng = ChaCha8Rng::seed_from_u64(70);
+        for kind in MazeKind::ALL {
+            for seed in 0..5 {
+                let mut p = WorldParams::new(kind, seed);
+                p.density = [0.5, 1.0, 2.0][seed as usize % 3];
+                let w = World::generate(&p);
+                for _ in 0..40_000 {
+                    let q = random_point(&mut rng, &w.bounds());
+                    let (d, g) = w.sdf_grad(q);
+                    let (db, gb) = w.sdf_grad_brute(q);
+                    assert_eq!(
+                        (d.to_bits(), g),
+                        (db.to_bits(), gb),
+                        "{kind} seed {seed} at {q}"
+                    );
+                    let dir = Vec3::new(
+                        rng.random_range(-1.0..1.0),
+                        rng.random_range(-1.0..1.0),
+                        rng.random_range(-0.5..0.5),
+                    );
+                    assert_eq!(
+                        w.raycast(q, dir, 30.0),
+                        w.raycast_brute(q, dir, 30.0),
+                        "{kind} {q} {dir}"
+                    );
                 }
             }
         }
