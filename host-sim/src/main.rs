@@ -17,12 +17,20 @@ enum Command {
         #[arg(long, default_value_t = 6.0)]
         speed: f32,
     },
-    /// Decode a raw head output (file or generated) and print the candidates and the plan.
-    Decode(yopo_host::decode_cmd::DecodeArgs),
+    /// Architecture cost: per-layer MACs, parameters, activation arena; compact budgets.
+    Arch(yopo_host::arch_cmd::ArchArgs),
+    /// Write deterministic random float weights (safetensors) for an architecture.
+    RandomWeights(yopo_host::arch_cmd::RandomWeightsArgs),
+    /// Post-training quantization: calibrate, write the int8 blob, report SQNR and agreement.
+    Quantize(yopo_host::quantize::QuantizeArgs),
+    /// Benchmark float reference and int8 engine: frames/s and MAC/s per architecture.
+    BenchNn(yopo_host::bench_nn::BenchArgs),
     /// Draw a generated world from above and the depth frame seen from the start (PNG).
     World(yopo_host::world::cli::WorldArgs),
     /// Measure depth rendering frames per second in the generated worlds.
     BenchRender(yopo_host::world::cli::BenchRenderArgs),
+    /// Decode a raw head output (file or generated) and print the candidates and the plan.
+    Decode(yopo_host::decode_cmd::DecodeArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -39,9 +47,13 @@ fn main() -> anyhow::Result<()> {
                 c.piece_duration_init()
             );
         }
-        Command::Decode(args) => yopo_host::decode_cmd::run(args)?,
+        Command::Arch(args) => yopo_host::arch_cmd::run(args)?,
+        Command::RandomWeights(args) => yopo_host::arch_cmd::run_random_weights(args)?,
+        Command::Quantize(args) => yopo_host::quantize::run(args)?,
+        Command::BenchNn(args) => yopo_host::bench_nn::run(args)?,
         Command::World(args) => yopo_host::world::cli::run_world(&args)?,
         Command::BenchRender(args) => yopo_host::world::cli::run_bench_render(&args)?,
+        Command::Decode(args) => yopo_host::decode_cmd::run(args)?,
     }
     Ok(())
 }
