@@ -17,6 +17,10 @@ enum Command {
         #[arg(long, default_value_t = 6.0)]
         speed: f32,
     },
+    /// Write simulator or TIFF depth frames, odometry and camera info to a ROS 2 MCAP.
+    Record(yopo_host::recording::record::RecordArgs),
+    /// Run the planner over the depth frames of a recording (MCAP, ROS 1 bag, TIFFs).
+    Replay(yopo_host::recording::replay::ReplayArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -33,6 +37,8 @@ fn main() -> anyhow::Result<()> {
                 c.piece_duration_init()
             );
         }
+        Command::Record(args) => yopo_host::recording::record::run(args)?,
+        Command::Replay(args) => yopo_host::recording::replay::run(args)?,
     }
     Ok(())
 }
