@@ -214,25 +214,27 @@ fn pcl_tiffs_decode_to_documented_values() {
         .collect();
     files.sort();
     assert_eq!(files.len(), 3);
-    // Centre pixel (row 240, column 320), invalid fraction, valid range, measured with the
-    // tiff crate and matching PROVENANCE.md (11.6 % invalid, 666-1731 mm).
-    let want_centre = [854u16, 860, 869];
+    // Centre pixel (row 240, column 320), invalid pixel count, valid range in mm, measured
+    // with the tiff crate; PROVENANCE.md documents ~11.6 % invalid and 666-1731 mm overall.
+    let want = [
+        (854u16, 35_625usize, 671u16, 1713u16),
+        (860, 35_805, 671, 1731),
+        (869, 35_872, 666, 1713),
+    ];
     let mut t_prev = 0;
-    for (f, &centre) in files.iter().zip(&want_centre) {
+    for (f, &(centre, invalid, lo, hi)) in files.iter().zip(&want) {
         let fr = read_depth_tiff(f).unwrap();
         assert_eq!((fr.width, fr.height), (640, 480));
         let Depth::Mono16Mm(d) = &fr.depth else {
             panic!("16UC1 expected")
         };
         assert_eq!(d[240 * 640 + 320], centre, "{}", f.display());
-        let invalid = fr.invalid_fraction();
-        assert!((0.110..0.122).contains(&invalid), "{invalid}");
+        assert_eq!(d.iter().filter(|&&v| v == 0).count(), invalid);
+        let frac = fr.invalid_fraction();
+        assert!((0.1155..0.1170).contains(&frac), "{frac}");
         let valid = d.iter().copied().filter(|&v| v > 0);
-        let (lo, hi) = valid.fold((u16::MAX, 0), |(l, h), v| (l.min(v), h.max(v)));
-        assert!(
-            (660..=700).contains(&lo) && (1700..=1731).contains(&hi),
-            "{lo} {hi}"
-        );
+        let range = valid.fold((u16::MAX, 0), |(l, h), v| (l.min(v), h.max(v)));
+        assert_eq!(range, (lo, hi), "{}", f.display());
         // Frames are ~0.25 s apart.
         if t_prev != 0 {
             let dt = (fr.time_ns - t_prev) as f64 * 1e-9;
@@ -326,5 +328,46 @@ fn mcap_written_by_yopo_reads_back_identical() {
     assert_eq!(c.odometry[3].odom.position, [3.0, -0.5, 1.25]);
     assert_eq!(c.camera_info.len(), 4);
     assert_eq!(c.camera_info[0].info.k[5], 4.5);
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn record_from_tiff_reads_back_identical() {
+    use yopo_host::recording::record::{self, Encodings, RecordArgs};
+    let dir = tmp_dir("tiff");
+    let out = dir.join("pcl.mcap");
+    record::run(RecordArgs {
+        out: out.clone(),
+        from_tiff: Some(pcl_dir()),
+        encoding: Encodings::Both,
+    })
+    .unwrap();
+    let c = Recording::open(&out).unwrap().read_all(false).unwrap();
+    let tiffs = yopo_host::recording::tiff::depth_tiffs_in(pcl_dir()).unwrap();
+    assert_eq!(c.frames.len(), 6);
+    assert_eq!(c.camera_info.len(), 3);
+    assert_eq!(
+        c.camera_info[0].info.k,
+        [525.0, 0.0, 320.0, 0.0, 525.0, 240.0, 0.0, 0.0, 1.0]
+    );
+    for p in &tiffs {
+        let src = read_depth_tiff(p).unwrap();
+        let Depth::Mono16Mm(mm) = &src.depth else {
+            panic!()
+        };
+        let mm_back = c
+            .frames
+            .iter()
+            .find(|f| f.topic == record::TOPIC_DEPTH_MM && f.time_ns == src.time_ns)
+            .unwrap();
+        assert!(mm_back.depth.bits_eq(&src.depth));
+        let m_back = c
+            .frames
+            .iter()
+            .find(|f| f.topic == record::TOPIC_DEPTH_M && f.time_ns == src.time_ns)
+            .unwrap();
+        assert!(m_back.depth.bits_eq(&Depth::Float32M(record::mm_to_m(mm))));
+        assert_eq!(m_back.invalid_fraction(), src.invalid_fraction());
+    }
     let _ = std::fs::remove_dir_all(dir);
 }
