@@ -548,3 +548,67 @@ fn check_mcap_magic(path: &Path, bytes: &[u8]) -> Result<(), RecordingError> {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Payloads of every message of a known kind in an MCAP fixture.
+    fn fixture_payloads(name: &str) -> Vec<(MsgKind, Vec<u8>)> {
+        let path = format!("{}/../tests/data/{name}", env!("CARGO_MANIFEST_DIR"));
+        let bytes = std::fs::read(path).unwrap();
+        mcap::MessageStream::new(&bytes)
+            .unwrap()
+            .filter_map(|m| {
+                let m = m.unwrap();
+                let name = m.channel.schema.as_ref()?.name.clone();
+                let kind = MsgKind::from_type_name(&name)?;
+                Some((kind, m.data.into_owned()))
+            })
+            .collect()
+    }
+
+    /// Truncations, bit flips and length-field corruptions of real messages decode to a
+    /// value or a typed error, never a panic (a deterministic stand-in for the fuzzer).
+    #[test]
+    fn corrupted_payloads_never_panic() {
+        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+        let mut rnd = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            seed
+        };
+        let mut errors = 0usize;
+        for (file, wire) in [
+            ("ros2_plain/ros2_plain.mcap", Wire::Cdr),
+            ("ros2_cdr_be_unchunked.mcap", Wire::Cdr),
+            ("ros1_in_mcap_lz4.mcap", Wire::Ros1),
+        ] {
+            for (kind, data) in fixture_payloads(file) {
+                for cut in 0..data.len().min(200) {
+                    if decode_message(kind, wire, &data[..cut], "t", "x", 0).is_err() {
+                        errors += 1;
+                    }
+                }
+                for _ in 0..200 {
+                    let mut d = data.clone();
+                    let i = (rnd() as usize) % d.len();
+                    // Flip one bit, or smash a 4-byte window (hits length fields).
+                    if rnd() % 2 == 0 {
+                        d[i] ^= 1 << (rnd() % 8);
+                    } else {
+                        let v = (rnd() as u32).to_le_bytes();
+                        for (k, b) in v.iter().enumerate() {
+                            if let Some(x) = d.get_mut(i + k) {
+                                *x = *b;
+                            }
+                        }
+                    }
+                    let _ = decode_message(kind, wire, &d, "t", "x", 0);
+                }
+            }
+        }
+        assert!(errors > 1000, "{errors}");
+    }
+}
