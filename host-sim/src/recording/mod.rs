@@ -39,6 +39,7 @@ pub mod msgs;
 pub mod record;
 pub mod replay;
 pub mod ros1;
+pub mod scripted;
 pub mod tiff;
 pub mod wire;
 
