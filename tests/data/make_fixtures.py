@@ -254,6 +254,14 @@ def check(path: str) -> None:
             counts[key] = counts.get(key, 0) + 1
     for k, v in sorted(counts.items()):
         print(f'{k}: {v} messages')
+    # rosbags' own reader (bare .mcap file or rosbag2 directory with metadata.yaml).
+    from rosbags.rosbag2 import Reader
+
+    with Reader(Path(path).parent if Path(path).parent.joinpath('metadata.yaml').exists()
+                else path) as bag:
+        n = sum(1 for _ in bag.messages())
+        topics = sorted((c.topic, c.msgtype, c.msgcount) for c in bag.connections)
+        print(f'rosbags Reader: {n} messages, {bag.duration} ns, topics {topics}')
 
 
 def main() -> None:

@@ -371,3 +371,31 @@ fn record_from_tiff_reads_back_identical() {
     }
     let _ = std::fs::remove_dir_all(dir);
 }
+
+#[test]
+fn rosbag2_directory_output_has_metadata() {
+    let dir = tmp_dir("bagdir").join("flight");
+    let mut rec = McapRecorder::create_bag_dir(&dir).unwrap();
+    for i in 0..3u64 {
+        let d = Depth::Mono16Mm(vec![1000 + i as u16; 12]);
+        rec.write_depth("/d", T0 + i * DT, 0, "cam", 4, 3, &d)
+            .unwrap();
+    }
+    rec.finish().unwrap();
+    let meta = std::fs::read_to_string(dir.join("metadata.yaml")).unwrap();
+    for want in [
+        "storage_identifier: mcap",
+        "message_count: 3",
+        "nanoseconds: 200000000",
+        "nanoseconds_since_epoch: 1700000000000000000",
+        "name: \"/d\"",
+        "type: sensor_msgs/msg/Image",
+        "- flight_0.mcap",
+    ] {
+        assert!(meta.contains(want), "{want} missing in\n{meta}");
+    }
+    let c = Recording::open(&dir).unwrap().read_all(false).unwrap();
+    assert_eq!(c.frames.len(), 3);
+    assert_eq!(c.frames[2].depth, Depth::Mono16Mm(vec![1002; 12]));
+    let _ = std::fs::remove_dir_all(dir.parent().unwrap());
+}

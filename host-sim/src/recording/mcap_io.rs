@@ -103,8 +103,13 @@ pub struct McapRecorder {
     odom_schema: u16,
     info_schema: u16,
     channels: BTreeMap<String, u16>,
+    /// Per topic in order of first message: type name and message count.
+    topics: Vec<(String, &'static str, u64)>,
+    time_range: Option<(u64, u64)>,
     sequence: u32,
     path: PathBuf,
+    /// The rosbag2 directory to write `metadata.yaml` into, when recording a bag directory.
+    bag_dir: Option<PathBuf>,
 }
 
 impl McapRecorder {
@@ -152,9 +157,63 @@ impl McapRecorder {
             odom_schema,
             info_schema,
             channels: BTreeMap::new(),
+            topics: Vec::new(),
+            time_range: None,
             sequence: 0,
             path,
+            bag_dir: None,
         })
+    }
+
+    /// Creates a rosbag2 directory `dir` (MCAP storage): `dir/<name>_0.mcap` now and
+    /// `dir/metadata.yaml` (version 5, readable by Humble and later) on [`Self::finish`], so
+    /// `ros2 bag info/play dir` work without reindexing.
+    pub fn create_bag_dir(dir: impl AsRef<Path>) -> Result<Self, RecordingError> {
+        let dir = dir.as_ref().to_path_buf();
+        std::fs::create_dir_all(&dir).map_err(|source| RecordingError::Io {
+            path: dir.clone(),
+            source,
+        })?;
+        let name = dir
+            .file_name()
+            .and_then(|n| n.to_str())
+            .filter(|n| !n.is_empty() && *n != "." && *n != "..")
+            .unwrap_or("recording")
+            .to_owned();
+        let mut rec = Self::create(dir.join(format!("{name}_0.mcap")))?;
+        rec.bag_dir = Some(dir);
+        Ok(rec)
+    }
+
+    /// The rosbag2 `metadata.yaml` describing what was written so far.
+    fn metadata_yaml(&self) -> String {
+        let file = self
+            .path
+            .file_name()
+            .and_then(|n| n.to_str())
+            .unwrap_or_default();
+        let (start, end) = self.time_range.unwrap_or((0, 0));
+        let (dur, n) = (end - start, self.topics.iter().map(|t| t.2).sum::<u64>());
+        let mut y = format!(
+            "rosbag2_bagfile_information:\n  version: 5\n  storage_identifier: mcap\n  \
+             duration:\n    nanoseconds: {dur}\n  starting_time:\n    \
+             nanoseconds_since_epoch: {start}\n  message_count: {n}\n  \
+             topics_with_message_count:\n"
+        );
+        for (topic, type_name, count) in &self.topics {
+            y += &format!(
+                "    - topic_metadata:\n        name: \"{topic}\"\n        type: {type_name}\n        \
+                 serialization_format: cdr\n        offered_qos_profiles: \"\"\n      \
+                 message_count: {count}\n"
+            );
+        }
+        y += &format!(
+            "  compression_format: \"\"\n  compression_mode: \"\"\n  relative_file_paths:\n    \
+             - {file}\n  files:\n    - path: {file}\n      starting_time:\n        \
+             nanoseconds_since_epoch: {start}\n      duration:\n        nanoseconds: {dur}\n      \
+             message_count: {n}\n"
+        );
+        y
     }
 
     fn err(&self, source: mcap::McapError) -> RecordingError {
@@ -164,10 +223,19 @@ impl McapRecorder {
         }
     }
 
-    fn channel(&mut self, topic: &str, schema: u16) -> Result<u16, RecordingError> {
+    fn channel(
+        &mut self,
+        topic: &str,
+        schema: u16,
+        type_name: &'static str,
+    ) -> Result<u16, RecordingError> {
         if let Some(&id) = self.channels.get(topic) {
+            if let Some(t) = self.topics.iter_mut().find(|t| t.0 == topic) {
+                t.2 += 1;
+            }
             return Ok(id);
         }
+        self.topics.push((topic.to_owned(), type_name, 1));
         // rosbag2 stores the QoS of each topic in the channel metadata; an empty list makes
         // `ros2 bag play` use its defaults (reliable, volatile).
         let meta = BTreeMap::from([("offered_qos_profiles".to_owned(), String::new())]);
@@ -187,6 +255,10 @@ impl McapRecorder {
             publish_time: time_ns,
         };
         self.sequence = self.sequence.wrapping_add(1);
+        self.time_range = Some(match self.time_range {
+            None => (time_ns, time_ns),
+            Some((a, b)) => (a.min(time_ns), b.max(time_ns)),
+        });
         self.writer
             .write_to_known_channel(&header, data)
             .map_err(|e| self.err(e))
@@ -204,7 +276,7 @@ impl McapRecorder {
         height: u32,
         depth: &Depth,
     ) -> Result<(), RecordingError> {
-        let ch = self.channel(topic, self.image_schema)?;
+        let ch = self.channel(topic, self.image_schema, "sensor_msgs/msg/Image")?;
         let data = msgs::encode_image_cdr(stamp_ns, frame_id, width, height, depth);
         self.write(ch, time_ns, &data)
     }
@@ -216,7 +288,7 @@ impl McapRecorder {
         time_ns: u64,
         odom: &OdometryMsg,
     ) -> Result<(), RecordingError> {
-        let ch = self.channel(topic, self.odom_schema)?;
+        let ch = self.channel(topic, self.odom_schema, "nav_msgs/msg/Odometry")?;
         self.write(ch, time_ns, &msgs::encode_odometry_cdr(odom))
     }
 
@@ -227,13 +299,24 @@ impl McapRecorder {
         time_ns: u64,
         info: &CameraInfoMsg,
     ) -> Result<(), RecordingError> {
-        let ch = self.channel(topic, self.info_schema)?;
+        let ch = self.channel(topic, self.info_schema, "sensor_msgs/msg/CameraInfo")?;
         self.write(ch, time_ns, &msgs::encode_camera_info_cdr(info))
     }
 
-    /// Writes the summary and footer and flushes the file.
+    /// Path of the MCAP file being written.
+    pub fn mcap_path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Writes the summary and footer, flushes the file, and for a bag directory writes
+    /// `metadata.yaml`.
     pub fn finish(mut self) -> Result<(), RecordingError> {
         self.writer.finish().map_err(|e| self.err(e))?;
+        if let Some(dir) = &self.bag_dir {
+            let p = dir.join("metadata.yaml");
+            std::fs::write(&p, self.metadata_yaml())
+                .map_err(|source| RecordingError::Io { path: p, source })?;
+        }
         let path = self.path.clone();
         self.writer
             .into_inner()

@@ -50,7 +50,8 @@ impl Encodings {
 /// `yopo record` options.
 #[derive(Debug, Args)]
 pub struct RecordArgs {
-    /// Output MCAP file.
+    /// Output: an `.mcap` file, or any other name for a rosbag2 directory (MCAP storage:
+    /// `NAME/NAME_0.mcap` + `metadata.yaml`, what `ros2 bag play NAME` expects).
     #[arg(long, short, default_value = "yopo-record.mcap")]
     pub out: PathBuf,
     /// Convert a PCL depth-TIFF sequence (directory with `*_depth.tiff` and
@@ -119,6 +120,15 @@ pub fn write_frame(
     Ok(())
 }
 
+/// An `.mcap` path is a plain file; anything else a rosbag2 directory.
+pub fn create(out: &std::path::Path) -> anyhow::Result<McapRecorder> {
+    Ok(if out.extension().is_some_and(|e| e == "mcap") {
+        McapRecorder::create(out)?
+    } else {
+        McapRecorder::create_bag_dir(out)?
+    })
+}
+
 fn progress(n: u64, what: &str) -> indicatif::ProgressBar {
     let bar = indicatif::ProgressBar::new(n);
     bar.set_style(
@@ -153,7 +163,7 @@ pub fn run(args: RecordArgs) -> anyhow::Result<()> {
         );
         None
     };
-    let mut rec = McapRecorder::create(&args.out)?;
+    let mut rec = create(&args.out)?;
     let bar = progress(files.len() as u64, "recording");
     for f in &files {
         let frame = read_depth_tiff(f)?;
@@ -168,8 +178,9 @@ pub fn run(args: RecordArgs) -> anyhow::Result<()> {
         bar.inc(1);
     }
     bar.finish_and_clear();
+    let mcap = rec.mcap_path().to_path_buf();
     rec.finish()?;
-    let size = std::fs::metadata(&args.out).map(|m| m.len()).unwrap_or(0);
+    let size = std::fs::metadata(&mcap).map(|m| m.len()).unwrap_or(0);
     println!(
         "wrote {} ({} frames from {}, {:.1} KiB, zstd chunks)",
         args.out.display(),
