@@ -1,0 +1,42 @@
+//! # Closed-loop simulator and benchmark
+//!
+//! A planner is judged by how it flies. This module closes the loop around any
+//! [`planner::Planner`]:
+//!
+//! ```text
+//!   world (SDF) --camera--> depth frame ----+
+//!        ^                                  v
+//!        |     30 Hz, + latency      planner::Planner::plan  (body frame at frame time)
+//!   quad::QuadState <-- 50 Hz control::acc_command <-- active plan (world frame)
+//!        600 Hz physics                 yaw::YawPolicy
+//! ```
+//!
+//! * [`quad`]: point-mass quadrotor with thrust-vector attitude, tilt-rate and thrust limits.
+//! * [`control`]: feed-forward + PD tracking of the plan's p/v/a at 50 Hz.
+//! * [`yaw`]: the upstream yaw policy.
+//! * [`episode`]: one flight from start to arrival, collision or timeout.
+//! * [`planner`]: the interface every planner flies through.
+//! * [`baseline`]: the privileged sampling planner (true SDF, the paper's costs): our ceiling.
+//! * [`suite`]: the benchmark grid (maze type x seed x goal scenario x speed), in parallel.
+//! * [`metrics`], [`plot`]: per-episode metrics, aggregation, top-down pictures.
+//!
+//! World frame: right-handed, z up, metres, seconds. Body frame FLU.
+
+pub mod control;
+pub mod metrics;
+pub mod plot;
+pub mod quad;
+pub mod yaw;
+
+use glam::Vec3;
+
+/// What the simulator needs of a world: the exact signed distance and the extent.
+///
+/// Implemented by the procedural worlds of [`crate::world`] and by small analytic scenes in
+/// tests. `Sync` because the suite flies episodes of one world on several threads.
+pub trait Scene: Sync {
+    /// Signed distance from `p` to the nearest obstacle surface (m), negative inside.
+    fn sdf(&self, p: Vec3) -> f32;
+    /// Axis-aligned bounds of the flyable region `(min, max)` (m).
+    fn bounds(&self) -> (Vec3, Vec3);
+}
