@@ -17,11 +17,14 @@ enum Command {
         #[arg(long, default_value_t = 6.0)]
         speed: f32,
     },
+    /// Fly the closed-loop benchmark (no arguments: the short default suite).
+    Sim(yopo_host::sim_cmd::SimArgs),
 }
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
+        Command::Sim(args) => yopo_host::sim_cmd::run(args)?,
         Command::Config { speed } => {
             let c = yopo_core::config::PlannerConfig::at_speed(speed);
             c.validate().map_err(|e| anyhow::anyhow!("{e}"))?;

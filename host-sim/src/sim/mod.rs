@@ -22,21 +22,12 @@
 //!
 //! World frame: right-handed, z up, metres, seconds. Body frame FLU.
 
+pub mod baseline;
 pub mod control;
+pub mod episode;
 pub mod metrics;
+pub mod planner;
 pub mod plot;
 pub mod quad;
+pub mod suite;
 pub mod yaw;
-
-use glam::Vec3;
-
-/// What the simulator needs of a world: the exact signed distance and the extent.
-///
-/// Implemented by the procedural worlds of [`crate::world`] and by small analytic scenes in
-/// tests. `Sync` because the suite flies episodes of one world on several threads.
-pub trait Scene: Sync {
-    /// Signed distance from `p` to the nearest obstacle surface (m), negative inside.
-    fn sdf(&self, p: Vec3) -> f32;
-    /// Axis-aligned bounds of the flyable region `(min, max)` (m).
-    fn bounds(&self) -> (Vec3, Vec3);
-}

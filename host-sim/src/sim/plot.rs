@@ -8,8 +8,8 @@
 //! is a green dot, goals are magenta rings (the first goal of a switching episode is hollow, the
 //! active one filled). North (+y) is up, east (+x) right; no text is drawn (no font libraries).
 
-use super::Scene;
 use crate::sim::metrics::Outcome;
+use crate::world::World;
 use glam::Vec3;
 use plotters::coord::types::RangedCoordf32;
 use plotters::prelude::*;
@@ -34,7 +34,7 @@ const PX_PER_M: f32 = 12.0;
 const MAX_SIDE: f32 = 720.0;
 
 /// Writes the top-down picture of `pic` over `scene` to `file` (PNG).
-pub fn top_down_png(file: &Path, scene: &dyn Scene, pic: &Picture<'_>) -> anyhow::Result<()> {
+pub fn top_down_png(file: &Path, scene: &World, pic: &Picture<'_>) -> anyhow::Result<()> {
     let (lo, hi) = extent(scene, pic);
     let ppm = PX_PER_M
         .min(MAX_SIDE / (hi.x - lo.x))
@@ -100,8 +100,9 @@ pub fn top_down_png(file: &Path, scene: &dyn Scene, pic: &Picture<'_>) -> anyhow
 }
 
 /// The horizontal extent to draw: the world bounds, grown to hold the path and goals.
-fn extent(scene: &dyn Scene, pic: &Picture<'_>) -> (Vec3, Vec3) {
-    let (mut lo, mut hi) = scene.bounds();
+fn extent(scene: &World, pic: &Picture<'_>) -> (Vec3, Vec3) {
+    let b = scene.bounds();
+    let (mut lo, mut hi) = (b.min, b.max);
     let mut grow = |p: Vec3| {
         lo = lo.min(p - Vec3::splat(1.0));
         hi = hi.max(p + Vec3::splat(1.0));

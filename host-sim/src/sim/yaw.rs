@@ -121,6 +121,6 @@ mod tests {
         let p = YawPolicy::default();
         let yaw = p.update(3.1, Vec3::ZERO, Vec3::new(-10.0, -0.5, 0.0), 0.02);
         // Goal heading is about -3.09 rad: the short way is through +pi.
-        assert!(yaw > 3.1 || yaw < -3.0, "{yaw}");
+        assert!(!(-3.0..=3.1).contains(&yaw), "{yaw}");
     }
 }

@@ -1,0 +1,399 @@
+//! One closed-loop flight: start hovering, replan at the depth rate, track at 50 Hz, end on
+//! arrival, collision or timeout.
+//!
+//! Timing (integer ticks of the 600 Hz physics clock, so that nothing drifts):
+//!
+//! * physics every tick (1/600 s), collision check every tick: collided when the signed
+//!   distance at the drone centre is below [`SimParams::drone_radius`];
+//! * control every 12 ticks (50 Hz): sample the active reference, yaw policy, PD command;
+//! * frames every 20 ticks (30 Hz): the planner gets the state at frame time; its plan
+//!   becomes active [`SimParams::latency`] later (rounded up to a tick). The plan's trajectory
+//!   is in the body frame at frame time; it is put in the world with the pose at frame time
+//!   and sampled at `t - t_frame`, so latency shows as a plan that starts in the past.
+//!
+//! A braking plan is flown as the braking trajectory it carries. Before the first plan is
+//! active the drone holds its start position. After a plan's end its final state is held.
+
+use super::control::{acc_command, Gains, RefPoint, CONTROL_DT};
+use super::metrics::{command_jerk, path_length, percentile, EpisodeMetrics, Outcome};
+use super::planner::{Plan, Planner, PlannerInput, Pose};
+use super::quad::{Command, QuadParams, QuadState};
+use super::yaw::YawPolicy;
+use crate::world::World;
+use glam::{Mat3, Vec3};
+use std::collections::VecDeque;
+use std::time::Instant;
+use yopo_core::minco::Trajectory;
+
+/// Physics rate (Hz).
+pub const PHYSICS_HZ: u32 = 600;
+/// Physics ticks per control step (50 Hz).
+pub const CONTROL_EVERY: u32 = 12;
+/// Physics ticks per depth frame (30 Hz).
+pub const FRAME_EVERY: u32 = 20;
+
+/// Parameters of the closed loop.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct SimParams {
+    /// Time from a frame to its plan becoming active (s).
+    pub latency: f32,
+    /// Drone radius (m): collision when the clearance of the centre falls below it.
+    pub drone_radius: f32,
+    /// Arrival when the drone centre is within this distance of the goal (m).
+    pub arrival_radius: f32,
+    /// Vehicle limits.
+    pub quad: QuadParams,
+    /// Tracking gains.
+    pub gains: Gains,
+    /// Yaw policy.
+    pub yaw: YawPolicy,
+}
+
+impl Default for SimParams {
+    fn default() -> Self {
+        SimParams {
+            latency: 0.02,
+            drone_radius: 0.25,
+            arrival_radius: 1.0,
+            quad: QuadParams::default(),
+            gains: Gains::default(),
+            yaw: YawPolicy::default(),
+        }
+    }
+}
+
+/// The goal over time: a first goal, optionally switched to a second at a time.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GoalSchedule {
+    /// Goal from the start (m, world).
+    pub first: Vec3,
+    /// `(time s, goal m)`: the goal switches at that time.
+    pub switch: Option<(f32, Vec3)>,
+}
+
+impl GoalSchedule {
+    /// Goal active at `t` and whether it is the final one.
+    pub fn at(&self, t: f32) -> (Vec3, bool) {
+        match self.switch {
+            Some((ts, g)) if t >= ts => (g, true),
+            Some(_) => (self.first, false),
+            None => (self.first, true),
+        }
+    }
+}
+
+/// One episode to fly.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EpisodeSpec {
+    /// Start position (m, world), hovering.
+    pub start: Vec3,
+    /// Start yaw (rad).
+    pub start_yaw: f32,
+    /// Goals.
+    pub goals: GoalSchedule,
+    /// Timeout (s).
+    pub timeout: f32,
+}
+
+/// What happened in an episode.
+#[derive(Clone, Debug)]
+pub struct EpisodeLog {
+    /// Metrics.
+    pub metrics: EpisodeMetrics,
+    /// Positions at the control rate (m, world), ending at the final position.
+    pub path: Vec<[f32; 3]>,
+    /// Goals in the order they became active.
+    pub goals: Vec<Vec3>,
+}
+
+/// A reference in the world frame.
+#[derive(Clone, Copy)]
+enum Reference {
+    Hold(Vec3),
+    Plan {
+        trajectory: Trajectory,
+        origin: Vec3,
+        rot: Mat3,
+        t_frame: f32,
+    },
+}
+
+impl Reference {
+    fn sample(&self, t: f32) -> RefPoint {
+        match *self {
+            Reference::Hold(p) => RefPoint {
+                pos: p,
+                ..RefPoint::default()
+            },
+            Reference::Plan {
+                trajectory,
+                origin,
+                rot,
+                t_frame,
+            } => {
+                let local = t - t_frame;
+                if local >= trajectory.duration() {
+                    let (end, _) = trajectory.sample(trajectory.duration());
+                    return RefPoint {
+                        pos: origin + rot * Vec3::from_array(end.p),
+                        ..RefPoint::default()
+                    };
+                }
+                let (pva, jerk) = trajectory.sample(local);
+                RefPoint {
+                    pos: origin + rot * Vec3::from_array(pva.p),
+                    vel: rot * Vec3::from_array(pva.v),
+                    acc: rot * Vec3::from_array(pva.a),
+                    jerk: rot * Vec3::from_array(jerk),
+                }
+            }
+        }
+    }
+}
+
+/// Renders the depth frame (metres, row-major) seen from a pose.
+pub type RenderFn<'a> = dyn Fn(&World, Pose) -> Vec<f32> + 'a;
+
+/// Flies `spec` in `world` with `planner`. Deterministic except for the planner times.
+/// `render` produces the depth frame (metres) when the planner needs one.
+pub fn fly(
+    world: &World,
+    planner: &mut dyn Planner,
+    spec: &EpisodeSpec,
+    params: &SimParams,
+    render: Option<&RenderFn<'_>>,
+) -> EpisodeLog {
+    planner.reset();
+    let dt = 1.0 / PHYSICS_HZ as f32;
+    let latency_ticks = (params.latency * PHYSICS_HZ as f32 - 1e-3).ceil().max(0.0) as u32;
+    let timeout_ticks = (spec.timeout * PHYSICS_HZ as f32).round() as u32;
+    let mut s = QuadState::hover(spec.start, spec.start_yaw);
+    let mut active = Reference::Hold(spec.start);
+    let mut pending: VecDeque<(u32, Reference)> = VecDeque::new();
+    let mut previous: Option<Plan> = None;
+    let mut cmd = Command {
+        acc: Vec3::ZERO,
+        yaw: spec.start_yaw,
+    };
+    let mut last_ref_acc = Vec3::ZERO;
+    let mut path = vec![spec.start.to_array()];
+    let mut ref_accs: Vec<[f32; 3]> = Vec::new();
+    let mut goals = vec![spec.goals.first];
+    let mut switch_pos: Option<Vec3> = None;
+    let mut min_clearance = world.sdf(spec.start);
+    let (mut plan_us_sum, mut plan_us_max, mut frames, mut braking_frames) =
+        (0.0f64, 0.0f32, 0u32, 0u32);
+    let mut outcome = Outcome::Timeout;
+    let mut tick: u32 = 0;
+    loop {
+        let t = tick as f32 * dt;
+        let (goal, final_goal) = spec.goals.at(t);
+        if final_goal && spec.goals.switch.is_some() && switch_pos.is_none() {
+            switch_pos = Some(s.pos);
+            goals.push(goal);
+        }
+        if tick.is_multiple_of(FRAME_EVERY) {
+            let pose = Pose {
+                position: s.pos,
+                attitude: s.attitude(),
+            };
+            let inv = pose.attitude.inverse();
+            let depth = match render {
+                Some(r) if planner.needs_depth() => Some(r(world, pose)),
+                _ => None,
+            };
+            let input = PlannerInput {
+                time: t,
+                vel: (inv * s.vel).to_array(),
+                acc: (inv * last_ref_acc).to_array(),
+                goal: (inv * (goal - s.pos)).to_array(),
+                depth: depth.as_deref(),
+                previous: previous.as_ref(),
+                pose,
+                world,
+            };
+            let t0 = Instant::now();
+            let plan = planner.plan(&input);
+            let us = t0.elapsed().as_secs_f32() * 1e6;
+            plan_us_sum += us as f64;
+            plan_us_max = plan_us_max.max(us);
+            frames += 1;
+            braking_frames += plan.flags.braking as u32;
+            pending.push_back((
+                tick + latency_ticks,
+                Reference::Plan {
+                    trajectory: plan.trajectory,
+                    origin: pose.position,
+                    rot: Mat3::from_quat(pose.attitude),
+                    t_frame: t,
+                },
+            ));
+            previous = Some(plan);
+        }
+        while pending.front().is_some_and(|(at, _)| *at <= tick) {
+            if let Some((_, r)) = pending.pop_front() {
+                active = r;
+            }
+        }
+        if tick.is_multiple_of(CONTROL_EVERY) {
+            let r = active.sample(t);
+            last_ref_acc = r.acc;
+            ref_accs.push(r.acc.to_array());
+            let yaw = params.yaw.update(s.yaw, s.vel, goal - s.pos, CONTROL_DT);
+            cmd = Command {
+                acc: acc_command(&params.gains, &r, s.pos, s.vel),
+                yaw,
+            };
+            if tick > 0 {
+                path.push(s.pos.to_array());
+            }
+        }
+        s.step(&params.quad, &cmd, dt);
+        tick += 1;
+        let d = world.sdf(s.pos);
+        min_clearance = min_clearance.min(d);
+        if d < params.drone_radius {
+            outcome = Outcome::Collided;
+            break;
+        }
+        if final_goal && (s.pos - goal).length() < params.arrival_radius {
+            outcome = Outcome::Arrived;
+            break;
+        }
+        if tick >= timeout_ticks {
+            break;
+        }
+    }
+    path.push(s.pos.to_array());
+    let flight_time = tick as f32 * dt;
+    let length = path_length(&path);
+    let path_efficiency = (outcome == Outcome::Arrived).then(|| {
+        let last = *goals.last().unwrap_or(&spec.goals.first);
+        let ideal = match switch_pos {
+            Some(sp) => (sp - spec.start).length() + (last - sp).length(),
+            None => (last - spec.start).length(),
+        };
+        ideal / length.max(1e-6)
+    });
+    let jerks = command_jerk(&ref_accs, CONTROL_DT);
+    EpisodeLog {
+        metrics: EpisodeMetrics {
+            outcome,
+            flight_time,
+            path_length: length,
+            mean_speed: length / flight_time.max(1e-6),
+            path_efficiency,
+            jerk_p95: percentile(&jerks, 0.95),
+            min_clearance,
+            planner_us_mean: if frames == 0 {
+                0.0
+            } else {
+                (plan_us_sum / frames as f64) as f32
+            },
+            planner_us_max: plan_us_max,
+            frames,
+            braking_frames,
+        },
+        path,
+        goals,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::baseline::{Baseline, BaselineParams};
+    use crate::world::{MazeKind, Primitive, WorldParams, GOAL, START};
+    use yopo_core::config::PlannerConfig;
+
+    fn straight(timeout: f32) -> EpisodeSpec {
+        EpisodeSpec {
+            start: START,
+            start_yaw: 0.0,
+            goals: GoalSchedule {
+                first: GOAL,
+                switch: None,
+            },
+            timeout,
+        }
+    }
+
+    fn world_with(prims: Vec<Primitive>) -> World {
+        World::from_primitives(WorldParams::new(MazeKind::Walls, 0), prims)
+    }
+
+    fn baseline(speed: f32) -> Baseline {
+        Baseline::new(PlannerConfig::at_speed(speed), BaselineParams::default())
+    }
+
+    #[test]
+    fn baseline_reaches_the_goal_in_an_empty_world() {
+        let world = world_with(Vec::new());
+        let mut b = baseline(6.0);
+        let log = fly(&world, &mut b, &straight(15.0), &SimParams::default(), None);
+        let m = &log.metrics;
+        assert_eq!(m.outcome, Outcome::Arrived, "{m:?}");
+        // 19 m at up to 6 m/s from hover: well under 8 s, almost straight.
+        assert!(m.flight_time < 8.0, "{m:?}");
+        assert!(m.path_efficiency.unwrap() > 0.95, "{m:?}");
+        assert_eq!(m.braking_frames, 0);
+        assert!(
+            (m.min_clearance - 2.0).abs() < 0.3,
+            "ground clearance {m:?}"
+        );
+        // Deterministic: the same flight again gives the same path.
+        let again = fly(&world, &mut b, &straight(15.0), &SimParams::default(), None);
+        assert_eq!(again.path, log.path);
+    }
+
+    #[test]
+    fn baseline_threads_a_gap_in_a_wall_without_collision() {
+        // A wall across the flight path at x = 10 (0.4 m thick, 8 m high, y in [-20, 20])
+        // with a 3 m gap centred at y = 4.
+        let wall = |y0: f32, y1: f32| Primitive::Box {
+            center: Vec3::new(10.0, 0.5 * (y0 + y1), 4.0),
+            half: Vec3::new(0.2, 0.5 * (y1 - y0), 4.0),
+            rot: Mat3::IDENTITY,
+        };
+        let world = world_with(vec![wall(-20.0, 2.5), wall(5.5, 20.0)]);
+        let mut b = baseline(3.0);
+        let log = fly(&world, &mut b, &straight(30.0), &SimParams::default(), None);
+        let m = &log.metrics;
+        assert_ne!(m.outcome, Outcome::Collided, "{m:?}");
+        assert_eq!(m.outcome, Outcome::Arrived, "{m:?}");
+        assert!(m.min_clearance > SimParams::default().drone_radius);
+        // It went through the gap: some point of the path near x = 10 has y in the gap.
+        assert!(log
+            .path
+            .iter()
+            .any(|p| (p[0] - 10.0).abs() < 0.5 && p[1] > 2.5 && p[1] < 5.5));
+    }
+
+    #[test]
+    fn latency_delays_the_first_plan() {
+        // With a 0.3 s latency the drone holds its start for the first 0.3 s.
+        let world = world_with(Vec::new());
+        let mut b = baseline(6.0);
+        let params = SimParams {
+            latency: 0.3,
+            ..SimParams::default()
+        };
+        let log = fly(&world, &mut b, &straight(0.5), &params, None);
+        // Path at 50 Hz: sample 10 is t = 0.2 s, still at the start.
+        let p = Vec3::from_array(log.path[10]);
+        assert!((p - START).length() < 1e-3, "{p:?}");
+        let end = Vec3::from_array(*log.path.last().unwrap());
+        assert!((end - START).length() > 0.05, "{end:?}");
+        assert_eq!(log.metrics.outcome, Outcome::Timeout);
+    }
+
+    #[test]
+    fn switching_goal_changes_the_target() {
+        let g = GoalSchedule {
+            first: GOAL,
+            switch: Some((2.5, Vec3::new(10.0, 15.0, 2.0))),
+        };
+        assert_eq!(g.at(1.0), (GOAL, false));
+        assert_eq!(g.at(2.5), (Vec3::new(10.0, 15.0, 2.0), true));
+    }
+}

@@ -1,0 +1,460 @@
+//! The benchmark suite: every maze type x seed x goal scenario x speed, flown in parallel.
+//!
+//! The protocol follows the upstream comparison (superboySB/YOPO, restated in the reference
+//! notes, section 11): start hovering at (0, 0, 2) facing +x; **straight**: goal (20, 0, 2);
+//! **switching**: goal (20, 0, 2), switched to (10, 15, 2) at 2.5 s at 6 m/s (at other speeds
+//! the switch time scales with 6 / speed, so the switch happens at the same place along the
+//! way); timeout 20 s at 6 m/s, scaled the same way; arrival radius 1 m. Episodes are
+//! independent and deterministic by seed; the only non-deterministic numbers are timings.
+
+use super::episode::{fly, EpisodeSpec, GoalSchedule, SimParams};
+use super::metrics::{aggregate, Aggregate, EpisodeMetrics};
+use super::planner::Planner;
+use super::plot::{top_down_png, Picture};
+use crate::world::{self, MazeKind, World, WorldParams};
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
+use std::time::Instant;
+use yopo_core::config::PlannerConfig;
+
+/// Goal scenario of an episode.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Scenario {
+    /// Fixed goal (20, 0, 2).
+    Straight,
+    /// Goal (20, 0, 2) switched to (10, 15, 2) mid-flight.
+    Switching,
+}
+
+impl Scenario {
+    /// Lower-case name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Scenario::Straight => "straight",
+            Scenario::Switching => "switching",
+        }
+    }
+
+    /// The episode of this scenario at `speed` (m/s).
+    pub fn episode(self, speed: f32) -> EpisodeSpec {
+        let scale = (6.0 / speed).max(1.0);
+        EpisodeSpec {
+            start: world::START,
+            start_yaw: 0.0,
+            goals: GoalSchedule {
+                first: world::GOAL,
+                switch: match self {
+                    Scenario::Straight => None,
+                    Scenario::Switching => Some((2.5 * 6.0 / speed, world::SWITCH_GOAL)),
+                },
+            },
+            timeout: 20.0 * scale,
+        }
+    }
+}
+
+/// What to run.
+#[derive(Clone, Debug)]
+pub struct SuiteSpec {
+    /// Maze types.
+    pub mazes: Vec<MazeKind>,
+    /// World seeds.
+    pub seeds: Vec<u64>,
+    /// Goal scenarios.
+    pub scenarios: Vec<Scenario>,
+    /// Deploy speeds (m/s).
+    pub speeds: Vec<f32>,
+    /// Obstacle density multiplier of the worlds.
+    pub density: f32,
+    /// Closed-loop parameters.
+    pub sim: SimParams,
+    /// Cap on the number of episodes (the first ones of the grid), if any.
+    pub max_episodes: Option<usize>,
+    /// Directory for one top-down PNG per episode, if any.
+    pub pictures: Option<PathBuf>,
+    /// Worker threads.
+    pub threads: usize,
+    /// Draw a progress bar.
+    pub progress: bool,
+}
+
+/// One flown episode with its labels.
+#[derive(Clone, Debug, Serialize)]
+pub struct EpisodeRecord {
+    /// Maze type.
+    pub maze: String,
+    /// World seed.
+    pub seed: u64,
+    /// Goal scenario.
+    pub scenario: Scenario,
+    /// Deploy speed (m/s).
+    pub speed: f32,
+    /// Planner name.
+    pub planner: String,
+    /// Metrics.
+    pub metrics: EpisodeMetrics,
+    /// Picture file, if written.
+    pub picture: Option<String>,
+}
+
+/// A flat CSV row of [`EpisodeRecord`].
+#[derive(Serialize)]
+struct CsvRow<'a> {
+    maze: &'a str,
+    seed: u64,
+    scenario: &'a str,
+    speed: f32,
+    planner: &'a str,
+    outcome: &'a str,
+    success: bool,
+    flight_time_s: f32,
+    path_length_m: f32,
+    mean_speed_mps: f32,
+    path_efficiency: Option<f32>,
+    jerk_p95: f32,
+    min_clearance_m: f32,
+    planner_us_mean: f32,
+    planner_us_max: f32,
+    frames: u32,
+    braking_frames: u32,
+}
+
+/// Everything a suite run produced.
+#[derive(Clone, Debug, Serialize)]
+pub struct SuiteResult {
+    /// Planner name.
+    pub planner: String,
+    /// Episodes in grid order.
+    pub episodes: Vec<EpisodeRecord>,
+    /// Per maze type and speed, in grid order.
+    pub per_maze_speed: Vec<Aggregate>,
+    /// Per speed over all maze types.
+    pub per_speed: Vec<Aggregate>,
+    /// Everything.
+    pub overall: Aggregate,
+    /// Wall-clock time of the run (s).
+    pub wall_s: f32,
+    /// Episodes per minute of wall-clock time.
+    pub episodes_per_minute: f32,
+    /// Worker threads used.
+    pub threads: usize,
+    /// Closed-loop parameters.
+    pub sim: SimParams,
+}
+
+struct Job {
+    world: usize,
+    maze: MazeKind,
+    seed: u64,
+    scenario: Scenario,
+    speed: f32,
+}
+
+/// Runs the suite; `make_planner` builds one planner for a deploy-speed configuration (called
+/// once per episode, on the worker thread).
+pub fn run_suite(
+    spec: &SuiteSpec,
+    make_planner: &(dyn Fn(PlannerConfig) -> anyhow::Result<Box<dyn Planner>> + Sync),
+) -> anyhow::Result<SuiteResult> {
+    let started = Instant::now();
+    let mut worlds: Vec<World> = Vec::new();
+    let mut jobs: Vec<Job> = Vec::new();
+    for &maze in &spec.mazes {
+        for &seed in &spec.seeds {
+            let mut wp = WorldParams::new(maze, seed);
+            wp.density = spec.density;
+            worlds.push(World::generate(&wp));
+            for &scenario in &spec.scenarios {
+                for &speed in &spec.speeds {
+                    jobs.push(Job {
+                        world: worlds.len() - 1,
+                        maze,
+                        seed,
+                        scenario,
+                        speed,
+                    });
+                }
+            }
+        }
+    }
+    if let Some(m) = spec.max_episodes {
+        jobs.truncate(m);
+    }
+    if let Some(dir) = &spec.pictures {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| anyhow::anyhow!("creating {}: {e}", dir.display()))?;
+    }
+    let bar = if spec.progress {
+        let b = indicatif::ProgressBar::new(jobs.len() as u64);
+        b.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} episodes  {msg}",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        b
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    let next = AtomicUsize::new(0);
+    let results: Mutex<Vec<Option<anyhow::Result<EpisodeRecord>>>> =
+        Mutex::new((0..jobs.len()).map(|_| None).collect());
+    let threads = spec.threads.clamp(1, jobs.len().max(1));
+    let successes = AtomicUsize::new(0);
+    std::thread::scope(|scope| {
+        for _ in 0..threads {
+            scope.spawn(|| loop {
+                let i = next.fetch_add(1, Ordering::Relaxed);
+                let Some(job) = jobs.get(i) else { break };
+                let r = run_job(spec, &worlds[job.world], job, make_planner);
+                if let Ok(rec) = &r {
+                    if rec.metrics.success() {
+                        successes.fetch_add(1, Ordering::Relaxed);
+                    }
+                }
+                if let Ok(mut v) = results.lock() {
+                    v[i] = Some(r);
+                }
+                bar.inc(1);
+                bar.set_message(format!("{} arrived", successes.load(Ordering::Relaxed)));
+            });
+        }
+    });
+    bar.finish_and_clear();
+    let results = results
+        .into_inner()
+        .map_err(|_| anyhow::anyhow!("a worker thread panicked"))?;
+    let mut episodes = Vec::with_capacity(results.len());
+    for r in results {
+        episodes.push(r.ok_or_else(|| anyhow::anyhow!("episode not run"))??);
+    }
+    let wall_s = started.elapsed().as_secs_f32();
+    let planner = episodes
+        .first()
+        .map(|e| e.planner.clone())
+        .unwrap_or_default();
+    let mut per_maze_speed = Vec::new();
+    for &maze in &spec.mazes {
+        for &speed in &spec.speeds {
+            let group: Vec<&EpisodeMetrics> = episodes
+                .iter()
+                .filter(|e| e.maze == maze.name() && e.speed == speed)
+                .map(|e| &e.metrics)
+                .collect();
+            if !group.is_empty() {
+                per_maze_speed.push(aggregate(maze.name(), speed, group));
+            }
+        }
+    }
+    let per_speed = spec
+        .speeds
+        .iter()
+        .filter_map(|&speed| {
+            let group: Vec<&EpisodeMetrics> = episodes
+                .iter()
+                .filter(|e| e.speed == speed)
+                .map(|e| &e.metrics)
+                .collect();
+            (!group.is_empty()).then(|| aggregate("all", speed, group))
+        })
+        .collect();
+    let overall = aggregate("all", 0.0, episodes.iter().map(|e| &e.metrics));
+    Ok(SuiteResult {
+        planner,
+        episodes_per_minute: episodes.len() as f32 / (wall_s / 60.0).max(1e-6),
+        episodes,
+        per_maze_speed,
+        per_speed,
+        overall,
+        wall_s,
+        threads,
+        sim: spec.sim,
+    })
+}
+
+fn run_job(
+    spec: &SuiteSpec,
+    world: &World,
+    job: &Job,
+    make_planner: &(dyn Fn(PlannerConfig) -> anyhow::Result<Box<dyn Planner>> + Sync),
+) -> anyhow::Result<EpisodeRecord> {
+    let config = PlannerConfig::at_speed(job.speed);
+    config
+        .validate()
+        .map_err(|e| anyhow::anyhow!("speed {} m/s: {e}", job.speed))?;
+    let mut planner = make_planner(config)?;
+    let ep = job.scenario.episode(job.speed);
+    let log = fly(world, planner.as_mut(), &ep, &spec.sim, None);
+    let picture = match &spec.pictures {
+        Some(dir) => {
+            let file = dir.join(format!(
+                "{}-s{}-{}-{}ms.png",
+                job.maze.name(),
+                job.seed,
+                job.scenario.name(),
+                job.speed
+            ));
+            top_down_png(
+                &file,
+                world,
+                &Picture {
+                    path: &log.path,
+                    start: ep.start,
+                    goals: &log.goals,
+                    outcome: log.metrics.outcome,
+                    drone_radius: spec.sim.drone_radius,
+                },
+            )?;
+            Some(file.display().to_string())
+        }
+        None => None,
+    };
+    Ok(EpisodeRecord {
+        maze: job.maze.name().to_string(),
+        seed: job.seed,
+        scenario: job.scenario,
+        speed: job.speed,
+        planner: planner.name().to_string(),
+        metrics: log.metrics,
+        picture,
+    })
+}
+
+impl SuiteResult {
+    /// The results table (per maze type and speed, per speed, overall) as text.
+    pub fn table(&self) -> String {
+        let mut s = String::new();
+        s.push_str(&format!(
+            "{:<8} {:>5} {:>4} {:>8} {:>5} {:>5} {:>7} {:>6} {:>8} {:>7} {:>9}\n",
+            "maze",
+            "m/s",
+            "n",
+            "success",
+            "coll",
+            "tout",
+            "v_mean",
+            "eff",
+            "jerk_p95",
+            "min_clr",
+            "plan_ms"
+        ));
+        let row = |a: &Aggregate| {
+            format!(
+                "{:<8} {:>5} {:>4} {:>7.0}% {:>5} {:>5} {:>7.2} {:>6} {:>8.1} {:>7.2} {:>9.2}\n",
+                a.maze,
+                if a.speed > 0.0 {
+                    format!("{:.1}", a.speed)
+                } else {
+                    "all".to_string()
+                },
+                a.episodes,
+                100.0 * a.success_rate,
+                a.collisions,
+                a.timeouts,
+                a.mean_speed,
+                a.path_efficiency
+                    .map_or("-".to_string(), |e| format!("{e:.3}")),
+                a.jerk_p95,
+                a.min_clearance,
+                a.planner_us_mean / 1000.0
+            )
+        };
+        self.per_maze_speed.iter().for_each(|a| s.push_str(&row(a)));
+        if self.per_speed.len() > 1 {
+            self.per_speed.iter().for_each(|a| s.push_str(&row(a)));
+        }
+        s.push_str(&row(&self.overall));
+        s
+    }
+
+    /// Writes `results.json` (everything) and `episodes.csv` (one row per episode) to `dir`.
+    pub fn save(&self, dir: &Path) -> anyhow::Result<(PathBuf, PathBuf)> {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| anyhow::anyhow!("creating {}: {e}", dir.display()))?;
+        let json = dir.join("results.json");
+        let text = serde_json::to_string_pretty(self)?;
+        std::fs::write(&json, text)
+            .map_err(|e| anyhow::anyhow!("writing {}: {e}", json.display()))?;
+        let csv_path = dir.join("episodes.csv");
+        let mut w = csv::Writer::from_path(&csv_path)
+            .map_err(|e| anyhow::anyhow!("writing {}: {e}", csv_path.display()))?;
+        for e in &self.episodes {
+            let m = &e.metrics;
+            w.serialize(CsvRow {
+                maze: &e.maze,
+                seed: e.seed,
+                scenario: e.scenario.name(),
+                speed: e.speed,
+                planner: &e.planner,
+                outcome: m.outcome.name(),
+                success: m.success(),
+                flight_time_s: m.flight_time,
+                path_length_m: m.path_length,
+                mean_speed_mps: m.mean_speed,
+                path_efficiency: m.path_efficiency,
+                jerk_p95: m.jerk_p95,
+                min_clearance_m: m.min_clearance,
+                planner_us_mean: m.planner_us_mean,
+                planner_us_max: m.planner_us_max,
+                frames: m.frames,
+                braking_frames: m.braking_frames,
+            })?;
+        }
+        w.flush()?;
+        Ok((json, csv_path))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::baseline::{Baseline, BaselineParams};
+
+    #[test]
+    fn one_episode_suite_writes_table_json_csv_and_picture() {
+        let dir = std::env::temp_dir().join(format!("yopo-suite-test-{}", std::process::id()));
+        let spec = SuiteSpec {
+            mazes: vec![MazeKind::Forest],
+            seeds: vec![1],
+            scenarios: vec![Scenario::Straight, Scenario::Switching],
+            speeds: vec![6.0],
+            density: 1.0,
+            sim: SimParams::default(),
+            max_episodes: Some(1),
+            pictures: Some(dir.join("pictures")),
+            threads: 2,
+            progress: false,
+        };
+        let make = |c| -> anyhow::Result<Box<dyn Planner>> {
+            Ok(Box::new(Baseline::new(c, BaselineParams::default())))
+        };
+        let r = run_suite(&spec, &make).unwrap();
+        assert_eq!(r.episodes.len(), 1);
+        assert_eq!(r.per_maze_speed.len(), 1);
+        assert!(r.table().contains("forest"));
+        let (json, csv) = r.save(&dir).unwrap();
+        let j: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap();
+        assert_eq!(j["episodes"][0]["maze"], "forest");
+        let csv = std::fs::read_to_string(csv).unwrap();
+        assert_eq!(csv.lines().count(), 2);
+        assert!(csv.starts_with("maze,seed,scenario,speed,planner,outcome,success"));
+        let png = std::fs::read(r.episodes[0].picture.as_ref().unwrap()).unwrap();
+        assert_eq!(&png[1..4], b"PNG");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn scenarios_follow_the_upstream_protocol() {
+        let s = Scenario::Switching.episode(6.0);
+        assert_eq!(s.goals.switch, Some((2.5, world::SWITCH_GOAL)));
+        assert_eq!(s.timeout, 20.0);
+        let s = Scenario::Switching.episode(3.0);
+        assert_eq!(s.goals.switch.unwrap().0, 5.0);
+        assert_eq!(s.timeout, 40.0);
+        assert_eq!(Scenario::Straight.episode(6.0).goals.switch, None);
+    }
+}
