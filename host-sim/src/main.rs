@@ -21,11 +21,14 @@ enum Command {
     Record(yopo_host::recording::record::RecordArgs),
     /// Run the planner over the depth frames of a recording (MCAP, ROS 1 bag, TIFFs).
     Replay(yopo_host::recording::replay::ReplayArgs),
+    /// Fly the closed-loop benchmark (no arguments: the short default suite).
+    Sim(yopo_host::sim_cmd::SimArgs),
 }
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
+        Command::Sim(args) => yopo_host::sim_cmd::run(args)?,
         Command::Config { speed } => {
             let c = yopo_core::config::PlannerConfig::at_speed(speed);
             c.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
