@@ -23,6 +23,10 @@ enum Command {
     Replay(yopo_host::recording::replay::ReplayArgs),
     /// Fly the closed-loop benchmark (no arguments: the short default suite).
     Sim(yopo_host::sim_cmd::SimArgs),
+    /// Draw a generated world from above and the depth frame seen from the start (PNG).
+    World(yopo_host::world::cli::WorldArgs),
+    /// Measure depth rendering frames per second in the generated worlds.
+    BenchRender(yopo_host::world::cli::BenchRenderArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -42,6 +46,8 @@ fn main() -> anyhow::Result<()> {
         }
         Command::Record(args) => yopo_host::recording::record::run(args)?,
         Command::Replay(args) => yopo_host::recording::replay::run(args)?,
+        Command::World(args) => yopo_host::world::cli::run_world(&args)?,
+        Command::BenchRender(args) => yopo_host::world::cli::run_bench_render(&args)?,
     }
     Ok(())
 }
