@@ -333,14 +333,18 @@ fn mcap_written_by_yopo_reads_back_identical() {
 
 #[test]
 fn record_from_tiff_reads_back_identical() {
-    use yopo_host::recording::record::{self, Encodings, RecordArgs};
+    use clap::Parser;
+    use yopo_host::recording::record::{self, RecordArgs};
     let dir = tmp_dir("tiff");
     let out = dir.join("pcl.mcap");
-    record::run(RecordArgs {
-        out: out.clone(),
-        from_tiff: Some(pcl_dir()),
-        encoding: Encodings::Both,
-    })
+    let (dir_s, out_s) = (pcl_dir().display().to_string(), out.display().to_string());
+    record::run(RecordArgs::parse_from([
+        "record",
+        "--from-tiff",
+        &dir_s,
+        "--out",
+        &out_s,
+    ]))
     .unwrap();
     let c = Recording::open(&out).unwrap().read_all(false).unwrap();
     let tiffs = yopo_host::recording::tiff::depth_tiffs_in(pcl_dir()).unwrap();

@@ -40,6 +40,7 @@ pub mod record;
 pub mod replay;
 pub mod ros1;
 pub mod scripted;
+pub mod sim_record;
 pub mod tiff;
 pub mod wire;
 

@@ -11,6 +11,7 @@
 //!   fixed point in the odometry frame, moved into the body frame with the odometry pose.
 
 use std::fmt::Write as _;
+use std::io::Write as _;
 use std::path::PathBuf;
 
 use anyhow::Context;
@@ -41,7 +42,7 @@ pub struct ReplayArgs {
     pub csv: Option<PathBuf>,
 }
 
-fn parse_vec3(s: &str) -> Result<[f32; 3], String> {
+pub fn parse_vec3(s: &str) -> Result<[f32; 3], String> {
     let v: Vec<f32> = s
         .split(',')
         .map(|x| x.trim().parse::<f32>().map_err(|e| format!("{x:?}: {e}")))
@@ -278,24 +279,30 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
         "frame,time_s,width,height,encoding,invalid_fraction,min_m,max_m,mean_m,\
          vel_x,vel_y,vel_z,acc_x,acc_y,acc_z,goal_x,goal_y,goal_z,odom_age_s\n",
     );
-    println!(
+    // Writes to a locked stdout; a closed pipe (`| head`) ends the table quietly.
+    let mut out = std::io::stdout().lock();
+    let mut table_open = writeln!(
+        out,
         "{:>5} {:>10} {:>9} {:>6} {:>7} {:>7} {:>7} {:>20} {:>20}",
         "frame",
         "t [s]",
         "size",
         "enc",
-        "invalid",
+        "no dep",
         "min m",
         "max m",
         "vel body [m/s]",
         "goal body [m]"
-    );
+    )
+    .is_ok();
     let t0 = frames.first().map(|f| f.time_ns).unwrap_or(0);
     for (i, f) in frames.iter().enumerate() {
         let s = depth_stats(f);
         let st = body_state(&contents.odometry, f.time_ns, args.goal, args.goal_odom);
         let t = (f.time_ns.saturating_sub(t0)) as f64 * 1e-9;
-        println!(
+        table_open = table_open
+            && writeln!(
+            out,
             "{i:>5} {t:>10.3} {:>9} {:>6} {:>6.1}% {:>7.3} {:>7.3} {:>6.2},{:>6.2},{:>6.2} {:>6.2},{:>6.2},{:>6.2}",
             format!("{}x{}", f.width, f.height),
             f.encoding(),
@@ -308,7 +315,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
             st.goal[0],
             st.goal[1],
             st.goal[2]
-        );
+        ).is_ok();
         let _ = writeln!(
             csv,
             "{i},{t:.6},{},{},{},{:.6},{},{},{:.6},{},{},{},{},{},{},{},{},{},{}",

@@ -20,41 +20,33 @@ use super::msgs::{CameraInfoMsg, Depth, OdometryMsg};
 use super::record::{Encodings, TOPIC_CAMERA_INFO, TOPIC_ODOM};
 use super::wire::Header;
 use super::{RecordedFrame, RecordingError};
+use crate::camera::Intrinsics;
 use crate::sim::planner::{Plan, Planner, PlannerInput, Pose};
 
 /// Log time of the first message of a simulated recording: 2023-11-14 22:13:20 UTC
 /// (1.7e9 s), fixed so that recordings are reproducible.
 pub const T0_NS: u64 = 1_700_000_000 * 1_000_000_000;
 
-/// Pinhole intrinsics of the simulated depth camera (pixels).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Intrinsics {
-    pub width: u32,
-    pub height: u32,
-    pub fx: f64,
-    pub fy: f64,
-    pub cx: f64,
-    pub cy: f64,
-}
-
-impl Intrinsics {
-    /// `CameraInfo` without distortion.
-    pub fn camera_info(&self, stamp_ns: i64, frame_id: &str) -> CameraInfoMsg {
-        CameraInfoMsg {
-            header: Header {
-                stamp_ns,
-                frame_id: frame_id.to_owned(),
-            },
-            width: self.width,
-            height: self.height,
-            distortion_model: "plumb_bob".into(),
-            d: vec![0.0; 5],
-            k: [self.fx, 0.0, self.cx, 0.0, self.fy, self.cy, 0.0, 0.0, 1.0],
-            r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-            p: [
-                self.fx, 0.0, self.cx, 0.0, 0.0, self.fy, self.cy, 0.0, 0.0, 0.0, 1.0, 0.0,
-            ],
-        }
+/// `CameraInfo` (no distortion) of the simulated camera.
+pub fn camera_info(cam: &Intrinsics, stamp_ns: i64, frame_id: &str) -> CameraInfoMsg {
+    let (fx, fy, cx, cy) = (
+        f64::from(cam.fx),
+        f64::from(cam.fy),
+        f64::from(cam.cx),
+        f64::from(cam.cy),
+    );
+    CameraInfoMsg {
+        header: Header {
+            stamp_ns,
+            frame_id: frame_id.to_owned(),
+        },
+        width: cam.width as u32,
+        height: cam.height as u32,
+        distortion_model: "plumb_bob".into(),
+        d: vec![0.0; 5],
+        k: [fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0],
+        r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        p: [fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
     }
 }
 
@@ -139,20 +131,6 @@ fn angular_velocity(a: Quat, b: Quat, dt: f32) -> Vec3 {
     }
 }
 
-/// Metres -> millimetres for 16UC1: rounded, invalid (non-finite, <= 0) -> 0, clamped to
-/// 65535.
-pub fn m_to_mm(m: &[f32]) -> Vec<u16> {
-    m.iter()
-        .map(|&x| {
-            if x.is_finite() && x > 0.0 {
-                (x * 1000.0).round().min(65535.0) as u16
-            } else {
-                0
-            }
-        })
-        .collect()
-}
-
 /// Writes `frames` (sorted by time) with odometry and camera info at every frame. Returns
 /// the number of depth images written.
 pub fn write_sim_frames(
@@ -164,9 +142,10 @@ pub fn write_sim_frames(
 ) -> Result<usize, RecordingError> {
     let optical = "camera_depth_optical_frame";
     let mut images = 0;
-    let n = (cam.width * cam.height) as usize;
+    let n = cam.width * cam.height;
     for (i, f) in frames.iter().enumerate() {
-        let time_ns = T0_NS + (f64::from(f.t) * 1e9).round() as u64;
+        // Whole microseconds: the simulator's f32 clock carries no more.
+        let time_ns = T0_NS + (f64::from(f.t) * 1e6).round() as u64 * 1000;
         let stamp = time_ns as i64;
         if f.depth_m.len() == n {
             let frame = RecordedFrame {
@@ -174,21 +153,35 @@ pub fn write_sim_frames(
                 stamp_ns: stamp,
                 topic: String::new(),
                 frame_id: optical.into(),
-                width: cam.width,
-                height: cam.height,
+                width: cam.width as u32,
+                height: cam.height as u32,
                 depth: Depth::Float32M(f.depth_m.clone()),
             };
             images += super::record::write_frame(rec, enc, &frame)?;
-            rec.write_camera_info(TOPIC_CAMERA_INFO, time_ns, &cam.camera_info(stamp, optical))?;
+            rec.write_camera_info(
+                TOPIC_CAMERA_INFO,
+                time_ns,
+                &camera_info(cam, stamp, optical),
+            )?;
         }
-        let omega = match (i.checked_sub(1).and_then(|k| frames.get(k)), frames.get(i + 1)) {
+        let omega = match (
+            i.checked_sub(1).and_then(|k| frames.get(k)),
+            frames.get(i + 1),
+        ) {
             (_, Some(next)) => angular_velocity(f.pose.attitude, next.pose.attitude, next.t - f.t),
             (Some(prev), None) => {
                 angular_velocity(prev.pose.attitude, f.pose.attitude, f.t - prev.t)
             }
             (None, None) => Vec3::ZERO,
         };
-        let q = f.pose.attitude.normalize();
+        // Kept as rendered when already unit (so the frame re-renders bit for bit from the
+        // recorded pose); normalised otherwise.
+        let q = f.pose.attitude;
+        let q = if (q.length() - 1.0).abs() < 1e-5 {
+            q
+        } else {
+            q.normalize()
+        };
         let p = f.pose.position;
         let odom = OdometryMsg {
             header: Header {
@@ -221,13 +214,5 @@ mod tests {
         let w = angular_velocity(Quat::from_rotation_z(3.1), Quat::from_rotation_z(-3.1), 1.0);
         assert!((w.z - (std::f32::consts::TAU - 6.2)).abs() < 1e-3, "{w:?}");
         assert_eq!(angular_velocity(a, b, 0.0), Vec3::ZERO);
-    }
-
-    #[test]
-    fn metres_to_millimetres() {
-        assert_eq!(
-            m_to_mm(&[1.2345, 0.0, -1.0, f32::NAN, f32::INFINITY, 70.0, 20.0]),
-            vec![1235, 0, 0, 0, 0, 65535, 20000]
-        );
     }
 }
