@@ -23,6 +23,14 @@ enum Command {
     Replay(yopo_host::recording::replay::ReplayArgs),
     /// Fly the closed-loop benchmark (no arguments: the short default suite).
     Sim(yopo_host::sim_cmd::SimArgs),
+    /// Architecture cost: per-layer MACs, parameters, activation arena; compact budgets.
+    Arch(yopo_host::arch_cmd::ArchArgs),
+    /// Write deterministic random float weights (safetensors) for an architecture.
+    RandomWeights(yopo_host::arch_cmd::RandomWeightsArgs),
+    /// Post-training quantization: calibrate, write the int8 blob, report SQNR and agreement.
+    Quantize(yopo_host::quantize::QuantizeArgs),
+    /// Benchmark float reference and int8 engine: frames/s and MAC/s per architecture.
+    BenchNn(yopo_host::bench_nn::BenchArgs),
     /// Draw a generated world from above and the depth frame seen from the start (PNG).
     World(yopo_host::world::cli::WorldArgs),
     /// Measure depth rendering frames per second in the generated worlds.
@@ -46,6 +54,10 @@ fn main() -> anyhow::Result<()> {
         }
         Command::Record(args) => yopo_host::recording::record::run(args)?,
         Command::Replay(args) => yopo_host::recording::replay::run(args)?,
+        Command::Arch(args) => yopo_host::arch_cmd::run(args)?,
+        Command::RandomWeights(args) => yopo_host::arch_cmd::run_random_weights(args)?,
+        Command::Quantize(args) => yopo_host::quantize::run(args)?,
+        Command::BenchNn(args) => yopo_host::bench_nn::run(args)?,
         Command::World(args) => yopo_host::world::cli::run_world(&args)?,
         Command::BenchRender(args) => yopo_host::world::cli::run_bench_render(&args)?,
     }

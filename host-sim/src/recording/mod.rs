@@ -38,6 +38,7 @@ pub mod mcap_io;
 pub mod msgs;
 pub mod record;
 pub mod replay;
+pub mod replay_plan;
 pub mod ros1;
 pub mod scripted;
 pub mod sim_record;

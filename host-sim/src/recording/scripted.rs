@@ -220,9 +220,7 @@ mod tests {
 
     #[test]
     fn empty_world_is_a_straight_line() {
-        let mut params = WorldParams::new(MazeKind::Forest, 3);
-        params.density = 0.0;
-        let world = World::generate(&params);
+        let world = World::from_primitives(WorldParams::new(MazeKind::Forest, 3), Vec::new());
         let f = fly(&world, &ScriptParams::new(START, GOAL, 3.0));
         assert_eq!(f.end, FlightEnd::Arrived);
         assert!(f.samples.iter().all(|s| s.position.y.abs() < 1e-5));
