@@ -373,7 +373,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
         let pf = float
             .as_mut()
             .map(|p| timed(&mut t_float, || p.plan(&frame, &state)));
-        planned += usize::from(p8.is_some() || pf.is_some());
+        planned += usize::from(matches!(p8, Some(Ok(_))) || matches!(pf, Some(Ok(_))));
         let plan_text = |p: &Option<anyhow::Result<Plan>>, name: &str| match p {
             None => String::new(),
             Some(Ok(p)) => {
