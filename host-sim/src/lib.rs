@@ -13,4 +13,7 @@ pub mod float_ref;
 pub mod init;
 pub mod quant_compare;
 pub mod quantize;
+pub mod recording;
+pub mod sim;
+pub mod sim_cmd;
 pub mod world;

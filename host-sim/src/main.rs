@@ -17,6 +17,12 @@ enum Command {
         #[arg(long, default_value_t = 6.0)]
         speed: f32,
     },
+    /// Write simulator or TIFF depth frames, odometry and camera info to a ROS 2 MCAP.
+    Record(yopo_host::recording::record::RecordArgs),
+    /// Run the planner over the depth frames of a recording (MCAP, ROS 1 bag, TIFFs).
+    Replay(yopo_host::recording::replay::ReplayArgs),
+    /// Fly the closed-loop benchmark (no arguments: the short default suite).
+    Sim(yopo_host::sim_cmd::SimArgs),
     /// Architecture cost: per-layer MACs, parameters, activation arena; compact budgets.
     Arch(yopo_host::arch_cmd::ArchArgs),
     /// Write deterministic random float weights (safetensors) for an architecture.
@@ -36,6 +42,7 @@ enum Command {
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
+        Command::Sim(args) => yopo_host::sim_cmd::run(args)?,
         Command::Config { speed } => {
             let c = yopo_core::config::PlannerConfig::at_speed(speed);
             c.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
@@ -47,6 +54,8 @@ fn main() -> anyhow::Result<()> {
                 c.piece_duration_init()
             );
         }
+        Command::Record(args) => yopo_host::recording::record::run(args)?,
+        Command::Replay(args) => yopo_host::recording::replay::run(args)?,
         Command::Arch(args) => yopo_host::arch_cmd::run(args)?,
         Command::RandomWeights(args) => yopo_host::arch_cmd::run_random_weights(args)?,
         Command::Quantize(args) => yopo_host::quantize::run(args)?,

@@ -1,0 +1,293 @@
+//! The planners `yopo replay` runs over recorded frames, and how their plans are compared.
+//!
+//! * **int8**: the core planner ([`yopo_core::planner::Planner`]): the recorded frame goes
+//!   through the core's preprocessing (nearest resampling to 160x96, clip, normalise,
+//!   quantize, hole filling), the int8 network and the decode/MINCO/selection half, in one
+//!   caller-owned arena, exactly as on the flight computer.
+//! * **float**: the host float reference ([`crate::float_ref::FloatModel`]) on the same
+//!   preprocessing kept in `f32` ([`yopo_core::preprocess::preprocess_f32`]), decoded by the
+//!   same [`yopo_core::plan::plan_from_head`].
+//!
+//! Both keep their own previous plan (top-k continuity), as two vehicles would.
+
+use anyhow::Context;
+use yopo_core::blob::Model;
+use yopo_core::config::{PlannerConfig, HEAD_CHANNELS, INPUT_HEIGHT, INPUT_WIDTH, N_ANCHORS};
+use yopo_core::observe::{observation_map, State};
+use yopo_core::plan::{plan_from_head, Plan, PlanFlags, NO_ANCHOR};
+use yopo_core::planner::Planner;
+use yopo_core::preprocess::{preprocess_f32, DepthEncoding, DepthFrame, PreprocessConfig};
+
+use super::{Depth, RecordedFrame};
+use crate::float_ref::FloatModel;
+
+/// The core's view of a recorded frame (tightly packed little-endian rows).
+pub struct CoreFrame {
+    bytes: Vec<u8>,
+    width: u16,
+    height: u16,
+    encoding: DepthEncoding,
+}
+
+impl CoreFrame {
+    /// Packs `f` for the core; frames wider or taller than 65535 pixels are refused.
+    pub fn new(f: &RecordedFrame) -> anyhow::Result<Self> {
+        let (width, height) = (
+            u16::try_from(f.width).context("frame wider than 65535 pixels")?,
+            u16::try_from(f.height).context("frame taller than 65535 pixels")?,
+        );
+        let encoding = match f.depth {
+            Depth::Mono16Mm(_) => DepthEncoding::Mono16Mm,
+            Depth::Float32M(_) => DepthEncoding::Float32M,
+        };
+        Ok(CoreFrame {
+            bytes: f.depth.to_le_bytes(),
+            width,
+            height,
+            encoding,
+        })
+    }
+
+    /// The borrowed core frame.
+    pub fn frame(&self) -> DepthFrame<'_> {
+        let bpp = match self.encoding {
+            DepthEncoding::Mono16Mm => 2,
+            DepthEncoding::Float32M => 4,
+        };
+        DepthFrame {
+            width: self.width,
+            height: self.height,
+            encoding: self.encoding,
+            step: usize::from(self.width) * bpp,
+            big_endian: false,
+            data: &self.bytes,
+        }
+    }
+}
+
+/// The float reference with its own previous plan.
+pub struct FloatPlanner<'m> {
+    model: &'m FloatModel,
+    config: PlannerConfig,
+    preprocess: PreprocessConfig,
+    previous: Option<Plan>,
+    depth: Vec<f32>,
+}
+
+impl<'m> FloatPlanner<'m> {
+    pub fn new(model: &'m FloatModel, config: PlannerConfig) -> Self {
+        FloatPlanner {
+            model,
+            preprocess: PreprocessConfig::from_planner(&config),
+            config,
+            previous: None,
+            depth: vec![0.0; INPUT_HEIGHT * INPUT_WIDTH],
+        }
+    }
+
+    /// Plans from one frame.
+    pub fn plan(&mut self, frame: &DepthFrame<'_>, state: &State) -> anyhow::Result<Plan> {
+        let stats = preprocess_f32(frame, &self.preprocess, &mut self.depth)
+            .map_err(|e| anyhow::anyhow!("preprocessing: {e}"))?;
+        let obs = observation_map(&self.config, state)
+            .map_err(|e| anyhow::anyhow!("observation map: {e:?}"))?;
+        let head: [f32; N_ANCHORS * HEAD_CHANNELS] = self.model.forward(&self.depth, &obs)?;
+        let flags = PlanFlags {
+            degraded_input: stats.degraded,
+            ..PlanFlags::default()
+        };
+        let plan = plan_from_head(&self.config, state, &head, self.previous.as_ref(), flags);
+        self.previous = Some(plan);
+        Ok(plan)
+    }
+}
+
+/// The int8 core planner with its arena.
+pub struct Int8Planner<'b> {
+    planner: Planner<'b>,
+    arena: Vec<u8>,
+}
+
+impl<'b> Int8Planner<'b> {
+    /// A core planner over the blob's model.
+    pub fn new(blob: &'b [u8], config: PlannerConfig) -> anyhow::Result<Self> {
+        let model = Model::from_bytes(blob).map_err(|e| anyhow::anyhow!("model blob: {e:?}"))?;
+        let planner = Planner::new(config, model).map_err(|e| anyhow::anyhow!("planner: {e}"))?;
+        let arena = vec![0u8; planner.arena_bytes()];
+        Ok(Int8Planner { planner, arena })
+    }
+
+    /// Arena bytes the planner uses.
+    pub fn arena_bytes(&self) -> usize {
+        self.arena.len()
+    }
+
+    /// Plans from one frame.
+    pub fn plan(&mut self, frame: &DepthFrame<'_>, state: &State) -> anyhow::Result<Plan> {
+        self.planner
+            .plan(&mut self.arena, frame, state)
+            .map(|r| r.plan)
+            .map_err(|e| anyhow::anyhow!("{e}"))
+    }
+}
+
+/// Short flag letters: B braking, A all invalid, D degraded input, S state invalid,
+/// F solve failed, C continuity (top-k kept the previous homotopy); `-` for none.
+pub fn flag_letters(f: &PlanFlags) -> String {
+    let mut s = String::new();
+    for (on, c) in [
+        (f.braking, 'B'),
+        (f.all_invalid, 'A'),
+        (f.degraded_input, 'D'),
+        (f.state_invalid, 'S'),
+        (f.solve_failed, 'F'),
+        (f.continuity, 'C'),
+    ] {
+        if on {
+            s.push(c);
+        }
+    }
+    if s.is_empty() {
+        s.push('-');
+    }
+    s
+}
+
+/// Anchor index as text (`-` for none).
+pub fn anchor_text(p: &Plan) -> String {
+    if p.anchor == NO_ANCHOR {
+        "-".into()
+    } else {
+        p.anchor.to_string()
+    }
+}
+
+/// End point of the plan's trajectory, body frame at plan time, m.
+pub fn tail_point(p: &Plan) -> [f32; 3] {
+    p.sample(p.trajectory.duration()).0.p
+}
+
+/// How far two plans are apart.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlanDiff {
+    pub same_anchor: bool,
+    /// Largest distance between the two trajectories at 11 equally spaced times over the
+    /// shorter duration, m.
+    pub max_waypoint_m: f32,
+    /// Distance between the end points, m.
+    pub tail_m: f32,
+}
+
+fn dist(a: [f32; 3], b: [f32; 3]) -> f32 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
+/// Compares two plans of the same frame.
+pub fn compare(a: &Plan, b: &Plan) -> PlanDiff {
+    let t_end = a.trajectory.duration().min(b.trajectory.duration());
+    let max_waypoint_m = (0..=10)
+        .map(|i| {
+            let t = t_end * i as f32 / 10.0;
+            dist(a.sample(t).0.p, b.sample(t).0.p)
+        })
+        .fold(0.0, f32::max);
+    PlanDiff {
+        same_anchor: a.anchor == b.anchor,
+        max_waypoint_m,
+        tail_m: dist(tail_point(a), tail_point(b)),
+    }
+}
+
+/// Agreement of the float reference and the int8 planner over a replay.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Agreement {
+    pub frames: usize,
+    pub same_anchor: usize,
+    pub sum_waypoint_m: f64,
+    pub max_waypoint_m: f32,
+    pub sum_tail_m: f64,
+}
+
+impl Agreement {
+    pub fn add(&mut self, d: &PlanDiff) {
+        self.frames += 1;
+        self.same_anchor += usize::from(d.same_anchor);
+        self.sum_waypoint_m += f64::from(d.max_waypoint_m);
+        self.max_waypoint_m = self.max_waypoint_m.max(d.max_waypoint_m);
+        self.sum_tail_m += f64::from(d.tail_m);
+    }
+
+    /// Fraction of frames where both chose the same anchor.
+    pub fn same_anchor_fraction(&self) -> f64 {
+        if self.frames == 0 {
+            0.0
+        } else {
+            self.same_anchor as f64 / self.frames as f64
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::arch::{repo_path, Arch};
+    use crate::calib::{synthetic_samples, Method};
+    use crate::recording::tiff::read_depth_tiff;
+
+    /// Both planners plan a real PCL frame (640x480 16UC1) and the same frame as 32FC1; the
+    /// int8 planner is deterministic; a plan compared with itself differs by nothing.
+    #[test]
+    fn planners_run_on_real_frames() {
+        let arch = Arch::load(&repo_path("weights/arch/compact.json")).unwrap();
+        let params = crate::init::random_params(&arch, 1, &synthetic_samples(0, 4)).unwrap();
+        let float = FloatModel::new(&arch, &params).unwrap();
+        let cal = crate::quantize::calibrate(
+            &float,
+            &synthetic_samples(0, 4),
+            Method::Minmax,
+            0.01,
+            false,
+        )
+        .unwrap();
+        let blob = crate::quantize::quantize(&float, &cal).unwrap().blob;
+        let config = PlannerConfig::at_speed(6.0);
+        let dir = repo_path("../shared/third_party_depth/pcl_grabber_sequences");
+        assert!(dir.is_dir(), "{} missing", dir.display());
+        let f = read_depth_tiff(dir.join("frame_20121214T142255.814212_depth.tiff")).unwrap();
+        let Depth::Mono16Mm(mm) = &f.depth else {
+            panic!()
+        };
+        let metric = RecordedFrame {
+            depth: Depth::Float32M(crate::recording::record::mm_to_m(mm)),
+            ..f.clone()
+        };
+        let state = State {
+            vel: [1.0, 0.0, 0.0],
+            acc: [0.0; 3],
+            goal: [10.0, 0.0, 0.0],
+        };
+        let (a, b) = (
+            CoreFrame::new(&f).unwrap(),
+            CoreFrame::new(&metric).unwrap(),
+        );
+        let mut p1 = Int8Planner::new(&blob, config).unwrap();
+        let mut p2 = Int8Planner::new(&blob, config).unwrap();
+        let x = p1.plan(&a.frame(), &state).unwrap();
+        assert_eq!(x, p2.plan(&a.frame(), &state).unwrap());
+        // 16UC1 mm and 32FC1 m of the same frame preprocess to the same network input.
+        let mut p3 = Int8Planner::new(&blob, config).unwrap();
+        assert_eq!(x, p3.plan(&b.frame(), &state).unwrap());
+        let mut fp = FloatPlanner::new(&float, config);
+        let y = fp.plan(&a.frame(), &state).unwrap();
+        assert!(y.trajectory.duration() > 0.0 && x.trajectory.duration() > 0.0);
+        let same = compare(&x, &x);
+        assert!(same.same_anchor && same.max_waypoint_m == 0.0 && same.tail_m == 0.0);
+        let d = compare(&x, &y);
+        assert!(d.max_waypoint_m.is_finite() && d.tail_m.is_finite());
+        let mut ag = Agreement::default();
+        ag.add(&same);
+        ag.add(&d);
+        assert_eq!(ag.frames, 2);
+        assert!(ag.same_anchor >= 1);
+    }
+}
