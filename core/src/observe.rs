@@ -7,8 +7,11 @@
 //!
 //! ## Normalisation (upstream `normalize_obs`)
 //!
-//! * velocity `v / vel_max_train`, acceleration `a / acc_max_train` (the training limits,
-//!   [`PlannerConfig::vel_max_train`], [`PlannerConfig::acc_max_train`]);
+//! * velocity `v / vel_max`, acceleration `a / acc_max`, with the limits **at the deploy
+//!   speed** ([`PlannerConfig::vel_max`], [`PlannerConfig::acc_max`]; upstream's test-time
+//!   `LatticeParam` scales them the same way). Deployed at `v`, the flight is the training
+//!   geometry on a time axis stretched by `alpha = train_speed / v`, so dividing by the deployed
+//!   limits shows the network the state it was trained on; at the training speed both agree;
 //! * goal: first clipped to `goal_length` with **z priority** (if `|g| > L`, `g_z` is clamped
 //!   to `[-L, L]` and the horizontal part rescaled to length `sqrt(L^2 - g_z^2)`), then divided
 //!   by `max(|g|, L)`, so a goal farther than `L` becomes a unit vector and a nearer goal
@@ -101,15 +104,16 @@ fn finite(v: [f32; 3], name: &'static str) -> Result<(), ObserveError> {
     }
 }
 
-/// The normalised state rows `[v / vel_max_train, a / acc_max_train, g_clipped / max(|g|, L)]`,
+/// The normalised state rows `[v / vel_max, a / acc_max, g_clipped / max(|g|, L)]` (deployed limits),
 /// body frame, before the per-anchor rotation.
 pub fn normalized(config: &PlannerConfig, state: &State) -> Result<[[f32; 3]; 3], ObserveError> {
     config.validate()?;
     finite(state.vel, "vel")?;
     finite(state.acc, "acc")?;
     finite(state.goal, "goal")?;
-    let v = state.vel.map(|x| x / config.vel_max_train);
-    let a = state.acc.map(|x| x / config.acc_max_train);
+    let (vel_max, acc_max) = (config.vel_max(), config.acc_max());
+    let v = state.vel.map(|x| x / vel_max);
+    let a = state.acc.map(|x| x / acc_max);
     let g = clip_goal(state.goal, config.goal_length);
     let d = norm3(g).max(config.goal_length);
     let g = g.map(|x| x / d);
@@ -142,6 +146,28 @@ pub fn observation_map(config: &PlannerConfig, state: &State) -> Result<ObsMap, 
 #[allow(clippy::needless_range_loop)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn time_scaled_state_gives_the_same_observation() {
+        // At 3 m/s (alpha = 2) velocity scales by 1/2 and acceleration by 1/4 relative to the
+        // same geometry flown at the training speed: the network must see the same map.
+        let fast = PlannerConfig::UPSTREAM;
+        let slow = PlannerConfig::at_speed(3.0);
+        let s6 = State {
+            vel: [4.0, -1.0, 0.5],
+            acc: [2.0, 1.0, -0.5],
+            goal: [12.0, 3.0, 1.0],
+        };
+        let s3 = State {
+            vel: s6.vel.map(|x| x / 2.0),
+            acc: s6.acc.map(|x| x / 4.0),
+            goal: s6.goal,
+        };
+        assert_eq!(
+            observation_map(&fast, &s6).unwrap(),
+            observation_map(&slow, &s3).unwrap()
+        );
+    }
 
     #[test]
     fn goal_clipping_has_z_priority() {
