@@ -162,6 +162,7 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
     let make = move |config| -> anyhow::Result<Box<dyn Planner>> {
         let params = BaselineParams {
             reject_clearance: radius + 0.15,
+            tight_clearance: radius + 0.02,
             ..BaselineParams::default()
         };
         Ok(Box::new(Baseline::new(config, params)))

@@ -9,13 +9,18 @@
 //! For each of the 15 anchors (`yopo_core::anchor`, yaw `alpha`, pitch `beta`) and each
 //! direction offset `(dy, dp)` in [`BaselineParams::offsets`] (fractions of the anchor
 //! half-cones) and each inner radius fraction in [`BaselineParams::inner_fractions`] of the
-//! horizon `R = clamp(|goal|, 2, tail_radius_max)`:
+//! reach `R = tail_radius_max` (10 m):
 //!
 //! * inner waypoint `r_in (cos p cos y, cos p sin y, sin p)` with `y = alpha + dy 15 deg`,
 //!   `p = beta + dp 15 deg` (the network's inner parameterisation),
-//! * tails: the goal clipped to the horizon (at rest if the goal is within it, else moving at
-//!   the deploy speed toward it), and the straight continuation of the inner direction to
-//!   `min(2 r_in, R)` at the deploy speed,
+//! * tails: the goal clipped to the reach, moving at the deploy speed along its direction (through the goal: arrival
+//!   is passing within the arrival radius), plus a slower variant at rest on the goal when the
+//!   goal is within reach; the straight continuation of the inner direction to `min(2 r_in, R)`
+//!   at the deploy speed; and a short tail at rest at `1.5 r_in` (progress when everything
+//!   farther is blocked),
+//! * within reach of the goal also the direct candidates: inner waypoint half-way to the goal,
+//!   tail on the goal at the deploy speed, half of it, or at rest (a privileged shortcut: the
+//!   goal may be outside the field of view, e.g. when the drone banks hard),
 //! * durations `T0 = r_in / v0`, `T1 = |tail - inner| / v_des`, `v0` the mean of the current
 //!   forward speed and the deploy speed (at least half the deploy speed), each at least the
 //!   deployed minimum piece duration,
@@ -30,17 +35,19 @@
 //!   exp(-(d_safe - d0)/r))` with `d0 = 1.2, r = 0.6, d_safe = 2`, focused by LogSumExp:
 //!   `S = (ln sum exp(beta c) - ln n) / beta`, `beta = 4`,
 //! * goal `G`: smooth-L1 of the tail's error to the clipped goal, split into the part along the
-//!   goal direction and the perpendicular part (weight 0.3),
-//! * feasibility `F`: mean hinge of speed over `vel_max` and acceleration over `acc_max`
-//!   (deploy-speed limits),
+//!   goal direction and the perpendicular part (weight 0.3), times `reach / |goal|` within
+//!   reach (the arrival radius is 1 m: near the goal, hitting it matters more than time),
+//! * feasibility `F`: mean plus peak of the hinges of speed over `vel_max` and acceleration
+//!   over `acc_max` (deploy-speed limits) on the samples,
 //! * continuity `K`: distance (m) between this inner waypoint and the previous plan's, both in
 //!   the world frame, divided by the horizon; keeps consecutive plans in one homotopy.
 //!
 //! A candidate is **rejected** when a sample's clearance falls below
 //! [`BaselineParams::reject_clearance`], when two consecutive samples' free balls do not
 //! overlap (the segment between them may cross an obstacle), or when it leaves the arena's
-//! bounds. If every candidate is rejected the plan is a braking trajectory with the braking
-//! flag.
+//! bounds. If every candidate is rejected, the candidates are checked once more against the
+//! tighter [`BaselineParams::tight_clearance`]; if still none passes the plan is a braking
+//! trajectory with the braking flag.
 
 use super::planner::{Plan, PlanFlags, Planner, PlannerInput};
 use crate::world::World;
@@ -78,6 +85,9 @@ pub struct BaselineParams {
     pub samples: usize,
     /// Minimum clearance of the drone centre along a candidate (m); drone radius plus margin.
     pub reject_clearance: f32,
+    /// Clearance of the second pass when no candidate keeps [`BaselineParams::reject_clearance`]
+    /// (m); the drone radius plus a hair.
+    pub tight_clearance: f32,
     /// Inner-direction offsets `(dy, dp)` as fractions of the anchor half-cones.
     pub offsets: Vec<(f32, f32)>,
     /// Inner radius as fractions of the horizon.
@@ -100,8 +110,9 @@ impl Default for BaselineParams {
             goal_perp_weight: 0.3,
             samples: 30,
             reject_clearance: 0.4,
+            tight_clearance: 0.27,
             offsets: vec![(0.0, 0.0), (-0.6, 0.0), (0.6, 0.0), (0.0, -0.6), (0.0, 0.6)],
-            inner_fractions: vec![0.35, 0.6],
+            inner_fractions: vec![0.2, 0.4, 0.65],
         }
     }
 }
@@ -113,6 +124,8 @@ pub struct Baseline {
     anchors: [Anchor; N_ANCHORS],
     /// Inner waypoint of the previous plan, world frame.
     previous_inner: Option<Vec3>,
+    /// Goal-term gain of the current frame: `reach / clamp(|goal|, 1, reach)`.
+    goal_gain: f32,
 }
 
 /// Cost of one evaluated candidate.
@@ -164,26 +177,80 @@ impl Baseline {
             config,
             params,
             previous_inner: None,
+            goal_gain: 1.0,
         }
     }
 
-    /// Cost of `traj` or `None` if it is rejected.
-    fn evaluate(&self, traj: &Trajectory, tail: Vec3, goal_c: Vec3, f: &Frame<'_>) -> Option<f32> {
+    /// The candidate of anchor `k` through `inner` to `tail` (position, velocity) with
+    /// `durations`, with its SDF-free cost, or `None` if MINCO rejects it.
+    #[allow(clippy::too_many_arguments)]
+    fn candidate(
+        &self,
+        k: usize,
+        head: &Pva,
+        inner: Vec3,
+        tail: (Vec3, Vec3),
+        durations: [f32; 2],
+        goal_c: Vec3,
+        f: &Frame<'_>,
+    ) -> Option<Scored> {
+        let end = Pva {
+            p: tail.0.to_array(),
+            v: tail.1.to_array(),
+            a: [0.0; 3],
+        };
+        let trajectory = Trajectory::solve(head, inner.to_array(), &end, durations).ok()?;
+        let inner_world = f.to_world(inner.to_array());
+        let mut cost = self.cheap_cost(&trajectory, tail.0, goal_c);
+        if let Some(prev) = self.previous_inner {
+            cost += self.params.wk * (inner_world - prev).length() / self.config.tail_radius_max;
+        }
+        Some(Scored {
+            cost,
+            anchor: k as u8,
+            trajectory,
+            inner_world,
+        })
+    }
+
+    /// Cost terms that need no signed distance: jerk, time, goal, feasibility (all >= 0).
+    fn cheap_cost(&self, traj: &Trajectory, tail: Vec3, goal_c: Vec3) -> f32 {
         let p = &self.params;
         let n = p.samples.max(1);
         let total = traj.duration();
         let vmax = self.config.vel_max();
         let amax = self.config.acc_max();
-        let margin = p.reject_clearance;
+        let (mut feas, mut peak) = (0.0f32, 0.0f32);
+        for s in 1..=n {
+            let (pva, _) = traj.sample(total * s as f32 / n as f32);
+            let v = Vec3::from_array(pva.v).length();
+            let a = Vec3::from_array(pva.a).length();
+            let h = (v - vmax).max(0.0) + (a - amax).max(0.0);
+            feas += h;
+            peak = peak.max(h);
+        }
+        let feas = feas / n as f32 + peak;
+        let e = tail - goal_c;
+        let u = goal_c.normalize_or(Vec3::X);
+        let par = e.dot(u);
+        let perp = (e - par * u).length();
+        let goal = smooth_l1(par) + p.goal_perp_weight * smooth_l1(perp);
+        p.ws * traj.jerk_energy() + p.wt * total + p.wg * goal * self.goal_gain + p.wf * feas
+    }
+
+    /// Safety cost of `traj` (LogSumExp-focused barrier, >= 0) or `None` if it is rejected.
+    fn safety_cost(&self, traj: &Trajectory, f: &Frame<'_>, margin: f32) -> Option<f32> {
+        let p = &self.params;
+        let n = p.samples.max(1);
+        let total = traj.duration();
         let mut prev = f.origin;
         let mut prev_free = f.world.sdf(prev) - margin;
         let c_cut = (-(p.d_safe - p.d0) / p.r).exp();
-        let mut lse_terms = Vec::with_capacity(n);
-        let mut feas = 0.0;
-        for s in 1..=n {
-            let t = total * s as f32 / n as f32;
-            let (pva, _) = traj.sample(t);
-            let pw = f.to_world(pva.p);
+        let mut terms = [0.0f32; 64];
+        let n = n.min(terms.len());
+        for (s, term) in terms.iter_mut().enumerate().take(n) {
+            let t = total * (s + 1) as f32 / n as f32;
+            let pw = f.to_world(traj.position(t));
             if pw.x < f.lo.x || pw.y < f.lo.y || pw.x > f.hi.x || pw.y > f.hi.y || pw.z > f.hi.z {
                 return None;
             }
@@ -194,22 +261,12 @@ impl Baseline {
             }
             prev = pw;
             prev_free = free;
-            let c = ((-(d - p.d0) / p.r).exp() - c_cut).max(0.0);
-            lse_terms.push(p.beta * c);
-            let v = Vec3::from_array(pva.v).length();
-            let a = Vec3::from_array(pva.a).length();
-            feas += (v - vmax).max(0.0) + (a - amax).max(0.0);
+            *term = p.beta * ((-(d - p.d0) / p.r).exp() - c_cut).max(0.0);
         }
-        let m = lse_terms.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-        let lse = m + lse_terms.iter().map(|x| (x - m).exp()).sum::<f32>().ln();
-        let safety = (lse - (n as f32).ln()) / p.beta;
-        let feas = feas / n as f32;
-        let e = tail - goal_c;
-        let u = goal_c.normalize_or(Vec3::X);
-        let par = e.dot(u);
-        let perp = (e - par * u).length();
-        let goal = smooth_l1(par) + p.goal_perp_weight * smooth_l1(perp);
-        Some(p.ws * traj.jerk_energy() + p.wt * total + p.wc * safety + p.wg * goal + p.wf * feas)
+        let terms = &terms[..n];
+        let m = terms.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        let lse = m + terms.iter().map(|x| (x - m).exp()).sum::<f32>().ln();
+        Some(((lse - (n as f32).ln()) / p.beta).max(0.0))
     }
 }
 
@@ -243,16 +300,20 @@ impl Planner for Baseline {
         };
         let goal = Vec3::from_array(input.goal);
         let gl = goal.length();
-        let horizon = gl.clamp(2.0, cfg.tail_radius_max);
+        // Inner radii are fractions of the full reach (as the network's `r_in in [0, 10] m`),
+        // not of the goal distance: near the goal the plans stay as long as the speed needs.
+        let horizon = cfg.tail_radius_max;
         let goal_c = goal.normalize_or(Vec3::X) * gl.min(cfg.tail_radius_max);
         let goal_within = gl <= cfg.tail_radius_max;
+        self.goal_gain = cfg.tail_radius_max / gl.clamp(1.0, cfg.tail_radius_max);
         let v_des = cfg.vel_max();
         let t_min = cfg.min_piece_duration_deployed();
         let half_yaw = cfg.anchor_half_yaw_deg.to_radians();
         let half_pitch = cfg.anchor_half_pitch_deg.to_radians();
         let v_body = Vec3::from_array(input.vel);
 
-        let mut best: Option<Scored> = None;
+        // Every candidate with its SDF-free cost (a lower bound of its total cost).
+        let mut cands: Vec<Scored> = Vec::with_capacity(self.anchors.len() * 40);
         for (k, anchor) in self.anchors.iter().enumerate() {
             for &(dy, dp) in &self.params.offsets {
                 let dir = spherical(
@@ -264,42 +325,93 @@ impl Planner for Baseline {
                 for &frac in &self.params.inner_fractions {
                     let r_in = frac * horizon;
                     let inner = dir * r_in;
-                    let goal_tail = if goal_within {
-                        (goal_c, Vec3::ZERO)
-                    } else {
-                        (goal_c, goal_c.normalize_or(Vec3::X) * v_des)
-                    };
+                    let t0 = (r_in / v0).max(t_min);
+                    let goal_dir = goal_c.normalize_or(Vec3::X);
                     let ext = dir * (2.0 * r_in).min(horizon);
-                    let ext_tail = (ext, dir * v_des);
-                    for (tail_p, tail_v) in [goal_tail, ext_tail] {
-                        let t0 = (r_in / v0).max(t_min);
-                        let t1 = ((tail_p - inner).length() / v_des).max(t_min);
-                        let tail = Pva {
-                            p: tail_p.to_array(),
-                            v: tail_v.to_array(),
-                            a: [0.0; 3],
-                        };
-                        let Ok(traj) = Trajectory::solve(&head, inner.to_array(), &tail, [t0, t1])
-                        else {
-                            continue;
-                        };
-                        let Some(mut cost) = self.evaluate(&traj, tail_p, goal_c, &f) else {
-                            continue;
-                        };
-                        let inner_world = f.to_world(inner.to_array());
-                        if let Some(prev) = self.previous_inner {
-                            cost += self.params.wk * (inner_world - prev).length() / horizon;
-                        }
-                        if best.is_none_or(|b| cost < b.cost) {
-                            best = Some(Scored {
-                                cost,
-                                anchor: k as u8,
-                                trajectory: traj,
-                                inner_world,
-                            });
-                        }
+                    // (tail position, tail velocity, time scale of the second piece)
+                    // Toward the (clipped) goal at the deploy speed: through the goal when it is
+                    // within the horizon (arrival is passing within the arrival radius).
+                    let mut tails = vec![(goal_c, goal_dir * v_des, 1.0), (ext, dir * v_des, 1.0)];
+                    if goal_within {
+                        // Coming to rest at the goal needs time: a slower variant.
+                        tails.push((goal_c, Vec3::ZERO, 1.8));
+                    }
+                    // A short tail that comes to rest in this direction: progress when
+                    // everything farther is blocked.
+                    tails.push((dir * (1.5 * r_in).min(horizon), Vec3::ZERO, 1.5));
+                    for (tail_p, tail_v, scale) in tails {
+                        let t1 = (scale * (tail_p - inner).length() / v_des).max(t_min);
+                        cands.extend(self.candidate(
+                            k,
+                            &head,
+                            inner,
+                            (tail_p, tail_v),
+                            [t0, t1],
+                            goal_c,
+                            &f,
+                        ));
                     }
                 }
+            }
+        }
+        // Near the goal: straight at it, inner waypoint half-way (labelled with the anchor
+        // nearest the goal direction), through it at full or half speed or coming to rest.
+        if goal_within {
+            let dir = goal_c.normalize_or(Vec3::X);
+            let k = self
+                .anchors
+                .iter()
+                .enumerate()
+                .max_by(|a, b| {
+                    let da = Vec3::from_array(a.1.direction()).dot(dir);
+                    let db = Vec3::from_array(b.1.direction()).dot(dir);
+                    da.total_cmp(&db)
+                })
+                .map_or(N_ANCHORS / 2, |(k, _)| k);
+            let inner = 0.5 * goal_c;
+            let v0 = (0.5 * (v_body.dot(dir).max(0.0) + v_des)).max(0.5 * v_des);
+            let t0 = (0.5 * gl / v0).max(t_min);
+            // (tail velocity, time scale of piece 0, of piece 1): the slow variants turn
+            // within the acceleration limit when the goal is beside the drone.
+            for (tail_v, s0, s1) in [
+                (dir * v_des, 1.0, 1.0),
+                (dir * (0.5 * v_des), 1.0, 1.4),
+                (Vec3::ZERO, 1.0, 1.8),
+                (Vec3::ZERO, 2.0, 3.0),
+                (Vec3::ZERO, 3.0, 4.5),
+            ] {
+                let t1 = (s1 * 0.5 * gl / v_des).max(t_min);
+                cands.extend(self.candidate(
+                    k,
+                    &head,
+                    inner,
+                    (goal_c, tail_v),
+                    [s0 * t0, t1],
+                    goal_c,
+                    &f,
+                ));
+            }
+        }
+        // Branch and bound: the safety cost is >= 0, so once the next lower bound is no
+        // better than the best total, no later candidate can win.
+        cands.sort_by(|a, b| a.cost.total_cmp(&b.cost));
+        let mut best: Option<Scored> = None;
+        // First with the full clearance margin; if nothing passes, once more with the bare
+        // drone radius (a tight but collision-free plan beats an obstacle-blind brake).
+        for margin in [self.params.reject_clearance, self.params.tight_clearance] {
+            for c in &cands {
+                if best.is_some_and(|b| c.cost >= b.cost) {
+                    break;
+                }
+                if let Some(safety) = self.safety_cost(&c.trajectory, &f, margin) {
+                    let total = c.cost + self.params.wc * safety;
+                    if best.is_none_or(|b| total < b.cost) {
+                        best = Some(Scored { cost: total, ..*c });
+                    }
+                }
+            }
+            if best.is_some() {
+                break;
             }
         }
         match best {
@@ -314,9 +426,10 @@ impl Planner for Baseline {
             }
             None => {
                 self.previous_inner = None;
-                let trajectory = Trajectory::braking(&head, cfg.acc_max(), 2.0 * t_min)
-                    .or_else(|_| Trajectory::braking(&Pva::at_rest([0.0; 3]), 1.0, 1.0))
-                    .unwrap_or_default();
+                let trajectory =
+                    Trajectory::braking(&head, cfg.acc_max_train.max(cfg.acc_max()), 2.0 * t_min)
+                        .or_else(|_| Trajectory::braking(&Pva::at_rest([0.0; 3]), 1.0, 1.0))
+                        .unwrap_or_default();
                 Plan {
                     anchor: (N_ANCHORS / 2) as u8,
                     trajectory,

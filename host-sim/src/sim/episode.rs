@@ -293,6 +293,8 @@ pub fn fly(
             planner_us_max: plan_us_max,
             frames,
             braking_frames,
+            final_goal_distance: (s.pos - *goals.last().unwrap_or(&spec.goals.first)).length(),
+            final_position: s.pos.to_array(),
         },
         path,
         goals,

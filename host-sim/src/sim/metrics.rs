@@ -61,6 +61,10 @@ pub struct EpisodeMetrics {
     pub frames: u32,
     /// Frames whose plan carried the braking flag.
     pub braking_frames: u32,
+    /// Distance from the final position to the final goal (m).
+    pub final_goal_distance: f32,
+    /// Final position (m, world).
+    pub final_position: [f32; 3],
 }
 
 impl EpisodeMetrics {
@@ -195,6 +199,8 @@ mod tests {
             planner_us_max: 200.0,
             frames: 300,
             braking_frames: 0,
+            final_goal_distance: 0.5,
+            final_position: [20.0, 0.0, 2.0],
         }
     }
 

@@ -63,7 +63,8 @@ pub fn top_down_png(file: &Path, scene: &World, pic: &Picture<'_>) -> anyhow::Re
     }
     let area = root.apply_coord_spec(Cartesian2d::<RangedCoordf32, RangedCoordf32>::new(
         lo.x..hi.x,
-        lo.y..hi.y,
+        // Pixel rows grow downward; north (+y) is up.
+        hi.y..lo.y,
         (0..w as i32, 0..h as i32),
     ));
     let err = |e: DrawingAreaErrorKind<_>| anyhow::anyhow!("drawing {}: {e}", file.display());

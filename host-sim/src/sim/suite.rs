@@ -120,6 +120,10 @@ struct CsvRow<'a> {
     planner_us_max: f32,
     frames: u32,
     braking_frames: u32,
+    final_goal_distance_m: f32,
+    final_x: f32,
+    final_y: f32,
+    final_z: f32,
 }
 
 /// Everything a suite run produced.
@@ -401,6 +405,10 @@ impl SuiteResult {
                 planner_us_max: m.planner_us_max,
                 frames: m.frames,
                 braking_frames: m.braking_frames,
+                final_goal_distance_m: m.final_goal_distance,
+                final_x: m.final_position[0],
+                final_y: m.final_position[1],
+                final_z: m.final_position[2],
             })?;
         }
         w.flush()?;
