@@ -21,6 +21,10 @@ enum Command {
     Decode(yopo_host::decode_cmd::DecodeArgs),
     /// Fly the closed-loop benchmark (no arguments: the short default suite).
     Sim(yopo_host::sim_cmd::SimArgs),
+    /// Draw a generated world from above and the depth frame seen from the start (PNG).
+    World(yopo_host::world::cli::WorldArgs),
+    /// Measure depth rendering frames per second in the generated worlds.
+    BenchRender(yopo_host::world::cli::BenchRenderArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -39,6 +43,8 @@ fn main() -> anyhow::Result<()> {
             );
         }
         Command::Decode(args) => yopo_host::decode_cmd::run(args)?,
+        Command::World(args) => yopo_host::world::cli::run_world(&args)?,
+        Command::BenchRender(args) => yopo_host::world::cli::run_bench_render(&args)?,
     }
     Ok(())
 }

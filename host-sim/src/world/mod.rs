@@ -8,7 +8,8 @@
 //!
 //! Worlds are generated from a [`WorldParams`] (maze kind after the upstream simulator's maze
 //! types, seed, density multiplier, bounds, ground, ceiling). The same parameters give the
-//! same world on every machine (ChaCha8 stream, f32 arithmetic without platform intrinsics).
+//! same world (ChaCha8 stream, f32 arithmetic; the few `sin`/`cos`/`atan2` calls come from
+//! the platform's math library, so bit-identity across platforms holds where it agrees).
 //! Points listed in [`WorldParams::free_points`] (start (0,0,2), goals (20,0,2), (40,0,2) and
 //! the upstream switching goal (10,15,2)) keep at least [`WorldParams::clear_radius`] of free
 //! space, so episodes start and end in the open.
@@ -16,10 +17,26 @@
 //! Frames: world frame, right-handed, z up, metres. The default arena spans
 //! x in [-5, 50], y in [-20, 20], z in [0, 8].
 //!
+//! ```
+//! use glam::{Quat, Vec3};
+//! use yopo_host::camera::DepthCamera;
+//! use yopo_host::world::{MazeKind, World, WorldParams, START};
+//!
+//! let world = World::generate(&WorldParams::new(MazeKind::Forest, 1));
+//! let (d, grad) = world.sdf_grad(Vec3::new(5.0, 1.0, 2.0)); // metres, unit gradient
+//! assert!(grad.is_normalized() && d.is_finite());
+//! assert!(world.sdf(START) >= 2.0); // the start keeps its free region
+//!
+//! let frame = DepthCamera::upstream().render(&world, START, Quat::IDENTITY);
+//! assert_eq!(frame.millimetres.len(), 160 * 90); // 16UC1, 0 = no return
+//! assert_eq!(frame.network_frame(20.0).len(), 160 * 96); // what the network consumes
+//! ```
+//!
 //! Queries go through a uniform x-y [`grid::Grid`]; [`World::sdf`] searches rings of cells
 //! outwards until the best distance found is no larger than the distance to any unvisited
 //! cell, so it returns bit-for-bit the brute-force minimum ([`World::sdf_brute`]).
 
+pub mod cli;
 mod generate;
 pub mod grid;
 pub mod primitive;
@@ -121,6 +138,76 @@ impl WorldParams {
     }
 }
 
+/// Why a [`WorldParams`] cannot be generated.
+#[derive(Clone, Debug, PartialEq)]
+pub enum WorldParamsError {
+    /// `density` is not a finite positive number.
+    Density(f32),
+    /// `bounds` is empty or not finite in x or y.
+    Bounds(Aabb),
+    /// The ceiling is not above the ground.
+    CeilingBelowGround {
+        /// Ground height (m).
+        ground: f32,
+        /// Ceiling height (m).
+        ceiling: f32,
+    },
+    /// `cell_size` is not a finite positive number, or gives more than 2^24 cells.
+    CellSize(f32),
+    /// `clear_radius` is negative or not finite.
+    ClearRadius(f32),
+}
+
+impl std::fmt::Display for WorldParamsError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Density(d) => write!(f, "density must be finite and positive, got {d}"),
+            Self::Bounds(b) => write!(
+                f,
+                "bounds must be finite with min < max in x and y, got {b:?}"
+            ),
+            Self::CeilingBelowGround { ground, ceiling } => {
+                write!(f, "ceiling {ceiling} m must be above the ground {ground} m")
+            }
+            Self::CellSize(c) => write!(
+                f,
+                "cell size must be finite, positive and give at most 2^24 cells, got {c}"
+            ),
+            Self::ClearRadius(r) => write!(f, "clear radius must be finite and >= 0, got {r}"),
+        }
+    }
+}
+
+impl std::error::Error for WorldParamsError {}
+
+impl WorldParams {
+    /// Check that a world can be generated from these parameters.
+    pub fn validate(&self) -> Result<(), WorldParamsError> {
+        if !(self.density.is_finite() && self.density > 0.0) {
+            return Err(WorldParamsError::Density(self.density));
+        }
+        let b = self.bounds;
+        let finite = b.min.is_finite() && b.max.is_finite();
+        if !finite || b.min.x >= b.max.x || b.min.y >= b.max.y || b.min.z > b.max.z {
+            return Err(WorldParamsError::Bounds(b));
+        }
+        if let (Some(ground), Some(ceiling)) = (self.ground, self.ceiling) {
+            if ceiling.partial_cmp(&ground) != Some(std::cmp::Ordering::Greater) {
+                return Err(WorldParamsError::CeilingBelowGround { ground, ceiling });
+            }
+        }
+        let cells = ((b.max.x - b.min.x) / self.cell_size).ceil()
+            * ((b.max.y - b.min.y) / self.cell_size).ceil();
+        if !(self.cell_size.is_finite() && self.cell_size > 0.0 && cells <= (1u32 << 24) as f32) {
+            return Err(WorldParamsError::CellSize(self.cell_size));
+        }
+        if !(self.clear_radius.is_finite() && self.clear_radius >= 0.0) {
+            return Err(WorldParamsError::ClearRadius(self.clear_radius));
+        }
+        Ok(())
+    }
+}
+
 /// Which part of the world is closest to a query point.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Part {
@@ -164,26 +251,43 @@ pub struct World {
     params: WorldParams,
     primitives: Vec<Primitive>,
     aabbs: Vec<Aabb>,
+    /// Bounding ball (centre, radius) of each primitive: a cheap lower bound of its distance.
+    balls: Vec<(Vec3, f32)>,
     grid: Grid,
 }
 
 impl World {
     /// Generate the world described by `params`.
-    pub fn generate(params: &WorldParams) -> World {
+    pub fn try_generate(params: &WorldParams) -> Result<World, WorldParamsError> {
+        params.validate()?;
         let prims = generate::generate(params);
-        World::from_primitives(params.clone(), prims)
+        Ok(World::from_primitives(params.clone(), prims))
+    }
+
+    /// [`World::try_generate`] for parameters known to be valid (such as
+    /// [`WorldParams::new`]'s, with any positive density).
+    ///
+    /// # Panics
+    /// If `params` fails [`WorldParams::validate`].
+    pub fn generate(params: &WorldParams) -> World {
+        match World::try_generate(params) {
+            Ok(w) => w,
+            Err(e) => panic!("invalid world parameters: {e}"),
+        }
     }
 
     /// A world made of the given primitives (plus `params`' ground and ceiling); `params.kind`
     /// and `params.seed` are then only labels.
     pub fn from_primitives(params: WorldParams, primitives: Vec<Primitive>) -> World {
         let aabbs: Vec<Aabb> = primitives.iter().map(Primitive::aabb).collect();
+        let balls = primitives.iter().map(Primitive::bounding_ball).collect();
         let extent = aabbs.iter().fold(params.bounds, |acc, b| acc.union(b));
         let grid = Grid::build(extent, params.cell_size, &aabbs);
         World {
             params,
             primitives,
             aabbs,
+            balls,
             grid,
         }
     }
@@ -248,6 +352,12 @@ impl World {
         loop {
             self.grid.for_ring(cx, cy, k, |i| {
                 let i = i as usize;
+                // Skip solids whose bounding ball is clearly farther than the best so far (the
+                // margin covers rounding, so the result stays the brute-force minimum).
+                let (c, r) = self.balls[i];
+                if (p - c).length() - r > best.d + 1e-4 * (1.0 + best.d.abs()) {
+                    return;
+                }
                 best.offer(self.primitives[i].sdf(p), Part::Primitive(i));
             });
             if self.grid.ring_covers_all(cx, cy, k) || best.d <= self.grid.ring_bound(p, cx, cy, k)
@@ -432,6 +542,40 @@ mod tests {
         }
     }
 
+    /// The same check at scale: `cargo test --release -p yopo-host -- --ignored`.
+    #[test]
+    #[ignore = "long; run in release"]
+    fn sdf_and_raycast_equal_brute_force_at_scale() {
+        let mut rng = ChaCha8Rng::seed_from_u64(70);
+        for kind in MazeKind::ALL {
+            for seed in 0..5 {
+                let mut p = WorldParams::new(kind, seed);
+                p.density = [0.5, 1.0, 2.0][seed as usize % 3];
+                let w = World::generate(&p);
+                for _ in 0..40_000 {
+                    let q = random_point(&mut rng, &w.bounds());
+                    let (d, g) = w.sdf_grad(q);
+                    let (db, gb) = w.sdf_grad_brute(q);
+                    assert_eq!(
+                        (d.to_bits(), g),
+                        (db.to_bits(), gb),
+                        "{kind} seed {seed} at {q}"
+                    );
+                    let dir = Vec3::new(
+                        rng.random_range(-1.0..1.0),
+                        rng.random_range(-1.0..1.0),
+                        rng.random_range(-0.5..0.5),
+                    );
+                    assert_eq!(
+                        w.raycast(q, dir, 30.0),
+                        w.raycast_brute(q, dir, 30.0),
+                        "{kind} {q} {dir}"
+                    );
+                }
+            }
+        }
+    }
+
     #[test]
     fn world_gradient_matches_finite_differences() {
         let mut rng = ChaCha8Rng::seed_from_u64(8);
@@ -516,6 +660,36 @@ mod tests {
             );
             assert!(nh > nl, "{kind}: {nl} vs {nh}");
         }
+    }
+
+    #[test]
+    fn invalid_parameters_are_rejected() {
+        let ok = WorldParams::new(MazeKind::Cave, 1);
+        assert_eq!(ok.validate(), Ok(()));
+        let mut p = ok.clone();
+        p.density = 0.0;
+        assert_eq!(
+            World::try_generate(&p).err(),
+            Some(WorldParamsError::Density(0.0))
+        );
+        let mut p = ok.clone();
+        p.bounds.max.x = p.bounds.min.x;
+        assert!(matches!(p.validate(), Err(WorldParamsError::Bounds(_))));
+        let mut p = ok.clone();
+        p.ceiling = Some(-1.0);
+        assert!(matches!(
+            p.validate(),
+            Err(WorldParamsError::CeilingBelowGround { .. })
+        ));
+        let mut p = ok.clone();
+        p.cell_size = 1e-6;
+        assert!(matches!(p.validate(), Err(WorldParamsError::CellSize(_))));
+        let mut p = ok;
+        p.clear_radius = f32::NAN;
+        assert!(matches!(
+            p.validate(),
+            Err(WorldParamsError::ClearRadius(_))
+        ));
     }
 
     #[test]
