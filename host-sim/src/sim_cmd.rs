@@ -187,3 +187,35 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        sim: SimArgs,
+    }
+
+    #[test]
+    fn defaults_are_the_short_benchmark() {
+        let a = Cli::parse_from(["yopo"]).sim;
+        assert_eq!(a.planner, PlannerChoice::Auto);
+        assert_eq!(a.mazes, MazeKind::ALL.to_vec());
+        assert_eq!((a.seeds, a.speeds.clone()), (2, vec![3.0, 6.0]));
+        assert_eq!(a.scenarios.len(), 2);
+        assert_eq!(a.out, PathBuf::from("out/sim"));
+    }
+
+    #[test]
+    fn learned_planners_without_weights_fail_clearly() {
+        for p in ["int8", "float"] {
+            let a = Cli::parse_from(["yopo", "--planner", p, "--weights", "/nonexistent"]).sim;
+            let e = run(a).unwrap_err().to_string();
+            assert!(e.contains("no trained weights yet"), "{e}");
+            assert!(e.contains(p), "{e}");
+        }
+    }
+}

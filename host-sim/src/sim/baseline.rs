@@ -49,7 +49,7 @@
 //! tighter [`BaselineParams::tight_clearance`]; if still none passes the plan is a braking
 //! trajectory with the braking flag.
 
-use super::planner::{Plan, PlanFlags, Planner, PlannerInput};
+use super::planner::{Plan, PlanFlags, Planner, PlannerInput, NO_ANCHOR};
 use crate::world::World;
 use glam::{Mat3, Vec3};
 use yopo_core::anchor::{anchors, Anchor};
@@ -431,12 +431,13 @@ impl Planner for Baseline {
                         .or_else(|_| Trajectory::braking(&Pva::at_rest([0.0; 3]), 1.0, 1.0))
                         .unwrap_or_default();
                 Plan {
-                    anchor: (N_ANCHORS / 2) as u8,
+                    anchor: NO_ANCHOR,
                     trajectory,
                     score: f32::NEG_INFINITY,
                     flags: PlanFlags {
                         braking: true,
-                        degraded_input: false,
+                        all_invalid: true,
+                        ..PlanFlags::default()
                     },
                 }
             }

@@ -11,7 +11,8 @@
 //!   is in the body frame at frame time; it is put in the world with the pose at frame time
 //!   and sampled at `t - t_frame`, so latency shows as a plan that starts in the past.
 //!
-//! A braking plan is flown as the braking trajectory it carries. Before the first plan is
+//! Flags: see [`super::planner`] (a stop is flown as the stop trajectory the plan carries; a
+//! valid but unadmitted candidate keeps the previous plan). Before the first plan is
 //! active the drone holds its start position. After a plan's end its final state is held.
 
 use super::control::{acc_command, Gains, RefPoint, CONTROL_DT};
@@ -19,6 +20,7 @@ use super::metrics::{command_jerk, path_length, percentile, EpisodeMetrics, Outc
 use super::planner::{Plan, Planner, PlannerInput, Pose};
 use super::quad::{Command, QuadParams, QuadState};
 use super::yaw::YawPolicy;
+use crate::camera::RawDepth;
 use crate::world::World;
 use glam::{Mat3, Vec3};
 use std::collections::VecDeque;
@@ -151,8 +153,8 @@ impl Reference {
     }
 }
 
-/// Renders the depth frame (metres, row-major) seen from a pose.
-pub type RenderFn<'a> = dyn Fn(&World, Pose) -> Vec<f32> + 'a;
+/// Renders the depth frame seen from a pose (the camera at the body origin).
+pub type RenderFn<'a> = dyn Fn(&World, Pose) -> RawDepth + 'a;
 
 /// Flies `spec` in `world` with `planner`. Deterministic except for the planner times.
 /// `render` produces the depth frame (metres) when the planner needs one.
@@ -207,7 +209,7 @@ pub fn fly(
                 vel: (inv * s.vel).to_array(),
                 acc: (inv * last_ref_acc).to_array(),
                 goal: (inv * (goal - s.pos)).to_array(),
-                depth: depth.as_deref(),
+                depth: depth.as_ref(),
                 previous: previous.as_ref(),
                 pose,
                 world,
@@ -219,15 +221,21 @@ pub fn fly(
             plan_us_max = plan_us_max.max(us);
             frames += 1;
             braking_frames += plan.flags.braking as u32;
-            pending.push_back((
-                tick + latency_ticks,
-                Reference::Plan {
-                    trajectory: plan.trajectory,
-                    origin: pose.position,
-                    rot: Mat3::from_quat(pose.attitude),
-                    t_frame: t,
-                },
-            ));
+            let f = plan.flags;
+            let stop = f.all_invalid || f.state_invalid || f.solve_failed || f.invalid_config;
+            // A valid but unadmitted candidate: keep flying the previous plan, as upstream.
+            let keep_previous = f.braking && !stop && previous.is_some();
+            if !keep_previous {
+                pending.push_back((
+                    tick + latency_ticks,
+                    Reference::Plan {
+                        trajectory: plan.trajectory,
+                        origin: pose.position,
+                        rot: Mat3::from_quat(pose.attitude),
+                        t_frame: t,
+                    },
+                ));
+            }
             previous = Some(plan);
         }
         while pending.front().is_some_and(|(at, _)| *at <= tick) {
@@ -387,6 +395,63 @@ mod tests {
         let end = Vec3::from_array(*log.path.last().unwrap());
         assert!((end - START).length() > 0.05, "{end:?}");
         assert_eq!(log.metrics.outcome, Outcome::Timeout);
+    }
+
+    /// Records the frames it gets and flies the baseline.
+    struct Recorder {
+        inner: Baseline,
+        centre_depths: Vec<f32>,
+        sizes: Vec<(usize, usize)>,
+    }
+
+    impl Planner for Recorder {
+        fn name(&self) -> &str {
+            "recorder"
+        }
+        fn needs_depth(&self) -> bool {
+            true
+        }
+        fn plan(&mut self, input: &PlannerInput<'_>) -> Plan {
+            if let Some(d) = input.depth {
+                self.sizes.push((d.width, d.height));
+                self.centre_depths
+                    .push(d.metres[(d.height / 2) * d.width + d.width / 2]);
+            }
+            self.inner.plan(input)
+        }
+    }
+
+    #[test]
+    fn planners_that_need_depth_get_the_camera_frame() {
+        // A wall face at x = 9.8 m ahead of the hovering drone.
+        let wall = Primitive::Box {
+            center: Vec3::new(10.0, 0.0, 4.0),
+            half: Vec3::new(0.2, 20.0, 4.0),
+            rot: Mat3::IDENTITY,
+        };
+        let world = world_with(vec![wall]);
+        let camera = crate::camera::DepthCamera::upstream();
+        let render = |w: &World, pose: Pose| camera.render(w, pose.position, pose.attitude);
+        let mut rec = Recorder {
+            inner: baseline(3.0),
+            centre_depths: Vec::new(),
+            sizes: Vec::new(),
+        };
+        let log = fly(
+            &world,
+            &mut rec,
+            &straight(0.1),
+            &SimParams::default(),
+            Some(&render),
+        );
+        assert_eq!(rec.sizes.len() as u32, log.metrics.frames);
+        assert!(rec.sizes.iter().all(|&s| s == (160, 90)));
+        // First frame: level hover at the start, the wall 9.8 m along the optical axis.
+        assert!(
+            (rec.centre_depths[0] - 9.8).abs() < 0.05,
+            "{:?}",
+            rec.centre_depths
+        );
     }
 
     #[test]

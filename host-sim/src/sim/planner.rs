@@ -1,41 +1,26 @@
 //! The interface every planner flies through.
 //!
 //! Once per depth frame the simulator hands a [`PlannerInput`] to [`Planner::plan`] and gets a
-//! [`Plan`] back: a trajectory in the **body frame at frame time** (FLU, origin at the drone,
+//! [`Plan`] (`yopo_core::plan::Plan`, what the firmware hands the flight controller) back: a trajectory in the **body frame at frame time** (FLU, origin at the drone,
 //! `t = 0` at the frame), the anchor it came from, a score and flags. The simulator converts it
 //! to the world frame with the pose at frame time and makes it active after the configured
-//! latency.
+//! latency. How the simulator treats the plan's flags (as the upstream controller does):
+//!
+//! * no braking flag: fly the trajectory;
+//! * `braking` alone (a valid candidate whose corridor was not admitted): keep flying the
+//!   previous plan (upstream republishes the last command), unless there is none;
+//! * `braking` with `all_invalid`, `state_invalid`, `solve_failed` or `invalid_config`: fly
+//!   the plan's stop trajectory.
 //!
 //! What a deployable planner may use: the depth frame and the body-frame velocity,
 //! acceleration and goal (exactly what the firmware sees), and its previous plan. The pose and
 //! the world are in the input too, marked *privileged*: only the [`super::baseline`] reads
 //! them (it is the ceiling, not a deployable planner).
 
+use crate::camera::RawDepth;
 use crate::world::World;
 use glam::{Quat, Vec3};
-use yopo_core::minco::Trajectory;
-
-/// Flags of a plan.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub struct PlanFlags {
-    /// No candidate could be admitted: bring the drone to rest.
-    pub braking: bool,
-    /// The input frame was degraded (too many invalid pixels).
-    pub degraded_input: bool,
-}
-
-/// What the flight controller receives (mirrors `yopo_core::plan::Plan`).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Plan {
-    /// Index `k = r*5 + c` (image order) of the chosen anchor.
-    pub anchor: u8,
-    /// The trajectory, body frame at frame time.
-    pub trajectory: Trajectory,
-    /// Score of the chosen candidate (higher is better).
-    pub score: f32,
-    /// Flags.
-    pub flags: PlanFlags,
-}
+pub use yopo_core::plan::{Plan, PlanFlags, NO_ANCHOR};
 
 /// Pose of the drone at frame time (world frame).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -56,9 +41,9 @@ pub struct PlannerInput<'a> {
     pub acc: [f32; 3],
     /// Goal relative to the drone, body frame at frame time (m), unclipped.
     pub goal: [f32; 3],
-    /// The depth frame of the camera, when the planner asked for one
-    /// ([`Planner::needs_depth`]). Metres, row-major `width x height`.
-    pub depth: Option<&'a [f32]>,
+    /// The raw depth frame of the camera (16UC1 and 32FC1), when the planner asked for one
+    /// ([`Planner::needs_depth`]).
+    pub depth: Option<&'a RawDepth>,
     /// The previous plan of this episode, if any.
     pub previous: Option<&'a Plan>,
     /// Privileged: the pose at frame time.

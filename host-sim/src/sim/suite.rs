@@ -9,8 +9,9 @@
 
 use super::episode::{fly, EpisodeSpec, GoalSchedule, SimParams};
 use super::metrics::{aggregate, Aggregate, EpisodeMetrics};
-use super::planner::Planner;
+use super::planner::{Planner, Pose};
 use super::plot::{top_down_png, Picture};
+use crate::camera::DepthCamera;
 use crate::world::{self, MazeKind, World, WorldParams};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -291,7 +292,9 @@ fn run_job(
         .map_err(|e| anyhow::anyhow!("speed {} m/s: {e}", job.speed))?;
     let mut planner = make_planner(config)?;
     let ep = job.scenario.episode(job.speed);
-    let log = fly(world, planner.as_mut(), &ep, &spec.sim, None);
+    let camera = DepthCamera::upstream();
+    let render = |w: &World, pose: Pose| camera.render(w, pose.position, pose.attitude);
+    let log = fly(world, planner.as_mut(), &ep, &spec.sim, Some(&render));
     let picture = match &spec.pictures {
         Some(dir) => {
             let file = dir.join(format!(
