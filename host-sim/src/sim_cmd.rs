@@ -74,7 +74,8 @@ pub struct SimArgs {
     pub weights: PathBuf,
 }
 
-/// Shipped model files in `dir` (int8 blobs `*.blob`, float `*.safetensors`).
+/// Shipped trained model files in `dir` (int8 blobs `*.blob`, float `*.safetensors`); files
+/// with `random` in their name are deterministic random-weight test models, not trained ones.
 fn shipped(dir: &Path, ext: &str) -> Vec<PathBuf> {
     let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
         .into_iter()
@@ -82,6 +83,10 @@ fn shipped(dir: &Path, ext: &str) -> Vec<PathBuf> {
         .flatten()
         .map(|e| e.path())
         .filter(|p| p.extension().is_some_and(|e| e == ext))
+        .filter(|p| {
+            p.file_name()
+                .is_some_and(|n| !n.to_string_lossy().contains("random"))
+        })
         .collect();
     v.sort();
     v
@@ -95,7 +100,7 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
             // planner adapter lands, `auto` flies the baseline and says so.
             if shipped(&args.weights, "blob").is_empty() {
                 eprintln!(
-                    "no trained weights in {}/: flying the privileged baseline",
+                    "no trained weights in {}/ yet: flying the privileged baseline",
                     args.weights.display()
                 );
             } else {
@@ -111,7 +116,7 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
     match choice {
         PlannerChoice::Int8 | PlannerChoice::Float => {
             anyhow::bail!(
-            "--planner {}: no trained weights yet (nothing to load in {}/); fly --planner baseline",
+            "--planner {}: no trained weights yet (no trained model in {}/; random-weight test models are not flown); fly --planner baseline",
             if choice == PlannerChoice::Int8 { "int8" } else { "float" },
             args.weights.display()
         )

@@ -1,0 +1,618 @@
+//! `yopo replay FILE`: feed a recording's depth frames to the planner, frame by frame.
+//!
+//! Per frame, the planner input is built from the recording:
+//! * **depth**: the frame as recorded (16UC1 mm or 32FC1 m). The camera is assumed to be
+//!   mounted looking along body +x (optical z = body x), as the planner's camera is.
+//! * **velocity**: `twist.linear` of the latest odometry at or before the frame (nav_msgs
+//!   puts the twist in `child_frame_id`, the body frame; REP 103 body frames are FLU).
+//! * **acceleration**: finite difference of the world-frame velocity of the two odometry
+//!   messages around the frame, rotated into the body frame; zero without two messages.
+//! * **goal**: `--goal` in the body frame (default 10 m straight ahead), or `--goal-odom`, a
+//!   fixed point in the odometry frame, moved into the body frame with the odometry pose.
+
+use std::fmt::Write as _;
+use std::io::Write as _;
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::Args;
+
+use super::replay_plan::{
+    anchor_text, compare, flag_letters, tail_point, Agreement, CoreFrame, FloatPlanner, Int8Planner,
+};
+use super::{tiff, Contents, RecordedFrame, RecordedOdometry, Recording};
+use crate::float_ref::FloatModel;
+use yopo_core::config::PlannerConfig;
+use yopo_core::plan::Plan;
+
+/// `yopo replay` options.
+#[derive(Debug, Args)]
+pub struct ReplayArgs {
+    /// Recording: `.mcap`, rosbag2 directory (MCAP storage), ROS 1 `.bag`, or a directory of
+    /// PCL `*_depth.tiff` frames.
+    pub file: PathBuf,
+    /// Depth topic to replay (default: the one with the most frames).
+    #[arg(long)]
+    pub topic: Option<String>,
+    /// Goal in the body frame at every frame, metres `x,y,z` (FLU).
+    #[arg(long, value_parser = parse_vec3, default_value = "10,0,0", conflicts_with = "goal_odom")]
+    pub goal: [f32; 3],
+    /// Fixed goal in the odometry frame, metres `x,y,z` (needs odometry in the recording).
+    #[arg(long, value_parser = parse_vec3)]
+    pub goal_odom: Option<[f32; 3]>,
+    /// Replay at most this many frames.
+    #[arg(long)]
+    pub max_frames: Option<usize>,
+    /// Also write the per-frame table as CSV.
+    #[arg(long, value_name = "FILE")]
+    pub csv: Option<PathBuf>,
+    /// int8 model blob (from `yopo quantize`) for the core planner.
+    #[arg(long, value_name = "FILE")]
+    pub blob: Option<PathBuf>,
+    /// Float weights (safetensors) of `--arch` for the float reference planner.
+    #[arg(long, value_name = "FILE")]
+    pub weights: Option<PathBuf>,
+    /// Architecture file of `--weights` / `--random-weights`.
+    #[arg(long, default_value = "weights/arch/compact.json")]
+    pub arch: PathBuf,
+    /// Both planners from deterministic random (untrained) weights of `--arch` with this
+    /// seed, quantized in-process: exercises the whole pipeline and measures float vs int8
+    /// agreement; the plans themselves mean nothing.
+    #[arg(long, value_name = "SEED", conflicts_with_all = ["blob", "weights"])]
+    pub random_weights: Option<u64>,
+    /// Deploy speed of the planner configuration, m/s.
+    #[arg(long, default_value_t = 6.0)]
+    pub speed: f32,
+}
+
+pub fn parse_vec3(s: &str) -> Result<[f32; 3], String> {
+    let v: Vec<f32> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f32>().map_err(|e| format!("{x:?}: {e}")))
+        .collect::<Result<_, _>>()?;
+    match v.as_slice() {
+        [x, y, z] if v.iter().all(|c| c.is_finite()) => Ok([*x, *y, *z]),
+        _ => Err(format!("expected three finite numbers x,y,z, got {s:?}")),
+    }
+}
+
+/// Body-frame state of the vehicle at a frame, from odometry.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BodyState {
+    /// Body-frame (FLU) velocity, m/s.
+    pub vel: [f32; 3],
+    /// Body-frame acceleration, m/s^2.
+    pub acc: [f32; 3],
+    /// Goal relative to the vehicle in the body frame, m.
+    pub goal: [f32; 3],
+    /// Age of the odometry used, s (negative: the first odometry came after the frame);
+    /// `None` when the recording has no odometry (velocity and acceleration are then zero).
+    pub odom_age_s: Option<f64>,
+}
+
+/// Rotates `v` by the unit quaternion `q = (x, y, z, w)`.
+pub fn rotate(q: [f64; 4], v: [f64; 3]) -> [f64; 3] {
+    let [x, y, z, w] = q;
+    // v' = v + 2 w (u x v) + 2 u x (u x v), u = (x, y, z).
+    let c1 = [
+        y * v[2] - z * v[1],
+        z * v[0] - x * v[2],
+        x * v[1] - y * v[0],
+    ];
+    let c2 = [
+        y * c1[2] - z * c1[1],
+        z * c1[0] - x * c1[2],
+        x * c1[1] - y * c1[0],
+    ];
+    [
+        v[0] + 2.0 * (w * c1[0] + c2[0]),
+        v[1] + 2.0 * (w * c1[1] + c2[1]),
+        v[2] + 2.0 * (w * c1[2] + c2[2]),
+    ]
+}
+
+/// Inverse rotation (conjugate quaternion).
+pub fn rotate_inv(q: [f64; 4], v: [f64; 3]) -> [f64; 3] {
+    rotate([-q[0], -q[1], -q[2], q[3]], v)
+}
+
+fn normalised(q: [f64; 4]) -> [f64; 4] {
+    let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
+    if n > 0.0 && n.is_finite() {
+        [q[0] / n, q[1] / n, q[2] / n, q[3] / n]
+    } else {
+        [0.0, 0.0, 0.0, 1.0]
+    }
+}
+
+fn f32x3(v: [f64; 3]) -> [f32; 3] {
+    [v[0] as f32, v[1] as f32, v[2] as f32]
+}
+
+/// The planner's body-frame state at log time `t_ns` (odometry sorted by time).
+pub fn body_state(
+    odometry: &[RecordedOdometry],
+    t_ns: u64,
+    goal_body: [f32; 3],
+    goal_odom: Option<[f32; 3]>,
+) -> BodyState {
+    // Latest odometry at or before t, else the first one.
+    let idx = odometry.partition_point(|o| o.time_ns <= t_ns);
+    let cur = idx.checked_sub(1).or((!odometry.is_empty()).then_some(0));
+    let Some(k) = cur else {
+        return BodyState {
+            vel: [0.0; 3],
+            acc: [0.0; 3],
+            goal: goal_body,
+            odom_age_s: None,
+        };
+    };
+    let o = &odometry[k].odom;
+    let q = normalised(o.orientation);
+    let acc = match (k.checked_sub(1), odometry.get(k + 1)) {
+        // Prefer the pair that brackets t: (k, k+1), else (k-1, k).
+        (_, Some(next)) if odometry[k].time_ns <= t_ns => accel(&odometry[k], next),
+        (Some(p), _) => accel(&odometry[p], &odometry[k]),
+        _ => [0.0; 3],
+    };
+    let acc = rotate_inv(q, acc);
+    let goal = match goal_odom {
+        Some(g) => {
+            let d = [
+                f64::from(g[0]) - o.position[0],
+                f64::from(g[1]) - o.position[1],
+                f64::from(g[2]) - o.position[2],
+            ];
+            f32x3(rotate_inv(q, d))
+        }
+        None => goal_body,
+    };
+    BodyState {
+        vel: f32x3(o.linear),
+        acc: f32x3(acc),
+        goal,
+        odom_age_s: Some((t_ns as f64 - odometry[k].time_ns as f64) * 1e-9),
+    }
+}
+
+/// World-frame acceleration between two odometry messages, m/s^2.
+fn accel(a: &RecordedOdometry, b: &RecordedOdometry) -> [f64; 3] {
+    let dt = (b.time_ns as f64 - a.time_ns as f64) * 1e-9;
+    if dt <= 0.0 {
+        return [0.0; 3];
+    }
+    let va = rotate(normalised(a.odom.orientation), a.odom.linear);
+    let vb = rotate(normalised(b.odom.orientation), b.odom.linear);
+    [
+        (vb[0] - va[0]) / dt,
+        (vb[1] - va[1]) / dt,
+        (vb[2] - va[2]) / dt,
+    ]
+}
+
+/// Depth statistics of a frame (valid pixels only), metres.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DepthStats {
+    pub invalid_fraction: f64,
+    pub min_m: f32,
+    pub max_m: f32,
+    pub mean_m: f64,
+}
+
+/// Depth statistics of a frame.
+pub fn depth_stats(f: &RecordedFrame) -> DepthStats {
+    let n = f.depth.len();
+    let (mut valid, mut sum) = (0usize, 0.0f64);
+    let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
+    for i in 0..n {
+        if let Some(m) = f.depth.metres(i) {
+            valid += 1;
+            sum += f64::from(m);
+            lo = lo.min(m);
+            hi = hi.max(m);
+        }
+    }
+    DepthStats {
+        invalid_fraction: if n == 0 {
+            1.0
+        } else {
+            (n - valid) as f64 / n as f64
+        },
+        min_m: if valid == 0 { f32::NAN } else { lo },
+        max_m: if valid == 0 { f32::NAN } else { hi },
+        mean_m: if valid == 0 {
+            f64::NAN
+        } else {
+            sum / valid as f64
+        },
+    }
+}
+
+fn load(args: &ReplayArgs) -> anyhow::Result<Contents> {
+    if args.file.is_dir() && !tiff::depth_tiffs_in(&args.file)?.is_empty() {
+        let mut c = Contents::default();
+        for p in tiff::depth_tiffs_in(&args.file)? {
+            let mut f = tiff::read_depth_tiff(&p)?;
+            f.topic = "tiff".into();
+            c.frames.push(f);
+        }
+        return Ok(c);
+    }
+    let rec = Recording::open(&args.file)?;
+    eprintln!("{}: {}", args.file.display(), rec.format());
+    Ok(rec.read_all(true)?)
+}
+
+/// Runs `yopo replay`.
+pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
+    let contents = load(&args)?;
+    let topics = contents.depth_topics();
+    anyhow::ensure!(
+        !topics.is_empty(),
+        "{}: no depth frames (16UC1/32FC1 sensor_msgs/Image); skipped: {:?}",
+        args.file.display(),
+        contents.skipped
+    );
+    let topic = match &args.topic {
+        Some(t) => {
+            anyhow::ensure!(
+                topics.contains_key(t.as_str()),
+                "no depth frames on {t}; depth topics: {topics:?}"
+            );
+            t.clone()
+        }
+        // Most frames; ties go to the first topic by name.
+        None => topics
+            .iter()
+            .min_by_key(|(_, n)| std::cmp::Reverse(**n))
+            .map(|(t, _)| (*t).to_owned())
+            .context("no depth topic")?,
+    };
+    if args.goal_odom.is_some() && contents.odometry.is_empty() {
+        anyhow::bail!("--goal-odom needs odometry, the recording has none");
+    }
+    eprintln!(
+        "depth topics {topics:?}; replaying {topic}; {} odometry, {} camera_info, {} undecodable",
+        contents.odometry.len(),
+        contents.camera_info.len(),
+        contents.errors.len()
+    );
+    for e in contents.errors.iter().take(5) {
+        eprintln!("  undecodable: {e}");
+    }
+    if let Some(ci) = contents.camera_info.first() {
+        let k = ci.info.k;
+        eprintln!(
+            "camera_info {}x{}: fx {:.2} fy {:.2} cx {:.2} cy {:.2} ({})",
+            ci.info.width, ci.info.height, k[0], k[4], k[2], k[5], ci.info.distortion_model
+        );
+    }
+    let config = PlannerConfig::at_speed(args.speed);
+    config
+        .validate()
+        .map_err(|e| anyhow::anyhow!("--speed {}: {e}", args.speed))?;
+    let (blob, float_model) = load_models(&args)?;
+    let mut int8 = blob
+        .as_deref()
+        .map(|b| Int8Planner::new(b, config))
+        .transpose()?;
+    let mut float = float_model.as_ref().map(|m| FloatPlanner::new(m, config));
+    match (&int8, &float) {
+        (None, None) => eprintln!(
+            "planner: none given (--blob, --weights or --random-weights SEED); reporting the \
+             planner inputs only"
+        ),
+        _ => eprintln!(
+            "planners: {}{}{}",
+            int8.as_ref()
+                .map(|p| format!("int8 core planner (arena {} bytes)", p.arena_bytes()))
+                .unwrap_or_default(),
+            if int8.is_some() && float.is_some() {
+                " + "
+            } else {
+                ""
+            },
+            if float.is_some() {
+                "float reference"
+            } else {
+                ""
+            }
+        ),
+    }
+    if args.random_weights.is_some() {
+        eprintln!("  random untrained weights: the plans mean nothing; the agreement does");
+    }
+
+    let frames: Vec<&RecordedFrame> = contents
+        .frames
+        .iter()
+        .filter(|f| f.topic == topic)
+        .take(args.max_frames.unwrap_or(usize::MAX))
+        .collect();
+    let mut csv = String::from(
+        "frame,time_s,width,height,encoding,no_depth_fraction,min_m,max_m,mean_m,\
+         vel_x,vel_y,vel_z,acc_x,acc_y,acc_z,goal_x,goal_y,goal_z,odom_age_s,\
+         int8_anchor,int8_score,int8_flags,int8_tail_x,int8_tail_y,int8_tail_z,\
+         float_anchor,float_score,float_flags,float_tail_x,float_tail_y,float_tail_z,\
+         same_anchor,max_waypoint_diff_m,tail_diff_m\n",
+    );
+    // Writes to a locked stdout; a closed pipe (`| head`) ends the table quietly.
+    let mut out = std::io::stdout().lock();
+    let mut table_open = writeln!(
+        out,
+        "{:>5} {:>8} {:>8} {:>5} {:>6} {:>6} {:>6} {:>17} {:>17}  plans: anchor score flags \
+         tail [m] (per planner), agreement",
+        "frame",
+        "t [s]",
+        "size",
+        "enc",
+        "no dep",
+        "min m",
+        "max m",
+        "vel body [m/s]",
+        "goal body [m]",
+    )
+    .is_ok();
+    let t0 = frames.first().map(|f| f.time_ns).unwrap_or(0);
+    let mut agree = Agreement::default();
+    let (mut t_int8, mut t_float, mut planned) = (0.0f64, 0.0f64, 0usize);
+    for (i, f) in frames.iter().enumerate() {
+        let s = depth_stats(f);
+        let st = body_state(&contents.odometry, f.time_ns, args.goal, args.goal_odom);
+        let t = (f.time_ns.saturating_sub(t0)) as f64 * 1e-9;
+        let state = yopo_core::observe::State {
+            vel: st.vel,
+            acc: st.acc,
+            goal: st.goal,
+        };
+        let core = CoreFrame::new(f)?;
+        let frame = core.frame();
+        let p8 = int8
+            .as_mut()
+            .map(|p| timed(&mut t_int8, || p.plan(&frame, &state)));
+        let pf = float
+            .as_mut()
+            .map(|p| timed(&mut t_float, || p.plan(&frame, &state)));
+        planned += usize::from(matches!(p8, Some(Ok(_))) || matches!(pf, Some(Ok(_))));
+        let plan_text = |p: &Option<anyhow::Result<Plan>>, name: &str| match p {
+            None => String::new(),
+            Some(Ok(p)) => {
+                let tp = tail_point(p);
+                format!(
+                    " {name} {:>2} {:>7.3} {:<3} ({:>5.2},{:>5.2},{:>5.2})",
+                    anchor_text(p),
+                    p.score,
+                    flag_letters(&p.flags),
+                    tp[0],
+                    tp[1],
+                    tp[2]
+                )
+            }
+            Some(Err(e)) => format!(" {name} error: {e}"),
+        };
+        let diff = match (&p8, &pf) {
+            (Some(Ok(a)), Some(Ok(b))) => {
+                let d = compare(a, b);
+                agree.add(&d);
+                Some(d)
+            }
+            _ => None,
+        };
+        table_open = table_open
+            && writeln!(
+                out,
+                "{i:>5} {t:>8.3} {:>8} {:>5} {:>5.1}% {:>6.3} {:>6.3} {:>5.2},{:>5.2},{:>5.2} {:>5.1},{:>5.1},{:>5.1} {}{}{}",
+                format!("{}x{}", f.width, f.height),
+                f.encoding(),
+                100.0 * s.invalid_fraction,
+                s.min_m,
+                s.max_m,
+                st.vel[0],
+                st.vel[1],
+                st.vel[2],
+                st.goal[0],
+                st.goal[1],
+                st.goal[2],
+                plan_text(&p8, "int8"),
+                plan_text(&pf, "float"),
+                diff.map(|d| format!(
+                    "  {} dwp {:.3} m",
+                    if d.same_anchor { "same" } else { "DIFF" },
+                    d.max_waypoint_m
+                ))
+                .unwrap_or_default()
+            )
+            .is_ok();
+        let plan_csv = |p: &Option<anyhow::Result<Plan>>| match p {
+            Some(Ok(p)) => {
+                let tp = tail_point(p);
+                format!(
+                    "{},{},{},{},{},{}",
+                    anchor_text(p),
+                    p.score,
+                    flag_letters(&p.flags),
+                    tp[0],
+                    tp[1],
+                    tp[2]
+                )
+            }
+            _ => ",,,,,".into(),
+        };
+        let _ = writeln!(
+            csv,
+            "{i},{t:.6},{},{},{},{:.6},{},{},{:.6},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            f.width,
+            f.height,
+            f.encoding(),
+            s.invalid_fraction,
+            s.min_m,
+            s.max_m,
+            s.mean_m,
+            st.vel[0],
+            st.vel[1],
+            st.vel[2],
+            st.acc[0],
+            st.acc[1],
+            st.acc[2],
+            st.goal[0],
+            st.goal[1],
+            st.goal[2],
+            st.odom_age_s.map(|a| format!("{a:.6}")).unwrap_or_default(),
+            plan_csv(&p8),
+            plan_csv(&pf),
+            diff.map(|d| format!("{},{},{}", d.same_anchor, d.max_waypoint_m, d.tail_m))
+                .unwrap_or_else(|| ",,".into())
+        );
+    }
+    drop(out);
+    if planned > 0 {
+        let n = planned as f64;
+        eprintln!(
+            "{} frames planned; host time per frame (debug builds are slow; use --release): {}{}",
+            planned,
+            int8.as_ref()
+                .map(|_| format!("int8 {:.2} ms ", 1e3 * t_int8 / n))
+                .unwrap_or_default(),
+            float
+                .as_ref()
+                .map(|_| format!("float {:.2} ms", 1e3 * t_float / n))
+                .unwrap_or_default()
+        );
+    }
+    if agree.frames > 0 {
+        println!(
+            "float vs int8 over {} frames: same anchor {:.1} % ({} of {}), max waypoint \
+             difference mean {:.3} m, max {:.3} m, tail difference mean {:.3} m",
+            agree.frames,
+            100.0 * agree.same_anchor_fraction(),
+            agree.same_anchor,
+            agree.frames,
+            agree.sum_waypoint_m / agree.frames as f64,
+            agree.max_waypoint_m,
+            agree.sum_tail_m / agree.frames as f64
+        );
+    }
+    if let Some(p) = &args.csv {
+        std::fs::write(p, csv).with_context(|| format!("writing {}", p.display()))?;
+        eprintln!("wrote {}", p.display());
+    }
+    Ok(())
+}
+
+/// Runs `f`, adding its wall time to `acc` (s).
+fn timed<T>(acc: &mut f64, f: impl FnOnce() -> T) -> T {
+    let t = std::time::Instant::now();
+    let r = f();
+    *acc += t.elapsed().as_secs_f64();
+    r
+}
+
+/// The int8 blob and the float model the options ask for.
+fn load_models(args: &ReplayArgs) -> anyhow::Result<(Option<Vec<u8>>, Option<FloatModel>)> {
+    use crate::arch::{resolve, Arch};
+    if let Some(seed) = args.random_weights {
+        let arch = Arch::load(&resolve(&args.arch))?;
+        let samples = crate::calib::synthetic_samples(0, 8);
+        let params = crate::init::random_params(&arch, seed, &samples)?;
+        let float = FloatModel::new(&arch, &params)?;
+        let calib = crate::calib::synthetic_samples(0, 32);
+        let cal =
+            crate::quantize::calibrate(&float, &calib, crate::calib::Method::Minmax, 0.01, true)?;
+        let q = crate::quantize::quantize(&float, &cal)?;
+        eprintln!(
+            "{}: random weights (seed {seed}), calibrated on {} synthetic frames, blob {} bytes",
+            arch.name,
+            calib.len(),
+            q.blob.len()
+        );
+        return Ok((Some(q.blob), Some(float)));
+    }
+    let blob = match &args.blob {
+        Some(b) => {
+            Some(std::fs::read(resolve(b)).with_context(|| format!("reading {}", b.display()))?)
+        }
+        None => None,
+    };
+    let float = match &args.weights {
+        Some(w) => {
+            let arch = Arch::load(&resolve(&args.arch))?;
+            Some(FloatModel::load(&arch, &resolve(w))?)
+        }
+        None => None,
+    };
+    Ok((blob, float))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::msgs::OdometryMsg;
+    use super::super::wire::Header;
+    use super::*;
+
+    fn odom(t_ns: u64, yaw: f64, pos: [f64; 3], vel_body: [f64; 3]) -> RecordedOdometry {
+        RecordedOdometry {
+            time_ns: t_ns,
+            topic: "/odom".into(),
+            odom: OdometryMsg {
+                header: Header::default(),
+                child_frame_id: "base_link".into(),
+                position: pos,
+                orientation: [0.0, 0.0, (yaw / 2.0).sin(), (yaw / 2.0).cos()],
+                linear: vel_body,
+                angular: [0.0; 3],
+            },
+        }
+    }
+
+    #[test]
+    fn rotation_of_yaw_quaternion() {
+        let q = [
+            0.0,
+            0.0,
+            (0.5f64 * std::f64::consts::FRAC_PI_2).sin(),
+            (0.5f64 * std::f64::consts::FRAC_PI_2).cos(),
+        ];
+        let v = rotate(q, [1.0, 0.0, 0.0]);
+        assert!((v[0]).abs() < 1e-12 && (v[1] - 1.0).abs() < 1e-12);
+        let b = rotate_inv(q, v);
+        assert!((b[0] - 1.0).abs() < 1e-12 && b[1].abs() < 1e-12);
+    }
+
+    #[test]
+    fn state_from_odometry() {
+        // Yawed 90 deg left, flying forward (body x) at 1 then 2 m/s over 0.5 s:
+        // world acceleration (0, 2, 0), body acceleration (2, 0, 0).
+        let yaw = std::f64::consts::FRAC_PI_2;
+        let o = vec![
+            odom(1_000_000_000, yaw, [0.0; 3], [1.0, 0.0, 0.0]),
+            odom(1_500_000_000, yaw, [0.0, 1.0, 0.0], [2.0, 0.0, 0.0]),
+        ];
+        let s = body_state(&o, 1_200_000_000, [10.0, 0.0, 0.0], None);
+        assert_eq!(s.vel, [1.0, 0.0, 0.0]);
+        assert!(
+            (s.acc[0] - 2.0).abs() < 1e-5 && s.acc[1].abs() < 1e-5,
+            "{:?}",
+            s.acc
+        );
+        assert_eq!(s.goal, [10.0, 0.0, 0.0]);
+        assert!((s.odom_age_s.unwrap() - 0.2).abs() < 1e-9);
+        // A goal 5 m north (+y) of the origin in the odom frame is 5 m ahead of a
+        // drone at the origin that faces north.
+        let s = body_state(&o, 1_000_000_000, [10.0, 0.0, 0.0], Some([0.0, 5.0, 0.0]));
+        assert!(
+            (s.goal[0] - 5.0).abs() < 1e-5 && s.goal[1].abs() < 1e-5,
+            "{:?}",
+            s.goal
+        );
+        // No odometry: zero state, body goal.
+        let s = body_state(&[], 0, [3.0, 0.0, 0.0], None);
+        assert_eq!((s.vel, s.acc, s.odom_age_s), ([0.0; 3], [0.0; 3], None));
+    }
+
+    #[test]
+    fn vec3_parser() {
+        assert_eq!(parse_vec3("10, 0,-1.5"), Ok([10.0, 0.0, -1.5]));
+        assert!(parse_vec3("1,2").is_err());
+        assert!(parse_vec3("1,2,nan").is_err());
+    }
+}
