@@ -74,7 +74,8 @@ pub struct SimArgs {
     pub weights: PathBuf,
 }
 
-/// Shipped model files in `dir` (int8 blobs `*.blob`, float `*.safetensors`).
+/// Shipped trained model files in `dir` (int8 blobs `*.blob`, float `*.safetensors`); files
+/// with `random` in their name are deterministic random-weight test models, not trained ones.
 fn shipped(dir: &Path, ext: &str) -> Vec<PathBuf> {
     let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
         .into_iter()
@@ -82,6 +83,10 @@ fn shipped(dir: &Path, ext: &str) -> Vec<PathBuf> {
         .flatten()
         .map(|e| e.path())
         .filter(|p| p.extension().is_some_and(|e| e == ext))
+        .filter(|p| {
+            p.file_name()
+                .is_some_and(|n| !n.to_string_lossy().contains("random"))
+        })
         .collect();
     v.sort();
     v
@@ -95,7 +100,7 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
             // planner adapter lands, `auto` flies the baseline and says so.
             if shipped(&args.weights, "blob").is_empty() {
                 eprintln!(
-                    "no trained weights in {}/: flying the privileged baseline",
+                    "no trained weights in {}/ yet: flying the privileged baseline",
                     args.weights.display()
                 );
             } else {
@@ -111,7 +116,7 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
     match choice {
         PlannerChoice::Int8 | PlannerChoice::Float => {
             anyhow::bail!(
-            "--planner {}: no trained weights yet (nothing to load in {}/); fly --planner baseline",
+            "--planner {}: no trained weights yet (no trained model in {}/; random-weight test models are not flown); fly --planner baseline",
             if choice == PlannerChoice::Int8 { "int8" } else { "float" },
             args.weights.display()
         )
@@ -162,6 +167,7 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
     let make = move |config| -> anyhow::Result<Box<dyn Planner>> {
         let params = BaselineParams {
             reject_clearance: radius + 0.15,
+            tight_clearance: radius + 0.02,
             ..BaselineParams::default()
         };
         Ok(Box::new(Baseline::new(config, params)))
@@ -185,4 +191,36 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        sim: SimArgs,
+    }
+
+    #[test]
+    fn defaults_are_the_short_benchmark() {
+        let a = Cli::parse_from(["yopo"]).sim;
+        assert_eq!(a.planner, PlannerChoice::Auto);
+        assert_eq!(a.mazes, MazeKind::ALL.to_vec());
+        assert_eq!((a.seeds, a.speeds.clone()), (2, vec![3.0, 6.0]));
+        assert_eq!(a.scenarios.len(), 2);
+        assert_eq!(a.out, PathBuf::from("out/sim"));
+    }
+
+    #[test]
+    fn learned_planners_without_weights_fail_clearly() {
+        for p in ["int8", "float"] {
+            let a = Cli::parse_from(["yopo", "--planner", p, "--weights", "/nonexistent"]).sim;
+            let e = run(a).unwrap_err().to_string();
+            assert!(e.contains("no trained weights yet"), "{e}");
+            assert!(e.contains(p), "{e}");
+        }
+    }
 }

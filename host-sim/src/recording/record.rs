@@ -227,7 +227,7 @@ pub fn simulate(args: &RecordArgs, world: &World, cam: &DepthCamera) -> anyhow::
         timeout: args.timeout,
     };
     let render: &RenderFn<'_> =
-        &|w: &World, pose: Pose| cam.render(w, pose.position, pose.attitude).metres;
+        &|w: &World, pose: Pose| cam.render(w, pose.position, pose.attitude);
     let log = fly(
         world,
         &mut planner,

@@ -108,7 +108,7 @@ impl<P: Planner> Planner for RecordingPlanner<P> {
             t: input.time,
             pose: input.pose,
             vel_body: input.vel,
-            depth_m: input.depth.map(<[f32]>::to_vec).unwrap_or_default(),
+            depth_m: input.depth.map(|d| d.metres.clone()).unwrap_or_default(),
         });
         self.inner.plan(input)
     }

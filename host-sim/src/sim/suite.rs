@@ -9,8 +9,9 @@
 
 use super::episode::{fly, EpisodeSpec, GoalSchedule, SimParams};
 use super::metrics::{aggregate, Aggregate, EpisodeMetrics};
-use super::planner::Planner;
+use super::planner::{Planner, Pose};
 use super::plot::{top_down_png, Picture};
+use crate::camera::DepthCamera;
 use crate::world::{self, MazeKind, World, WorldParams};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -120,6 +121,10 @@ struct CsvRow<'a> {
     planner_us_max: f32,
     frames: u32,
     braking_frames: u32,
+    final_goal_distance_m: f32,
+    final_x: f32,
+    final_y: f32,
+    final_z: f32,
 }
 
 /// Everything a suite run produced.
@@ -287,7 +292,9 @@ fn run_job(
         .map_err(|e| anyhow::anyhow!("speed {} m/s: {e}", job.speed))?;
     let mut planner = make_planner(config)?;
     let ep = job.scenario.episode(job.speed);
-    let log = fly(world, planner.as_mut(), &ep, &spec.sim, None);
+    let camera = DepthCamera::upstream();
+    let render = |w: &World, pose: Pose| camera.render(w, pose.position, pose.attitude);
+    let log = fly(world, planner.as_mut(), &ep, &spec.sim, Some(&render));
     let picture = match &spec.pictures {
         Some(dir) => {
             let file = dir.join(format!(
@@ -401,6 +408,10 @@ impl SuiteResult {
                 planner_us_max: m.planner_us_max,
                 frames: m.frames,
                 braking_frames: m.braking_frames,
+                final_goal_distance_m: m.final_goal_distance,
+                final_x: m.final_position[0],
+                final_y: m.final_position[1],
+                final_z: m.final_position[2],
             })?;
         }
         w.flush()?;
