@@ -60,9 +60,10 @@ struct Window {
 
 #[inline(always)]
 fn clip(o: usize, stride: usize, pad: usize, k: usize, n: usize) -> (usize, usize, usize) {
-    let start = o * stride; // position of tap 0 in padded coordinates
+    let start = o.saturating_mul(stride); // position of tap 0 in padded coordinates
     let lo = pad.saturating_sub(start).min(k);
-    let hi = (n + pad).saturating_sub(start).min(k).max(lo);
+    // `saturating_add`: `check` bounds `n + pad`, but this must not wrap even if it did not.
+    let hi = n.saturating_add(pad).saturating_sub(start).min(k).max(lo);
     (lo, hi, start)
 }
 
@@ -206,6 +207,7 @@ pub fn conv2d(
 
 /// Fast residual add; same output bytes as [`crate::nn::reference::add`].
 pub fn add(q: &AddQuant, a: &[i8], b: &[i8], output: &mut [i8]) -> Result<(), KernelError> {
+    q.check()?;
     if a.len() != output.len() || b.len() != output.len() {
         return Err(KernelError::Shape);
     }

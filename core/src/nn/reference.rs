@@ -86,6 +86,22 @@ impl ConvGeometry {
         side: Option<&SideOperand<'_>>,
         output: &[i8],
     ) -> Result<(), KernelError> {
+        // Zero extents first: with any of them zero the slice lengths no longer bound the
+        // others (`in_h` could be `usize::MAX` for an empty input).
+        if [
+            self.in_h,
+            self.in_w,
+            self.in_c,
+            self.out_h,
+            self.out_w,
+            self.out_c,
+            self.kernel_h,
+            self.kernel_w,
+        ]
+        .contains(&0)
+        {
+            return Err(KernelError::Shape);
+        }
         let taps = self
             .kernel_h
             .checked_mul(self.kernel_w)
@@ -105,8 +121,12 @@ impl ConvGeometry {
             || self.kernel_w > 255
             || self.pad_top >= self.kernel_h
             || self.pad_left >= self.kernel_w
-            || reach_h.is_none_or(|r| r > self.in_h + 2 * self.pad_top + self.kernel_h)
-            || reach_w.is_none_or(|r| r > self.in_w + 2 * self.pad_left + self.kernel_w)
+            || reach_h
+                .zip(padded(self.in_h, self.pad_top, self.kernel_h))
+                .is_none_or(|(r, p)| r > p)
+            || reach_w
+                .zip(padded(self.in_w, self.pad_left, self.kernel_w))
+                .is_none_or(|(r, p)| r > p)
             || input.len() != n_in
             || output.len() != n_out
             || weights.len() != n_w
@@ -135,6 +155,13 @@ impl ConvGeometry {
     }
 }
 
+/// `n + 2 * pad + k`, `None` on overflow.
+fn padded(n: usize, pad: usize, k: usize) -> Option<usize> {
+    pad.checked_mul(2)
+        .and_then(|p| p.checked_add(n))
+        .and_then(|v| v.checked_add(k))
+}
+
 fn mul3(a: usize, b: usize, c: usize) -> Result<usize, KernelError> {
     a.checked_mul(b)
         .and_then(|x| x.checked_mul(c))
@@ -151,9 +178,12 @@ pub fn conv_output(acc: i32, side: Option<(i32, i32)>, p: ChannelParams, quant: 
             requantize_pair(acc, p.multiplier, side_acc, side_mult, p.shift)
         }
     };
+    // `max(..).min(..)`, not `clamp`: identical for `act_min <= act_max` (which `check`
+    // guarantees) and total otherwise, so this public helper cannot panic.
     scaled
         .saturating_add(quant.out_zp)
-        .clamp(quant.act_min, quant.act_max)
+        .max(quant.act_min)
+        .min(quant.act_max)
         .clamp(i8::MIN as i32, i8::MAX as i32) as i8
 }
 
@@ -278,14 +308,32 @@ pub fn add_element(a: i8, b: i8, q: &AddQuant) -> i8 {
     let sb = (b as i32).wrapping_sub(q.b_zp) << ADD_LEFT_SHIFT;
     let ra = requantize(sa, q.a.0, q.a.1);
     let rb = requantize(sb, q.b.0, q.b.1);
+    // Total for any `q` (see `conv_output`); `AddQuant::check` rejects bad parameters.
     requantize(ra.saturating_add(rb), q.out.0, q.out.1)
         .saturating_add(q.out_zp)
-        .clamp(q.act_min, q.act_max)
+        .max(q.act_min)
+        .min(q.act_max)
         .clamp(i8::MIN as i32, i8::MAX as i32) as i8
+}
+
+impl AddQuant {
+    /// Checks the zero points (in `[-128, 127]`, like [`ConvGeometry::check`]) and the
+    /// clamp range (`act_min <= act_max`).
+    pub fn check(&self) -> Result<(), KernelError> {
+        let zp_ok = |z: i32| (i8::MIN as i32..=i8::MAX as i32).contains(&z);
+        if !zp_ok(self.a_zp) || !zp_ok(self.b_zp) || !zp_ok(self.out_zp) {
+            return Err(KernelError::Quant);
+        }
+        if self.act_min > self.act_max {
+            return Err(KernelError::Quant);
+        }
+        Ok(())
+    }
 }
 
 /// Reference residual add over equal-length tensors.
 pub fn add(q: &AddQuant, a: &[i8], b: &[i8], output: &mut [i8]) -> Result<(), KernelError> {
+    q.check()?;
     if a.len() != output.len() || b.len() != output.len() {
         return Err(KernelError::Shape);
     }

@@ -29,10 +29,15 @@ impl SplitMix64 {
     pub fn signed_unit(&mut self) -> f32 {
         ((self.next_u64() >> 40) as f32 / (1u64 << 23) as f32) - 1.0
     }
-    /// Uniform integer in `[lo, hi]`.
+    /// Uniform integer in `[lo, hi]` (both inclusive). Total: an empty or single-value range
+    /// (`hi <= lo`) gives `lo` without drawing.
     pub fn range_i32(&mut self, lo: i32, hi: i32) -> i32 {
-        let span = (hi as i64 - lo as i64 + 1) as u64;
-        (lo as i64 + (self.next_u64() % span) as i64) as i32
+        if hi <= lo {
+            return lo;
+        }
+        // 1 <= span <= 2^32: no overflow in i64, never zero.
+        let span = (i64::from(hi) - i64::from(lo) + 1) as u64;
+        (i64::from(lo) + (self.next_u64() % span) as i64) as i32
     }
 }
 
@@ -296,4 +301,24 @@ pub fn tiny_model(
     let _ = add_multipliers(RELU_QUANT.scale, LINEAR_QUANT.scale, RELU_QUANT.scale)
         .ok_or(BlobError::BadArgument)?;
     b.finish(blob_buf)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::SplitMix64;
+
+    #[test]
+    fn range_i32_is_total() {
+        let mut rng = SplitMix64(7);
+        assert_eq!(rng.range_i32(5, 5), 5);
+        // Before: `% 0` panic (hi = lo - 1) and wrapped spans (hi < lo - 1).
+        assert_eq!(rng.range_i32(5, 4), 5);
+        assert_eq!(rng.range_i32(i32::MAX, i32::MIN), i32::MAX);
+        for _ in 0..1000 {
+            let v = rng.range_i32(-3, 2);
+            assert!((-3..=2).contains(&v));
+            let w = rng.range_i32(i32::MIN, i32::MAX);
+            let _ = w;
+        }
+    }
 }

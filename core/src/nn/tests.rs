@@ -8,7 +8,7 @@ use std::vec::Vec;
 use crate::blob::{write_into, BlobError, Model, PREFIX_BYTES};
 use crate::nn::exec::{Kernels, RunError};
 use crate::nn::graph::{ChannelParams, I32Table, ParamTable, CHANNEL_PARAMS_BYTES};
-use crate::nn::reference::{AddQuant, ConvGeometry, ConvQuant, SideOperand};
+use crate::nn::reference::{AddQuant, ConvGeometry, ConvQuant, KernelError, SideOperand};
 use crate::nn::requantize::{SHIFT_MAX, SHIFT_MIN};
 use crate::nn::synth::{tiny_model, TINY_WEIGHTS_BYTES};
 use crate::nn::{fast, reference};
@@ -213,6 +213,118 @@ fn conv_rejects_inconsistent_slices() {
         assert!(kernel(&bad_g, &q, &input, &w, ParamTable(&params), None, &mut out).is_err());
         kernel(&g, &q, &input, &w, ParamTable(&params), None, &mut out).unwrap();
     }
+}
+
+#[test]
+fn conv_geometry_never_panics() {
+    let q = ConvQuant {
+        in_zp: 0,
+        out_zp: 0,
+        act_min: -128,
+        act_max: 127,
+    };
+    let params = [0u8; 4 * CHANNEL_PARAMS_BYTES];
+    // Before: `in_h + 2 * pad_top + kernel_h` overflowed (debug panic) for an empty input.
+    let g = ConvGeometry {
+        in_h: usize::MAX,
+        in_w: 0,
+        in_c: 1,
+        out_h: 1,
+        out_w: 1,
+        out_c: 1,
+        kernel_h: 3,
+        kernel_w: 3,
+        stride: 1,
+        pad_top: 2,
+        pad_left: 1,
+    };
+    let mut out = [0i8; 1];
+    for kernel in [reference::conv2d, fast::conv2d] {
+        let r = kernel(&g, &q, &[], &[0; 9], ParamTable(&params), None, &mut out);
+        assert_eq!(r, Err(KernelError::Shape));
+    }
+    // Any geometry, including extreme and zero extents: a typed error or success.
+    let pick = [
+        0,
+        1,
+        2,
+        3,
+        4,
+        255,
+        256,
+        usize::MAX / 2,
+        usize::MAX - 1,
+        usize::MAX,
+    ];
+    let mut rng = fastrand::Rng::with_seed(0x6E0);
+    let input = [1i8; 64];
+    let w = [1i8; 64];
+    let mut out = [0i8; 64];
+    for _ in 0..5000 {
+        let mut f = || pick[rng.usize(..pick.len())];
+        let g = ConvGeometry {
+            in_h: f(),
+            in_w: f(),
+            in_c: f(),
+            out_h: f(),
+            out_w: f(),
+            out_c: f(),
+            kernel_h: f(),
+            kernel_w: f(),
+            stride: f(),
+            pad_top: f(),
+            pad_left: f(),
+        };
+        let (ni, nw, no) = (rng.usize(..=64), rng.usize(..=64), rng.usize(..=64));
+        for kernel in [reference::conv2d, fast::conv2d] {
+            let _ = kernel(
+                &g,
+                &q,
+                &input[..ni],
+                &w[..nw],
+                ParamTable(&params),
+                None,
+                &mut out[..no],
+            );
+        }
+    }
+}
+
+#[test]
+fn add_rejects_bad_quantization() {
+    let good = AddQuant {
+        a_zp: 0,
+        b_zp: 0,
+        out_zp: 0,
+        a: (1 << 30, 0),
+        b: (1 << 30, 0),
+        out: (1 << 30, 0),
+        act_min: -128,
+        act_max: 127,
+    };
+    let bad = [
+        AddQuant { a_zp: 200, ..good },
+        AddQuant { b_zp: -129, ..good },
+        AddQuant {
+            out_zp: 128,
+            ..good
+        },
+        AddQuant {
+            act_min: 5,
+            act_max: 4,
+            ..good
+        },
+    ];
+    let (a, b) = ([1i8; 8], [2i8; 8]);
+    let mut out = [0i8; 8];
+    for kernel in [reference::add, fast::add] {
+        kernel(&good, &a, &b, &mut out).unwrap();
+        for q in &bad {
+            assert_eq!(kernel(q, &a, &b, &mut out), Err(KernelError::Quant));
+        }
+    }
+    // The element helper is total even for parameters `check` rejects (no `clamp` panic).
+    let _ = reference::add_element(1, 2, &bad[3]);
 }
 
 #[test]
