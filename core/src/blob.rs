@@ -382,6 +382,21 @@ fn plan_arena(graph: &Graph) -> Result<([u32; MAX_TENSORS], usize), BlobError> {
     Ok((out, need))
 }
 
+/// OHWI weight count `out_c * kh * kw * in_c`; [`BlobError::BadArgument`] where it would
+/// overflow `usize` (reachable on 32-bit targets: `u16` channels and `u8` kernels).
+pub(crate) fn weight_count(
+    out_c: usize,
+    kh: usize,
+    kw: usize,
+    in_c: usize,
+) -> Result<usize, BlobError> {
+    out_c
+        .checked_mul(kh)
+        .and_then(|v| v.checked_mul(kw))
+        .and_then(|v| v.checked_mul(in_c))
+        .ok_or(BlobError::BadArgument)
+}
+
 /// Bytes [`write_into`] will produce for `graph` and a weight section of `weights_len` bytes.
 pub fn encoded_len(graph: &Graph, weights_len: usize) -> Result<usize, BlobError> {
     let header = postcard::serialize_with_flavor(graph, postcard::ser_flavors::Size::default())
@@ -669,7 +684,12 @@ impl<'b> ModelBuilder<'b> {
             .tensor(input)
             .ok_or(BlobError::BadArgument)?
             .channels as usize;
-        let n = out.channels as usize * spec.kernel_h as usize * spec.kernel_w as usize * in_c;
+        let n = weight_count(
+            out.channels as usize,
+            spec.kernel_h as usize,
+            spec.kernel_w as usize,
+            in_c,
+        )?;
         let w = self.weights.push_i8_iter(n, weights)?;
         let p = self.weights.push_params(params)?;
         let (act_min, act_max) = act_range(spec.relu, out.quant.zero_point);

@@ -98,9 +98,11 @@ impl<'a> Planner<'a> {
         self
     }
 
-    /// Arena bytes [`Planner::plan`] needs: [`DEPTH_BYTES`] plus the model's arena.
+    /// Arena bytes [`Planner::plan`] needs: [`DEPTH_BYTES`] plus the model's arena (at most
+    /// [`crate::nn::arena::MAX_ARENA_BYTES`], so the sum fits a 32-bit `usize`; saturating
+    /// regardless, which a real arena can never satisfy).
     pub fn arena_bytes(&self) -> usize {
-        DEPTH_BYTES + self.model.arena_bytes()
+        DEPTH_BYTES.saturating_add(self.model.arena_bytes())
     }
 
     /// The model.
@@ -185,8 +187,8 @@ impl<'a> Planner<'a> {
             .run(model_arena, depth_q, &obs, &mut head)
             .map_err(|e| match e {
                 RunError::ArenaTooSmall { need, have } => PlannerError::ArenaTooSmall {
-                    need: need + DEPTH_BYTES,
-                    have: have + DEPTH_BYTES,
+                    need: need.saturating_add(DEPTH_BYTES),
+                    have: have.saturating_add(DEPTH_BYTES),
                 },
                 other => PlannerError::Run(other),
             })?;

@@ -16,6 +16,11 @@
 /// Alignment of every tensor offset in the arena, bytes.
 pub const ALIGN: usize = 4;
 
+/// Largest arena a plan may need, bytes (16 MiB). Sixteen times the SRAM of the target, so no
+/// real model is near it; far below `u32::MAX`, so offsets, ends and the
+/// [`crate::planner::DEPTH_BYTES`] added on top never overflow a 32-bit `usize`.
+pub const MAX_ARENA_BYTES: usize = 16 << 20;
+
 /// Size and lifetime of one tensor to place. `size == 0` marks a tensor that does not live in
 /// the arena (the caller's depth input); it gets offset 0 and constrains nothing.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -41,6 +46,8 @@ pub enum ArenaError {
     Capacity,
     /// The plan would exceed `usize` (or `u32`) bytes.
     Overflow,
+    /// The plan needs more than [`MAX_ARENA_BYTES`].
+    TooLarge,
 }
 
 fn align_up(n: usize) -> Option<usize> {
@@ -111,10 +118,10 @@ pub fn plan(
             *slot = offset;
         }
         let end = offset.checked_add(size).ok_or(ArenaError::Overflow)?;
+        if end > MAX_ARENA_BYTES {
+            return Err(ArenaError::TooLarge);
+        }
         total = total.max(end);
-    }
-    if total > u32::MAX as usize {
-        return Err(ArenaError::Overflow);
     }
     Ok(total)
 }
@@ -133,6 +140,35 @@ mod tests {
                 assert!(a + l[i].size <= b || b + l[j].size <= a, "{i} {j} alias");
             }
         }
+    }
+
+    #[test]
+    fn arena_is_capped() {
+        // Two live 9 MiB tensors need 18 MiB: beyond the cap (accepted up to 4 GiB before).
+        let big = Lifetime {
+            size: 9 << 20,
+            first: 0,
+            last: 1,
+        };
+        let mut off = [0; 2];
+        let mut order = [0; 2];
+        assert_eq!(
+            plan(&[big, big], &mut off, &mut order),
+            Err(ArenaError::TooLarge)
+        );
+        let huge = Lifetime {
+            size: usize::MAX,
+            ..big
+        };
+        assert!(plan(&[huge], &mut off, &mut order).is_err());
+        let fits = Lifetime {
+            size: MAX_ARENA_BYTES / 2,
+            ..big
+        };
+        assert_eq!(
+            plan(&[fits, fits], &mut off, &mut order),
+            Ok(MAX_ARENA_BYTES)
+        );
     }
 
     #[test]

@@ -52,6 +52,10 @@ pub const MAX_BIAS: i32 = 1 << 30;
 /// Bytes per output channel in a [`Conv2d::params`] region: `bias, multiplier, shift`,
 /// three little-endian `i32`.
 pub const CHANNEL_PARAMS_BYTES: usize = 12;
+/// Largest accepted tensor, bytes (= elements; 16 MiB, like
+/// [`crate::nn::arena::MAX_ARENA_BYTES`]): sizes derived from a blob then stay far from
+/// overflowing a 32-bit `usize`.
+pub const MAX_TENSOR_BYTES: usize = 16 << 20;
 /// Left shift applied to both inputs of an [`Add`] before rescaling (TFLite uses 20).
 pub const ADD_LEFT_SHIFT: u32 = 20;
 
@@ -213,7 +217,7 @@ pub enum GraphError {
         /// Entries found.
         found: usize,
     },
-    /// A tensor has a zero dimension or a size beyond `u32`.
+    /// A tensor has a zero dimension or more than [`MAX_TENSOR_BYTES`] elements.
     BadShape {
         /// Tensor id.
         tensor: u16,
@@ -434,12 +438,15 @@ impl Graph {
         let mut total = 0u64;
         for (i, op) in self.ops.iter().enumerate() {
             if let (Op::Conv2d(c), Some(out)) = (op, self.tensors.get(i + 2)) {
-                let k = c.kernel_h as u64 * c.kernel_w as u64;
-                let mut cin = self.tensor(c.input).map_or(0, |t| t.channels as u64);
+                // Saturating: `macs` may be called on an unvalidated graph.
+                let k = u64::from(c.kernel_h).saturating_mul(u64::from(c.kernel_w));
+                let mut cin = self.tensor(c.input).map_or(0, |t| u64::from(t.channels));
                 if let Some(s) = &c.side {
-                    cin += self.tensor(s.input).map_or(0, |t| t.channels as u64);
+                    cin = cin
+                        .saturating_add(self.tensor(s.input).map_or(0, |t| u64::from(t.channels)));
                 }
-                total += out.len() as u64 * k * cin;
+                let macs = (out.len() as u64).saturating_mul(k).saturating_mul(cin);
+                total = total.saturating_add(macs);
             }
         }
         total
@@ -450,9 +457,11 @@ impl Graph {
         let mut total = 0u64;
         for op in &self.ops {
             if let Op::Conv2d(c) = op {
-                total += c.weights.len as u64 + (c.params.len as u64 / CHANNEL_PARAMS_BYTES as u64);
+                total = total
+                    .saturating_add(u64::from(c.weights.len))
+                    .saturating_add(u64::from(c.params.len) / CHANNEL_PARAMS_BYTES as u64);
                 if let Some(s) = &c.side {
-                    total += s.weights.len as u64;
+                    total = total.saturating_add(u64::from(s.weights.len));
                 }
             }
         }
@@ -481,7 +490,7 @@ impl Graph {
         for (id, t) in self.tensors.iter().enumerate() {
             let id = id as u16;
             let n = t.height as u64 * t.width as u64 * t.channels as u64;
-            if n == 0 || n > (u32::MAX / 2) as u64 {
+            if n == 0 || n > MAX_TENSOR_BYTES as u64 {
                 return Err(GraphError::BadShape { tensor: id });
             }
             if !(t.quant.scale.is_finite() && t.quant.scale > 0.0) {

@@ -291,6 +291,44 @@ fn conv_geometry_never_panics() {
 }
 
 #[test]
+fn oversized_tensors_are_rejected() {
+    let blob = tiny_blob(3, 1);
+    let model = Model::from_bytes(&blob).unwrap();
+    let mut graph = model.graph().clone();
+    // 4096 x 4096 x 2 = 32 MiB: below the old 2 GiB limit, above MAX_TENSOR_BYTES.
+    let t = &mut graph.tensors[2];
+    (t.height, t.width, t.channels) = (4096, 4096, 2);
+    assert_eq!(
+        graph.validate(model.weights()),
+        Err(crate::nn::graph::GraphError::BadShape { tensor: 2 })
+    );
+}
+
+#[test]
+fn builder_weight_count_and_macs_do_not_overflow() {
+    assert_eq!(crate::blob::weight_count(3, 3, 3, 8), Ok(216));
+    assert_eq!(
+        crate::blob::weight_count(usize::MAX, 2, 1, 1),
+        Err(BlobError::BadArgument)
+    );
+    // `macs` of an unvalidated graph: 65535^3 outputs x 255^2 taps x 65535 channels is
+    // beyond u64 (a debug overflow panic before).
+    let blob = tiny_blob(3, 1);
+    let model = Model::from_bytes(&blob).unwrap();
+    let mut graph = model.graph().clone();
+    for t in graph.tensors.iter_mut() {
+        (t.height, t.width, t.channels) = (u16::MAX, u16::MAX, u16::MAX);
+    }
+    for op in graph.ops.iter_mut() {
+        if let crate::nn::graph::Op::Conv2d(c) = op {
+            (c.kernel_h, c.kernel_w) = (255, 255);
+        }
+    }
+    assert_eq!(graph.macs(), u64::MAX);
+    assert!(graph.parameters() > 0);
+}
+
+#[test]
 fn add_rejects_bad_quantization() {
     let good = AddQuant {
         a_zp: 0,
