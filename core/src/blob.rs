@@ -397,11 +397,22 @@ pub(crate) fn weight_count(
         .ok_or(BlobError::BadArgument)
 }
 
+/// `dst.copy_from_slice(src)` without the length panic.
+pub(crate) fn copy_exact(dst: &mut [u8], src: &[u8]) -> Result<(), BlobError> {
+    if dst.len() != src.len() {
+        return Err(BlobError::BadArgument);
+    }
+    dst.copy_from_slice(src);
+    Ok(())
+}
+
 /// Bytes [`write_into`] will produce for `graph` and a weight section of `weights_len` bytes.
 pub fn encoded_len(graph: &Graph, weights_len: usize) -> Result<usize, BlobError> {
     let header = postcard::serialize_with_flavor(graph, postcard::ser_flavors::Size::default())
         .map_err(|_| BlobError::HeaderDecode)?;
-    align4(PREFIX_BYTES + header)
+    PREFIX_BYTES
+        .checked_add(header)
+        .and_then(align4)
         .and_then(|s| s.checked_add(weights_len))
         .ok_or(BlobError::BadArgument)
 }
@@ -425,10 +436,16 @@ pub fn write_into(out: &mut [u8], graph: &Graph, weights: &[u8]) -> Result<usize
             .map_err(|_| BlobError::BadArgument)?
             .len()
     };
-    let weights_start = align4(PREFIX_BYTES + header_len).ok_or(BlobError::BadArgument)?;
-    out.get_mut(weights_start..)
-        .ok_or(BlobError::BadArgument)?
-        .copy_from_slice(weights);
+    let weights_start = PREFIX_BYTES
+        .checked_add(header_len)
+        .and_then(align4)
+        .ok_or(BlobError::BadArgument)?;
+    // `encoded_len` sized `out` from the same header, so the tail is exactly the weights; a
+    // mismatch (a postcard that serializes differently twice) is an error, not a panic.
+    copy_exact(
+        out.get_mut(weights_start..).ok_or(BlobError::BadArgument)?,
+        weights,
+    )?;
     let weights_len = u32::try_from(weights.len()).map_err(|_| BlobError::BadArgument)?;
     let header_len32 = u32::try_from(header_len).map_err(|_| BlobError::BadArgument)?;
     let prefix = out.get_mut(..16).ok_or(BlobError::BadArgument)?;

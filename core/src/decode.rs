@@ -84,12 +84,19 @@ impl Candidate {
     };
 
     /// Lower corridor bound `min_i (mu_i - b_i)` on the warped scale (what admission tests).
+    /// NaN if any ball is NaN (`f32::min` alone would skip it and overstate the bound).
     pub fn corridor_lower_bound(&self) -> f32 {
         self.corridor_mu
             .iter()
             .zip(self.corridor_b.iter())
             .map(|(m, b)| m - b)
-            .fold(f32::INFINITY, f32::min)
+            .fold(f32::INFINITY, |acc, v| {
+                if acc.is_nan() || v.is_nan() {
+                    f32::NAN
+                } else {
+                    acc.min(v)
+                }
+            })
     }
 }
 

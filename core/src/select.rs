@@ -40,8 +40,16 @@ pub struct Selection {
     pub admitted: u16,
 }
 
+/// Valid and every field finite (a hand-made candidate may carry NaN anywhere; the corridor
+/// fold alone would skip a NaN ball).
 fn usable(c: &Candidate) -> bool {
-    c.valid && c.score.is_finite() && c.inner.iter().all(|x| x.is_finite())
+    let vectors = [c.inner, c.tail_pos, c.tail_vel, c.tail_acc];
+    c.valid
+        && c.score.is_finite()
+        && vectors.iter().flatten().all(|x| x.is_finite())
+        && c.durations.iter().all(|x| x.is_finite())
+        && c.corridor_mu.iter().all(|x| x.is_finite())
+        && c.corridor_b.iter().all(|x| x.is_finite())
 }
 
 /// Whether `c` is valid and its corridor passes admission under `config`.
@@ -153,6 +161,32 @@ mod tests {
 
     const SAFE: f32 = 0.5;
     const UNSAFE: f32 = 0.0;
+
+    #[test]
+    fn non_finite_fields_are_never_admitted() {
+        let cfg = PlannerConfig::default();
+        let good = cand(1.0, SAFE, [1.0, 0.0, 0.0]);
+        assert!(is_admitted(&cfg, &good));
+        let mut bad = [good; 8];
+        bad[0].corridor_mu[3] = f32::NAN; // skipped by the f32::min fold before
+        bad[1].corridor_b[0] = f32::NAN;
+        bad[2].tail_pos[1] = f32::NAN;
+        bad[3].tail_vel[2] = f32::INFINITY;
+        bad[4].tail_acc[0] = f32::NEG_INFINITY;
+        bad[5].durations[1] = f32::NAN;
+        bad[6].corridor_b[9] = f32::NEG_INFINITY;
+        bad[7].inner[0] = f32::NAN;
+        for (i, c) in bad.iter().enumerate() {
+            assert!(!is_admitted(&cfg, c), "{i}");
+            if i < 2 {
+                assert!(c.corridor_lower_bound().is_nan(), "{i}");
+            }
+        }
+        let mut cs = all(1.0, SAFE);
+        cs[0] = bad[0];
+        cs[0].score = 100.0;
+        assert_ne!(select(&cfg, &cs, None).index, Some(0));
+    }
 
     fn all(score: f32, lb: f32) -> [Candidate; N_ANCHORS] {
         [cand(score, lb, [1.0, 0.0, 0.0]); N_ANCHORS]

@@ -329,6 +329,27 @@ fn builder_weight_count_and_macs_do_not_overflow() {
 }
 
 #[test]
+fn blob_writer_copies_exactly() {
+    let mut dst = [0u8; 3];
+    assert_eq!(
+        crate::blob::copy_exact(&mut dst, &[1, 2]),
+        Err(BlobError::BadArgument)
+    );
+    assert_eq!(
+        crate::blob::copy_exact(&mut dst[..2], &[1, 2, 3]),
+        Err(BlobError::BadArgument)
+    );
+    crate::blob::copy_exact(&mut dst, &[1, 2, 3]).unwrap();
+    assert_eq!(dst, [1, 2, 3]);
+    // The writer still round-trips, and a larger buffer is written only up to the blob.
+    let blob = tiny_blob(3, 1);
+    let model = Model::from_bytes(&blob).unwrap();
+    let mut out = vec![0xAAu8; blob.len() + 7];
+    let n = write_into(&mut out, model.graph(), model.weights()).unwrap();
+    assert_eq!(&out[..n], &blob[..]);
+}
+
+#[test]
 fn add_rejects_bad_quantization() {
     let good = AddQuant {
         a_zp: 0,
