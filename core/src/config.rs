@@ -89,6 +89,9 @@ impl core::fmt::Display for ConfigError {
     }
 }
 
+/// Largest accepted distance field (`tail_radius_max`, `goal_length`, `max_depth`), metres.
+pub const MAX_DISTANCE: f32 = 1000.0;
+
 impl PlannerConfig {
     /// The upstream YOPO-MINCO defaults (`YOPO/config/traj_opt.yaml` at the MINCO snapshot).
     pub const UPSTREAM: PlannerConfig = PlannerConfig {
@@ -202,6 +205,26 @@ impl PlannerConfig {
         if self.topk == 0 || self.topk as usize > N_ANCHORS {
             return Err(ConfigError::OutOfRange("topk"));
         }
+        let distances = [
+            (self.tail_radius_max, "tail_radius_max"),
+            (self.goal_length, "goal_length"),
+            (self.max_depth, "max_depth"),
+        ];
+        for (v, name) in distances {
+            if v > MAX_DISTANCE {
+                return Err(ConfigError::OutOfRange(name));
+            }
+        }
+        // Derived durations MINCO must accept: the deployed floor of a piece, and the longest
+        // decoded piece (twice the initial duration).
+        let t_min = self.min_piece_duration_deployed();
+        if !(t_min.is_finite() && t_min >= crate::minco::MIN_DURATION) {
+            return Err(ConfigError::OutOfRange("min_piece_duration"));
+        }
+        let t_max = 2.0 * self.piece_duration_init();
+        if !(t_max.is_finite() && t_max <= crate::minco::MAX_DURATION) {
+            return Err(ConfigError::OutOfRange("tail_radius_max"));
+        }
         Ok(())
     }
 }
@@ -249,5 +272,32 @@ mod tests {
         let mut c = PlannerConfig::UPSTREAM;
         c.radius_b_min = 1.0;
         assert_eq!(c.validate(), Err(ConfigError::OutOfRange("radius_b_min")));
+    }
+
+    #[test]
+    fn rejects_values_minco_would_reject() {
+        // Every deploy speed validate accepts keeps the upstream durations inside MINCO's range.
+        for speed in [0.1, 1.0, 6.0, 50.0] {
+            PlannerConfig::at_speed(speed).validate().unwrap();
+        }
+        // alpha = 0.1 / 50: deployed minimum piece 0.2 ms < MINCO's 1 ms (accepted before).
+        let mut c = PlannerConfig::at_speed(50.0);
+        c.train_speed = 0.1;
+        assert_eq!(
+            c.validate(),
+            Err(ConfigError::OutOfRange("min_piece_duration"))
+        );
+        // Longest decoded piece 2 * 0.5 * (900 / 0.1) = 9000 s > MINCO's 1000 s.
+        let mut c = PlannerConfig::UPSTREAM;
+        (c.tail_radius_max, c.vel_max_train) = (900.0, 0.1);
+        assert_eq!(
+            c.validate(),
+            Err(ConfigError::OutOfRange("tail_radius_max"))
+        );
+        for (field, name) in [(0, "tail_radius_max"), (1, "goal_length"), (2, "max_depth")] {
+            let mut c = PlannerConfig::UPSTREAM;
+            *[&mut c.tail_radius_max, &mut c.goal_length, &mut c.max_depth][field] = 1001.0;
+            assert_eq!(c.validate(), Err(ConfigError::OutOfRange(name)));
+        }
     }
 }
