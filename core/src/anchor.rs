@@ -111,13 +111,19 @@ pub fn anchors(config: &PlannerConfig) -> [Anchor; N_ANCHORS] {
     out
 }
 
-/// Upstream lattice id of image index `k`: `N_ANCHORS - 1 - k` (saturating for `k >= N`).
-pub const fn lattice_id(k: usize) -> usize {
-    (N_ANCHORS - 1).saturating_sub(k)
+/// Upstream lattice id of image index `k`: `N_ANCHORS - 1 - k`, or `None` when
+/// `k >= N_ANCHORS` (like [`cell`]).
+pub const fn lattice_id(k: usize) -> Option<usize> {
+    if k < N_ANCHORS {
+        Some(N_ANCHORS - 1 - k)
+    } else {
+        None
+    }
 }
 
-/// Image index of upstream lattice id `id` (the mapping is its own inverse).
-pub const fn image_index(id: usize) -> usize {
+/// Image index of upstream lattice id `id` (the mapping is its own inverse); `None` when
+/// `id >= N_ANCHORS`.
+pub const fn image_index(id: usize) -> Option<usize> {
     lattice_id(id)
 }
 
@@ -196,17 +202,20 @@ mod tests {
 
     #[test]
     fn lattice_id_reverses_image_order() {
-        assert_eq!(lattice_id(0), 14);
-        assert_eq!(lattice_id(14), 0);
-        assert_eq!(lattice_id(99), 0);
+        assert_eq!(lattice_id(0), Some(14));
+        assert_eq!(lattice_id(14), Some(0));
+        // Out of range is `None`, not a silent 0 (which is a real anchor).
+        assert_eq!(lattice_id(15), None);
+        assert_eq!(lattice_id(usize::MAX), None);
+        assert_eq!(image_index(99), None);
         for k in 0..N_ANCHORS {
-            assert_eq!(image_index(lattice_id(k)), k);
+            assert_eq!(lattice_id(k).and_then(image_index), Some(k));
         }
         // Upstream lattice: id = i*5 + j, i bottom->top, j right->left, alpha_j = -36 + 18 j.
         let a = anchors(&PlannerConfig::UPSTREAM);
         for i in 0..GRID_ROWS {
             for j in 0..GRID_COLS {
-                let k = image_index(i * GRID_COLS + j);
+                let k = image_index(i * GRID_COLS + j).unwrap();
                 assert!((deg(a[k].yaw) - (-36.0 + 18.0 * j as f32)).abs() < 1e-4);
                 assert!((deg(a[k].pitch) - (-20.0 + 20.0 * i as f32)).abs() < 1e-4);
             }

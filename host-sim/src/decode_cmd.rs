@@ -103,6 +103,11 @@ fn vec3(v: &[f32], name: &str) -> Result<[f32; 3]> {
     }
 }
 
+/// Upstream lattice id of image index `k` for display (`?` out of range).
+fn lattice_label(k: usize) -> String {
+    lattice_id(k).map_or_else(|| "?".to_string(), |id| id.to_string())
+}
+
 fn fmt3(v: [f32; 3]) -> String {
     format!("{:6.2} {:6.2} {:6.2}", v[0], v[1], v[2])
 }
@@ -174,16 +179,16 @@ pub fn report(config: &PlannerConfig, state: &State, raw: &RawHead, source: &str
         if !c.valid {
             let _ = writeln!(
                 out,
-                "{mark}{k:2} {:3} {yaw:4.0} {pitch:4.0}  invalid (non-finite raw values)",
-                lattice_id(k)
+                "{mark}{k:2} {:>3} {yaw:4.0} {pitch:4.0}  invalid (non-finite raw values)",
+                lattice_label(k)
             );
             continue;
         }
         let r = c.inner.iter().map(|x| x * x).sum::<f32>().sqrt();
         let _ = writeln!(
             out,
-            "{mark}{k:2} {:3} {yaw:4.0} {pitch:4.0}  {}  {r:5.2}  {}  {:5.2} {:5.2}  {:6.3}  {:8.4}  {}",
-            lattice_id(k),
+            "{mark}{k:2} {:>3} {yaw:4.0} {pitch:4.0}  {}  {r:5.2}  {}  {:5.2} {:5.2}  {:6.3}  {:8.4}  {}",
+            lattice_label(k),
             fmt3(c.inner),
             fmt3(c.tail_pos),
             c.durations[0],
@@ -214,7 +219,7 @@ pub fn report(config: &PlannerConfig, state: &State, raw: &RawHead, source: &str
         format!(
             "{} (lattice id {})",
             plan.anchor,
-            lattice_id(plan.anchor as usize)
+            lattice_label(plan.anchor as usize)
         )
     };
     let tr = &plan.trajectory;
