@@ -270,7 +270,8 @@ fn read_depth(frame: &DepthFrame<'_>, step: usize, x: usize, y: usize) -> Option
             } else {
                 u16::from_le_bytes(raw)
             };
-            mm as f32 * 0.001
+            // Upstream divides (`depth / 1000.0`); `* 0.001` differs by 1 ULP for most values.
+            mm as f32 / 1000.0
         }
         DepthEncoding::Float32M => {
             let raw = [*b.first()?, *b.get(1)?, *b.get(2)?, *b.get(3)?];
@@ -525,6 +526,24 @@ mod tests {
             big_endian: false,
             data,
         }
+    }
+
+    #[test]
+    fn mono16_millimetres_divide_like_upstream() {
+        // Every u16 value through the reader: bit-equal to upstream's `mm / 1000.0`.
+        let w = 256usize;
+        let data = mono16(w, 256, |x, y| (y * w + x) as u16, false);
+        let f = frame(w as u16, 256, DepthEncoding::Mono16Mm, &data);
+        let mut ulp_off = 0;
+        for mm in 0..=u16::MAX as usize {
+            let got = read_depth(&f, w * 2, mm % w, mm / w).unwrap();
+            assert_eq!(got.to_bits(), (mm as f32 / 1000.0).to_bits(), "{mm}");
+            ulp_off += usize::from(got.to_bits() != (mm as f32 * 0.001).to_bits());
+        }
+        assert!(
+            ulp_off > 10_000,
+            "the multiply would differ often: {ulp_off}"
+        );
     }
 
     #[test]
