@@ -91,15 +91,27 @@ pub fn quantize_multiplier(real: f64) -> Option<(i32, i32)> {
     Some((q as i32, shift))
 }
 
+/// Largest ratio of the two factors [`quantize_multiplier_pair`] accepts (`2^16`).
+pub const MAX_PAIR_RATIO: f64 = 65536.0;
+
 /// Expresses two real factors against one shared shift for [`requantize_pair`]:
 /// returns `(m_a, m_b, shift)` with `r_a ~= m_a * 2^(shift - 31)` and `r_b ~= m_b * 2^(shift - 31)`.
 /// The larger factor gets a full Q31 mantissa, the smaller one `31 - log2(r_big / r_small)`
-/// significant bits. `None` under the same conditions as [`quantize_multiplier`].
+/// significant bits. `None` under the same conditions as [`quantize_multiplier`], and when
+/// the smaller non-zero factor is below `big / MAX_PAIR_RATIO` (it would keep fewer than 15
+/// significant bits).
 pub fn quantize_multiplier_pair(real_a: f64, real_b: f64) -> Option<(i32, i32, i32)> {
     if !real_a.is_finite() || !real_b.is_finite() || real_a < 0.0 || real_b < 0.0 {
         return None;
     }
-    let big = if real_a >= real_b { real_a } else { real_b };
+    let (big, small) = if real_a >= real_b {
+        (real_a, real_b)
+    } else {
+        (real_b, real_a)
+    };
+    if small > 0.0 && big > small * MAX_PAIR_RATIO {
+        return None;
+    }
     let (_, shift) = quantize_multiplier(big)?;
     let to_q = |r: f64| -> Option<i32> {
         let q = libm::round(libm::ldexp(r, 31 - shift));
@@ -124,6 +136,17 @@ mod tests {
         // floor((num + den/2) / den)
         let v = (num + den / 2).div_euclid(den);
         v.clamp(i32::MIN as i128, i32::MAX as i128) as i32
+    }
+
+    #[test]
+    fn pair_rejects_large_ratios() {
+        assert!(quantize_multiplier_pair(0.5, 0.5 / 65536.0).is_some());
+        assert!(quantize_multiplier_pair(0.5 / 65536.0, 0.5).is_some());
+        // The smaller factor would keep under 15 significant bits (accepted before).
+        assert_eq!(quantize_multiplier_pair(0.5, 0.5 / 70000.0), None);
+        assert_eq!(quantize_multiplier_pair(1e-9, 0.5), None);
+        // An exact zero is represented exactly.
+        assert_eq!(quantize_multiplier_pair(0.5, 0.0), Some((1 << 30, 0, 0)));
     }
 
     #[test]
