@@ -512,25 +512,11 @@ fn load_models(args: &ReplayArgs) -> anyhow::Result<(Option<Vec<u8>>, Option<Flo
     use crate::arch::{resolve, Arch};
     if let Some(seed) = args.random_weights {
         let arch = Arch::load(&resolve(&args.arch))?;
-        let samples = crate::calib::synthetic_samples(0, 8);
-        let params = crate::init::random_params(&arch, seed, &samples)?;
-        let float = FloatModel::new(&arch, &params)?;
-        let calib = crate::calib::synthetic_samples(0, 32);
-        let cal =
-            crate::quantize::calibrate(&float, &calib, crate::calib::Method::Minmax, 0.01, true)?;
-        let q = crate::quantize::quantize(&float, &cal)?;
-        eprintln!(
-            "{}: random weights (seed {seed}), calibrated on {} synthetic frames, blob {} bytes",
-            arch.name,
-            calib.len(),
-            q.blob.len()
-        );
-        return Ok((Some(q.blob), Some(float)));
+        let (blob, float) = crate::planners::random_models(&arch, seed)?;
+        return Ok((Some(blob), Some(float)));
     }
     let blob = match &args.blob {
-        Some(b) => {
-            Some(std::fs::read(resolve(b)).with_context(|| format!("reading {}", b.display()))?)
-        }
+        Some(b) => Some(crate::planners::load_blob(&resolve(b))?),
         None => None,
     };
     let float = match &args.weights {

@@ -1,4 +1,5 @@
-//! The planners `yopo replay` runs over recorded frames, and how their plans are compared.
+//! The planners `yopo replay` runs over recorded frames ([`crate::planners`], shared with the
+//! simulator), and how their plans are compared.
 //!
 //! * **int8**: the core planner ([`yopo_core::planner::Planner`]): the recorded frame goes
 //!   through the core's preprocessing (nearest resampling to 160x96, clip, normalise,
@@ -10,126 +11,9 @@
 //!
 //! Both keep their own previous plan (top-k continuity), as two vehicles would.
 
-use anyhow::Context;
-use yopo_core::blob::Model;
-use yopo_core::config::{PlannerConfig, HEAD_CHANNELS, INPUT_HEIGHT, INPUT_WIDTH, N_ANCHORS};
-use yopo_core::observe::{observation_map, State};
-use yopo_core::plan::{plan_from_head, Plan, PlanFlags, NO_ANCHOR};
-use yopo_core::planner::Planner;
-use yopo_core::preprocess::{preprocess_f32, DepthEncoding, DepthFrame, PreprocessConfig};
+use yopo_core::plan::{Plan, PlanFlags, NO_ANCHOR};
 
-use super::{Depth, RecordedFrame};
-use crate::float_ref::FloatModel;
-
-/// The core's view of a recorded frame (tightly packed little-endian rows).
-pub struct CoreFrame {
-    bytes: Vec<u8>,
-    width: u16,
-    height: u16,
-    encoding: DepthEncoding,
-}
-
-impl CoreFrame {
-    /// Packs `f` for the core; frames wider or taller than 65535 pixels are refused.
-    pub fn new(f: &RecordedFrame) -> anyhow::Result<Self> {
-        let (width, height) = (
-            u16::try_from(f.width).context("frame wider than 65535 pixels")?,
-            u16::try_from(f.height).context("frame taller than 65535 pixels")?,
-        );
-        let encoding = match f.depth {
-            Depth::Mono16Mm(_) => DepthEncoding::Mono16Mm,
-            Depth::Float32M(_) => DepthEncoding::Float32M,
-        };
-        Ok(CoreFrame {
-            bytes: f.depth.to_le_bytes(),
-            width,
-            height,
-            encoding,
-        })
-    }
-
-    /// The borrowed core frame.
-    pub fn frame(&self) -> DepthFrame<'_> {
-        let bpp = match self.encoding {
-            DepthEncoding::Mono16Mm => 2,
-            DepthEncoding::Float32M => 4,
-        };
-        DepthFrame {
-            width: self.width,
-            height: self.height,
-            encoding: self.encoding,
-            step: usize::from(self.width) * bpp,
-            big_endian: false,
-            data: &self.bytes,
-        }
-    }
-}
-
-/// The float reference with its own previous plan.
-pub struct FloatPlanner<'m> {
-    model: &'m FloatModel,
-    config: PlannerConfig,
-    preprocess: PreprocessConfig,
-    previous: Option<Plan>,
-    depth: Vec<f32>,
-}
-
-impl<'m> FloatPlanner<'m> {
-    pub fn new(model: &'m FloatModel, config: PlannerConfig) -> Self {
-        FloatPlanner {
-            model,
-            preprocess: PreprocessConfig::from_planner(&config),
-            config,
-            previous: None,
-            depth: vec![0.0; INPUT_HEIGHT * INPUT_WIDTH],
-        }
-    }
-
-    /// Plans from one frame.
-    pub fn plan(&mut self, frame: &DepthFrame<'_>, state: &State) -> anyhow::Result<Plan> {
-        let stats = preprocess_f32(frame, &self.preprocess, &mut self.depth)
-            .map_err(|e| anyhow::anyhow!("preprocessing: {e}"))?;
-        let obs = observation_map(&self.config, state)
-            .map_err(|e| anyhow::anyhow!("observation map: {e:?}"))?;
-        let head: [f32; N_ANCHORS * HEAD_CHANNELS] = self.model.forward(&self.depth, &obs)?;
-        let flags = PlanFlags {
-            degraded_input: stats.degraded,
-            ..PlanFlags::default()
-        };
-        let plan = plan_from_head(&self.config, state, &head, self.previous.as_ref(), flags);
-        self.previous = Some(plan);
-        Ok(plan)
-    }
-}
-
-/// The int8 core planner with its arena.
-pub struct Int8Planner<'b> {
-    planner: Planner<'b>,
-    arena: Vec<u8>,
-}
-
-impl<'b> Int8Planner<'b> {
-    /// A core planner over the blob's model.
-    pub fn new(blob: &'b [u8], config: PlannerConfig) -> anyhow::Result<Self> {
-        let model = Model::from_bytes(blob).map_err(|e| anyhow::anyhow!("model blob: {e:?}"))?;
-        let planner = Planner::new(config, model).map_err(|e| anyhow::anyhow!("planner: {e}"))?;
-        let arena = vec![0u8; planner.arena_bytes()];
-        Ok(Int8Planner { planner, arena })
-    }
-
-    /// Arena bytes the planner uses.
-    pub fn arena_bytes(&self) -> usize {
-        self.arena.len()
-    }
-
-    /// Plans from one frame.
-    pub fn plan(&mut self, frame: &DepthFrame<'_>, state: &State) -> anyhow::Result<Plan> {
-        self.planner
-            .plan(&mut self.arena, frame, state)
-            .map(|r| r.plan)
-            .map_err(|e| anyhow::anyhow!("{e}"))
-    }
-}
+pub use crate::planners::{CoreFrame, FloatPlanner, Int8Planner};
 
 /// Short flag letters: B braking, A all invalid, D degraded input, S state invalid,
 /// F solve failed, C continuity (top-k kept the previous homotopy); `-` for none.
@@ -232,7 +116,11 @@ mod tests {
     use super::*;
     use crate::arch::{repo_path, Arch};
     use crate::calib::{synthetic_samples, Method};
+    use crate::float_ref::FloatModel;
     use crate::recording::tiff::read_depth_tiff;
+    use crate::recording::{Depth, RecordedFrame};
+    use yopo_core::config::PlannerConfig;
+    use yopo_core::observe::State;
 
     /// Both planners plan a real PCL frame (640x480 16UC1) and the same frame as 32FC1; the
     /// int8 planner is deterministic; a plan compared with itself differs by nothing.

@@ -160,9 +160,9 @@ struct Job {
 
 /// Runs the suite; `make_planner` builds one planner for a deploy-speed configuration (called
 /// once per episode, on the worker thread).
-pub fn run_suite(
+pub fn run_suite<'p>(
     spec: &SuiteSpec,
-    make_planner: &(dyn Fn(PlannerConfig) -> anyhow::Result<Box<dyn Planner>> + Sync),
+    make_planner: &(dyn Fn(PlannerConfig) -> anyhow::Result<Box<dyn Planner + 'p>> + Sync),
 ) -> anyhow::Result<SuiteResult> {
     let started = Instant::now();
     let mut worlds: Vec<World> = Vec::new();
@@ -280,11 +280,11 @@ pub fn run_suite(
     })
 }
 
-fn run_job(
+fn run_job<'p>(
     spec: &SuiteSpec,
     world: &World,
     job: &Job,
-    make_planner: &(dyn Fn(PlannerConfig) -> anyhow::Result<Box<dyn Planner>> + Sync),
+    make_planner: &(dyn Fn(PlannerConfig) -> anyhow::Result<Box<dyn Planner + 'p>> + Sync),
 ) -> anyhow::Result<EpisodeRecord> {
     let config = PlannerConfig::at_speed(job.speed);
     config

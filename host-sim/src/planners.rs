@@ -1,0 +1,399 @@
+//! The two learned planners of the host, shared by `yopo replay` and `yopo sim`.
+//!
+//! * [`Int8Planner`]: the core planner ([`yopo_core::planner::Planner`]): the depth frame goes
+//!   through the core's preprocessing (nearest resampling to 160x96, clip, normalise,
+//!   quantize, hole filling), the int8 network and the decode/MINCO/selection half, in one
+//!   caller-owned arena, exactly as on the flight computer.
+//! * [`FloatPlanner`]: the host float reference ([`crate::float_ref::FloatModel`]) on the same
+//!   preprocessing kept in `f32` ([`yopo_core::preprocess::preprocess_f32`]), decoded by the
+//!   same [`yopo_core::plan::plan_from_head`].
+//!
+//! Both keep their own previous plan (top-k continuity), as two vehicles would, and both fly
+//! in the simulator through [`crate::sim::planner::Planner`]: they see only what the firmware
+//! sees (the camera's raw depth frame and the body-frame velocity, acceleration and goal).
+//!
+//! The models come from files ([`load_blob`], [`FloatModel::load`]) or, until trained weights
+//! ship, from deterministic random weights ([`random_models`]: the `init` and `quantize` code
+//! paths of `yopo replay --random-weights`). Random-weight plans mean nothing as flight; they
+//! exercise the whole pipeline and the float vs int8 agreement.
+
+use anyhow::Context;
+use std::path::Path;
+use yopo_core::blob::Model;
+use yopo_core::config::{PlannerConfig, HEAD_CHANNELS, INPUT_HEIGHT, INPUT_WIDTH, N_ANCHORS};
+use yopo_core::observe::{observation_map, State};
+use yopo_core::plan::{plan_from_head, Plan, PlanFlags};
+use yopo_core::planner::Planner;
+use yopo_core::preprocess::{preprocess_f32, DepthEncoding, DepthFrame, PreprocessConfig};
+
+use crate::arch::Arch;
+use crate::camera::RawDepth;
+use crate::float_ref::FloatModel;
+use crate::recording::{Depth, RecordedFrame};
+use crate::sim::planner::PlannerInput;
+
+/// A depth frame packed for the core (tightly packed little-endian rows).
+pub struct CoreFrame {
+    bytes: Vec<u8>,
+    width: u16,
+    height: u16,
+    encoding: DepthEncoding,
+}
+
+impl CoreFrame {
+    /// Packs a recorded frame; frames wider or taller than 65535 pixels are refused.
+    pub fn new(f: &RecordedFrame) -> anyhow::Result<Self> {
+        let encoding = match f.depth {
+            Depth::Mono16Mm(_) => DepthEncoding::Mono16Mm,
+            Depth::Float32M(_) => DepthEncoding::Float32M,
+        };
+        Self::pack(
+            f.width as usize,
+            f.height as usize,
+            encoding,
+            f.depth.to_le_bytes(),
+        )
+    }
+
+    /// Packs the simulator camera's frame in `encoding` (its 16UC1 millimetres or its 32FC1
+    /// metres).
+    pub fn from_raw(d: &RawDepth, encoding: DepthEncoding) -> anyhow::Result<Self> {
+        let bytes = match encoding {
+            DepthEncoding::Mono16Mm => d.millimetres.iter().flat_map(|v| v.to_le_bytes()).collect(),
+            DepthEncoding::Float32M => d.metres.iter().flat_map(|v| v.to_le_bytes()).collect(),
+        };
+        Self::pack(d.width, d.height, encoding, bytes)
+    }
+
+    fn pack(
+        width: usize,
+        height: usize,
+        encoding: DepthEncoding,
+        bytes: Vec<u8>,
+    ) -> anyhow::Result<Self> {
+        Ok(CoreFrame {
+            width: u16::try_from(width).context("frame wider than 65535 pixels")?,
+            height: u16::try_from(height).context("frame taller than 65535 pixels")?,
+            encoding,
+            bytes,
+        })
+    }
+
+    /// The borrowed core frame.
+    pub fn frame(&self) -> DepthFrame<'_> {
+        let bpp = match self.encoding {
+            DepthEncoding::Mono16Mm => 2,
+            DepthEncoding::Float32M => 4,
+        };
+        DepthFrame {
+            width: self.width,
+            height: self.height,
+            encoding: self.encoding,
+            step: usize::from(self.width) * bpp,
+            big_endian: false,
+            data: &self.bytes,
+        }
+    }
+}
+
+/// The float reference with its own previous plan.
+pub struct FloatPlanner<'m> {
+    model: &'m FloatModel,
+    config: PlannerConfig,
+    preprocess: PreprocessConfig,
+    previous: Option<Plan>,
+    depth: Vec<f32>,
+    sim: SimAdapter,
+}
+
+impl<'m> FloatPlanner<'m> {
+    pub fn new(model: &'m FloatModel, config: PlannerConfig) -> Self {
+        FloatPlanner {
+            model,
+            preprocess: PreprocessConfig::from_planner(&config),
+            config,
+            previous: None,
+            depth: vec![0.0; INPUT_HEIGHT * INPUT_WIDTH],
+            sim: SimAdapter::new("float"),
+        }
+    }
+
+    /// Plans from one frame.
+    pub fn plan(&mut self, frame: &DepthFrame<'_>, state: &State) -> anyhow::Result<Plan> {
+        let stats = preprocess_f32(frame, &self.preprocess, &mut self.depth)
+            .map_err(|e| anyhow::anyhow!("preprocessing: {e}"))?;
+        let obs = observation_map(&self.config, state)
+            .map_err(|e| anyhow::anyhow!("observation map: {e:?}"))?;
+        let head: [f32; N_ANCHORS * HEAD_CHANNELS] = self.model.forward(&self.depth, &obs)?;
+        let flags = PlanFlags {
+            degraded_input: stats.degraded,
+            ..PlanFlags::default()
+        };
+        let plan = plan_from_head(&self.config, state, &head, self.previous.as_ref(), flags);
+        self.previous = Some(plan);
+        Ok(plan)
+    }
+
+    /// Forgets the previous plan.
+    pub fn reset(&mut self) {
+        self.previous = None;
+    }
+}
+
+/// The int8 core planner with its arena.
+pub struct Int8Planner<'b> {
+    planner: Planner<'b>,
+    arena: Vec<u8>,
+    sim: SimAdapter,
+}
+
+impl<'b> Int8Planner<'b> {
+    /// A core planner over the blob's model.
+    pub fn new(blob: &'b [u8], config: PlannerConfig) -> anyhow::Result<Self> {
+        let model = Model::from_bytes(blob).map_err(|e| anyhow::anyhow!("model blob: {e:?}"))?;
+        let planner = Planner::new(config, model).map_err(|e| anyhow::anyhow!("planner: {e}"))?;
+        let arena = vec![0u8; planner.arena_bytes()];
+        Ok(Int8Planner {
+            planner,
+            arena,
+            sim: SimAdapter::new("int8"),
+        })
+    }
+
+    /// Arena bytes the planner uses.
+    pub fn arena_bytes(&self) -> usize {
+        self.arena.len()
+    }
+
+    /// Plans from one frame.
+    pub fn plan(&mut self, frame: &DepthFrame<'_>, state: &State) -> anyhow::Result<Plan> {
+        self.planner
+            .plan(&mut self.arena, frame, state)
+            .map(|r| r.plan)
+            .map_err(|e| anyhow::anyhow!("{e}"))
+    }
+
+    /// Forgets the previous plan.
+    pub fn reset(&mut self) {
+        self.planner.reset();
+    }
+}
+
+/// What the simulator side of a learned planner keeps: its name and the errors it met.
+struct SimAdapter {
+    name: &'static str,
+    errors: u32,
+}
+
+impl SimAdapter {
+    fn new(name: &'static str) -> Self {
+        SimAdapter { name, errors: 0 }
+    }
+
+    /// The plan of a frame that could not be planned (the camera frame was refused or the
+    /// state cannot be observed): every candidate invalid, so a stop from the current state
+    /// (flagged `braking` + `all_invalid`, or `state_invalid`).
+    fn failed(&mut self, config: &PlannerConfig, state: &State, e: &anyhow::Error) -> Plan {
+        if self.errors == 0 {
+            eprintln!(
+                "{} planner: {e:#} (braking; further errors not shown)",
+                self.name
+            );
+        }
+        self.errors += 1;
+        let head = [f32::NAN; N_ANCHORS * HEAD_CHANNELS];
+        plan_from_head(config, state, &head, None, PlanFlags::default())
+    }
+}
+
+/// Camera encoding the simulator hands the learned planners: 16UC1 millimetres, the format
+/// of most depth cameras (the core reads 32FC1 the same way, see the replay tests).
+pub const SIM_ENCODING: DepthEncoding = DepthEncoding::Mono16Mm;
+
+/// The core's state of a simulator input (body frame at frame time).
+fn sim_state(input: &PlannerInput<'_>) -> State {
+    State {
+        vel: input.vel,
+        acc: input.acc,
+        goal: input.goal,
+    }
+}
+
+/// The camera frame of a simulator input, packed for the core.
+fn sim_frame(input: &PlannerInput<'_>) -> anyhow::Result<CoreFrame> {
+    let depth = input
+        .depth
+        .context("the simulator gave no depth frame (needs_depth is true)")?;
+    CoreFrame::from_raw(depth, SIM_ENCODING)
+}
+
+impl crate::sim::planner::Planner for Int8Planner<'_> {
+    fn name(&self) -> &str {
+        self.sim.name
+    }
+    fn needs_depth(&self) -> bool {
+        true
+    }
+    fn reset(&mut self) {
+        Int8Planner::reset(self);
+    }
+    fn plan(&mut self, input: &PlannerInput<'_>) -> Plan {
+        let state = sim_state(input);
+        match sim_frame(input).and_then(|f| Int8Planner::plan(self, &f.frame(), &state)) {
+            Ok(p) => p,
+            Err(e) => {
+                let config = *self.planner.config();
+                self.sim.failed(&config, &state, &e)
+            }
+        }
+    }
+}
+
+impl crate::sim::planner::Planner for FloatPlanner<'_> {
+    fn name(&self) -> &str {
+        self.sim.name
+    }
+    fn needs_depth(&self) -> bool {
+        true
+    }
+    fn reset(&mut self) {
+        FloatPlanner::reset(self);
+    }
+    fn plan(&mut self, input: &PlannerInput<'_>) -> Plan {
+        let state = sim_state(input);
+        match sim_frame(input).and_then(|f| FloatPlanner::plan(self, &f.frame(), &state)) {
+            Ok(p) => p,
+            Err(e) => {
+                let config = self.config;
+                self.sim.failed(&config, &state, &e)
+            }
+        }
+    }
+}
+
+/// Reads an int8 model blob (from `yopo quantize`).
+pub fn load_blob(path: &Path) -> anyhow::Result<Vec<u8>> {
+    std::fs::read(path).with_context(|| format!("reading {}", path.display()))
+}
+
+/// Both models of `arch` from deterministic random (untrained) weights: the float model
+/// (`init::random_params`, normalised on 8 synthetic frames) and its int8 blob (min-max
+/// calibrated on 32 synthetic frames). Says so on stderr.
+pub fn random_models(arch: &Arch, seed: u64) -> anyhow::Result<(Vec<u8>, FloatModel)> {
+    let samples = crate::calib::synthetic_samples(0, 8);
+    let params = crate::init::random_params(arch, seed, &samples)?;
+    let float = FloatModel::new(arch, &params)?;
+    let calib = crate::calib::synthetic_samples(0, 32);
+    let cal = crate::quantize::calibrate(&float, &calib, crate::calib::Method::Minmax, 0.01, true)?;
+    let q = crate::quantize::quantize(&float, &cal)?;
+    eprintln!(
+        "{}: random weights (seed {seed}), calibrated on {} synthetic frames, blob {} bytes",
+        arch.name,
+        calib.len(),
+        q.blob.len()
+    );
+    Ok((q.blob, float))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::arch::repo_path;
+    use crate::camera::DepthCamera;
+    use crate::sim::episode::{fly, EpisodeLog, EpisodeSpec, GoalSchedule, SimParams};
+    use crate::sim::metrics::Outcome;
+    use crate::sim::planner::{Planner as SimPlanner, Pose};
+    use crate::world::{MazeKind, Primitive, World, WorldParams, GOAL, START};
+    use glam::{Mat3, Vec3};
+
+    /// Flies `planner` for at most 0.6 s towards a wall 8 m ahead (a sparse world), counting the plans.
+    fn short_flight(planner: &mut dyn SimPlanner) -> (EpisodeLog, u32) {
+        let wall = Primitive::Box {
+            center: Vec3::new(8.0, 3.0, 4.0),
+            half: Vec3::new(0.2, 2.0, 4.0),
+            rot: Mat3::IDENTITY,
+        };
+        let world = World::from_primitives(WorldParams::new(MazeKind::Walls, 0), vec![wall]);
+        let spec = EpisodeSpec {
+            start: START,
+            start_yaw: 0.0,
+            goals: GoalSchedule {
+                first: GOAL,
+                switch: None,
+            },
+            timeout: 0.6,
+        };
+        let camera = DepthCamera::upstream();
+        let plans = std::cell::Cell::new(0u32);
+        let render = |w: &World, pose: Pose| {
+            plans.set(plans.get() + 1);
+            camera.render(w, pose.position, pose.attitude)
+        };
+        let log = fly(&world, planner, &spec, &SimParams::default(), Some(&render));
+        (log, plans.get())
+    }
+
+    fn well_formed(log: &EpisodeLog, frames: u32) {
+        let m = &log.metrics;
+        // One rendered frame per plan, at the 30 Hz depth rate until the episode ended
+        // (untrained weights may fly into the ground before the timeout).
+        assert_eq!(m.frames, frames);
+        let expected = m.flight_time * 30.0;
+        assert!(
+            (frames as f32 - expected).abs() <= 2.0 && frames > 0,
+            "{m:?}"
+        );
+        assert!(m.outcome == Outcome::Timeout || m.outcome == Outcome::Collided);
+        assert!(m.planner_us_mean > 0.0 && m.planner_us_max >= m.planner_us_mean);
+        assert!(m.path_length.is_finite() && m.min_clearance.is_finite());
+        assert!(log.path.iter().flatten().all(|x| x.is_finite()));
+        assert!(m.braking_frames <= m.frames);
+    }
+
+    /// The int8 core planner and the float reference fly a short episode on a random-weight
+    /// compact model through the simulator's interface: a plan every frame, well-formed
+    /// results, and the int8 flight reproduces bit for bit.
+    #[test]
+    fn learned_planners_fly_through_the_simulator() {
+        let arch = Arch::load(&repo_path("weights/arch/compact.json")).unwrap();
+        let (blob, float) = random_models(&arch, 1).unwrap();
+        let config = PlannerConfig::at_speed(3.0);
+        let mut a = Int8Planner::new(&blob, config).unwrap();
+        assert!(a.needs_depth());
+        let (log_a, frames_a) = short_flight(&mut a);
+        well_formed(&log_a, frames_a);
+        assert_eq!(a.sim.errors, 0);
+        // Same planner object again (reset per episode) and a fresh one: identical flights.
+        let (log_b, _) = short_flight(&mut a);
+        let mut c = Int8Planner::new(&blob, config).unwrap();
+        let (log_c, _) = short_flight(&mut c);
+        assert_eq!(log_a.path, log_b.path);
+        assert_eq!(log_a.path, log_c.path);
+        assert_eq!(log_a.metrics.outcome, log_c.metrics.outcome);
+        assert_eq!(log_a.metrics.braking_frames, log_c.metrics.braking_frames);
+
+        let mut f = FloatPlanner::new(&float, config);
+        assert_eq!((f.name(), a.name()), ("float", "int8"));
+        let (log_f, frames_f) = short_flight(&mut f);
+        well_formed(&log_f, frames_f);
+        assert_eq!(f.sim.errors, 0);
+    }
+
+    /// The simulator camera packs to a core frame in both encodings.
+    #[test]
+    fn camera_frames_pack_for_the_core() {
+        let d = RawDepth {
+            width: 2,
+            height: 1,
+            metres: vec![1.5, f32::INFINITY],
+            millimetres: vec![1500, 0],
+        };
+        let mm = CoreFrame::from_raw(&d, DepthEncoding::Mono16Mm).unwrap();
+        let f = mm.frame();
+        assert_eq!((f.width, f.height, f.step), (2, 1, 4));
+        assert_eq!(f.data, &[0xdc, 0x05, 0, 0]);
+        let m = CoreFrame::from_raw(&d, DepthEncoding::Float32M).unwrap();
+        assert_eq!(m.frame().step, 8);
+        assert_eq!(&m.frame().data[..4], &1.5f32.to_le_bytes());
+    }
+}
