@@ -11,7 +11,7 @@
 //! data straight from the payload, which is what a depth-image reader wants (no copy of a
 //! 600 KB frame just to look at it).
 
-use super::wire::{take, take_array, DecodeError, Header, WireReader};
+use super::wire::{take, take_array, take_len_prefixed, DecodeError, Header, WireReader};
 
 /// Reader over one CDR payload (encapsulation header included).
 pub struct CdrReader<'a> {
@@ -65,10 +65,7 @@ impl<'a> CdrReader<'a> {
     fn len_prefixed(&mut self) -> Result<(&'a [u8], usize), DecodeError> {
         let at = self.pos;
         let n = self.u32()? as usize;
-        let s = take(self.buf, self.pos, n).map_err(|_| DecodeError::Length {
-            offset: at,
-            len: n as u64,
-        })?;
+        let s = take_len_prefixed(self.buf, at, self.pos, n)?;
         self.pos += n;
         Ok((s, at))
     }

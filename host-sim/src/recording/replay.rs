@@ -468,8 +468,13 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
     if planned > 0 {
         let n = planned as f64;
         eprintln!(
-            "{} frames planned; host time per frame (debug builds are slow; use --release): {}{}",
+            "{} frames planned; host time per frame{}: {}{}",
             planned,
+            if cfg!(debug_assertions) {
+                " (debug build: slow, use --release)"
+            } else {
+                ""
+            },
             int8.as_ref()
                 .map(|_| format!("int8 {:.2} ms ", 1e3 * t_int8 / n))
                 .unwrap_or_default(),

@@ -5,7 +5,7 @@
 //! Used for ROS 1 bags ([`super::bag`]) and for ROS 1 data converted to MCAP (channel
 //! message encoding `ros1`).
 
-use super::wire::{take, take_array, DecodeError, Header, WireReader};
+use super::wire::{take_array, take_len_prefixed, DecodeError, Header, WireReader};
 
 /// Reader over one ROS 1-serialized message.
 pub struct Ros1Reader<'a> {
@@ -27,10 +27,7 @@ impl<'a> Ros1Reader<'a> {
     fn len_prefixed(&mut self) -> Result<(&'a [u8], usize), DecodeError> {
         let at = self.pos;
         let n = self.u32()? as usize;
-        let s = take(self.buf, self.pos, n).map_err(|_| DecodeError::Length {
-            offset: at,
-            len: n as u64,
-        })?;
+        let s = take_len_prefixed(self.buf, at, self.pos, n)?;
         self.pos += n;
         Ok((s, at))
     }

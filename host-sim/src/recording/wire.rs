@@ -115,6 +115,20 @@ pub(crate) fn take(buf: &[u8], pos: usize, n: usize) -> Result<&[u8], DecodeErro
         })
 }
 
+/// The `n` bytes of a length-prefixed field whose `u32` length was read at `at` and whose
+/// bytes start at `pos`; a length past the end is reported at the length's offset.
+pub(crate) fn take_len_prefixed(
+    buf: &[u8],
+    at: usize,
+    pos: usize,
+    n: usize,
+) -> Result<&[u8], DecodeError> {
+    take(buf, pos, n).map_err(|_| DecodeError::Length {
+        offset: at,
+        len: n as u64,
+    })
+}
+
 /// Fixed-size array of the `n` bytes at `pos`.
 pub(crate) fn take_array<const N: usize>(buf: &[u8], pos: usize) -> Result<[u8; N], DecodeError> {
     let s = take(buf, pos, N)?;
