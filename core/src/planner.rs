@@ -27,6 +27,21 @@ use crate::preprocess::{
 /// Arena bytes reserved for the quantized depth image (96 x 160, 4-aligned).
 pub const DEPTH_BYTES: usize = INPUT_PIXELS.next_multiple_of(4);
 
+/// A stage boundary reported by [`Planner::plan_staged`]: the hook is called with each stage
+/// just before it starts, and with [`Stage::Done`] after the last one, so a firmware can read a
+/// cycle or instruction counter per stage.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Stage {
+    /// Depth frame to the quantized 96 x 160 input ([`preprocess`]).
+    Preprocess,
+    /// Observation map and the network ([`Model::run`]).
+    Backbone,
+    /// Decode, MINCO, scoring and selection ([`plan_from_head`]).
+    Decode,
+    /// After the last stage.
+    Done,
+}
+
 /// Why no plan was made.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum PlannerError {
@@ -143,6 +158,18 @@ impl<'a> Planner<'a> {
         frame: &DepthFrame<'_>,
         state: &State,
     ) -> Result<PlanReport, PlannerError> {
+        self.plan_staged(arena, frame, state, |_| {})
+    }
+
+    /// [`Planner::plan`], calling `on_stage` at every [`Stage`] boundary (not on errors).
+    pub fn plan_staged(
+        &mut self,
+        arena: &mut [u8],
+        frame: &DepthFrame<'_>,
+        state: &State,
+        mut on_stage: impl FnMut(Stage),
+    ) -> Result<PlanReport, PlannerError> {
+        on_stage(Stage::Preprocess);
         let (depth_bytes, model_arena) = self.split(arena)?;
         let depth: &mut [i8] = bytemuck::must_cast_slice_mut(depth_bytes);
         let depth = depth
@@ -156,7 +183,7 @@ impl<'a> Planner<'a> {
             degraded_input: stats.degraded,
             ..PlanFlags::default()
         };
-        let mut report = self.plan_quantized(model_arena, depth, state, flags)?;
+        let mut report = self.plan_quantized(model_arena, depth, state, flags, &mut on_stage)?;
         report.depth = Some(stats);
         Ok(report)
     }
@@ -171,7 +198,7 @@ impl<'a> Planner<'a> {
         state: &State,
         flags_in: PlanFlags,
     ) -> Result<PlanReport, PlannerError> {
-        self.plan_quantized(arena, depth_q, state, flags_in)
+        self.plan_quantized(arena, depth_q, state, flags_in, &mut |_| {})
     }
 
     fn plan_quantized(
@@ -180,7 +207,9 @@ impl<'a> Planner<'a> {
         depth_q: &[i8],
         state: &State,
         flags_in: PlanFlags,
+        on_stage: &mut impl FnMut(Stage),
     ) -> Result<PlanReport, PlannerError> {
+        on_stage(Stage::Backbone);
         let obs = observation_map(&self.config, state).map_err(PlannerError::Observe)?;
         let mut head = [0f32; N_ANCHORS * HEAD_CHANNELS];
         self.model
@@ -192,8 +221,10 @@ impl<'a> Planner<'a> {
                 },
                 other => PlannerError::Run(other),
             })?;
+        on_stage(Stage::Decode);
         let plan = plan_from_head(&self.config, state, &head, self.previous.as_ref(), flags_in);
         self.previous = Some(plan);
+        on_stage(Stage::Done);
         Ok(PlanReport {
             plan,
             depth: None,
@@ -300,6 +331,23 @@ mod tests {
         let r2 = again.plan(&mut arena, &frame(&data), &STATE).unwrap();
         assert_eq!(r2.plan, report.plan);
         assert_eq!(again.previous(), Some(&r2.plan));
+        // The staged entry point reports the stages in order and plans the same.
+        let mut stages = Vec::new();
+        let mut staged =
+            Planner::new(PlannerConfig::UPSTREAM, Model::from_bytes(&blob).unwrap()).unwrap();
+        let r3 = staged
+            .plan_staged(&mut arena, &frame(&data), &STATE, |s| stages.push(s))
+            .unwrap();
+        assert_eq!(r3, report);
+        assert_eq!(
+            stages,
+            [
+                Stage::Preprocess,
+                Stage::Backbone,
+                Stage::Decode,
+                Stage::Done
+            ]
+        );
     }
 
     #[test]

@@ -1,0 +1,27 @@
+/* Memory of the yopo firmware image on QEMU's MPS2 AN500 (Cortex-M7).
+ *
+ * The regions are the project's budgets, not the board's sizes, so the linker itself fails a
+ * build that does not fit (see docs/INTEGRATION.md):
+ *
+ * FLASH  1 MiB at 0x0000_0000: vector table, code, read-only data, the model blob, .data's
+ *        load image. The board has 4 MiB of SSRAM here; an STM32H743 has 2 MiB of flash.
+ * RAM    512 KiB at 0x2000_0000: .data, .bss (the planner arena), .uninit and the stack (from
+ *        the top down to the end of .uninit). An STM32H743 has 512 KiB of AXI SRAM.
+ * GOLDEN 2 MiB at 0x0020_0000: the golden test inputs and expected plans. Test fixtures, not
+ *        part of the product: they live beyond the flash budget, in the board's SSRAM1.
+ */
+MEMORY
+{
+  FLASH  : ORIGIN = 0x00000000, LENGTH = 1M
+  GOLDEN : ORIGIN = 0x00200000, LENGTH = 2M
+  RAM    : ORIGIN = 0x20000000, LENGTH = 512K
+}
+
+SECTIONS
+{
+  .golden : ALIGN(4)
+  {
+    KEEP(*(.golden .golden.*));
+    . = ALIGN(4);
+  } > GOLDEN
+} INSERT AFTER .rodata;

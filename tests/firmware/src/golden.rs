@@ -1,0 +1,1 @@
+//! Golden case format (shared with the host test).
