@@ -46,6 +46,8 @@ impl Counter {
         syst.clear_current();
         syst.enable_interrupt();
         syst.enable_counter();
+        // The first reload happens on the first tick; until then VAL reads 0.
+        while SYST::get_current() == 0 {}
         Counter { syst }
     }
 
@@ -56,8 +58,14 @@ impl Counter {
             let current = SYST::get_current();
             let after = WRAPS.load(Ordering::Relaxed);
             if before == after {
-                return u64::from(before) * (u64::from(RELOAD) + 1)
-                    + u64::from(RELOAD - current.min(RELOAD));
+                let period = u64::from(RELOAD) + 1;
+                // VAL counts RELOAD..=0, and the wrap exception fires on the step to 0: at 0
+                // the wrap of this period is already counted.
+                return if current == 0 {
+                    (u64::from(before) * period).saturating_sub(1)
+                } else {
+                    u64::from(before) * period + u64::from(RELOAD - current.min(RELOAD))
+                };
             }
         }
     }

@@ -1,5 +1,9 @@
 //! The yopo firmware image: runs the full int8 planner (`yopo_core::planner`) on the embedded
-//! model and exits through semihosting with the verdict as the exit code.
+//! model over the golden cases, compares every plan byte and head hash with the expected
+//! files, measures instructions per stage, the stack and the arena, and exits through
+//! semihosting with the verdict as the exit code (0 = every case matches the host).
+//!
+//! The lines starting with `FW ` are parsed by `run-qemu.sh` for the budget table.
 #![no_std]
 #![no_main]
 
@@ -7,18 +11,48 @@ use cortex_m_rt::entry;
 use cortex_m_semihosting::hprintln;
 use yopo_core::blob::Model;
 use yopo_core::config::PlannerConfig;
-use yopo_core::observe::State;
 use yopo_core::planner::{Planner, Stage};
-use yopo_core::preprocess::{DepthEncoding, DepthFrame};
 use yopo_fw::board::{self, Counter};
+use yopo_fw::golden::{self, MODEL_BLOB, PLAN_BYTES_MAX};
 
-/// The model the image embeds (in flash). Switching models is this one line.
-static BLOB: &[u8] = include_bytes!("../../../weights/compact-random.blob");
+const INPUTS_LEN: usize = include_bytes!("../golden/inputs.bin").len();
+const EXPECTED_LEN: usize = include_bytes!("../golden/expected.bin").len();
 
-/// Planner arena (quantized depth image + activation arena), in `.bss`. The compact
-/// architecture needs 15 360 + 99 976 bytes; the image checks `Planner::arena_bytes` at run time.
-const ARENA_BYTES: usize = 116 * 1024;
+/// Golden inputs, test fixtures outside the flash budget (`GOLDEN` region of `memory.x`).
+#[link_section = ".golden.inputs"]
+static INPUTS: [u8; INPUTS_LEN] = *include_bytes!("../golden/inputs.bin");
+
+/// Expected plans and hashes, written by the host test.
+#[link_section = ".golden.expected"]
+static EXPECTED: [u8; EXPECTED_LEN] = *include_bytes!("../golden/expected.bin");
+
+/// Planner arena: the quantized depth image and the activation arena, in `.bss` so the
+/// linker counts it against the RAM budget. The compact architecture needs
+/// 15 360 + 99 976 = 115 336 bytes; `Planner::arena_bytes` is checked at run time.
+const ARENA_BYTES: usize = 115_336;
 static mut ARENA: [u8; ARENA_BYTES] = [0; ARENA_BYTES];
+
+/// Instructions per stage of one inference.
+#[derive(Clone, Copy, Default)]
+struct Stages {
+    preprocess: u64,
+    backbone: u64,
+    decode: u64,
+}
+
+impl Stages {
+    fn total(&self) -> u64 {
+        self.preprocess + self.backbone + self.decode
+    }
+
+    fn max(self, o: Stages) -> Stages {
+        Stages {
+            preprocess: self.preprocess.max(o.preprocess),
+            backbone: self.backbone.max(o.backbone),
+            decode: self.decode.max(o.decode),
+        }
+    }
+}
 
 #[entry]
 fn main() -> ! {
@@ -28,84 +62,179 @@ fn main() -> ! {
     let counter = Counter::start(cp.SYST);
     // SAFETY: the only reference to ARENA, taken once, in `main`, which never returns.
     let arena: &mut [u8] = unsafe { &mut *core::ptr::addr_of_mut!(ARENA) };
+    let ok = run(&counter, arena);
+    board::exit(ok)
+}
 
-    let model = match Model::from_bytes(BLOB) {
+fn run(counter: &Counter, arena: &mut [u8]) -> bool {
+    let t0 = counter.instructions();
+    let model = match Model::from_bytes(MODEL_BLOB) {
         Ok(m) => m,
         Err(e) => {
             hprintln!("model rejected: {:?}", e);
-            board::exit(false)
+            return false;
         }
     };
+    let load = counter.instructions() - t0;
+    let macs = model.macs();
     let mut planner = match Planner::new(PlannerConfig::UPSTREAM, model) {
         Ok(p) => p,
         Err(e) => {
             hprintln!("planner: {:?}", e);
-            board::exit(false)
+            return false;
         }
     };
-    hprintln!(
-        "arena need {} have {} ; {} MACs",
-        planner.arena_bytes(),
-        arena.len(),
-        planner.model().macs()
-    );
+    hprintln!("FW model_bytes {}", MODEL_BLOB.len());
+    hprintln!("FW model_load_instructions {}", load);
+    hprintln!("FW macs {}", macs);
+    hprintln!("FW arena_need {}", planner.arena_bytes());
+    hprintln!("FW arena_static {}", arena.len());
+    if planner.arena_bytes() > arena.len() {
+        hprintln!("arena too small");
+        return false;
+    }
 
-    // A wall at 6 m with a near column: 160 x 96, 16UC1 millimetres.
-    static mut FRAME: [u8; 160 * 96 * 2] = [0; 160 * 96 * 2];
-    // SAFETY: the only reference to FRAME.
-    let frame_bytes: &mut [u8] = unsafe { &mut *core::ptr::addr_of_mut!(FRAME) };
-    for (i, px) in frame_bytes.chunks_exact_mut(2).enumerate() {
-        let x = i % 160;
-        let mm: u16 = if (60..80).contains(&x) { 2000 } else { 6000 };
-        px.copy_from_slice(&mm.to_le_bytes());
-    }
-    let frame = DepthFrame {
-        width: 160,
-        height: 96,
-        encoding: DepthEncoding::Mono16Mm,
-        step: 0,
-        big_endian: false,
-        data: frame_bytes,
-    };
-    let state = State {
-        vel: [2.0, 0.0, 0.0],
-        acc: [0.0; 3],
-        goal: [20.0, 0.0, 0.0],
-    };
-    let mut marks = [0u64; 4];
-    let result = planner.plan_staged(arena, &frame, &state, |s| {
-        let i = match s {
-            Stage::Preprocess => 0,
-            Stage::Backbone => 1,
-            Stage::Decode => 2,
-            Stage::Done => 3,
-        };
-        if let Some(m) = marks.get_mut(i) {
-            *m = counter.instructions();
-        }
-    });
-    match result {
-        Ok(report) => {
-            hprintln!(
-                "plan anchor {} score {} duration {} flags {:?}",
-                report.plan.anchor,
-                report.plan.score,
-                report.plan.duration(),
-                report.plan.flags
-            );
-            hprintln!(
-                "instructions: preprocess {} backbone {} decode+select {}",
-                marks[1] - marks[0],
-                marks[2] - marks[1],
-                marks[3] - marks[2]
-            );
-            let (used, area) = board::stack_high_water();
-            hprintln!("stack high-water {} of {} bytes", used, area);
-            board::exit(true)
-        }
+    let (inputs_header, cases) = match golden::inputs(&INPUTS) {
+        Ok(x) => x,
         Err(e) => {
-            hprintln!("plan failed: {:?}", e);
-            board::exit(false)
+            hprintln!("inputs.bin: {:?}", e);
+            return false;
+        }
+    };
+    let (header, expected) = match golden::expected(&EXPECTED) {
+        Ok(x) => x,
+        Err(e) => {
+            hprintln!("expected.bin: {:?}", e);
+            return false;
+        }
+    };
+    let mut ok = true;
+    if header.blob_len as usize != MODEL_BLOB.len() || header.blob_fnv != golden::fnv1a(MODEL_BLOB)
+    {
+        hprintln!(
+            "expected.bin was made with another model blob: regenerate (docs/INTEGRATION.md)"
+        );
+        ok = false;
+    }
+    if header.inputs_fnv != golden::fnv1a(&INPUTS) || header.count != inputs_header.count {
+        hprintln!("expected.bin was made from other inputs: regenerate");
+        ok = false;
+    }
+
+    let mut run_fnv = golden::FNV_OFFSET;
+    let mut worst = Stages::default();
+    let mut sum = 0u64;
+    let mut worst_total = 0u64;
+    let mut n = 0u64;
+    for (case, want) in cases.zip(expected) {
+        let (case, want) = match (case, want) {
+            (Ok(c), Ok(w)) => (c, w),
+            (c, w) => {
+                hprintln!("golden record: {:?} {:?}", c.err(), w.err());
+                return false;
+            }
+        };
+        let Some(frame) = case.frame() else {
+            hprintln!("{}: unknown encoding", case.name);
+            return false;
+        };
+        if case.reset {
+            planner.reset();
+        }
+        let mut marks = [0u64; 4];
+        let result = planner.plan_staged(arena, &frame, &case.state(), |s| {
+            let i = match s {
+                Stage::Preprocess => 0,
+                Stage::Backbone => 1,
+                Stage::Decode => 2,
+                Stage::Done => 3,
+            };
+            if let Some(m) = marks.get_mut(i) {
+                *m = counter.instructions();
+            }
+        });
+        let report = match result {
+            Ok(r) => r,
+            Err(e) => {
+                hprintln!("{}: plan failed: {:?}", case.name, e);
+                return false;
+            }
+        };
+        if marks.windows(2).any(|w| w[1] < w[0]) {
+            hprintln!(
+                "{}: instruction counter went backwards: {:?}",
+                case.name,
+                marks
+            );
+            ok = false;
+        }
+        let stages = Stages {
+            preprocess: marks[1].saturating_sub(marks[0]),
+            backbone: marks[2].saturating_sub(marks[1]),
+            decode: marks[3].saturating_sub(marks[2]),
+        };
+        worst = worst.max(stages);
+        sum += stages.total();
+        worst_total = worst_total.max(stages.total());
+        n += 1;
+        let mut buf = [0u8; PLAN_BYTES_MAX];
+        let Some((plan, head_fnv, depth)) = golden::result(&report, &mut buf) else {
+            hprintln!("{}: plan does not encode", case.name);
+            return false;
+        };
+        run_fnv = golden::chain(run_fnv, plan, head_fnv);
+        let same = want.name == case.name
+            && want.plan == plan
+            && want.head_fnv == head_fnv
+            && want.depth == depth;
+        ok &= same;
+        hprintln!(
+            "case {:<36} anchor {:>2} head {:016x} {} | instructions preprocess {} backbone {} decode+select {}",
+            case.name,
+            report.plan.anchor,
+            head_fnv,
+            if same { "MATCH" } else { "MISMATCH" },
+            stages.preprocess,
+            stages.backbone,
+            stages.decode
+        );
+        if !same {
+            hprintln!(
+                "  expected head {:016x} plan {:?}",
+                want.head_fnv,
+                want.plan
+            );
+            hprintln!("  got plan {:?}", plan);
         }
     }
+    if n != u64::from(header.count) {
+        hprintln!("ran {} cases, expected {}", n, header.count);
+        ok = false;
+    }
+    ok &= run_fnv == header.run_fnv;
+    hprintln!(
+        "FW run_fnv {:016x} expected {:016x}",
+        run_fnv,
+        header.run_fnv
+    );
+    hprintln!("FW cases {}", n);
+    hprintln!("FW instructions_preprocess_max {}", worst.preprocess);
+    hprintln!("FW instructions_backbone_max {}", worst.backbone);
+    hprintln!("FW instructions_decode_max {}", worst.decode);
+    hprintln!("FW instructions_inference_mean {}", sum / n.max(1));
+    hprintln!("FW instructions_inference_max {}", worst_total);
+    // Backbone instructions per MAC, x1000 (fixed point: no float formatting needed).
+    hprintln!(
+        "FW backbone_milli_instructions_per_mac {}",
+        worst.backbone * 1000 / macs.max(1) as u64
+    );
+    let (used, area) = board::stack_high_water();
+    hprintln!("FW stack_high_water {}", used);
+    hprintln!("FW stack_area {}", area);
+    if used >= area {
+        hprintln!("stack overflow: the painted area is used up");
+        ok = false;
+    }
+    hprintln!("FW verdict {}", if ok { "PASS" } else { "FAIL" });
+    ok
 }

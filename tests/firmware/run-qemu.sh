@@ -1,0 +1,99 @@
+#!/usr/bin/env bash
+# Builds every firmware binary of tests/firmware (src/main.rs = yopo-fw, src/bin/*.rs), runs each
+# under QEMU mps2-an500 (Cortex-M7) with semihosting and -icount shift=0, and prints the budget
+# table. Fails when a binary fails (its exit code is its verdict) or a budget is exceeded.
+#
+#   tests/firmware/run-qemu.sh            # build + run all + budgets
+#   KEEP_LOGS=dir tests/firmware/run-qemu.sh   # also keep each binary's output in dir
+#
+# Budgets (bytes / instructions), overridable from the environment:
+set -euo pipefail
+cd "$(dirname "$0")"
+
+FLASH_BUDGET=${FLASH_BUDGET:-1048576}            # 1 MiB: code + rodata + model (+ .data image)
+RAM_BUDGET=${RAM_BUDGET:-524288}                 # 512 KiB: .data + .bss (arena) + .uninit + stack high-water
+INFERENCE_BUDGET=${INFERENCE_BUDGET:-240000000}  # instructions per inference, worst golden case
+CPI=${CYCLES_PER_INSTRUCTION:-1.0}               # M7 cycles per instruction for the latency estimate
+CLOCK_MHZ=${CLOCK_MHZ:-480}
+QEMU=${QEMU:-qemu-system-arm}
+
+find_size() {
+  if command -v llvm-size >/dev/null 2>&1; then echo llvm-size; return; fi
+  local s
+  s=$(ls "$(rustc --print sysroot)"/lib/rustlib/*/bin/llvm-size 2>/dev/null | head -n1 || true)
+  if [ -n "$s" ]; then echo "$s"; return; fi
+  echo "run-qemu.sh: no llvm-size (apt-get install llvm, or rustup component add llvm-tools)" >&2
+  exit 2
+}
+SIZE=$(find_size)
+command -v "$QEMU" >/dev/null || { echo "run-qemu.sh: $QEMU missing (apt-get install qemu-system-arm)" >&2; exit 2; }
+
+cargo build --release --bins --quiet
+OUT=target/thumbv7em-none-eabihf/release
+BINS=(yopo-fw)
+for f in src/bin/*.rs; do [ -e "$f" ] && BINS+=("$(basename "$f" .rs)"); done
+
+LOGDIR=${KEEP_LOGS:-$(mktemp -d)}
+mkdir -p "$LOGDIR"
+fail=0
+for b in "${BINS[@]}"; do
+  echo "=== $b (qemu-system-arm -machine mps2-an500 -cpu cortex-m7 -icount shift=0)"
+  set +e
+  timeout 600 "$QEMU" -cpu cortex-m7 -machine mps2-an500 -nographic \
+    -semihosting-config enable=on,target=native -icount shift=0 -kernel "$OUT/$b" \
+    >"$LOGDIR/$b.log" 2>&1
+  rc=$?
+  set -e
+  cat "$LOGDIR/$b.log"
+  if [ $rc -ne 0 ]; then echo "FAIL: $b exited with $rc"; fail=1; else echo "ok: $b"; fi
+done
+
+# --- budget table of yopo-fw -------------------------------------------------------------
+log="$LOGDIR/yopo-fw.log"
+fw() { awk -v k="$1" '$1 == "FW" && $2 == k { print $3 }' "$log" | tail -n1; }
+sec() { "$SIZE" -A -d "$OUT/yopo-fw" | awk -v s="$1" '$1 == s { print $2 }' | head -n1; }
+num() { echo "${1:-0}"; }
+vt=$(num "$(sec .vector_table)"); text=$(num "$(sec .text)"); ro=$(num "$(sec .rodata)")
+data=$(num "$(sec .data)"); bss=$(num "$(sec .bss)"); uninit=$(num "$(sec .uninit)")
+golden=$(num "$(sec .golden)")
+flash=$((vt + text + ro + data))
+static=$((data + bss + uninit))
+stack=$(num "$(fw stack_high_water)")
+ram=$((static + stack))
+infer=$(num "$(fw instructions_inference_max)")
+model=$(num "$(fw model_bytes)")
+arena=$(num "$(fw arena_static)")
+pre=$(num "$(fw instructions_preprocess_max)"); bb=$(num "$(fw instructions_backbone_max)")
+dec=$(num "$(fw instructions_decode_max)"); macs=$(num "$(fw macs)")
+mean=$(num "$(fw instructions_inference_mean)")
+
+status() { if [ "$1" -le "$2" ]; then echo ok; else echo OVER; fail=1; fi; }
+ms() { awk -v i="$1" -v c="$CPI" -v f="$CLOCK_MHZ" 'BEGIN { printf "%.1f", i * c / (f * 1000) }'; }
+per_mac() { awk -v i="$1" -v m="$2" 'BEGIN { if (m > 0) printf "%.3f", i / m; else print "-" }'; }
+
+s_flash=$(status "$flash" "$FLASH_BUDGET")
+s_ram=$(status "$ram" "$RAM_BUDGET")
+s_inf=$(status "$infer" "$INFERENCE_BUDGET")
+[ "$infer" -gt 0 ] || { echo "no instruction count from yopo-fw"; fail=1; }
+
+echo
+echo "=== budgets: yopo-fw, $($QEMU --version | head -n1), mps2-an500 Cortex-M7, -icount shift=0"
+printf '%-58s %14s %14s  %s\n' item measured budget status
+printf '%-58s %14d %14d  %s\n' "flash: .vector_table+.text+.rodata+.data (B)" "$flash" "$FLASH_BUDGET" "$s_flash"
+printf '%-58s %14d\n' "  of which model blob (B)" "$model"
+printf '%-58s %14d\n' "  golden test inputs, .golden, outside the budget (B)" "$golden"
+printf '%-58s %14d\n' "RAM static: .data+.bss+.uninit (B)" "$static"
+printf '%-58s %14d\n' "  of which planner arena (B)" "$arena"
+printf '%-58s %14d\n' "RAM stack high-water, painted stack (B)" "$stack"
+printf '%-58s %14d %14d  %s\n' "RAM total (B)" "$ram" "$RAM_BUDGET" "$s_ram"
+printf '%-58s %14d %14d  %s\n' "instructions per inference, worst case" "$infer" "$INFERENCE_BUDGET" "$s_inf"
+printf '%-58s %14d\n' "  preprocess (worst case)" "$pre"
+printf '%-58s %14d\n' "  backbone: observation + network (worst case)" "$bb"
+printf '%-58s %14d\n' "  decode + MINCO + select (worst case)" "$dec"
+printf '%-58s %14d\n' "instructions per inference, mean over cases" "$mean"
+printf '%-58s %14s\n' "backbone instructions per MAC ($macs MACs)" "$(per_mac "$bb" "$macs")"
+printf '%-58s %14s\n' "est. latency @${CLOCK_MHZ} MHz, ${CPI} cycles/instruction (ms)" "$(ms "$infer")"
+printf '%-58s %14s\n' "model load (CRC + validation, once at boot), instructions" "$(fw model_load_instructions)"
+extra=$(grep -h '^FW ' "$LOGDIR"/*.log | grep -v -F -f <(awk '$1 == "FW" { print "FW " $2 " " }' "$log") || true)
+if [ -n "$extra" ]; then echo "other binaries:"; echo "$extra" | sed 's/^FW /  /'; fi
+exit $fail
