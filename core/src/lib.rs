@@ -25,6 +25,7 @@
 //! | MINCO | [`minco`] | two-piece minimum-jerk trajectory from a candidate |
 //! | select | [`select`] | corridor admission, argmax score, braking fallback |
 //! | plan | [`plan`] | what the flight controller receives |
+//! | link | [`link`] | messages, frames and transports to the flight controller |
 //!
 //! ## Frames and units
 //!
@@ -54,6 +55,7 @@ pub mod anchor;
 pub mod blob;
 pub mod config;
 pub mod decode;
+pub mod link;
 pub mod minco;
 pub mod nn;
 pub mod observe;
