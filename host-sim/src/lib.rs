@@ -11,6 +11,7 @@ pub mod camera;
 pub mod decode_cmd;
 pub mod float_ref;
 pub mod init;
+pub mod link_peer;
 pub mod planners;
 pub mod quant_compare;
 pub mod quantize;

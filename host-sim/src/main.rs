@@ -37,6 +37,8 @@ enum Command {
     BenchRender(yopo_host::world::cli::BenchRenderArgs),
     /// Decode a raw head output (file or generated) and print the candidates and the plan.
     Decode(yopo_host::decode_cmd::DecodeArgs),
+    /// Either end of the flight-controller link over loopback TCP (planner or fake FC).
+    LinkPeer(yopo_host::link_peer::LinkPeerArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -63,6 +65,7 @@ fn main() -> anyhow::Result<()> {
         Command::World(args) => yopo_host::world::cli::run_world(&args)?,
         Command::BenchRender(args) => yopo_host::world::cli::run_bench_render(&args)?,
         Command::Decode(args) => yopo_host::decode_cmd::run(args)?,
+        Command::LinkPeer(args) => yopo_host::link_peer::run(args)?,
     }
     Ok(())
 }

@@ -15,8 +15,8 @@
 //! micromath's [`Quaternion::rotate`], plain multiplies and adds (none of micromath's
 //! approximate functions are used), so the result is the same on every target.
 use super::message::StateMsg;
-use micromath::vector::F32x3;
-use micromath::Quaternion;
+pub use micromath::vector::F32x3;
+pub use micromath::Quaternion;
 
 /// World frame of a flight controller's estimates (see the module docs).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -1,0 +1,504 @@
+//! `yopo link-peer`: either end of the flight-controller link over loopback TCP.
+//!
+//! Both ends use the core's own transport, [`yopo_core::link::uart::UartLink`], over the
+//! socket (through `embedded-io-adapters`), so a TCP peer speaks byte for byte what a UART
+//! carries: `0x00`, COBS frame, `0x00` per message.
+//!
+//! * `--role planner` (the co-processor): listens on `--addr`, accepts one flight controller,
+//!   and answers its states. Every `--states-per-frame`-th state it renders a depth frame with
+//!   the simulator camera in a generated world, at the position it dead-reckons from the
+//!   received body velocities (level flight, yaw 0: body and world axes agree), runs the int8
+//!   core planner (`--blob`) and sends the plan. It sends a heartbeat every 100 ms, and a
+//!   [`FaultCode::StateTimeout`] when no state came for `--state-timeout-ms` (repeated every
+//!   500 ms while it lasts). It ends when the flight controller disconnects.
+//! * `--role fc` (a fake flight controller): connects to `--addr`, sends `--states` states at
+//!   `--rate-hz` (level flight along world x at `--vel` m/s, goal 20 m ahead, built with
+//!   [`StateMsg::from_world`] from an ENU estimate), a heartbeat every 10 states, prints each
+//!   plan with its latency (now - the state's timestamp), then waits up to `--linger-ms` for
+//!   the outstanding plans (`--expect-plans`) and disconnects. `--inject-garbage N` writes a
+//!   burst of noise before every N-th state, to watch the planner resynchronise.
+//!
+//! ```sh
+//! yopo link-peer --role planner &
+//! yopo link-peer --role fc --states 300
+//! ```
+//!
+//! With the shipped `weights/compact-random.blob` (untrained) the plans exercise the
+//! pipeline and the link, not flying.
+use std::io::{ErrorKind, Write};
+use std::net::{Shutdown, SocketAddr, TcpListener, TcpStream};
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use embedded_io_adapters::std::FromStd;
+use glam::{Quat, Vec3};
+use yopo_core::config::PlannerConfig;
+use yopo_core::link::convert::{F32x3, Quaternion, WorldFrame, WorldState};
+use yopo_core::link::uart::{UartError, UartLink};
+use yopo_core::link::{
+    Fault, FaultCode, Health, Heartbeat, LinkStats, Message, PlanMsg, Role, StateMsg,
+    DECODER_BUFFER_LEN,
+};
+
+use crate::arch::resolve;
+use crate::camera::DepthCamera;
+use crate::planners::{load_blob, CoreFrame, Int8Planner, SIM_ENCODING};
+use crate::world::{MazeKind, World, WorldParams, START};
+
+/// Which end of the link to play.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum PeerRole {
+    /// The planner co-processor: receives states, sends plans.
+    Planner,
+    /// A fake flight controller: sends states, prints plans.
+    Fc,
+}
+
+/// `yopo link-peer` arguments.
+#[derive(clap::Args, Clone, Debug)]
+pub struct LinkPeerArgs {
+    /// Which end to play.
+    #[arg(long, value_enum)]
+    pub role: PeerRole,
+    /// Planner: address to listen on. FC: address to connect to.
+    #[arg(long, default_value = "127.0.0.1:5760")]
+    pub addr: SocketAddr,
+    /// Planner: int8 model blob.
+    #[arg(long, default_value = "weights/compact-random.blob")]
+    pub blob: PathBuf,
+    /// Planner: maze type of the simulated camera's world.
+    #[arg(long, value_enum, default_value_t = MazeKind::Forest)]
+    pub maze: MazeKind,
+    /// Planner: world seed.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Planner: deploy speed of the planner configuration (m/s).
+    #[arg(long, default_value_t = 6.0)]
+    pub speed: f32,
+    /// Planner: plan on every N-th state (100 Hz states / 10 = a 10 Hz depth camera).
+    #[arg(long, default_value_t = 10)]
+    pub states_per_frame: u32,
+    /// Planner: report a state timeout after this long without a state (ms).
+    #[arg(long, default_value_t = 50)]
+    pub state_timeout_ms: u64,
+    /// FC: states to send.
+    #[arg(long, default_value_t = 100)]
+    pub states: u32,
+    /// FC: state rate (Hz).
+    #[arg(long, default_value_t = 100.0)]
+    pub rate_hz: f64,
+    /// FC: forward speed of the fake vehicle (m/s, world x, level, yaw 0).
+    #[arg(long, default_value_t = 2.0)]
+    pub vel: f32,
+    /// FC: after the last state, wait this long for plans (ms).
+    #[arg(long, default_value_t = 2000)]
+    pub linger_ms: u64,
+    /// FC: stop lingering once this many plans arrived.
+    #[arg(long)]
+    pub expect_plans: Option<usize>,
+    /// FC: write a burst of noise bytes before every N-th state.
+    #[arg(long, value_name = "N")]
+    pub inject_garbage: Option<u32>,
+    /// Print only the summary.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// What the planner end did.
+#[derive(Clone, Debug, Default)]
+pub struct PlannerReport {
+    /// States received.
+    pub states: u32,
+    /// Plans sent, in order.
+    pub plans: Vec<PlanMsg>,
+    /// Heartbeats received.
+    pub heartbeats: u32,
+    /// Faults sent.
+    pub faults_sent: u32,
+    /// Frames accepted and refused.
+    pub stats: LinkStats,
+}
+
+/// What the flight-controller end did.
+#[derive(Clone, Debug, Default)]
+pub struct FcReport {
+    /// States sent.
+    pub states: u32,
+    /// Plans received, in order.
+    pub plans: Vec<PlanMsg>,
+    /// Plan latency: FC clock at reception minus the plan's state timestamp (µs).
+    pub latencies_us: Vec<u64>,
+    /// Heartbeats received.
+    pub heartbeats: Vec<Heartbeat>,
+    /// Faults received.
+    pub faults: Vec<Fault>,
+    /// Noise bursts written.
+    pub garbage_bursts: u32,
+    /// Frames accepted and refused.
+    pub stats: LinkStats,
+}
+
+/// Runs `yopo link-peer`.
+pub fn run(args: LinkPeerArgs) -> anyhow::Result<()> {
+    match args.role {
+        PeerRole::Planner => {
+            let listener = TcpListener::bind(args.addr)
+                .with_context(|| format!("listening on {}", args.addr))?;
+            eprintln!("planner: listening on {}", listener.local_addr()?);
+            let r = serve(&listener, &args)?;
+            println!(
+                "planner: {} states, {} plans sent, {} heartbeats in, {} faults sent, {} frames refused",
+                r.states,
+                r.plans.len(),
+                r.heartbeats,
+                r.faults_sent,
+                r.stats.rx_errors
+            );
+        }
+        PeerRole::Fc => {
+            let stream = TcpStream::connect(args.addr)
+                .with_context(|| format!("connecting to the planner at {}", args.addr))?;
+            let r = fly(stream, &args)?;
+            let mut lat: Vec<u64> = r.latencies_us.clone();
+            lat.sort_unstable();
+            let med = lat.get(lat.len() / 2).map_or(f64::NAN, |&l| l as f64 / 1e3);
+            println!(
+                "fc: {} states sent, {} plans (median latency {med:.1} ms), {} heartbeats, {} faults, {} frames refused",
+                r.states,
+                r.plans.len(),
+                r.heartbeats.len(),
+                r.faults.len(),
+                r.stats.rx_errors
+            );
+        }
+    }
+    Ok(())
+}
+
+fn is_timeout(e: &std::io::Error) -> bool {
+    matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut)
+}
+
+/// The planner end: accepts one connection on `listener` and serves it until it closes.
+pub fn serve(listener: &TcpListener, args: &LinkPeerArgs) -> anyhow::Result<PlannerReport> {
+    let blob = load_blob(&resolve(&args.blob))?;
+    let mut planner = Int8Planner::new(&blob, PlannerConfig::at_speed(args.speed))?;
+    let world = World::generate(&WorldParams::new(args.maze, args.seed));
+    let camera = DepthCamera::upstream();
+    let per_frame = args.states_per_frame.max(1);
+
+    let (stream, peer) = listener
+        .accept()
+        .context("accepting the flight controller")?;
+    if !args.quiet {
+        eprintln!("planner: flight controller {peer} connected");
+    }
+    stream.set_nodelay(true)?;
+    let timeout = Duration::from_millis(args.state_timeout_ms.max(1));
+    stream.set_read_timeout(Some(timeout))?;
+    let mut buf = [0u8; DECODER_BUFFER_LEN];
+    let mut link = UartLink::new(FromStd::new(stream), &mut buf);
+
+    let t0 = Instant::now();
+    let mut report = PlannerReport::default();
+    let mut position = START;
+    let mut last: Option<StateMsg> = None;
+    let mut last_state_at = Instant::now();
+    let mut last_hb: Option<Instant> = None;
+    let mut last_timeout_fault: Option<Instant> = None;
+    let (mut hb_seq, mut fault_seq, mut plan_seq) = (0u32, 0u32, 0u32);
+    let now_us = |t0: Instant| t0.elapsed().as_micros() as u64;
+
+    loop {
+        let received = link.recv();
+        let mut send: Vec<Message> = Vec::new();
+        match received {
+            Ok(Message::State(s)) => {
+                report.states += 1;
+                last_state_at = Instant::now();
+                last_timeout_fault = None;
+                // Dead-reckon the camera position (level, yaw 0: body = world axes).
+                if let Some(p) = last {
+                    let dt = s.timestamp_us.saturating_sub(p.timestamp_us) as f32 * 1e-6;
+                    position += Vec3::from(p.vel) * dt;
+                }
+                last = Some(s);
+                if report.states % per_frame == 0 {
+                    let depth = camera.render(&world, position, Quat::IDENTITY);
+                    let frame = CoreFrame::from_raw(&depth, SIM_ENCODING)?;
+                    match planner.plan(&frame.frame(), &s.state()) {
+                        Ok(plan) => {
+                            let msg = PlanMsg::from_plan(plan_seq, &s, &plan);
+                            plan_seq = plan_seq.wrapping_add(1);
+                            report.plans.push(msg);
+                            send.push(Message::Plan(msg));
+                        }
+                        Err(e) => {
+                            eprintln!("planner: state {}: {e:#}", s.seq);
+                            send.push(Message::Fault(Fault {
+                                seq: fault_seq,
+                                code: FaultCode::PlannerError,
+                                detail: s.seq,
+                                timestamp_us: now_us(t0),
+                            }));
+                            fault_seq = fault_seq.wrapping_add(1);
+                        }
+                    }
+                }
+            }
+            Ok(Message::Heartbeat(_)) => report.heartbeats += 1,
+            Ok(Message::Fault(f)) => {
+                if !args.quiet {
+                    eprintln!("planner: fault from the flight controller: {f:?}");
+                }
+            }
+            Ok(Message::Plan(_)) => {
+                eprintln!("planner: ignoring a plan from the flight controller")
+            }
+            Err(UartError::Frame(e)) => {
+                if !args.quiet {
+                    eprintln!("planner: refused a frame: {e}");
+                }
+            }
+            Err(UartError::Io(e)) if is_timeout(&e) => {
+                let due =
+                    last_timeout_fault.is_none_or(|t| t.elapsed() >= Duration::from_millis(500));
+                if due {
+                    last_timeout_fault = Some(Instant::now());
+                    send.push(Message::Fault(Fault {
+                        seq: fault_seq,
+                        code: FaultCode::StateTimeout,
+                        detail: last_state_at.elapsed().as_millis().min(u32::MAX as u128) as u32,
+                        timestamp_us: now_us(t0),
+                    }));
+                    fault_seq = fault_seq.wrapping_add(1);
+                }
+            }
+            Err(UartError::Eof) => break,
+            Err(UartError::Io(e)) if e.kind() == ErrorKind::ConnectionReset => break,
+            Err(UartError::Io(e)) => return Err(e).context("reading from the flight controller"),
+        }
+        if last_hb.is_none_or(|t| t.elapsed() >= Duration::from_millis(100)) {
+            last_hb = Some(Instant::now());
+            let stats = link.stats();
+            let health = if last_state_at.elapsed() > timeout {
+                Health::Degraded
+            } else {
+                Health::Ok
+            };
+            send.push(Message::Heartbeat(Heartbeat {
+                seq: hb_seq,
+                role: Role::Planner,
+                health,
+                uptime_ms: t0.elapsed().as_millis() as u32,
+                rx_frames: stats.rx_frames,
+                rx_errors: stats.rx_errors,
+            }));
+            hb_seq = hb_seq.wrapping_add(1);
+        }
+        for m in &send {
+            if matches!(m, Message::Fault(_)) {
+                report.faults_sent += 1;
+            }
+            match link.send(m) {
+                Ok(()) => {}
+                Err(UartError::Io(e))
+                    if matches!(e.kind(), ErrorKind::BrokenPipe | ErrorKind::ConnectionReset) =>
+                {
+                    report.stats = link.stats();
+                    return Ok(report);
+                }
+                Err(e) => anyhow::bail!("sending to the flight controller: {e}"),
+            }
+        }
+    }
+    report.stats = link.stats();
+    Ok(report)
+}
+
+fn v3(v: Vec3) -> F32x3 {
+    F32x3 {
+        x: v.x,
+        y: v.y,
+        z: v.z,
+    }
+}
+
+/// What the reader thread of the flight controller collects.
+#[derive(Default)]
+struct FcInbox {
+    plans: Vec<PlanMsg>,
+    latencies_us: Vec<u64>,
+    heartbeats: Vec<Heartbeat>,
+    faults: Vec<Fault>,
+    stats: LinkStats,
+}
+
+/// The flight-controller end over a connected `stream`.
+pub fn fly(stream: TcpStream, args: &LinkPeerArgs) -> anyhow::Result<FcReport> {
+    stream.set_nodelay(true)?;
+    let reader = stream.try_clone()?;
+    let t0 = Instant::now();
+    let inbox = Arc::new(Mutex::new(FcInbox::default()));
+    let quiet = args.quiet;
+    let rx_thread = {
+        let inbox = Arc::clone(&inbox);
+        std::thread::spawn(move || -> anyhow::Result<()> {
+            let mut buf = [0u8; DECODER_BUFFER_LEN];
+            let mut link = UartLink::new(FromStd::new(reader), &mut buf);
+            loop {
+                let r = link.recv();
+                let now = t0.elapsed().as_micros() as u64;
+                let mut inbox = inbox
+                    .lock()
+                    .map_err(|_| anyhow::anyhow!("inbox poisoned"))?;
+                inbox.stats = link.stats();
+                match r {
+                    Ok(Message::Plan(p)) => {
+                        let latency = now.saturating_sub(p.state_timestamp_us);
+                        if !quiet {
+                            print_plan(&p, latency);
+                        }
+                        inbox.plans.push(p);
+                        inbox.latencies_us.push(latency);
+                    }
+                    Ok(Message::Heartbeat(h)) => inbox.heartbeats.push(h),
+                    Ok(Message::Fault(f)) => {
+                        if !quiet {
+                            println!(
+                                "fault  {:?} detail {} (planner clock {} µs)",
+                                f.code, f.detail, f.timestamp_us
+                            );
+                        }
+                        inbox.faults.push(f);
+                    }
+                    Ok(Message::State(_)) => eprintln!("fc: ignoring a state from the planner"),
+                    Err(UartError::Frame(e)) => eprintln!("fc: refused a frame: {e}"),
+                    Err(UartError::Eof) => return Ok(()),
+                    Err(UartError::Io(e))
+                        if matches!(
+                            e.kind(),
+                            ErrorKind::ConnectionReset | ErrorKind::ConnectionAborted
+                        ) =>
+                    {
+                        return Ok(())
+                    }
+                    Err(UartError::Io(e)) => return Err(e).context("reading from the planner"),
+                }
+            }
+        })
+    };
+
+    let mut buf = [0u8; DECODER_BUFFER_LEN];
+    let mut link = UartLink::new(FromStd::new(stream), &mut buf);
+    let mut report = FcReport::default();
+    let period = Duration::from_secs_f64(1.0 / args.rate_hz.max(1e-3));
+    let goal = Vec3::new(START.x + 20.0, START.y, START.z);
+    let velocity = Vec3::new(args.vel, 0.0, 0.0);
+    let level = Quaternion::new(1.0, 0.0, 0.0, 0.0);
+    let mut hb_seq = 0u32;
+    let mut noise_state = 0x2545_F491u32;
+    let heartbeat = |seq: u32, link: &UartLink<'_, FromStd<TcpStream>>| {
+        let s = link.stats();
+        Message::Heartbeat(Heartbeat {
+            seq,
+            role: Role::FlightController,
+            health: Health::Ok,
+            uptime_ms: t0.elapsed().as_millis() as u32,
+            rx_frames: s.rx_frames,
+            rx_errors: s.rx_errors,
+        })
+    };
+    for seq in 0..args.states {
+        let tick = t0 + period * seq;
+        if let Some(wait) = tick.checked_duration_since(Instant::now()) {
+            std::thread::sleep(wait);
+        }
+        let t = Instant::now().duration_since(t0);
+        let position = START + velocity * t.as_secs_f32();
+        let state = StateMsg::from_world(
+            seq,
+            t.as_micros() as u64,
+            &WorldState {
+                frame: WorldFrame::Enu,
+                attitude: level,
+                position: v3(position),
+                velocity: v3(velocity),
+                acceleration: v3(Vec3::ZERO),
+                goal: v3(goal + velocity * t.as_secs_f32()),
+            },
+        )
+        .map_err(|e| anyhow::anyhow!("state {seq}: {e}"))?;
+        if args
+            .inject_garbage
+            .is_some_and(|n| n > 0 && seq % n == n - 1)
+        {
+            let mut junk = [0u8; 24];
+            for b in &mut junk {
+                noise_state ^= noise_state << 13;
+                noise_state ^= noise_state >> 17;
+                noise_state ^= noise_state << 5;
+                *b = (noise_state as u8) | 1; // no delimiter inside the burst
+            }
+            link.io_mut().inner_mut().write_all(&junk)?;
+            report.garbage_bursts += 1;
+        }
+        link.send(&Message::State(state))
+            .map_err(|e| anyhow::anyhow!("sending state {seq}: {e}"))?;
+        report.states += 1;
+        if seq % 10 == 0 {
+            link.send(&heartbeat(hb_seq, &link))
+                .map_err(|e| anyhow::anyhow!("sending a heartbeat: {e}"))?;
+            hb_seq = hb_seq.wrapping_add(1);
+        }
+    }
+
+    // Wait for the outstanding plans, heartbeating at 10 Hz.
+    let linger_end = Instant::now() + Duration::from_millis(args.linger_ms);
+    while Instant::now() < linger_end {
+        let have = inbox.lock().map(|i| i.plans.len()).unwrap_or(0);
+        if args.expect_plans.is_some_and(|n| have >= n) {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+        link.send(&heartbeat(hb_seq, &link))
+            .map_err(|e| anyhow::anyhow!("sending a heartbeat: {e}"))?;
+        hb_seq = hb_seq.wrapping_add(1);
+    }
+    link.io_mut().inner_mut().shutdown(Shutdown::Write)?;
+    rx_thread
+        .join()
+        .map_err(|_| anyhow::anyhow!("the reader thread panicked"))??;
+    let inbox = std::mem::take(
+        &mut *inbox
+            .lock()
+            .map_err(|_| anyhow::anyhow!("inbox poisoned"))?,
+    );
+    report.plans = inbox.plans;
+    report.latencies_us = inbox.latencies_us;
+    report.heartbeats = inbox.heartbeats;
+    report.faults = inbox.faults;
+    report.stats = inbox.stats;
+    Ok(report)
+}
+
+fn print_plan(p: &PlanMsg, latency_us: u64) {
+    let plan = p.plan();
+    let end = plan.sample(plan.duration()).0.p;
+    println!(
+        "plan   #{:<4} state #{:<5} anchor {:>3} flags {:#04x} score {:>7.3} T [{:.3}, {:.3}] s  end ({:.2}, {:.2}, {:.2}) m  latency {:.1} ms",
+        p.seq,
+        p.state_seq,
+        p.anchor,
+        p.flags,
+        p.score,
+        p.durations[0],
+        p.durations[1],
+        end[0],
+        end[1],
+        end[2],
+        latency_us as f64 / 1e3
+    );
+}

@@ -1,0 +1,86 @@
+//! Both ends of `yopo link-peer` over loopback TCP: the fake flight controller's states reach
+//! the int8 planner, every plan comes back bit for bit, heartbeats flow both ways, and noise
+//! injected on the socket costs only the noise.
+use clap::Parser;
+use std::net::{TcpListener, TcpStream};
+use yopo_core::link::{encode, Message, MAX_ENCODED_FRAME};
+use yopo_host::link_peer::{fly, serve, LinkPeerArgs};
+
+#[derive(Parser)]
+struct Cli {
+    #[command(flatten)]
+    args: LinkPeerArgs,
+}
+
+fn args(argv: &[&str]) -> LinkPeerArgs {
+    let mut full = vec!["link-peer", "--quiet"];
+    full.extend_from_slice(argv);
+    Cli::parse_from(full).args
+}
+
+fn wire(m: &Message) -> Vec<u8> {
+    let mut out = [0u8; MAX_ENCODED_FRAME];
+    let n = encode(m, &mut out).unwrap();
+    out[..n].to_vec()
+}
+
+#[test]
+fn planner_and_flight_controller_over_loopback_tcp() {
+    let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = listener.local_addr().unwrap().to_string();
+    let planner_args = args(&["--role", "planner", "--states-per-frame", "10"]);
+    let planner = std::thread::spawn(move || serve(&listener, &planner_args));
+
+    // 40 states at 200 Hz, noise before every 7th: 4 plans expected.
+    let fc_args = args(&[
+        "--role",
+        "fc",
+        "--addr",
+        &addr,
+        "--states",
+        "40",
+        "--rate-hz",
+        "200",
+        "--expect-plans",
+        "4",
+        "--linger-ms",
+        "20000",
+        "--inject-garbage",
+        "7",
+    ]);
+    let fc = fly(TcpStream::connect(&addr).unwrap(), &fc_args).unwrap();
+    let planner = planner.join().unwrap().unwrap();
+
+    assert_eq!(fc.states, 40);
+    assert_eq!(planner.states, 40, "every state survived the noise");
+    assert_eq!(fc.garbage_bursts, 5);
+    assert_eq!(
+        planner.stats.rx_errors, 5,
+        "one refused frame per noise burst"
+    );
+    assert_eq!(planner.plans.len(), 4);
+    assert_eq!(fc.plans.len(), 4);
+    for (sent, got) in planner.plans.iter().zip(&fc.plans) {
+        assert_eq!(wire(&Message::Plan(*sent)), wire(&Message::Plan(*got)));
+    }
+    for (k, p) in fc.plans.iter().enumerate() {
+        assert_eq!(p.seq, k as u32);
+        assert_eq!(
+            p.state_seq,
+            10 * k as u32 + 9,
+            "planned from every 10th state"
+        );
+        let plan = p.plan();
+        assert!(plan.duration() > 0.0);
+        let (start, _) = plan.sample(0.0);
+        assert_eq!(start.p, [0.0; 3], "plans start at the vehicle");
+        assert!(
+            (start.v[0] - 2.0).abs() < 1e-4,
+            "from the state's body velocity"
+        );
+        assert!(p.control.iter().flatten().flatten().all(|c| c.is_finite()));
+    }
+    assert_eq!(fc.latencies_us.len(), 4);
+    assert!(!fc.heartbeats.is_empty() && planner.heartbeats >= 4);
+    assert_eq!(fc.stats.rx_errors, 0);
+}
