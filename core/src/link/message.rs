@@ -174,6 +174,17 @@ impl PlanMsg {
         }
     }
 
+    /// Time since the plan's `t = 0` at flight-controller clock `now_us` (s; 0 before it).
+    pub fn age_s(&self, now_us: u64) -> f32 {
+        now_us.saturating_sub(self.state_timestamp_us) as f32 * 1e-6
+    }
+
+    /// Whether the plan still covers `now_us`: its age is within its duration (a stale plan
+    /// is no longer a trajectory to track; fall back to the flight controller's failsafe).
+    pub fn is_current(&self, now_us: u64) -> bool {
+        self.age_s(now_us) <= self.durations[0] + self.durations[1]
+    }
+
     /// The plan, bit for bit as the planner made it.
     pub fn plan(&self) -> Plan {
         Plan {

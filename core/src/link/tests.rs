@@ -119,6 +119,18 @@ fn frame_sizes_are_the_documented_ones() {
 }
 
 #[test]
+fn plan_age_and_staleness_on_the_fc_clock() {
+    let p = plan_msg();
+    let t0 = p.state_timestamp_us;
+    assert_eq!(p.age_s(t0 - 5), 0.0);
+    assert!((p.age_s(t0 + 250_000) - 0.25).abs() < 1e-6);
+    assert!(p.is_current(t0));
+    let end_us = t0 + ((p.durations[0] + p.durations[1]) * 1e6) as u64;
+    assert!(p.is_current(end_us - 1000));
+    assert!(!p.is_current(end_us + 1000));
+}
+
+#[test]
 fn flags_pack_and_unpack() {
     for b in 0..0x80u8 {
         assert_eq!(flags_to_byte(&flags_from_byte(b)), b);
@@ -362,6 +374,34 @@ proptest! {
         d.feed_all(&stream, |r| if let Ok(m) = r { accepted.push(m) });
         // Noise may itself be a valid frame only by forging a CRC-32C: not in 40 random bytes.
         prop_assert_eq!(accepted, expected);
+    }
+
+    /// Any plan round-trips bit for bit; reserved flag bits are refused.
+    #[test]
+    fn arbitrary_plans_round_trip(
+        seq in any::<u32>(), state_seq in any::<u32>(), ts in any::<u64>(), anchor in any::<u8>(),
+        flags in any::<u8>(), words in proptest::collection::vec(any::<u32>(), 39),
+    ) {
+        let f = |i: usize| f32::from_bits(words[i]);
+        let mut control = [[[0.0f32; 6]; 3]; 2];
+        for (i, c) in control.iter_mut().flatten().flatten().enumerate() {
+            *c = f(3 + i);
+        }
+        let m = PlanMsg {
+            seq, state_seq, state_timestamp_us: ts, anchor, flags,
+            score: f(0), durations: [f(1), f(2)], control,
+        };
+        let (out, n) = frame(&Message::Plan(m));
+        prop_assert!(n <= max_frame_len(MessageId::Plan));
+        match decode(&out[..n - 1]) {
+            Ok(Message::Plan(back)) => {
+                prop_assert_eq!(flags & flag_bits::RESERVED, 0);
+                let (again, k) = frame(&Message::Plan(back));
+                prop_assert_eq!(&again[..k], &out[..n]);
+            }
+            Err(LinkError::Invalid) => prop_assert_ne!(flags & flag_bits::RESERVED, 0),
+            other => prop_assert!(false, "{:?}", other),
+        }
     }
 
     /// Any state or heartbeat content round-trips (NaN payloads bit for bit).
