@@ -37,6 +37,7 @@
 //! [`poll`]: SpiController::poll
 use super::frame::{encode, Decoder};
 use super::{max_frame_len, LinkError, LinkStats, Message, MessageId};
+use core::convert::Infallible;
 use embedded_hal::digital::{InputPin, OutputPin};
 use embedded_hal::spi::SpiDevice;
 
@@ -61,6 +62,17 @@ pub enum SpiError<S, P> {
     QueueFull,
     /// The message could not be encoded.
     Frame(LinkError),
+}
+
+impl<S: core::fmt::Debug, P: core::fmt::Debug> core::fmt::Display for SpiError<S, P> {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            SpiError::Spi(e) => write!(f, "SPI error: {e:?}"),
+            SpiError::Pin(e) => write!(f, "data-ready pin error: {e:?}"),
+            SpiError::QueueFull => f.write_str("frame does not fit the next transaction"),
+            SpiError::Frame(e) => write!(f, "frame: {e}"),
+        }
+    }
 }
 
 /// Frames staged for the next transaction.
@@ -125,19 +137,25 @@ impl<'b, D: SpiDevice> SpiController<'b, D> {
         self.stats
     }
 
-    /// Stages a message for the next transaction.
-    pub fn queue<P>(&mut self, msg: &Message) -> Result<(), SpiError<D::Error, P>> {
+    /// Stages a message for the next transaction ([`SpiError::QueueFull`] when it does not
+    /// fit the rest of it).
+    pub fn queue(&mut self, msg: &Message) -> Result<(), SpiError<D::Error, Infallible>> {
         self.tx.push(msg)
     }
 
     /// Runs one transaction: sends the queue, hands every frame received to `on_message`.
-    pub fn transfer<P>(
+    pub fn transfer(
+        &mut self,
+        on_message: impl FnMut(Result<Message, LinkError>),
+    ) -> Result<(), SpiError<D::Error, Infallible>> {
+        self.transfer_inner(on_message).map_err(SpiError::Spi)
+    }
+
+    fn transfer_inner(
         &mut self,
         mut on_message: impl FnMut(Result<Message, LinkError>),
-    ) -> Result<(), SpiError<D::Error, P>> {
-        self.spi
-            .transfer(&mut self.rx, &self.tx.buf)
-            .map_err(SpiError::Spi)?;
+    ) -> Result<(), D::Error> {
+        self.spi.transfer(&mut self.rx, &self.tx.buf)?;
         self.tx.pop(SPI_TRANSFER_LEN);
         let stats = &mut self.stats;
         self.decoder.feed_all(&self.rx, |r| {
@@ -158,7 +176,7 @@ impl<'b, D: SpiDevice> SpiController<'b, D> {
         if self.tx.len == 0 && !ready {
             return Ok(false);
         }
-        self.transfer(on_message)?;
+        self.transfer_inner(on_message).map_err(SpiError::Spi)?;
         Ok(true)
     }
 }
@@ -190,8 +208,9 @@ impl<'b, P: OutputPin> SpiPeripheral<'b, P> {
         self.stats
     }
 
-    /// Stages a message and raises data-ready.
-    pub fn queue<S>(&mut self, msg: &Message) -> Result<(), SpiError<S, P::Error>> {
+    /// Stages a message and raises data-ready ([`SpiError::QueueFull`] when it does not fit
+    /// the next transaction).
+    pub fn queue(&mut self, msg: &Message) -> Result<(), SpiError<Infallible, P::Error>> {
         self.tx.push(msg)?;
         self.data_ready.set_high().map_err(SpiError::Pin)
     }
@@ -235,7 +254,6 @@ mod tests {
     use super::*;
     use crate::link::{Heartbeat, PlanMsg, StateMsg, DECODER_BUFFER_LEN};
     use core::cell::{Cell, RefCell};
-    use core::convert::Infallible;
     use embedded_hal::spi::{ErrorKind, Operation};
 
     /// The data-ready wire: the peripheral's output pin and the master's input pin.
@@ -336,7 +354,7 @@ mod tests {
         assert!(!master.poll(&mut pin, |_| panic!()).unwrap());
 
         // State 1 goes over; the peripheral has nothing yet.
-        master.queue::<Infallible>(&state(1)).unwrap();
+        master.queue(&state(1)).unwrap();
         assert!(master.poll(&mut pin, |_| panic!()).unwrap());
         assert_eq!(received.borrow()[0], Some(state(1)));
         assert!(!ready.get());
@@ -359,10 +377,10 @@ mod tests {
         });
         {
             let mut p = peripheral.borrow_mut();
-            p.queue::<ErrorKind>(&plan).unwrap();
-            p.queue::<ErrorKind>(&hb).unwrap();
+            p.queue(&plan).unwrap();
+            p.queue(&hb).unwrap();
             // A third large frame no longer fits this transaction.
-            assert_eq!(p.queue::<ErrorKind>(&plan), Err(SpiError::QueueFull));
+            assert_eq!(p.queue(&plan), Err(SpiError::QueueFull));
         }
         assert!(ready.get());
         assert!(master
@@ -377,10 +395,10 @@ mod tests {
 
         // A corrupted state is refused by the peripheral; the next one gets through.
         master.spi.flip = Some(5);
-        master.queue::<Infallible>(&state(2)).unwrap();
-        master.transfer::<Infallible>(|_| {}).unwrap();
-        master.queue::<Infallible>(&state(3)).unwrap();
-        master.transfer::<Infallible>(|_| {}).unwrap();
+        master.queue(&state(2)).unwrap();
+        master.transfer(|_| {}).unwrap();
+        master.queue(&state(3)).unwrap();
+        master.transfer(|_| {}).unwrap();
         assert_eq!(received.borrow()[1], Some(state(3)));
         assert_eq!(
             peripheral.borrow().stats(),
