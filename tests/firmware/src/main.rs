@@ -11,7 +11,10 @@ use cortex_m_rt::entry;
 use cortex_m_semihosting::hprintln;
 use yopo_core::blob::Model;
 use yopo_core::config::PlannerConfig;
-use yopo_core::planner::{Planner, Stage};
+use yopo_core::nn::exec::Kernels;
+use yopo_core::nn::graph::{Graph, Op};
+use yopo_core::observe::{observation_map, State};
+use yopo_core::planner::{Planner, Stage, DEPTH_BYTES};
 use yopo_fw::board::{self, Counter};
 use yopo_fw::golden::{self, MODEL_BLOB, PLAN_BYTES_MAX};
 
@@ -228,6 +231,15 @@ fn run(counter: &Counter, arena: &mut [u8]) -> bool {
         "FW backbone_milli_instructions_per_mac {}",
         worst.backbone * 1000 / macs.max(1) as u64
     );
+    // Per-layer profile of one more inference on the last case's quantized depth image (still
+    // in the first DEPTH_BYTES of the arena).
+    let state = State {
+        vel: [2.0, 0.0, 0.0],
+        acc: [0.0; 3],
+        goal: [20.0, 0.0, 0.0],
+    };
+    ok &= profile_layers(counter, &planner, arena, &state);
+
     let (used, area) = board::stack_high_water();
     hprintln!("FW stack_high_water {}", used);
     hprintln!("FW stack_area {}", area);
@@ -237,4 +249,95 @@ fn run(counter: &Counter, arena: &mut [u8]) -> bool {
     }
     hprintln!("FW verdict {}", if ok { "PASS" } else { "FAIL" });
     ok
+}
+
+/// Multiply-accumulates of op `i` (0 for adds).
+fn op_macs(graph: &Graph, i: usize) -> u64 {
+    let (Some(Op::Conv2d(c)), Some(out)) = (graph.ops.get(i), graph.tensors.get(i + 2)) else {
+        return 0;
+    };
+    let channels = |id: u16| {
+        graph
+            .tensors
+            .get(usize::from(id))
+            .map_or(0, |t| u64::from(t.channels))
+    };
+    let mut cin = channels(c.input);
+    if let Some(side) = &c.side {
+        cin += channels(side.input);
+    }
+    u64::from(out.height)
+        * u64::from(out.width)
+        * u64::from(out.channels)
+        * u64::from(c.kernel_h)
+        * u64::from(c.kernel_w)
+        * cin
+}
+
+/// Prints `FW-layer` lines: instructions and instructions per MAC of every op.
+fn profile_layers(
+    counter: &Counter,
+    planner: &Planner<'_>,
+    arena: &mut [u8],
+    state: &State,
+) -> bool {
+    let Some((depth, model_arena)) = arena.split_at_mut_checked(DEPTH_BYTES) else {
+        return false;
+    };
+    // SAFETY: i8 and u8 have the same size and alignment and every bit pattern is valid for both.
+    let depth_q: &[i8] =
+        unsafe { core::slice::from_raw_parts(depth.as_ptr().cast::<i8>(), depth.len()) };
+    let Some(depth_q) = depth_q.get(..yopo_core::preprocess::INPUT_PIXELS) else {
+        return false;
+    };
+    let Ok(obs) = observation_map(planner.config(), state) else {
+        return false;
+    };
+    let model = planner.model();
+    let graph = model.graph();
+    let mut head = [0f32; yopo_core::config::N_ANCHORS * yopo_core::config::HEAD_CHANNELS];
+    let mut last = counter.instructions();
+    let mut total = 0u64;
+    let result = model.run_traced(
+        Kernels::Fast,
+        model_arena,
+        depth_q,
+        &obs,
+        &mut head,
+        &mut |id, desc, _| {
+            let now = counter.instructions();
+            let spent = now - last;
+            total += spent;
+            if id < 2 {
+                // The observation map, written before op 0.
+                hprintln!("FW-layer input {} instructions {}", id, spent);
+                last = counter.instructions();
+                return;
+            }
+            let i = usize::from(id) - 2;
+            let macs = op_macs(graph, i);
+            let kind = match graph.ops.get(i) {
+                Some(Op::Conv2d(c)) => (c.kernel_h, c.kernel_w, c.stride, 'c'),
+                Some(Op::Add(_)) => (0, 0, 0, 'a'),
+                None => (0, 0, 0, '?'),
+            };
+            hprintln!(
+                "FW-layer op {:>2} {} {}x{}/{} out {}x{}x{} macs {:>9} instructions {:>10} per-mac-milli {}",
+                i,
+                if kind.3 == 'c' { "conv" } else { "add " },
+                kind.0,
+                kind.1,
+                kind.2,
+                desc.height,
+                desc.width,
+                desc.channels,
+                macs,
+                spent,
+                (spent * 1000).checked_div(macs).unwrap_or(0)
+            );
+            last = counter.instructions();
+        },
+    );
+    hprintln!("FW layers_total_instructions {}", total);
+    result.is_ok()
 }
