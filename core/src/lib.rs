@@ -51,6 +51,9 @@
 )]
 
 pub mod anchor;
+// The one module where `unsafe` is allowed (single DSP instructions in `asm!`, issue 6).
+#[allow(unsafe_code)]
+pub mod arch;
 pub mod blob;
 pub mod config;
 pub mod decode;

@@ -158,7 +158,27 @@ fn pixel_block<const N: usize>(
 
 /// Fast 2-D convolution; same contract and same output bytes as
 /// [`crate::nn::reference::conv2d`].
+///
+/// On Armv7E-M ([`crate::arch::DSP_ENABLED`]) this is the `SMLAD` kernel
+/// [`crate::arch::dsp::conv2d`] whenever [`crate::arch::dsp::supports`] the shape; everywhere
+/// else, and for deeper windows, it is [`conv2d_portable`].
 pub fn conv2d(
+    g: &ConvGeometry,
+    quant: &ConvQuant,
+    input: &[i8],
+    weights: &[i8],
+    params: ParamTable<'_>,
+    side: Option<&SideOperand<'_>>,
+    output: &mut [i8],
+) -> Result<(), KernelError> {
+    if crate::arch::DSP_ENABLED && crate::arch::dsp::supports(g, side) {
+        return crate::arch::dsp::conv2d(g, quant, input, weights, params, side, output);
+    }
+    conv2d_portable(g, quant, input, weights, params, side, output)
+}
+
+/// The portable blocked kernel (no target instructions); what [`conv2d`] runs off Arm.
+pub fn conv2d_portable(
     g: &ConvGeometry,
     quant: &ConvQuant,
     input: &[i8],

@@ -1,0 +1,432 @@
+//! CMSIS-NN-style int8 convolution for Armv7E-M: `SXTB16` + `SMLAD` on q15 pairs, one output
+//! channel x four output pixels per inner-loop step.
+//!
+//! # Structure
+//!
+//! For each run of up to four consecutive output pixels (HWC order, so a run may straddle a
+//! row):
+//!
+//! 1. **im2col to q15.** The receptive field of each pixel, `depth = kernel_h * kernel_w *
+//!    in_c` values, is written to a stack buffer as `x - zp` in 16 bits (exact: `x` and `zp`
+//!    are int8, so `x - zp` is in `[-255, 255]`); padded taps are 0, the real zero. The
+//!    values are *reordered* in groups of four, `[x0, x2] [x1, x3]` (two 16-bit lanes per
+//!    word), to match what `SXTB16` makes of four int8 weights: `SXTB16 w = [w0, w2]`,
+//!    `SXTB16 w, ROR #8 = [w1, w3]`. So the weights are used straight from the blob (OHWI,
+//!    in flash), with no reordered copy. When `in_c % 4 == 0` a group is one input word and
+//!    the conversion is two `SXTAB16` (sign-extend and add `-zp` to both lanes at once);
+//!    other channel counts (the 1-channel stem, the 9-channel observation) go value by value.
+//!    The pixels are interleaved group by group, `[p0 even, p0 odd, p1 even, p1 odd, ..]`,
+//!    so the inner loop walks one buffer pointer with `LDRD`. The depth is zero-padded to a
+//!    multiple of 8.
+//! 2. **1 channel x 4 pixels multiply-accumulate**, one `asm!` loop ([`BUF_WORDS`] bounds the
+//!    run length: 4 pixels up to depth 1152, 2 up to 2304, 1 up to [`MAX_DEPTH`]). Per 8
+//!    depth values: 2 weight words, 4 `SXTB16`, 8 `LDRD`, 16 `SMLAD` and the loop's
+//!    `SUBS`/`BNE` = 32 instructions for 32 MACs. The weights are widened once per four
+//!    pixels, the im2col buffer once per pixel for all output channels. The weight tail
+//!    (`depth % 8` values) is one more step in Rust with a zero-padded copy; runs of 1-3
+//!    pixels use the same step in Rust.
+//! 3. **Requantize** every output with the same [`conv_output`] the reference kernel uses.
+//!
+//! The split head convolution (side input) gets its own im2col region and its own
+//! accumulators, exactly as in [`crate::nn::reference::conv2d`].
+//!
+//! # Why it is exact
+//!
+//! `SMLAD` adds two 16 x 16-bit products to a 32-bit accumulator modulo `2^32`; each product
+//! is at most `255 * 128`, so the lanes never overflow, and the accumulator is the same
+//! wrapping `i32` sum of `(x - zp) * w` over the window as the reference, in another order.
+//! Wrapping addition is associative and commutative, so the order changes no bit; padded and
+//! zero-padded values contribute `0 * w = 0`. The bias is added and the result requantized by
+//! the shared [`conv_output`]. The host tests run this file with the Rust models of the
+//! instructions ([`super::insn::emulated`]); the firmware `kernels` binary runs it with the
+//! real instructions in QEMU. Both compare every output byte with the reference kernel.
+//!
+//! # Bounds
+//!
+//! [`ConvGeometry::check`] validates all slices once; afterwards every access is a checked
+//! slice, an iterator or a fixed-size chunk (`as_chunks`), so no index can go out of bounds
+//! and the `asm!` blocks never touch memory.
+
+use super::insn::{smlad, sxtab16, sxtab16_ror8, sxtb16, sxtb16_ror8};
+use crate::nn::graph::ParamTable;
+use crate::nn::reference::{conv_output, ConvGeometry, ConvQuant, KernelError, SideOperand};
+
+/// Largest im2col depth per output pixel this kernel accepts: main plus side depth
+/// (`kernel_h * kernel_w * in_c`), each rounded up to a multiple of 8. 4608 = 3 x 3 x 512,
+/// the deepest window of the upstream ResNet-18.
+pub const MAX_DEPTH: usize = 4608;
+
+/// The im2col buffer, in words (two q15 values each): 9 KiB of stack. It holds 4 pixels of
+/// depth up to 1152 (every layer of the compact model), 2 pixels up to 2304, 1 up to
+/// [`MAX_DEPTH`].
+pub const BUF_WORDS: usize = 2304;
+
+/// Most output pixels per im2col buffer (the width of the multiply-accumulate step).
+pub const MAX_LANES: usize = 4;
+
+#[inline(always)]
+fn pad8(n: usize) -> usize {
+    n.div_ceil(8) * 8
+}
+
+/// Pixels per buffer for a padded per-pixel depth `depth` (values): 4, 2 or 1.
+#[inline(always)]
+fn lanes_for(depth: usize) -> usize {
+    let mut lanes = MAX_LANES;
+    while lanes > 1 && lanes * depth > 2 * BUF_WORDS {
+        lanes /= 2;
+    }
+    lanes
+}
+
+/// Whether [`conv2d`] accepts this convolution (its im2col depth fits [`MAX_DEPTH`]).
+/// [`crate::nn::fast::conv2d`] uses the portable kernel for the others.
+pub fn supports(g: &ConvGeometry, side: Option<&SideOperand<'_>>) -> bool {
+    // The buffer layout (lanes within words) assumes little-endian words, as on every Arm
+    // Cortex-M and x86 target.
+    if cfg!(target_endian = "big") {
+        return false;
+    }
+    let taps = g.kernel_h.saturating_mul(g.kernel_w);
+    let main = pad8(taps.saturating_mul(g.in_c).min(MAX_DEPTH + 1));
+    let side = side.map_or(0, |s| pad8(taps.saturating_mul(s.in_c).min(MAX_DEPTH + 1)));
+    main.saturating_add(side) <= MAX_DEPTH
+}
+
+/// `SMLAD` twice: one group of four depth values, `[x0, x2] [x1, x3]` against
+/// `[w0, w2] [w1, w3]`.
+#[inline(always)]
+fn group(acc: i32, x_even: u32, x_odd: u32, w_even: u32, w_odd: u32) -> i32 {
+    smlad(x_odd, w_odd, smlad(x_even, w_even, acc))
+}
+
+/// Eight int8 weights as two little-endian words.
+#[inline(always)]
+fn words(w: &[i8; 8]) -> [u32; 2] {
+    bytemuck::must_cast(*w)
+}
+
+/// The last `depth % 8` weights, zero-padded to eight.
+#[inline(always)]
+fn tail8(w: &[i8]) -> [i8; 8] {
+    let mut t = [0i8; 8];
+    for (d, &s) in t.iter_mut().zip(w) {
+        *d = s;
+    }
+    t
+}
+
+/// One block of 8 depth values for `P` pixels: `xs` is `4 * P` buffer words (two groups of
+/// `2 * P`), `w` the 8 weights of the channel.
+#[inline(always)]
+fn block<const P: usize>(acc: &mut [i32; P], xs: &[u32], w: [u32; 2]) {
+    let (g0, g1) = xs.split_at(xs.len() / 2);
+    for (g, w) in [g0, g1].into_iter().zip(w) {
+        let (we, wo) = (sxtb16(w), sxtb16_ror8(w));
+        for (a, pair) in acc.iter_mut().zip(g.chunks_exact(2)) {
+            if let [e, o] = *pair {
+                *a = group(*a, e, o, we, wo);
+            }
+        }
+    }
+}
+
+/// One output channel for `P` pixels, in Rust (with the instruction functions): the whole
+/// depth on the host, the tail block on the DSP target. `x` is the `P`-pixel buffer
+/// (`pad8(depth) * P / 2` words), `w` the channel's `depth` weights.
+#[inline(always)]
+fn mac_rust<const P: usize>(x: &[u32], w: &[i8]) -> [i32; P] {
+    let mut acc = [0i32; P];
+    let (w8, tail) = w.as_chunks::<8>();
+    let mut xs = x.chunks_exact(4 * P);
+    // `w8` first: `zip` then stops without taking a buffer block for the tail.
+    for (wb, xb) in w8.iter().zip(xs.by_ref()) {
+        block(&mut acc, xb, words(wb));
+    }
+    if !tail.is_empty() {
+        if let Some(xb) = xs.next() {
+            block(&mut acc, xb, words(&tail8(tail)));
+        }
+    }
+    acc
+}
+
+/// One output channel for 4 pixels: the hot loop.
+#[cfg(not(yopo_arm_dsp))]
+#[inline(always)]
+fn mac_4(x: &[u32], w: &[i8]) -> [i32; 4] {
+    mac_rust::<4>(x, w)
+}
+
+/// One output channel for 4 pixels: the hot loop as one `asm!` block, 32 MACs in 32
+/// instructions per iteration (per 8 depth values: 2 x [`LDR` weights, 2 `SXTB16`,
+/// 4 `LDRD` of the four pixels' groups, 8 `SMLAD`], `SUBS`, `BNE`).
+#[cfg(yopo_arm_dsp)]
+#[inline(always)]
+fn mac_4(x: &[u32], w: &[i8]) -> [i32; 4] {
+    let (w8, tail) = w.as_chunks::<8>();
+    let (x16, x_rest) = x.as_chunks::<16>();
+    let n = w8.len();
+    let (Some(xb), Some(x_tail)) = (x16.get(..n), x16.get(n..)) else {
+        // The buffer is always `pad8(depth) * 2` words; keep a safe answer regardless.
+        return mac_rust::<4>(x, w);
+    };
+    let _ = x_rest;
+    let mut acc = [0i32; 4];
+    if n > 0 {
+        let [mut a0, mut a1, mut a2, mut a3] = acc;
+        // SAFETY: the loop runs `n >= 1` times (`subs`/`bne` on a nonzero count). Each
+        // iteration reads 8 bytes through `wp` (`ldr` post-incremented by 4, twice; unaligned
+        // `ldr` is architectural on Armv7-M) and 64 bytes through `xp` (`ldrd` post-
+        // incremented by 8, eight times; `xp` is 4-aligned as a `u32` slice, which `ldrd`
+        // needs). So it reads exactly `n * 8` bytes of `w8` (n chunks of 8 `i8`) and `n * 64`
+        // bytes of `xb` (n chunks of 16 `u32`), both in bounds, and writes no memory. The
+        // pointer, count and temporary registers are declared as clobbered outputs; the
+        // stack is not used; the flags are clobbered (`subs`), which is the default.
+        unsafe {
+            core::arch::asm!(
+                "2:",
+                "ldr {w}, [{wp}], #4",
+                "sxtb16 {we}, {w}",
+                "sxtb16 {w}, {w}, ror #8",
+                "ldrd {xe}, {xo}, [{xp}], #8",
+                "smlad {a0}, {xe}, {we}, {a0}",
+                "smlad {a0}, {xo}, {w}, {a0}",
+                "ldrd {xe}, {xo}, [{xp}], #8",
+                "smlad {a1}, {xe}, {we}, {a1}",
+                "smlad {a1}, {xo}, {w}, {a1}",
+                "ldrd {xe}, {xo}, [{xp}], #8",
+                "smlad {a2}, {xe}, {we}, {a2}",
+                "smlad {a2}, {xo}, {w}, {a2}",
+                "ldrd {xe}, {xo}, [{xp}], #8",
+                "smlad {a3}, {xe}, {we}, {a3}",
+                "smlad {a3}, {xo}, {w}, {a3}",
+                "ldr {w}, [{wp}], #4",
+                "sxtb16 {we}, {w}",
+                "sxtb16 {w}, {w}, ror #8",
+                "ldrd {xe}, {xo}, [{xp}], #8",
+                "smlad {a0}, {xe}, {we}, {a0}",
+                "smlad {a0}, {xo}, {w}, {a0}",
+                "ldrd {xe}, {xo}, [{xp}], #8",
+                "smlad {a1}, {xe}, {we}, {a1}",
+                "smlad {a1}, {xo}, {w}, {a1}",
+                "ldrd {xe}, {xo}, [{xp}], #8",
+                "smlad {a2}, {xe}, {we}, {a2}",
+                "smlad {a2}, {xo}, {w}, {a2}",
+                "ldrd {xe}, {xo}, [{xp}], #8",
+                "smlad {a3}, {xe}, {we}, {a3}",
+                "smlad {a3}, {xo}, {w}, {a3}",
+                "subs {n}, {n}, #1",
+                "bne 2b",
+                wp = inout(reg) w8.as_ptr() => _,
+                xp = inout(reg) xb.as_ptr() => _,
+                n = inout(reg) n => _,
+                w = out(reg) _,
+                we = out(reg) _,
+                xe = out(reg) _,
+                xo = out(reg) _,
+                a0 = inout(reg) a0,
+                a1 = inout(reg) a1,
+                a2 = inout(reg) a2,
+                a3 = inout(reg) a3,
+                options(readonly, nostack),
+            );
+        }
+        acc = [a0, a1, a2, a3];
+    }
+    if !tail.is_empty() {
+        if let Some(xb) = x_tail.first() {
+            block(&mut acc, xb, words(&tail8(tail)));
+        }
+    }
+    acc
+}
+
+/// One output channel for `lanes` (1 to 4) pixels; unused lanes are 0.
+#[inline(always)]
+fn mac(x: &[u32], w: &[i8], lanes: usize) -> [i32; MAX_LANES] {
+    match lanes {
+        4 => mac_4(x, w),
+        3 => {
+            let [a, b, c] = mac_rust::<3>(x, w);
+            [a, b, c, 0]
+        }
+        2 => {
+            let [a, b] = mac_rust::<2>(x, w);
+            [a, b, 0, 0]
+        }
+        _ => {
+            let [a] = mac_rust::<1>(x, w);
+            [a, 0, 0, 0]
+        }
+    }
+}
+
+/// Valid tap range `lo..hi` of one output coordinate and the padded start position.
+#[inline(always)]
+fn clip(o: usize, stride: usize, pad: usize, k: usize, n: usize) -> (usize, usize, usize) {
+    let start = o.saturating_mul(stride);
+    let lo = pad.saturating_sub(start).min(k);
+    let hi = n.saturating_add(pad).saturating_sub(start).min(k).max(lo);
+    (lo, hi, start)
+}
+
+/// One operand of the convolution (main or side input) as the im2col step sees it.
+#[derive(Clone, Copy)]
+struct Operand<'a> {
+    input: &'a [i8],
+    in_c: usize,
+    zp: i32,
+    /// `kernel_h * kernel_w * in_c`.
+    depth: usize,
+}
+
+/// Writes the reordered `x - zp` window of output pixel `pixel` into lane `lane` of `buf`,
+/// whose groups of four depth values are `2 * lanes` words apart. `buf` must be zeroed
+/// (padded taps are left at 0).
+fn im2col(
+    g: &ConvGeometry,
+    op: &Operand<'_>,
+    pixel: usize,
+    lane: usize,
+    lanes: usize,
+    buf: &mut [u32],
+) -> Result<(), KernelError> {
+    let (oy, ox) = (pixel / g.out_w, pixel % g.out_w);
+    let (ky_lo, ky_hi, sy) = clip(oy, g.stride, g.pad_top, g.kernel_h, g.in_h);
+    let (kx_lo, kx_hi, sx) = clip(ox, g.stride, g.pad_left, g.kernel_w, g.in_w);
+    let span = (kx_hi - kx_lo) * op.in_c;
+    if span == 0 {
+        return Ok(());
+    }
+    let stride_words = 2 * lanes;
+    // -zp in both 16-bit lanes: SXTAB16 adds it to the sign-extended bytes.
+    let neg_zp = ((-op.zp) as u16 as u32) * 0x1_0001;
+    for ky in ky_lo..ky_hi {
+        let iy = sy + ky - g.pad_top;
+        let ix = sx + kx_lo - g.pad_left;
+        let src_start = (iy * g.in_w + ix) * op.in_c;
+        let src = op
+            .input
+            .get(src_start..src_start + span)
+            .ok_or(KernelError::Shape)?;
+        // Depth index of the first value of this row span.
+        let k0 = (ky * g.kernel_w + kx_lo) * op.in_c;
+        if op.in_c.is_multiple_of(4) {
+            // Whole groups: k0 and span are multiples of 4.
+            let (src4, _) = src.as_chunks::<4>();
+            let first = (k0 / 4) * stride_words + 2 * lane;
+            let dst = buf.get_mut(first..).ok_or(KernelError::Shape)?;
+            for (d, s) in dst.chunks_mut(stride_words).zip(src4) {
+                let v: u32 = bytemuck::must_cast(*s);
+                let pair = d.get_mut(..2).ok_or(KernelError::Shape)?;
+                if let [even, odd] = pair {
+                    *even = sxtab16(neg_zp, v);
+                    *odd = sxtab16_ror8(neg_zp, v);
+                }
+            }
+        } else {
+            let halves: &mut [i16] = bytemuck::must_cast_slice_mut(buf);
+            for (j, &x) in src.iter().enumerate() {
+                let k = k0 + j;
+                let (grp, r) = (k / 4, k % 4);
+                // Value r of a group sits in word r & 1 (even / odd), lane r >> 1.
+                let h = ((grp * stride_words + 2 * lane + (r & 1)) << 1) | (r >> 1);
+                let slot = halves.get_mut(h).ok_or(KernelError::Shape)?;
+                *slot = (x as i16).wrapping_sub(op.zp as i16);
+            }
+        }
+    }
+    Ok(())
+}
+
+/// DSP 2-D convolution; same contract and same output bytes as
+/// [`crate::nn::reference::conv2d`]. Returns [`KernelError::Shape`] also when the window is
+/// deeper than [`MAX_DEPTH`] (see [`supports`]).
+pub fn conv2d(
+    g: &ConvGeometry,
+    quant: &ConvQuant,
+    input: &[i8],
+    weights: &[i8],
+    params: ParamTable<'_>,
+    side: Option<&SideOperand<'_>>,
+    output: &mut [i8],
+) -> Result<(), KernelError> {
+    g.check(quant, input, weights, &params, side, output)?;
+    if !supports(g, side) {
+        return Err(KernelError::Shape);
+    }
+    // `check` bounded `out_c * taps * in_c` by the weight slice length: no overflow below.
+    let taps = g.kernel_h * g.kernel_w;
+    let main = Operand {
+        input,
+        in_c: g.in_c,
+        zp: quant.in_zp,
+        depth: taps * g.in_c,
+    };
+    let side_op = side.map(|s| {
+        let op = Operand {
+            input: s.input,
+            in_c: s.in_c,
+            zp: s.in_zp,
+            depth: taps * s.in_c,
+        };
+        (op, s.weights, &s.multipliers)
+    });
+    let main_pad = pad8(main.depth);
+    let side_pad = side_op.map_or(0, |(s, _, _)| pad8(s.depth));
+    let max_lanes = lanes_for(main_pad + side_pad);
+    let mut buf = [0u32; BUF_WORDS];
+
+    let out_c = g.out_c;
+    let pixels_total = g.out_h * g.out_w;
+    let mut pixel = 0;
+    let mut rest: &mut [i8] = output;
+    while pixel < pixels_total {
+        let lanes = max_lanes.min(pixels_total - pixel);
+        let (this, tail) = rest
+            .split_at_mut_checked(lanes * out_c)
+            .ok_or(KernelError::Shape)?;
+        rest = tail;
+
+        // 1. im2col of the main (and side) operand for `lanes` pixels.
+        let used = (main_pad + side_pad) * lanes / 2;
+        let region = buf.get_mut(..used).ok_or(KernelError::Shape)?;
+        region.fill(0);
+        let (main_buf, side_buf) = region
+            .split_at_mut_checked(main_pad * lanes / 2)
+            .ok_or(KernelError::Shape)?;
+        for lane in 0..lanes {
+            im2col(g, &main, pixel + lane, lane, lanes, main_buf)?;
+            if let Some((s, _, _)) = &side_op {
+                im2col(g, s, pixel + lane, lane, lanes, side_buf)?;
+            }
+        }
+        let (main_buf, side_buf): (&[u32], &[u32]) = (main_buf, side_buf);
+
+        // 2. Multiply-accumulate per output channel, 3. requantize.
+        let mut w_main = weights.chunks_exact(main.depth);
+        let mut w_side = side_op.map(|(s, w, _)| w.chunks_exact(s.depth));
+        for co in 0..out_c {
+            let p = params.get(co).ok_or(KernelError::Shape)?;
+            let acc = mac(main_buf, w_main.next().ok_or(KernelError::Shape)?, lanes);
+            let side_acc = match (&mut w_side, &side_op) {
+                (Some(ws), Some((_, _, mults))) => Some((
+                    mac(side_buf, ws.next().ok_or(KernelError::Shape)?, lanes),
+                    mults.get(co).ok_or(KernelError::Shape)?,
+                )),
+                _ => None,
+            };
+            for (lane, (out_px, &a)) in this.chunks_exact_mut(out_c).zip(&acc).enumerate() {
+                let side_part = match &side_acc {
+                    Some((sa, m)) => Some((sa.get(lane).copied().ok_or(KernelError::Shape)?, *m)),
+                    None => None,
+                };
+                let slot = out_px.get_mut(co).ok_or(KernelError::Shape)?;
+                *slot = conv_output(p.bias.wrapping_add(a), side_part, p, quant);
+            }
+        }
+        pixel += lanes;
+    }
+    Ok(())
+}

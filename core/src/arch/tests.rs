@@ -1,0 +1,283 @@
+//! The DSP kernel (with the instruction models on the host) against the reference kernel,
+//! byte for byte, on randomized shapes; the same shapes run in QEMU with the real
+//! instructions (`tests/firmware/src/bin/kernels.rs`).
+
+extern crate std;
+use std::vec;
+use std::vec::Vec;
+
+use super::dsp;
+use crate::nn::graph::{ChannelParams, I32Table, ParamTable};
+use crate::nn::reference::{self, ConvGeometry, ConvQuant, KernelError, SideOperand};
+
+fn bytes(rng: &mut fastrand::Rng, n: usize, lo: i8) -> Vec<i8> {
+    (0..n).map(|_| rng.i8(lo..=127)).collect()
+}
+
+fn zp(rng: &mut fastrand::Rng) -> i32 {
+    match rng.u8(0..4) {
+        0 => -128,
+        1 => 127,
+        _ => rng.i32(-128..=127),
+    }
+}
+
+fn params(rng: &mut fastrand::Rng, out_c: usize) -> Vec<u8> {
+    let mut params = Vec::new();
+    for _ in 0..out_c {
+        let p = ChannelParams {
+            bias: rng.i32(-(1 << 20)..(1 << 20)),
+            multiplier: rng.i32((1 << 30)..=i32::MAX),
+            shift: rng.i32(-14..=0),
+        };
+        params.extend_from_slice(&p.to_le_bytes());
+    }
+    params
+}
+
+/// Side operand: input, channels, zero point, weights, multipliers.
+type Side = (Vec<i8>, usize, i32, Vec<i8>, Vec<u8>);
+
+type ConvFn = fn(
+    &ConvGeometry,
+    &ConvQuant,
+    &[i8],
+    &[i8],
+    ParamTable<'_>,
+    Option<&SideOperand<'_>>,
+    &mut [i8],
+) -> Result<(), KernelError>;
+
+struct Case {
+    g: ConvGeometry,
+    q: ConvQuant,
+    input: Vec<i8>,
+    weights: Vec<i8>,
+    params: Vec<u8>,
+    side: Option<Side>,
+}
+
+fn random_case(rng: &mut fastrand::Rng, deep: bool) -> Case {
+    let k = if deep {
+        [1usize, 3][rng.usize(0..2)]
+    } else {
+        [1usize, 1, 3, 3, 5, 2][rng.usize(0..6)]
+    };
+    let kw = if !deep && rng.u8(0..6) == 0 {
+        rng.usize(1..=4)
+    } else {
+        k
+    };
+    let stride = rng.usize(1..=2);
+    let in_h = rng.usize(k..k + 9);
+    let in_w = rng.usize(kw..kw + 9);
+    let in_c = if deep {
+        [132usize, 260, 300, 512][rng.usize(0..4)]
+    } else {
+        [1usize, 3, 4, 5, 8, 9, 16, 20, 48][rng.usize(0..9)]
+    };
+    let out_c = [1usize, 2, 3, 4, 5, 7, 8, 13][rng.usize(0..8)];
+    let (pt, pb) = (rng.usize(0..k), rng.usize(0..k));
+    let (pl, pr) = (rng.usize(0..kw), rng.usize(0..kw));
+    let out_h = (in_h + pt + pb - k) / stride + 1;
+    let out_w = (in_w + pl + pr - kw) / stride + 1;
+    let g = ConvGeometry {
+        in_h,
+        in_w,
+        in_c,
+        out_h,
+        out_w,
+        out_c,
+        kernel_h: k,
+        kernel_w: kw,
+        stride,
+        pad_top: pt,
+        pad_left: pl,
+    };
+    let out_zp = zp(rng);
+    let relu = rng.bool();
+    let q = ConvQuant {
+        in_zp: zp(rng),
+        out_zp,
+        act_min: if relu { out_zp } else { -128 },
+        act_max: 127,
+    };
+    let params = params(rng, out_c);
+    let side = if rng.u8(0..4) == 0 {
+        let sc = [1usize, 2, 4, 9][rng.usize(0..4)];
+        Some((
+            bytes(rng, in_h * in_w * sc, -128),
+            sc,
+            zp(rng),
+            bytes(rng, out_c * k * kw * sc, -127),
+            (0..out_c)
+                .flat_map(|_| rng.i32(0..=i32::MAX).to_le_bytes())
+                .collect(),
+        ))
+    } else {
+        None
+    };
+    Case {
+        input: bytes(rng, in_h * in_w * in_c, -128),
+        weights: bytes(rng, out_c * k * kw * in_c, -127),
+        g,
+        q,
+        params,
+        side,
+    }
+}
+
+fn run(c: &Case, kernel: ConvFn) -> Result<Vec<i8>, KernelError> {
+    let side = c
+        .side
+        .as_ref()
+        .map(|(input, in_c, in_zp, weights, m)| SideOperand {
+            input,
+            in_c: *in_c,
+            in_zp: *in_zp,
+            weights,
+            multipliers: I32Table(m),
+        });
+    let mut out = vec![0x55i8; c.g.out_h * c.g.out_w * c.g.out_c];
+    kernel(
+        &c.g,
+        &c.q,
+        &c.input,
+        &c.weights,
+        ParamTable(&c.params),
+        side.as_ref(),
+        &mut out,
+    )?;
+    Ok(out)
+}
+
+#[test]
+fn dsp_equals_reference_on_random_shapes() {
+    let mut rng = fastrand::Rng::with_seed(0xD5B);
+    let mut outputs = 0usize;
+    let mut distinct = std::collections::BTreeSet::new();
+    let mut skipped = 0;
+    for case in 0..400 {
+        let c = random_case(&mut rng, case % 20 == 19);
+        let want = run(&c, reference::conv2d).unwrap();
+        let side = c.side.as_ref().map(|(i, sc, z, w, m)| SideOperand {
+            input: i,
+            in_c: *sc,
+            in_zp: *z,
+            weights: w,
+            multipliers: I32Table(m),
+        });
+        if !dsp::supports(&c.g, side.as_ref()) {
+            // Only a deep 3x3 with a side input; the dispatcher takes the portable path.
+            assert_eq!(run(&c, dsp::conv2d), Err(KernelError::Shape));
+            assert_eq!(run(&c, crate::nn::fast::conv2d).unwrap(), want);
+            skipped += 1;
+            continue;
+        }
+        let got = run(&c, dsp::conv2d).unwrap();
+        assert_eq!(
+            got,
+            want,
+            "case {case}: {:?} {:?} side {}",
+            c.g,
+            c.q,
+            c.side.is_some()
+        );
+        outputs += want.len();
+        distinct.extend(want.iter().copied());
+    }
+    assert!(skipped < 10, "{skipped}");
+    assert!(outputs > 20_000, "{outputs}");
+    assert!(distinct.len() > 200, "{}", distinct.len());
+}
+
+#[test]
+fn every_run_length_and_depth_tail() {
+    // 1-3 leftover pixels, depth % 8 in 0..8, 4 / 2 / 1 pixels per buffer.
+    let mut rng = fastrand::Rng::with_seed(7);
+    for (in_c, k) in [
+        (1usize, 3usize),
+        (2, 3),
+        (3, 1),
+        (4, 1),
+        (8, 1),
+        (12, 3),
+        (130, 3),
+        (260, 3),
+        (511, 3),
+    ] {
+        for out_w in 1..=6 {
+            let mut c = random_case(&mut rng, false);
+            c.g = ConvGeometry {
+                in_h: k,
+                in_w: out_w + k - 1,
+                in_c,
+                out_h: 1,
+                out_w,
+                out_c: 3,
+                kernel_h: k,
+                kernel_w: k,
+                stride: 1,
+                pad_top: 0,
+                pad_left: 0,
+            };
+            c.input = bytes(&mut rng, k * (out_w + k - 1) * in_c, -128);
+            c.weights = bytes(&mut rng, 3 * k * k * in_c, -127);
+            c.side = None;
+            c.params = params(&mut rng, 3);
+            let want = run(&c, reference::conv2d).unwrap();
+            assert_eq!(
+                run(&c, dsp::conv2d).unwrap(),
+                want,
+                "in_c {in_c} k {k} out_w {out_w}"
+            );
+        }
+    }
+}
+
+#[test]
+fn depth_limit_is_reported_not_exceeded() {
+    let mut rng = fastrand::Rng::with_seed(9);
+    let mut c = random_case(&mut rng, false);
+    let in_c = dsp::MAX_DEPTH + 1;
+    c.g = ConvGeometry {
+        in_h: 1,
+        in_w: 1,
+        in_c,
+        out_h: 1,
+        out_w: 1,
+        out_c: 1,
+        kernel_h: 1,
+        kernel_w: 1,
+        stride: 1,
+        pad_top: 0,
+        pad_left: 0,
+    };
+    c.input = bytes(&mut rng, in_c, -128);
+    c.weights = bytes(&mut rng, in_c, -127);
+    c.params = params(&mut rng, 1);
+    c.side = None;
+    assert!(!dsp::supports(&c.g, None));
+    assert_eq!(run(&c, dsp::conv2d), Err(KernelError::Shape));
+    // The dispatching kernel still answers (portable path).
+    assert_eq!(
+        run(&c, crate::nn::fast::conv2d).unwrap(),
+        run(&c, reference::conv2d).unwrap()
+    );
+    c.g.in_c = dsp::MAX_DEPTH;
+    c.input.truncate(dsp::MAX_DEPTH);
+    c.weights.truncate(dsp::MAX_DEPTH);
+    assert!(dsp::supports(&c.g, None));
+    assert_eq!(
+        run(&c, dsp::conv2d).unwrap(),
+        run(&c, reference::conv2d).unwrap()
+    );
+}
+
+#[test]
+fn inconsistent_slices_are_typed_errors() {
+    let mut rng = fastrand::Rng::with_seed(11);
+    let mut c = random_case(&mut rng, false);
+    c.input.pop();
+    assert_eq!(run(&c, dsp::conv2d), Err(KernelError::Shape));
+}
