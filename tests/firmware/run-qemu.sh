@@ -12,7 +12,8 @@ cd "$(dirname "$0")"
 
 FLASH_BUDGET=${FLASH_BUDGET:-1048576}            # 1 MiB: code + rodata + model (+ .data image)
 RAM_BUDGET=${RAM_BUDGET:-524288}                 # 512 KiB: .data + .bss (arena) + .uninit + stack high-water
-INFERENCE_BUDGET=${INFERENCE_BUDGET:-240000000}  # instructions per inference, worst golden case
+INFERENCE_BUDGET=${INFERENCE_BUDGET:-100000000}  # instructions per inference, worst golden case (DSP kernel: 79 M)
+PORTABLE_BUDGET=${PORTABLE_BUDGET:-240000000}    # the same with the portable kernels (YOPO_NO_DSP: 212 M)
 CPI=${CYCLES_PER_INSTRUCTION:-1.0}               # M7 cycles per instruction for the latency estimate
 CLOCK_MHZ=${CLOCK_MHZ:-480}
 QEMU=${QEMU:-qemu-system-arm}
@@ -29,28 +30,33 @@ SIZE=$(find_size)
 command -v "$QEMU" >/dev/null || { echo "run-qemu.sh: $QEMU missing (apt-get install qemu-system-arm)" >&2; exit 2; }
 
 cargo build --release --bins --quiet
+# The same golden image with the portable kernels only (core/build.rs honours YOPO_NO_DSP).
+YOPO_NO_DSP=1 cargo build --release --bin yopo-fw --quiet --target-dir target/portable
 OUT=target/thumbv7em-none-eabihf/release
+PORTABLE_ELF=target/portable/thumbv7em-none-eabihf/release/yopo-fw
 BINS=(yopo-fw)
 for f in src/bin/*.rs; do [ -e "$f" ] && BINS+=("$(basename "$f" .rs)"); done
 
 LOGDIR=${KEEP_LOGS:-$(mktemp -d)}
 mkdir -p "$LOGDIR"
 fail=0
-for b in "${BINS[@]}"; do
-  echo "=== $b (qemu-system-arm -machine mps2-an500 -cpu cortex-m7 -icount shift=0)"
+run_image() { # name elf
+  echo "=== $1 (qemu-system-arm -machine mps2-an500 -cpu cortex-m7 -icount shift=0)"
   set +e
   timeout 600 "$QEMU" -cpu cortex-m7 -machine mps2-an500 -nographic \
-    -semihosting-config enable=on,target=native -icount shift=0 -kernel "$OUT/$b" \
-    >"$LOGDIR/$b.log" 2>&1
-  rc=$?
+    -semihosting-config enable=on,target=native -icount shift=0 -kernel "$2" \
+    >"$LOGDIR/$1.log" 2>&1
+  local rc=$?
   set -e
-  cat "$LOGDIR/$b.log"
-  if [ $rc -ne 0 ]; then echo "FAIL: $b exited with $rc"; fail=1; else echo "ok: $b"; fi
-done
+  cat "$LOGDIR/$1.log"
+  if [ $rc -ne 0 ]; then echo "FAIL: $1 exited with $rc"; fail=1; else echo "ok: $1"; fi
+}
+for b in "${BINS[@]}"; do run_image "$b" "$OUT/$b"; done
+run_image yopo-fw-portable "$PORTABLE_ELF"
 
 # --- budget table of yopo-fw -------------------------------------------------------------
 log="$LOGDIR/yopo-fw.log"
-fw() { awk -v k="$1" '$1 == "FW" && $2 == k { print $3 }' "$log" | tail -n1; }
+fw() { awk -v k="$1" '$1 == "FW" && $2 == k { print $3 }' "${2:-$log}" | tail -n1; }
 sec() { "$SIZE" -A -d "$OUT/yopo-fw" | awk -v s="$1" '$1 == s { print $2 }' | head -n1; }
 num() { echo "${1:-0}"; }
 vt=$(num "$(sec .vector_table)"); text=$(num "$(sec .text)"); ro=$(num "$(sec .rodata)")
@@ -67,13 +73,20 @@ pre=$(num "$(fw instructions_preprocess_max)"); bb=$(num "$(fw instructions_back
 dec=$(num "$(fw instructions_decode_max)"); macs=$(num "$(fw macs)")
 mean=$(num "$(fw instructions_inference_mean)")
 
-status() { if [ "$1" -le "$2" ]; then echo ok; else echo OVER; fail=1; fi; }
+# (runs in $(...): the caller turns OVER into the exit code, see the end)
+status() { if [ "$1" -le "$2" ]; then echo ok; else echo OVER; fi; }
 ms() { awk -v i="$1" -v c="$CPI" -v f="$CLOCK_MHZ" 'BEGIN { printf "%.1f", i * c / (f * 1000) }'; }
 per_mac() { awk -v i="$1" -v m="$2" 'BEGIN { if (m > 0) printf "%.3f", i / m; else print "-" }'; }
 
 s_flash=$(status "$flash" "$FLASH_BUDGET")
 s_ram=$(status "$ram" "$RAM_BUDGET")
 s_inf=$(status "$infer" "$INFERENCE_BUDGET")
+plog="$LOGDIR/yopo-fw-portable.log"
+p_infer=$(num "$(fw instructions_inference_max "$plog")")
+p_bb=$(num "$(fw instructions_backbone_max "$plog")")
+p_stack=$(num "$(fw stack_high_water "$plog")")
+s_pinf=$(status "$p_infer" "$PORTABLE_BUDGET")
+[ "$p_infer" -gt 0 ] || { echo "no instruction count from yopo-fw-portable"; fail=1; }
 [ "$infer" -gt 0 ] || { echo "no instruction count from yopo-fw"; fail=1; }
 
 echo
@@ -94,6 +107,15 @@ printf '%-58s %14d\n' "instructions per inference, mean over cases" "$mean"
 printf '%-58s %14s\n' "backbone instructions per MAC ($macs MACs)" "$(per_mac "$bb" "$macs")"
 printf '%-58s %14s\n' "est. latency @${CLOCK_MHZ} MHz, ${CPI} cycles/instruction (ms)" "$(ms "$infer")"
 printf '%-58s %14s\n' "model load (CRC + validation, once at boot), instructions" "$(fw model_load_instructions)"
-extra=$(grep -h '^FW ' "$LOGDIR"/*.log | grep -v -F -f <(awk '$1 == "FW" { print "FW " $2 " " }' "$log") || true)
+echo "portable kernels (YOPO_NO_DSP=1, same golden cases, verdict $(fw verdict "$plog")):"
+printf '%-58s %14d %14d  %s\n' "  instructions per inference, worst case" "$p_infer" "$PORTABLE_BUDGET" "$s_pinf"
+printf '%-58s %14s\n' "  backbone instructions per MAC" "$(per_mac "$p_bb" "$macs")"
+printf '%-58s %14s\n' "  est. latency @${CLOCK_MHZ} MHz, ${CPI} cycles/instruction (ms)" "$(ms "$p_infer")"
+printf '%-58s %14d\n' "  stack high-water (B)" "$p_stack"
+extra=$(for f in "$LOGDIR"/*.log; do case "$f" in */yopo-fw.log|*/yopo-fw-portable.log) ;; *) grep -h '^FW ' "$f" || true ;; esac; done)
 if [ -n "$extra" ]; then echo "other binaries:"; echo "$extra" | sed 's/^FW /  /'; fi
+for s in "$s_flash" "$s_ram" "$s_inf" "$s_pinf"; do
+  [ "$s" = ok ] || { echo "FAIL: over budget"; fail=1; break; }
+done
+[ "$(fw verdict)" = PASS ] && [ "$(fw verdict "$plog")" = PASS ] || fail=1
 exit $fail
