@@ -25,7 +25,9 @@ use glam::{Quat, Vec3};
 use golden::{Case, Expected, ExpectedHeader, InputsHeader, FORMAT_VERSION, MODEL_BLOB};
 use yopo_core::blob::Model;
 use yopo_core::config::PlannerConfig;
-use yopo_core::planner::{PlanReport, Planner};
+use yopo_core::nn::exec::Kernels;
+use yopo_core::observe::observation_map;
+use yopo_core::planner::{PlanReport, Planner, DEPTH_BYTES};
 use yopo_core::preprocess::{DepthEncoding, DepthFrame};
 use yopo_host::arch::repo_path;
 use yopo_host::camera::DepthCamera;
@@ -486,4 +488,52 @@ fn decimated_real_frames_plan_like_native() {
         assert_eq!(a.plan, b.plan, "{file}");
         assert_eq!(a.depth, b.depth, "{file}");
     }
+}
+
+/// The committed head hashes are also what the plain reference kernels give (the fast kernels
+/// on the host and the DSP kernel on the Cortex-M7 must equal the reference anyway; this ties
+/// the golden files to the definition). Two cases, to keep the dev-profile test short.
+#[test]
+fn golden_heads_are_the_reference_kernels_heads() {
+    let _files = FILES.lock().unwrap_or_else(|e| e.into_inner());
+    let inputs = read("inputs.bin");
+    let committed = read("expected.bin");
+    let (_, expected) = golden::expected(&committed).unwrap();
+    let expected: Vec<Expected<'_>> = expected.map(|r| r.unwrap()).collect();
+    let model = Model::from_bytes(MODEL_BLOB).unwrap();
+    let mut planner = Planner::new(PlannerConfig::UPSTREAM, model.clone()).unwrap();
+    let mut arena = vec![0u8; planner.arena_bytes()];
+    let mut model_arena = vec![0u8; model.arena_bytes()];
+    let (_, cases) = golden::inputs(&inputs).unwrap();
+    let mut checked = 0;
+    for (case, want) in cases.map(|c| c.unwrap()).zip(&expected) {
+        if case.reset {
+            planner.reset();
+        }
+        // The planner leaves the quantized depth image in the first DEPTH_BYTES of its arena.
+        planner
+            .plan(&mut arena, &case.frame().unwrap(), &case.state())
+            .unwrap();
+        if !(case.name.ends_with("/start") || case.name.ends_with("/degraded")) {
+            continue;
+        }
+        let depth: Vec<i8> = arena[..DEPTH_BYTES][..96 * 160]
+            .iter()
+            .map(|&b| b as i8)
+            .collect();
+        let obs = observation_map(&PlannerConfig::UPSTREAM, &case.state()).unwrap();
+        let mut head = [0f32; 525];
+        model
+            .run_with(
+                Kernels::Reference,
+                &mut model_arena,
+                &depth,
+                &obs,
+                &mut head,
+            )
+            .unwrap();
+        assert_eq!(golden::head_hash(&head), want.head_fnv, "{}", case.name);
+        checked += 1;
+    }
+    assert_eq!(checked, 2);
 }
