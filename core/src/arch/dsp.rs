@@ -48,8 +48,9 @@
 //! and the `asm!` blocks never touch memory.
 
 use super::insn::{smlad, sxtab16, sxtab16_ror8, sxtb16, sxtb16_ror8};
-use crate::nn::graph::ParamTable;
+use crate::nn::graph::{ChannelParams, I32Table, ParamTable};
 use crate::nn::reference::{conv_output, ConvGeometry, ConvQuant, KernelError, SideOperand};
+use crate::nn::requantize::{SHIFT_MAX, SHIFT_MIN};
 
 /// Largest im2col depth per output pixel this kernel accepts: main plus side depth
 /// (`kernel_h * kernel_w * in_c`), each rounded up to a multiple of 8. 4608 = 3 x 3 x 512,
@@ -242,24 +243,130 @@ fn mac_4(x: &[u32], w: &[i8]) -> [i32; 4] {
     acc
 }
 
-/// One output channel for `lanes` (1 to 4) pixels; unused lanes are 0.
+/// One output channel for `L` (1 to 4) pixels: the `asm!` loop for 4, Rust otherwise.
 #[inline(always)]
-fn mac(x: &[u32], w: &[i8], lanes: usize) -> [i32; MAX_LANES] {
-    match lanes {
-        4 => mac_4(x, w),
-        3 => {
-            let [a, b, c] = mac_rust::<3>(x, w);
-            [a, b, c, 0]
-        }
-        2 => {
-            let [a, b] = mac_rust::<2>(x, w);
-            [a, b, 0, 0]
-        }
-        _ => {
-            let [a] = mac_rust::<1>(x, w);
-            [a, 0, 0, 0]
+fn mac<const L: usize>(x: &[u32], w: &[i8]) -> [i32; L] {
+    if L == MAX_LANES {
+        let a = mac_4(x, w);
+        core::array::from_fn(|i| a.get(i).copied().unwrap_or(0))
+    } else {
+        mac_rust::<L>(x, w)
+    }
+}
+
+/// One output channel's requantization, prepared once per channel and run of pixels.
+///
+/// Bit-identical to [`conv_output`] without a side input (`conv_output(bias + acc, None,
+/// p, quant)`) for every `acc`, multiplier and shift, and cheaper: with `total_shift =
+/// 31 - clamp(shift) >= 32` (every `shift <= -1`, i.e. real multipliers below 0.5) the
+/// rounded product's high word shifted right by `total_shift - 32` is already the
+/// `i32` result (`floor(floor(v / 2^32) / 2^e) = floor(v / 2^(32 + e))`, and it cannot
+/// leave the `i32` range), so the 64-bit shift and saturation drop out.
+struct Requant {
+    bias: i32,
+    multiplier: i32,
+    /// `31 - clamp(shift, -31, 30)`, in `[1, 62]`.
+    total_shift: u32,
+    /// `2^(total_shift - 1)`.
+    round: i64,
+    out_zp: i32,
+    /// `clamp(act_min, -128, 127)`, `clamp(act_max, -128, 127)`.
+    lo: i32,
+    hi: i32,
+}
+
+impl Requant {
+    #[inline(always)]
+    fn new(p: &ChannelParams, quant: &ConvQuant) -> Self {
+        let total_shift = (31 - p.shift.clamp(SHIFT_MIN, SHIFT_MAX)) as u32;
+        let i8r = |v: i32| v.clamp(i8::MIN as i32, i8::MAX as i32);
+        Requant {
+            bias: p.bias,
+            multiplier: p.multiplier,
+            total_shift,
+            round: 1i64 << (total_shift - 1),
+            out_zp: quant.out_zp,
+            lo: i8r(quant.act_min),
+            hi: i8r(quant.act_max),
         }
     }
+
+    /// `acc` is the window sum without the bias.
+    #[inline(always)]
+    fn output(&self, acc: i32) -> i8 {
+        // |acc * M| <= 2^62 and round <= 2^61: the sum never leaves `i64`, so this plain add
+        // equals the reference's saturating one.
+        let v = (self.bias.wrapping_add(acc) as i64 * self.multiplier as i64) + self.round;
+        let y = if self.total_shift >= 32 {
+            ((v >> 32) as i32) >> (self.total_shift - 32)
+        } else {
+            (v >> self.total_shift).clamp(i32::MIN as i64, i32::MAX as i64) as i32
+        };
+        // `max(act_min).min(act_max).clamp(-128, 127)` == clamp to the clamped bounds, for
+        // `act_min <= act_max` (checked by `ConvGeometry::check`).
+        y.saturating_add(self.out_zp).clamp(self.lo, self.hi) as i8
+    }
+}
+
+/// Channel `c`'s parameters from the 12-byte table entry.
+#[inline(always)]
+fn channel_params(entry: &[u8; 12]) -> ChannelParams {
+    let [bias, multiplier, shift]: [[u8; 4]; 3] = bytemuck::must_cast(*entry);
+    ChannelParams {
+        bias: i32::from_le_bytes(bias),
+        multiplier: i32::from_le_bytes(multiplier),
+        shift: i32::from_le_bytes(shift),
+    }
+}
+
+/// The side operand of a split convolution, as the channel loop sees it.
+#[derive(Clone, Copy)]
+struct SideRun<'a> {
+    buf: &'a [u32],
+    weights: &'a [i8],
+    depth: usize,
+    multipliers: &'a I32Table<'a>,
+}
+
+/// Multiply-accumulate and requantize every output channel of a run of `L` pixels whose
+/// im2col buffers are `main_buf` (and `side`). `out`: the `L` output pixels, `L * out_c`.
+#[allow(clippy::too_many_arguments)]
+fn channels<const L: usize>(
+    main_buf: &[u32],
+    weights: &[i8],
+    depth: usize,
+    side: Option<SideRun<'_>>,
+    params: &ParamTable<'_>,
+    quant: &ConvQuant,
+    out_c: usize,
+    out: &mut [i8],
+) -> Result<(), KernelError> {
+    let mut rows_iter = out.chunks_exact_mut(out_c);
+    let mut rows: [&mut [i8]; L] = core::array::from_fn(|_| rows_iter.next().unwrap_or(&mut []));
+    let (entries, _) = params.0.as_chunks::<12>();
+    let mut w_side = side.map(|s| s.weights.chunks_exact(s.depth));
+    for (co, (wc, entry)) in weights.chunks_exact(depth).zip(entries).enumerate() {
+        let p = channel_params(entry);
+        let acc = mac::<L>(main_buf, wc);
+        match (side, &mut w_side) {
+            (Some(s), Some(ws)) => {
+                let side_acc = mac::<L>(s.buf, ws.next().ok_or(KernelError::Shape)?);
+                let m = s.multipliers.get(co).ok_or(KernelError::Shape)?;
+                for ((row, a), sa) in rows.iter_mut().zip(acc).zip(side_acc) {
+                    let slot = row.get_mut(co).ok_or(KernelError::Shape)?;
+                    *slot = conv_output(p.bias.wrapping_add(a), Some((sa, m)), p, quant);
+                }
+            }
+            _ => {
+                let rq = Requant::new(&p, quant);
+                for (row, a) in rows.iter_mut().zip(acc) {
+                    let slot = row.get_mut(co).ok_or(KernelError::Shape)?;
+                    *slot = rq.output(a);
+                }
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Valid tap range `lo..hi` of one output coordinate and the padded start position.
@@ -405,27 +512,21 @@ pub fn conv2d(
         let (main_buf, side_buf): (&[u32], &[u32]) = (main_buf, side_buf);
 
         // 2. Multiply-accumulate per output channel, 3. requantize.
-        let mut w_main = weights.chunks_exact(main.depth);
-        let mut w_side = side_op.map(|(s, w, _)| w.chunks_exact(s.depth));
-        for co in 0..out_c {
-            let p = params.get(co).ok_or(KernelError::Shape)?;
-            let acc = mac(main_buf, w_main.next().ok_or(KernelError::Shape)?, lanes);
-            let side_acc = match (&mut w_side, &side_op) {
-                (Some(ws), Some((_, _, mults))) => Some((
-                    mac(side_buf, ws.next().ok_or(KernelError::Shape)?, lanes),
-                    mults.get(co).ok_or(KernelError::Shape)?,
-                )),
-                _ => None,
-            };
-            for (lane, (out_px, &a)) in this.chunks_exact_mut(out_c).zip(&acc).enumerate() {
-                let side_part = match &side_acc {
-                    Some((sa, m)) => Some((sa.get(lane).copied().ok_or(KernelError::Shape)?, *m)),
-                    None => None,
-                };
-                let slot = out_px.get_mut(co).ok_or(KernelError::Shape)?;
-                *slot = conv_output(p.bias.wrapping_add(a), side_part, p, quant);
-            }
-        }
+        let side_run = side_op.map(|(s, w, m)| SideRun {
+            buf: side_buf,
+            weights: w,
+            depth: s.depth,
+            multipliers: m,
+        });
+        let args = (
+            main_buf, weights, main.depth, side_run, &params, quant, out_c,
+        );
+        match lanes {
+            4 => channels::<4>(args.0, args.1, args.2, args.3, args.4, args.5, args.6, this),
+            3 => channels::<3>(args.0, args.1, args.2, args.3, args.4, args.5, args.6, this),
+            2 => channels::<2>(args.0, args.1, args.2, args.3, args.4, args.5, args.6, this),
+            _ => channels::<1>(args.0, args.1, args.2, args.3, args.4, args.5, args.6, this),
+        }?;
         pixel += lanes;
     }
     Ok(())
