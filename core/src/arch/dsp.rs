@@ -47,7 +47,7 @@
 //! slice, an iterator or a fixed-size chunk (`as_chunks`), so no index can go out of bounds
 //! and the `asm!` blocks never touch memory.
 
-use super::insn::{smlad, sxtab16, sxtab16_ror8, sxtb16, sxtb16_ror8};
+use super::insn::{smlad, sxtb16, sxtb16_ror8};
 use crate::nn::graph::{ChannelParams, I32Table, ParamTable};
 use crate::nn::reference::{conv_output, ConvGeometry, ConvQuant, KernelError, SideOperand};
 use crate::nn::requantize::{SHIFT_MAX, SHIFT_MIN};
@@ -152,11 +152,35 @@ fn mac_rust<const P: usize>(x: &[u32], w: &[i8]) -> [i32; P] {
     acc
 }
 
+/// An im2col buffer with its 8-value blocks split once per run of pixels (so the channel
+/// loop does not repeat it): `blocks` covers `depth / 8` blocks, `tail` is the next block
+/// (if any), for the 4-pixel `asm!` loop.
+#[derive(Clone, Copy)]
+struct Prepared<'a> {
+    x: &'a [u32],
+    #[cfg_attr(not(yopo_arm_dsp), allow(dead_code))]
+    blocks: &'a [[u32; 16]],
+    #[cfg_attr(not(yopo_arm_dsp), allow(dead_code))]
+    tail: Option<&'a [u32; 16]>,
+}
+
+impl<'a> Prepared<'a> {
+    fn new(x: &'a [u32], depth: usize) -> Self {
+        let (x16, _) = x.as_chunks::<16>();
+        let n = depth / 8;
+        Prepared {
+            x,
+            blocks: x16.get(..n).unwrap_or(&[]),
+            tail: x16.get(n),
+        }
+    }
+}
+
 /// One output channel for 4 pixels: the hot loop.
 #[cfg(not(yopo_arm_dsp))]
 #[inline(always)]
-fn mac_4(x: &[u32], w: &[i8]) -> [i32; 4] {
-    mac_rust::<4>(x, w)
+fn mac_4(x: &Prepared<'_>, w: &[i8]) -> [i32; 4] {
+    mac_rust::<4>(x.x, w)
 }
 
 /// One output channel for 4 pixels: the hot loop as one `asm!` block, 32 MACs in 32
@@ -164,15 +188,14 @@ fn mac_4(x: &[u32], w: &[i8]) -> [i32; 4] {
 /// 4 `LDRD` of the four pixels' groups, 8 `SMLAD`], `SUBS`, `BNE`).
 #[cfg(yopo_arm_dsp)]
 #[inline(always)]
-fn mac_4(x: &[u32], w: &[i8]) -> [i32; 4] {
+fn mac_4(x: &Prepared<'_>, w: &[i8]) -> [i32; 4] {
     let (w8, tail) = w.as_chunks::<8>();
-    let (x16, x_rest) = x.as_chunks::<16>();
+    let (xb, x_tail) = (x.blocks, x.tail);
     let n = w8.len();
-    let (Some(xb), Some(x_tail)) = (x16.get(..n), x16.get(n..)) else {
-        // The buffer is always `pad8(depth) * 2` words; keep a safe answer regardless.
-        return mac_rust::<4>(x, w);
-    };
-    let _ = x_rest;
+    if xb.len() != n {
+        // `Prepared::new` was given this depth; keep a safe answer regardless.
+        return mac_rust::<4>(x.x, w);
+    }
     let mut acc = [0i32; 4];
     if n > 0 {
         let [mut a0, mut a1, mut a2, mut a3] = acc;
@@ -236,7 +259,7 @@ fn mac_4(x: &[u32], w: &[i8]) -> [i32; 4] {
         acc = [a0, a1, a2, a3];
     }
     if !tail.is_empty() {
-        if let Some(xb) = x_tail.first() {
+        if let Some(xb) = x_tail {
             block(&mut acc, xb, words(&tail8(tail)));
         }
     }
@@ -245,12 +268,12 @@ fn mac_4(x: &[u32], w: &[i8]) -> [i32; 4] {
 
 /// One output channel for `L` (1 to 4) pixels: the `asm!` loop for 4, Rust otherwise.
 #[inline(always)]
-fn mac<const L: usize>(x: &[u32], w: &[i8]) -> [i32; L] {
+fn mac<const L: usize>(x: &Prepared<'_>, w: &[i8]) -> [i32; L] {
     if L == MAX_LANES {
         let a = mac_4(x, w);
         core::array::from_fn(|i| a.get(i).copied().unwrap_or(0))
     } else {
-        mac_rust::<L>(x, w)
+        mac_rust::<L>(x.x, w)
     }
 }
 
@@ -345,12 +368,14 @@ fn channels<const L: usize>(
     let mut rows: [&mut [i8]; L] = core::array::from_fn(|_| rows_iter.next().unwrap_or(&mut []));
     let (entries, _) = params.0.as_chunks::<12>();
     let mut w_side = side.map(|s| s.weights.chunks_exact(s.depth));
+    let main_x = Prepared::new(main_buf, depth);
+    let side_x = side.map(|s| Prepared::new(s.buf, s.depth));
     for (co, (wc, entry)) in weights.chunks_exact(depth).zip(entries).enumerate() {
         let p = channel_params(entry);
-        let acc = mac::<L>(main_buf, wc);
-        match (side, &mut w_side) {
-            (Some(s), Some(ws)) => {
-                let side_acc = mac::<L>(s.buf, ws.next().ok_or(KernelError::Shape)?);
+        let acc = mac::<L>(&main_x, wc);
+        match (side, &mut w_side, &side_x) {
+            (Some(s), Some(ws), Some(sx)) => {
+                let side_acc = mac::<L>(sx, ws.next().ok_or(KernelError::Shape)?);
                 let m = s.multipliers.get(co).ok_or(KernelError::Shape)?;
                 for ((row, a), sa) in rows.iter_mut().zip(acc).zip(side_acc) {
                     let slot = row.get_mut(co).ok_or(KernelError::Shape)?;
@@ -386,6 +411,77 @@ struct Operand<'a> {
     zp: i32,
     /// `kernel_h * kernel_w * in_c`.
     depth: usize,
+}
+
+/// Group `i` of `src` (four int8 values) to the word pair `dst[i * stride .. i * stride + 2]`
+/// as `[x0 - zp, x2 - zp] [x1 - zp, x3 - zp]` (`neg_zp` = `-zp` in both lanes).
+#[inline(always)]
+fn widen_groups(
+    src: &[[i8; 4]],
+    dst: &mut [u32],
+    stride: usize,
+    neg_zp: u32,
+) -> Result<(), KernelError> {
+    let Some(last) = src.len().checked_sub(1) else {
+        return Ok(());
+    };
+    let dst = dst.get_mut(..last * stride + 2).ok_or(KernelError::Shape)?;
+    widen_groups_checked(src, dst, stride, neg_zp);
+    Ok(())
+}
+
+/// [`widen_groups`] after the length check: `src` is not empty and `dst.len() ==
+/// (src.len() - 1) * stride + 2`.
+#[cfg(not(yopo_arm_dsp))]
+#[inline(always)]
+fn widen_groups_checked(src: &[[i8; 4]], dst: &mut [u32], stride: usize, neg_zp: u32) {
+    use super::insn::{sxtab16, sxtab16_ror8};
+    for (d, s) in dst.chunks_mut(stride).zip(src) {
+        let v: u32 = bytemuck::must_cast(*s);
+        if let [even, odd, ..] = d {
+            *even = sxtab16(neg_zp, v);
+            *odd = sxtab16_ror8(neg_zp, v);
+        }
+    }
+}
+
+/// [`widen_groups`] after the length check, as one `asm!` loop: `LDR`, 2 `SXTAB16`, `STRD`,
+/// pointer step, `SUBS`, `BNE` = 7 instructions per group.
+#[cfg(yopo_arm_dsp)]
+#[inline(always)]
+fn widen_groups_checked(src: &[[i8; 4]], dst: &mut [u32], stride: usize, neg_zp: u32) {
+    let n = src.len();
+    if n == 0 || dst.len() != (n - 1) * stride + 2 {
+        return;
+    }
+    // SAFETY: the loop runs `n >= 1` times. Iteration `i` reads the 4 bytes of `src[i]`
+    // (`ldr` post-incremented by 4; unaligned `ldr` is architectural on Armv7-M) and writes
+    // the two words `dst[i * stride]`, `dst[i * stride + 1]` (`strd` at a 4-aligned address,
+    // as `dst` is a `u32` slice; then the pointer advances by `stride` words). The last pair
+    // ends at word `(n - 1) * stride + 2 == dst.len()`, checked above, so every access is
+    // inside the two slices, which do not overlap (`&` and `&mut`). The registers written
+    // are declared outputs; no stack; flags clobbered (`subs`), the default.
+    unsafe {
+        core::arch::asm!(
+            "2:",
+            "ldr {v}, [{sp_}], #4",
+            "sxtab16 {e}, {off}, {v}",
+            "sxtab16 {o}, {off}, {v}, ror #8",
+            "strd {e}, {o}, [{dp}]",
+            "add {dp}, {dp}, {step}",
+            "subs {n}, {n}, #1",
+            "bne 2b",
+            sp_ = inout(reg) src.as_ptr() => _,
+            dp = inout(reg) dst.as_mut_ptr() => _,
+            n = inout(reg) n => _,
+            step = in(reg) stride * 4,
+            off = in(reg) neg_zp,
+            v = out(reg) _,
+            e = out(reg) _,
+            o = out(reg) _,
+            options(nostack),
+        );
+    }
 }
 
 /// Writes the reordered `x - zp` window of output pixel `pixel` into lane `lane` of `buf`,
@@ -424,14 +520,7 @@ fn im2col(
             let (src4, _) = src.as_chunks::<4>();
             let first = (k0 / 4) * stride_words + 2 * lane;
             let dst = buf.get_mut(first..).ok_or(KernelError::Shape)?;
-            for (d, s) in dst.chunks_mut(stride_words).zip(src4) {
-                let v: u32 = bytemuck::must_cast(*s);
-                let pair = d.get_mut(..2).ok_or(KernelError::Shape)?;
-                if let [even, odd] = pair {
-                    *even = sxtab16(neg_zp, v);
-                    *odd = sxtab16_ror8(neg_zp, v);
-                }
-            }
+            widen_groups(src4, dst, stride_words, neg_zp)?;
         } else {
             let halves: &mut [i16] = bytemuck::must_cast_slice_mut(buf);
             for (j, &x) in src.iter().enumerate() {
@@ -530,4 +619,53 @@ pub fn conv2d(
         pixel += lanes;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `Requant` against the reference's `conv_output` on random and extreme operands: every
+    /// shift, any multiplier sign, accumulators at the `i32` ends, bounds inside and outside
+    /// the `i8` range.
+    #[test]
+    fn requant_equals_conv_output() {
+        let mut rng = fastrand::Rng::with_seed(0x5EED);
+        let pick = |rng: &mut fastrand::Rng| match rng.u8(0..6) {
+            0 => i32::MIN,
+            1 => i32::MAX,
+            2 => 0,
+            3 => rng.i32(-1000..1000),
+            _ => rng.i32(..),
+        };
+        for i in 0..200_000 {
+            let p = ChannelParams {
+                bias: pick(&mut rng),
+                multiplier: if i % 3 == 0 {
+                    pick(&mut rng)
+                } else {
+                    rng.i32((1 << 30)..=i32::MAX)
+                },
+                shift: if i % 5 == 0 {
+                    rng.i32(-40..40)
+                } else {
+                    rng.i32(SHIFT_MIN..=SHIFT_MAX)
+                },
+            };
+            let a = rng.i32(-300..300);
+            let b = a + rng.i32(0..300);
+            let q = ConvQuant {
+                in_zp: 0,
+                out_zp: rng.i32(-128..=127),
+                act_min: a,
+                act_max: b,
+            };
+            let acc = pick(&mut rng);
+            assert_eq!(
+                Requant::new(&p, &q).output(acc),
+                conv_output(p.bias.wrapping_add(acc), None, p, &q),
+                "{p:?} {q:?} acc {acc}"
+            );
+        }
+    }
 }

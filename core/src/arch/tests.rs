@@ -28,7 +28,12 @@ fn params(rng: &mut fastrand::Rng, out_c: usize) -> Vec<u8> {
         let p = ChannelParams {
             bias: rng.i32(-(1 << 20)..(1 << 20)),
             multiplier: rng.i32((1 << 30)..=i32::MAX),
-            shift: rng.i32(-14..=0),
+            shift: match rng.u8(0..10) {
+                0 => crate::nn::requantize::SHIFT_MIN,
+                1 => crate::nn::requantize::SHIFT_MAX,
+                2 => rng.i32(0..=3),
+                _ => rng.i32(-14..=-1),
+            },
         };
         params.extend_from_slice(&p.to_le_bytes());
     }

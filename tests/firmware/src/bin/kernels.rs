@@ -124,7 +124,7 @@ fn fill_params(rng: &mut Rng, params: &mut [u8], out_c: usize, extreme: bool) {
                 SHIFT_MAX
             }
         } else {
-            rng.range(-14, 0) as i32
+            rng.range(-14, 3) as i32
         };
         let p = ChannelParams {
             bias: rng.range(-(1 << 20), 1 << 20) as i32,
