@@ -437,6 +437,15 @@ fn model_layers(counter: &Counter, ops: &mut Operands, out: &mut Outputs, rng: &
         port_all,
         Ratio(port_all, macs_all)
     );
+    hprintln!("FW kernels_conv_macs {}", macs_all);
+    hprintln!(
+        "FW kernels_conv_dsp_instr_per_mac {}",
+        Ratio(dsp_all, macs_all)
+    );
+    hprintln!(
+        "FW kernels_conv_portable_instr_per_mac {}",
+        Ratio(port_all, macs_all)
+    );
 
     // One whole inference with the default kernels (DSP convolutions, adds, observation).
     // SAFETY: the only reference to ARENA, taken once.
@@ -468,6 +477,10 @@ fn model_layers(counter: &Counter, ops: &mut Operands, out: &mut Outputs, rng: &
             r_ref
         );
     }
+    hprintln!(
+        "FW kernels_inference_dsp_instr_per_mac {}",
+        Ratio(t1 - t0, model.macs())
+    );
     hprintln!(
         "whole inference ({} MACs): fast kernels {} instructions ({} /MAC), reference {} ({} /MAC), heads equal {}",
         model.macs(),
@@ -527,6 +540,11 @@ fn main() -> ! {
     let (_, shapes_bad) = random_shapes(&counter, ops, out, &mut rng);
     let layers_bad = model_layers(&counter, ops, out, &mut rng);
     let ok = DSP_ENABLED && insn_bad == 0 && shapes_bad == 0 && layers_bad == 0;
+    hprintln!(
+        "FW kernels_random_shapes {} {}",
+        RANDOM_CASES,
+        if shapes_bad == 0 { "equal" } else { "MISMATCH" }
+    );
     hprintln!("kernels: {}", if ok { "PASS" } else { "FAIL" });
     board::exit(ok)
 }
