@@ -107,14 +107,38 @@ fn words(w: &[i8; 8]) -> [u32; 2] {
     bytemuck::must_cast(*w)
 }
 
-/// The last `depth % 8` weights, zero-padded to eight.
+/// The last `w.len() % 8` weights of a channel (`tail`, non-empty) as two words, zero-padded:
+/// for channels of at least 8 weights, the last 8 bytes shifted down (no copy loop).
 #[inline(always)]
-fn tail8(w: &[i8]) -> [i8; 8] {
-    let mut t = [0i8; 8];
-    for (d, &s) in t.iter_mut().zip(w) {
-        *d = s;
+fn tail_words(w: &[i8], tail: &[i8]) -> [u32; 2] {
+    let v = match w.last_chunk::<8>() {
+        Some(last) => u64::from_le_bytes(bytemuck::must_cast(*last)) >> (8 * (8 - tail.len() % 8)),
+        None => {
+            let mut t = [0i8; 8];
+            for (d, &s) in t.iter_mut().zip(tail) {
+                *d = s;
+            }
+            u64::from_le_bytes(bytemuck::must_cast(t))
+        }
+    };
+    [v as u32, (v >> 32) as u32]
+}
+
+/// The tail block: like [`block`], skipping the second group when the tail has at most
+/// four values (its weights are zero).
+#[inline(always)]
+fn tail_block<const P: usize>(acc: &mut [i32; P], xs: &[u32], w: [u32; 2], tail_len: usize) {
+    if tail_len <= 4 {
+        let (g0, _) = xs.split_at(xs.len() / 2);
+        let (we, wo) = (sxtb16(w[0]), sxtb16_ror8(w[0]));
+        for (a, pair) in acc.iter_mut().zip(g0.chunks_exact(2)) {
+            if let [e, o] = *pair {
+                *a = group(*a, e, o, we, wo);
+            }
+        }
+    } else {
+        block(acc, xs, w);
     }
-    t
 }
 
 /// One block of 8 depth values for `P` pixels: `xs` is `4 * P` buffer words (two groups of
@@ -146,7 +170,7 @@ fn mac_rust<const P: usize>(x: &[u32], w: &[i8]) -> [i32; P] {
     }
     if !tail.is_empty() {
         if let Some(xb) = xs.next() {
-            block(&mut acc, xb, words(&tail8(tail)));
+            tail_block(&mut acc, xb, tail_words(w, tail), tail.len());
         }
     }
     acc
@@ -260,7 +284,7 @@ fn mac_4(x: &Prepared<'_>, w: &[i8]) -> [i32; 4] {
     }
     if !tail.is_empty() {
         if let Some(xb) = x_tail {
-            block(&mut acc, xb, words(&tail8(tail)));
+            tail_block(&mut acc, xb, tail_words(w, tail), tail.len());
         }
     }
     acc
@@ -351,44 +375,66 @@ struct SideRun<'a> {
     multipliers: &'a I32Table<'a>,
 }
 
+/// The `L` output pixel rows of a run (`out` is `L * out_c`).
+#[inline(always)]
+fn rows<const L: usize>(out: &mut [i8], out_c: usize) -> [&mut [i8]; L] {
+    let mut it = out.chunks_exact_mut(out_c);
+    core::array::from_fn(|_| it.next().unwrap_or(&mut []))
+}
+
 /// Multiply-accumulate and requantize every output channel of a run of `L` pixels whose
-/// im2col buffers are `main_buf` (and `side`). `out`: the `L` output pixels, `L * out_c`.
-#[allow(clippy::too_many_arguments)]
+/// im2col buffer is `main_buf`. `out`: the `L` output pixels, `L * out_c`. (Without a
+/// side input: kept apart from [`channels_side`] so the hot loop stays small.)
 fn channels<const L: usize>(
     main_buf: &[u32],
     weights: &[i8],
     depth: usize,
-    side: Option<SideRun<'_>>,
     params: &ParamTable<'_>,
     quant: &ConvQuant,
     out_c: usize,
     out: &mut [i8],
 ) -> Result<(), KernelError> {
-    let mut rows_iter = out.chunks_exact_mut(out_c);
-    let mut rows: [&mut [i8]; L] = core::array::from_fn(|_| rows_iter.next().unwrap_or(&mut []));
+    let mut rows = rows::<L>(out, out_c);
     let (entries, _) = params.0.as_chunks::<12>();
-    let mut w_side = side.map(|s| s.weights.chunks_exact(s.depth));
-    let main_x = Prepared::new(main_buf, depth);
-    let side_x = side.map(|s| Prepared::new(s.buf, s.depth));
+    let x = Prepared::new(main_buf, depth);
     for (co, (wc, entry)) in weights.chunks_exact(depth).zip(entries).enumerate() {
+        let rq = Requant::new(&channel_params(entry), quant);
+        let acc = mac::<L>(&x, wc);
+        for (row, a) in rows.iter_mut().zip(acc) {
+            let slot = row.get_mut(co).ok_or(KernelError::Shape)?;
+            *slot = rq.output(a);
+        }
+    }
+    Ok(())
+}
+
+/// [`channels`] for a split convolution: main and side accumulators, one rounding
+/// ([`conv_output`] with the side part).
+#[allow(clippy::too_many_arguments)]
+fn channels_side<const L: usize>(
+    main_buf: &[u32],
+    weights: &[i8],
+    depth: usize,
+    side: SideRun<'_>,
+    params: &ParamTable<'_>,
+    quant: &ConvQuant,
+    out_c: usize,
+    out: &mut [i8],
+) -> Result<(), KernelError> {
+    let mut rows = rows::<L>(out, out_c);
+    let (entries, _) = params.0.as_chunks::<12>();
+    let x = Prepared::new(main_buf, depth);
+    let sx = Prepared::new(side.buf, side.depth);
+    let main_w = weights.chunks_exact(depth);
+    let side_w = side.weights.chunks_exact(side.depth);
+    for (co, ((wc, ws), entry)) in main_w.zip(side_w).zip(entries).enumerate() {
         let p = channel_params(entry);
-        let acc = mac::<L>(&main_x, wc);
-        match (side, &mut w_side, &side_x) {
-            (Some(s), Some(ws), Some(sx)) => {
-                let side_acc = mac::<L>(sx, ws.next().ok_or(KernelError::Shape)?);
-                let m = s.multipliers.get(co).ok_or(KernelError::Shape)?;
-                for ((row, a), sa) in rows.iter_mut().zip(acc).zip(side_acc) {
-                    let slot = row.get_mut(co).ok_or(KernelError::Shape)?;
-                    *slot = conv_output(p.bias.wrapping_add(a), Some((sa, m)), p, quant);
-                }
-            }
-            _ => {
-                let rq = Requant::new(&p, quant);
-                for (row, a) in rows.iter_mut().zip(acc) {
-                    let slot = row.get_mut(co).ok_or(KernelError::Shape)?;
-                    *slot = rq.output(a);
-                }
-            }
+        let acc = mac::<L>(&x, wc);
+        let side_acc = mac::<L>(&sx, ws);
+        let m = side.multipliers.get(co).ok_or(KernelError::Shape)?;
+        for ((row, a), sa) in rows.iter_mut().zip(acc).zip(side_acc) {
+            let slot = row.get_mut(co).ok_or(KernelError::Shape)?;
+            *slot = conv_output(p.bias.wrapping_add(a), Some((sa, m)), p, quant);
         }
     }
     Ok(())
@@ -607,14 +653,16 @@ pub fn conv2d(
             depth: s.depth,
             multipliers: m,
         });
-        let args = (
-            main_buf, weights, main.depth, side_run, &params, quant, out_c,
-        );
-        match lanes {
-            4 => channels::<4>(args.0, args.1, args.2, args.3, args.4, args.5, args.6, this),
-            3 => channels::<3>(args.0, args.1, args.2, args.3, args.4, args.5, args.6, this),
-            2 => channels::<2>(args.0, args.1, args.2, args.3, args.4, args.5, args.6, this),
-            _ => channels::<1>(args.0, args.1, args.2, args.3, args.4, args.5, args.6, this),
+        let (w, d, pr) = (weights, main.depth, &params);
+        match (lanes, side_run) {
+            (4, None) => channels::<4>(main_buf, w, d, pr, quant, out_c, this),
+            (3, None) => channels::<3>(main_buf, w, d, pr, quant, out_c, this),
+            (2, None) => channels::<2>(main_buf, w, d, pr, quant, out_c, this),
+            (_, None) => channels::<1>(main_buf, w, d, pr, quant, out_c, this),
+            (4, Some(s)) => channels_side::<4>(main_buf, w, d, s, pr, quant, out_c, this),
+            (3, Some(s)) => channels_side::<3>(main_buf, w, d, s, pr, quant, out_c, this),
+            (2, Some(s)) => channels_side::<2>(main_buf, w, d, s, pr, quant, out_c, this),
+            (_, Some(s)) => channels_side::<1>(main_buf, w, d, s, pr, quant, out_c, this),
         }?;
         pixel += lanes;
     }
