@@ -47,9 +47,10 @@
 //! slice, an iterator or a fixed-size chunk (`as_chunks`), so no index can go out of bounds
 //! and the `asm!` blocks never touch memory.
 
-use super::insn::{smlad, sxtab16, sxtab16_ror8, sxtb16, sxtb16_ror8};
-use crate::nn::graph::ParamTable;
+use super::insn::{smlad, sxtb16, sxtb16_ror8};
+use crate::nn::graph::{ChannelParams, I32Table, ParamTable};
 use crate::nn::reference::{conv_output, ConvGeometry, ConvQuant, KernelError, SideOperand};
+use crate::nn::requantize::{SHIFT_MAX, SHIFT_MIN};
 
 /// Largest im2col depth per output pixel this kernel accepts: main plus side depth
 /// (`kernel_h * kernel_w * in_c`), each rounded up to a multiple of 8. 4608 = 3 x 3 x 512,
@@ -106,14 +107,38 @@ fn words(w: &[i8; 8]) -> [u32; 2] {
     bytemuck::must_cast(*w)
 }
 
-/// The last `depth % 8` weights, zero-padded to eight.
+/// The last `w.len() % 8` weights of a channel (`tail`, non-empty) as two words, zero-padded:
+/// for channels of at least 8 weights, the last 8 bytes shifted down (no copy loop).
 #[inline(always)]
-fn tail8(w: &[i8]) -> [i8; 8] {
-    let mut t = [0i8; 8];
-    for (d, &s) in t.iter_mut().zip(w) {
-        *d = s;
+fn tail_words(w: &[i8], tail: &[i8]) -> [u32; 2] {
+    let v = match w.last_chunk::<8>() {
+        Some(last) => u64::from_le_bytes(bytemuck::must_cast(*last)) >> (8 * (8 - tail.len() % 8)),
+        None => {
+            let mut t = [0i8; 8];
+            for (d, &s) in t.iter_mut().zip(tail) {
+                *d = s;
+            }
+            u64::from_le_bytes(bytemuck::must_cast(t))
+        }
+    };
+    [v as u32, (v >> 32) as u32]
+}
+
+/// The tail block: like [`block`], skipping the second group when the tail has at most
+/// four values (its weights are zero).
+#[inline(always)]
+fn tail_block<const P: usize>(acc: &mut [i32; P], xs: &[u32], w: [u32; 2], tail_len: usize) {
+    if tail_len <= 4 {
+        let (g0, _) = xs.split_at(xs.len() / 2);
+        let (we, wo) = (sxtb16(w[0]), sxtb16_ror8(w[0]));
+        for (a, pair) in acc.iter_mut().zip(g0.chunks_exact(2)) {
+            if let [e, o] = *pair {
+                *a = group(*a, e, o, we, wo);
+            }
+        }
+    } else {
+        block(acc, xs, w);
     }
-    t
 }
 
 /// One block of 8 depth values for `P` pixels: `xs` is `4 * P` buffer words (two groups of
@@ -145,17 +170,41 @@ fn mac_rust<const P: usize>(x: &[u32], w: &[i8]) -> [i32; P] {
     }
     if !tail.is_empty() {
         if let Some(xb) = xs.next() {
-            block(&mut acc, xb, words(&tail8(tail)));
+            tail_block(&mut acc, xb, tail_words(w, tail), tail.len());
         }
     }
     acc
 }
 
+/// An im2col buffer with its 8-value blocks split once per run of pixels (so the channel
+/// loop does not repeat it): `blocks` covers `depth / 8` blocks, `tail` is the next block
+/// (if any), for the 4-pixel `asm!` loop.
+#[derive(Clone, Copy)]
+struct Prepared<'a> {
+    x: &'a [u32],
+    #[cfg_attr(not(yopo_arm_dsp), allow(dead_code))]
+    blocks: &'a [[u32; 16]],
+    #[cfg_attr(not(yopo_arm_dsp), allow(dead_code))]
+    tail: Option<&'a [u32; 16]>,
+}
+
+impl<'a> Prepared<'a> {
+    fn new(x: &'a [u32], depth: usize) -> Self {
+        let (x16, _) = x.as_chunks::<16>();
+        let n = depth / 8;
+        Prepared {
+            x,
+            blocks: x16.get(..n).unwrap_or(&[]),
+            tail: x16.get(n),
+        }
+    }
+}
+
 /// One output channel for 4 pixels: the hot loop.
 #[cfg(not(yopo_arm_dsp))]
 #[inline(always)]
-fn mac_4(x: &[u32], w: &[i8]) -> [i32; 4] {
-    mac_rust::<4>(x, w)
+fn mac_4(x: &Prepared<'_>, w: &[i8]) -> [i32; 4] {
+    mac_rust::<4>(x.x, w)
 }
 
 /// One output channel for 4 pixels: the hot loop as one `asm!` block, 32 MACs in 32
@@ -163,15 +212,14 @@ fn mac_4(x: &[u32], w: &[i8]) -> [i32; 4] {
 /// 4 `LDRD` of the four pixels' groups, 8 `SMLAD`], `SUBS`, `BNE`).
 #[cfg(yopo_arm_dsp)]
 #[inline(always)]
-fn mac_4(x: &[u32], w: &[i8]) -> [i32; 4] {
+fn mac_4(x: &Prepared<'_>, w: &[i8]) -> [i32; 4] {
     let (w8, tail) = w.as_chunks::<8>();
-    let (x16, x_rest) = x.as_chunks::<16>();
+    let (xb, x_tail) = (x.blocks, x.tail);
     let n = w8.len();
-    let (Some(xb), Some(x_tail)) = (x16.get(..n), x16.get(n..)) else {
-        // The buffer is always `pad8(depth) * 2` words; keep a safe answer regardless.
-        return mac_rust::<4>(x, w);
-    };
-    let _ = x_rest;
+    if xb.len() != n {
+        // `Prepared::new` was given this depth; keep a safe answer regardless.
+        return mac_rust::<4>(x.x, w);
+    }
     let mut acc = [0i32; 4];
     if n > 0 {
         let [mut a0, mut a1, mut a2, mut a3] = acc;
@@ -235,31 +283,161 @@ fn mac_4(x: &[u32], w: &[i8]) -> [i32; 4] {
         acc = [a0, a1, a2, a3];
     }
     if !tail.is_empty() {
-        if let Some(xb) = x_tail.first() {
-            block(&mut acc, xb, words(&tail8(tail)));
+        if let Some(xb) = x_tail {
+            tail_block(&mut acc, xb, tail_words(w, tail), tail.len());
         }
     }
     acc
 }
 
-/// One output channel for `lanes` (1 to 4) pixels; unused lanes are 0.
+/// One output channel for `L` (1 to 4) pixels: the `asm!` loop for 4, Rust otherwise.
 #[inline(always)]
-fn mac(x: &[u32], w: &[i8], lanes: usize) -> [i32; MAX_LANES] {
-    match lanes {
-        4 => mac_4(x, w),
-        3 => {
-            let [a, b, c] = mac_rust::<3>(x, w);
-            [a, b, c, 0]
-        }
-        2 => {
-            let [a, b] = mac_rust::<2>(x, w);
-            [a, b, 0, 0]
-        }
-        _ => {
-            let [a] = mac_rust::<1>(x, w);
-            [a, 0, 0, 0]
+fn mac<const L: usize>(x: &Prepared<'_>, w: &[i8]) -> [i32; L] {
+    if L == MAX_LANES {
+        let a = mac_4(x, w);
+        core::array::from_fn(|i| a.get(i).copied().unwrap_or(0))
+    } else {
+        mac_rust::<L>(x.x, w)
+    }
+}
+
+/// One output channel's requantization, prepared once per channel and run of pixels.
+///
+/// Bit-identical to [`conv_output`] without a side input (`conv_output(bias + acc, None,
+/// p, quant)`) for every `acc`, multiplier and shift, and cheaper: with `total_shift =
+/// 31 - clamp(shift) >= 32` (every `shift <= -1`, i.e. real multipliers below 0.5) the
+/// rounded product's high word shifted right by `total_shift - 32` is already the
+/// `i32` result (`floor(floor(v / 2^32) / 2^e) = floor(v / 2^(32 + e))`, and it cannot
+/// leave the `i32` range), so the 64-bit shift and saturation drop out.
+struct Requant {
+    bias: i32,
+    multiplier: i32,
+    /// `31 - clamp(shift, -31, 30)`, in `[1, 62]`.
+    total_shift: u32,
+    /// `2^(total_shift - 1)`.
+    round: i64,
+    out_zp: i32,
+    /// `clamp(act_min, -128, 127)`, `clamp(act_max, -128, 127)`.
+    lo: i32,
+    hi: i32,
+}
+
+impl Requant {
+    #[inline(always)]
+    fn new(p: &ChannelParams, quant: &ConvQuant) -> Self {
+        let total_shift = (31 - p.shift.clamp(SHIFT_MIN, SHIFT_MAX)) as u32;
+        let i8r = |v: i32| v.clamp(i8::MIN as i32, i8::MAX as i32);
+        Requant {
+            bias: p.bias,
+            multiplier: p.multiplier,
+            total_shift,
+            round: 1i64 << (total_shift - 1),
+            out_zp: quant.out_zp,
+            lo: i8r(quant.act_min),
+            hi: i8r(quant.act_max),
         }
     }
+
+    /// `acc` is the window sum without the bias.
+    #[inline(always)]
+    fn output(&self, acc: i32) -> i8 {
+        // |acc * M| <= 2^62 and round <= 2^61: the sum never leaves `i64`, so this plain add
+        // equals the reference's saturating one.
+        let v = (self.bias.wrapping_add(acc) as i64 * self.multiplier as i64) + self.round;
+        let y = if self.total_shift >= 32 {
+            ((v >> 32) as i32) >> (self.total_shift - 32)
+        } else {
+            (v >> self.total_shift).clamp(i32::MIN as i64, i32::MAX as i64) as i32
+        };
+        // `max(act_min).min(act_max).clamp(-128, 127)` == clamp to the clamped bounds, for
+        // `act_min <= act_max` (checked by `ConvGeometry::check`).
+        y.saturating_add(self.out_zp).clamp(self.lo, self.hi) as i8
+    }
+}
+
+/// Channel `c`'s parameters from the 12-byte table entry.
+#[inline(always)]
+fn channel_params(entry: &[u8; 12]) -> ChannelParams {
+    let [bias, multiplier, shift]: [[u8; 4]; 3] = bytemuck::must_cast(*entry);
+    ChannelParams {
+        bias: i32::from_le_bytes(bias),
+        multiplier: i32::from_le_bytes(multiplier),
+        shift: i32::from_le_bytes(shift),
+    }
+}
+
+/// The side operand of a split convolution, as the channel loop sees it.
+#[derive(Clone, Copy)]
+struct SideRun<'a> {
+    buf: &'a [u32],
+    weights: &'a [i8],
+    depth: usize,
+    multipliers: &'a I32Table<'a>,
+}
+
+/// The `L` output pixel rows of a run (`out` is `L * out_c`).
+#[inline(always)]
+fn rows<const L: usize>(out: &mut [i8], out_c: usize) -> [&mut [i8]; L] {
+    let mut it = out.chunks_exact_mut(out_c);
+    core::array::from_fn(|_| it.next().unwrap_or(&mut []))
+}
+
+/// Multiply-accumulate and requantize every output channel of a run of `L` pixels whose
+/// im2col buffer is `main_buf`. `out`: the `L` output pixels, `L * out_c`. (Without a
+/// side input: kept apart from [`channels_side`] so the hot loop stays small.)
+fn channels<const L: usize>(
+    main_buf: &[u32],
+    weights: &[i8],
+    depth: usize,
+    params: &ParamTable<'_>,
+    quant: &ConvQuant,
+    out_c: usize,
+    out: &mut [i8],
+) -> Result<(), KernelError> {
+    let mut rows = rows::<L>(out, out_c);
+    let (entries, _) = params.0.as_chunks::<12>();
+    let x = Prepared::new(main_buf, depth);
+    for (co, (wc, entry)) in weights.chunks_exact(depth).zip(entries).enumerate() {
+        let rq = Requant::new(&channel_params(entry), quant);
+        let acc = mac::<L>(&x, wc);
+        for (row, a) in rows.iter_mut().zip(acc) {
+            let slot = row.get_mut(co).ok_or(KernelError::Shape)?;
+            *slot = rq.output(a);
+        }
+    }
+    Ok(())
+}
+
+/// [`channels`] for a split convolution: main and side accumulators, one rounding
+/// ([`conv_output`] with the side part).
+#[allow(clippy::too_many_arguments)]
+fn channels_side<const L: usize>(
+    main_buf: &[u32],
+    weights: &[i8],
+    depth: usize,
+    side: SideRun<'_>,
+    params: &ParamTable<'_>,
+    quant: &ConvQuant,
+    out_c: usize,
+    out: &mut [i8],
+) -> Result<(), KernelError> {
+    let mut rows = rows::<L>(out, out_c);
+    let (entries, _) = params.0.as_chunks::<12>();
+    let x = Prepared::new(main_buf, depth);
+    let sx = Prepared::new(side.buf, side.depth);
+    let main_w = weights.chunks_exact(depth);
+    let side_w = side.weights.chunks_exact(side.depth);
+    for (co, ((wc, ws), entry)) in main_w.zip(side_w).zip(entries).enumerate() {
+        let p = channel_params(entry);
+        let acc = mac::<L>(&x, wc);
+        let side_acc = mac::<L>(&sx, ws);
+        let m = side.multipliers.get(co).ok_or(KernelError::Shape)?;
+        for ((row, a), sa) in rows.iter_mut().zip(acc).zip(side_acc) {
+            let slot = row.get_mut(co).ok_or(KernelError::Shape)?;
+            *slot = conv_output(p.bias.wrapping_add(a), Some((sa, m)), p, quant);
+        }
+    }
+    Ok(())
 }
 
 /// Valid tap range `lo..hi` of one output coordinate and the padded start position.
@@ -279,6 +457,77 @@ struct Operand<'a> {
     zp: i32,
     /// `kernel_h * kernel_w * in_c`.
     depth: usize,
+}
+
+/// Group `i` of `src` (four int8 values) to the word pair `dst[i * stride .. i * stride + 2]`
+/// as `[x0 - zp, x2 - zp] [x1 - zp, x3 - zp]` (`neg_zp` = `-zp` in both lanes).
+#[inline(always)]
+fn widen_groups(
+    src: &[[i8; 4]],
+    dst: &mut [u32],
+    stride: usize,
+    neg_zp: u32,
+) -> Result<(), KernelError> {
+    let Some(last) = src.len().checked_sub(1) else {
+        return Ok(());
+    };
+    let dst = dst.get_mut(..last * stride + 2).ok_or(KernelError::Shape)?;
+    widen_groups_checked(src, dst, stride, neg_zp);
+    Ok(())
+}
+
+/// [`widen_groups`] after the length check: `src` is not empty and `dst.len() ==
+/// (src.len() - 1) * stride + 2`.
+#[cfg(not(yopo_arm_dsp))]
+#[inline(always)]
+fn widen_groups_checked(src: &[[i8; 4]], dst: &mut [u32], stride: usize, neg_zp: u32) {
+    use super::insn::{sxtab16, sxtab16_ror8};
+    for (d, s) in dst.chunks_mut(stride).zip(src) {
+        let v: u32 = bytemuck::must_cast(*s);
+        if let [even, odd, ..] = d {
+            *even = sxtab16(neg_zp, v);
+            *odd = sxtab16_ror8(neg_zp, v);
+        }
+    }
+}
+
+/// [`widen_groups`] after the length check, as one `asm!` loop: `LDR`, 2 `SXTAB16`, `STRD`,
+/// pointer step, `SUBS`, `BNE` = 7 instructions per group.
+#[cfg(yopo_arm_dsp)]
+#[inline(always)]
+fn widen_groups_checked(src: &[[i8; 4]], dst: &mut [u32], stride: usize, neg_zp: u32) {
+    let n = src.len();
+    if n == 0 || dst.len() != (n - 1) * stride + 2 {
+        return;
+    }
+    // SAFETY: the loop runs `n >= 1` times. Iteration `i` reads the 4 bytes of `src[i]`
+    // (`ldr` post-incremented by 4; unaligned `ldr` is architectural on Armv7-M) and writes
+    // the two words `dst[i * stride]`, `dst[i * stride + 1]` (`strd` at a 4-aligned address,
+    // as `dst` is a `u32` slice; then the pointer advances by `stride` words). The last pair
+    // ends at word `(n - 1) * stride + 2 == dst.len()`, checked above, so every access is
+    // inside the two slices, which do not overlap (`&` and `&mut`). The registers written
+    // are declared outputs; no stack; flags clobbered (`subs`), the default.
+    unsafe {
+        core::arch::asm!(
+            "2:",
+            "ldr {v}, [{sp_}], #4",
+            "sxtab16 {e}, {off}, {v}",
+            "sxtab16 {o}, {off}, {v}, ror #8",
+            "strd {e}, {o}, [{dp}]",
+            "add {dp}, {dp}, {step}",
+            "subs {n}, {n}, #1",
+            "bne 2b",
+            sp_ = inout(reg) src.as_ptr() => _,
+            dp = inout(reg) dst.as_mut_ptr() => _,
+            n = inout(reg) n => _,
+            step = in(reg) stride * 4,
+            off = in(reg) neg_zp,
+            v = out(reg) _,
+            e = out(reg) _,
+            o = out(reg) _,
+            options(nostack),
+        );
+    }
 }
 
 /// Writes the reordered `x - zp` window of output pixel `pixel` into lane `lane` of `buf`,
@@ -317,14 +566,7 @@ fn im2col(
             let (src4, _) = src.as_chunks::<4>();
             let first = (k0 / 4) * stride_words + 2 * lane;
             let dst = buf.get_mut(first..).ok_or(KernelError::Shape)?;
-            for (d, s) in dst.chunks_mut(stride_words).zip(src4) {
-                let v: u32 = bytemuck::must_cast(*s);
-                let pair = d.get_mut(..2).ok_or(KernelError::Shape)?;
-                if let [even, odd] = pair {
-                    *even = sxtab16(neg_zp, v);
-                    *odd = sxtab16_ror8(neg_zp, v);
-                }
-            }
+            widen_groups(src4, dst, stride_words, neg_zp)?;
         } else {
             let halves: &mut [i16] = bytemuck::must_cast_slice_mut(buf);
             for (j, &x) in src.iter().enumerate() {
@@ -405,28 +647,73 @@ pub fn conv2d(
         let (main_buf, side_buf): (&[u32], &[u32]) = (main_buf, side_buf);
 
         // 2. Multiply-accumulate per output channel, 3. requantize.
-        let mut w_main = weights.chunks_exact(main.depth);
-        let mut w_side = side_op.map(|(s, w, _)| w.chunks_exact(s.depth));
-        for co in 0..out_c {
-            let p = params.get(co).ok_or(KernelError::Shape)?;
-            let acc = mac(main_buf, w_main.next().ok_or(KernelError::Shape)?, lanes);
-            let side_acc = match (&mut w_side, &side_op) {
-                (Some(ws), Some((_, _, mults))) => Some((
-                    mac(side_buf, ws.next().ok_or(KernelError::Shape)?, lanes),
-                    mults.get(co).ok_or(KernelError::Shape)?,
-                )),
-                _ => None,
-            };
-            for (lane, (out_px, &a)) in this.chunks_exact_mut(out_c).zip(&acc).enumerate() {
-                let side_part = match &side_acc {
-                    Some((sa, m)) => Some((sa.get(lane).copied().ok_or(KernelError::Shape)?, *m)),
-                    None => None,
-                };
-                let slot = out_px.get_mut(co).ok_or(KernelError::Shape)?;
-                *slot = conv_output(p.bias.wrapping_add(a), side_part, p, quant);
-            }
-        }
+        let side_run = side_op.map(|(s, w, m)| SideRun {
+            buf: side_buf,
+            weights: w,
+            depth: s.depth,
+            multipliers: m,
+        });
+        let (w, d, pr) = (weights, main.depth, &params);
+        match (lanes, side_run) {
+            (4, None) => channels::<4>(main_buf, w, d, pr, quant, out_c, this),
+            (3, None) => channels::<3>(main_buf, w, d, pr, quant, out_c, this),
+            (2, None) => channels::<2>(main_buf, w, d, pr, quant, out_c, this),
+            (_, None) => channels::<1>(main_buf, w, d, pr, quant, out_c, this),
+            (4, Some(s)) => channels_side::<4>(main_buf, w, d, s, pr, quant, out_c, this),
+            (3, Some(s)) => channels_side::<3>(main_buf, w, d, s, pr, quant, out_c, this),
+            (2, Some(s)) => channels_side::<2>(main_buf, w, d, s, pr, quant, out_c, this),
+            (_, Some(s)) => channels_side::<1>(main_buf, w, d, s, pr, quant, out_c, this),
+        }?;
         pixel += lanes;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `Requant` against the reference's `conv_output` on random and extreme operands: every
+    /// shift, any multiplier sign, accumulators at the `i32` ends, bounds inside and outside
+    /// the `i8` range.
+    #[test]
+    fn requant_equals_conv_output() {
+        let mut rng = fastrand::Rng::with_seed(0x5EED);
+        let pick = |rng: &mut fastrand::Rng| match rng.u8(0..6) {
+            0 => i32::MIN,
+            1 => i32::MAX,
+            2 => 0,
+            3 => rng.i32(-1000..1000),
+            _ => rng.i32(..),
+        };
+        for i in 0..200_000 {
+            let p = ChannelParams {
+                bias: pick(&mut rng),
+                multiplier: if i % 3 == 0 {
+                    pick(&mut rng)
+                } else {
+                    rng.i32((1 << 30)..=i32::MAX)
+                },
+                shift: if i % 5 == 0 {
+                    rng.i32(-40..40)
+                } else {
+                    rng.i32(SHIFT_MIN..=SHIFT_MAX)
+                },
+            };
+            let a = rng.i32(-300..300);
+            let b = a + rng.i32(0..300);
+            let q = ConvQuant {
+                in_zp: 0,
+                out_zp: rng.i32(-128..=127),
+                act_min: a,
+                act_max: b,
+            };
+            let acc = pick(&mut rng);
+            assert_eq!(
+                Requant::new(&p, &q).output(acc),
+                conv_output(p.bias.wrapping_add(acc), None, p, &q),
+                "{p:?} {q:?} acc {acc}"
+            );
+        }
+    }
 }
