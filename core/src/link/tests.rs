@@ -352,6 +352,58 @@ proptest! {
         }
     }
 
+    /// Frames with a valid CRC around mutated payloads (the case a CRC cannot catch: a buggy
+    /// or hostile sender): refused with a typed error, or accepted and then re-encoded to the
+    /// very same bytes.
+    #[test]
+    fn forged_frames_with_a_valid_crc_are_refused_or_canonical(
+        k in 0usize..6,
+        id in proptest::option::of(0u8..6),
+        edits in proptest::collection::vec(
+            (any::<u8>(), prop_oneof![Just(0x80u8), Just(0x00), Just(0xFF), any::<u8>()], 0u8..3),
+            0..4,
+        ),
+    ) {
+        let m = all_messages()[k];
+        let mut payload = std::vec::Vec::new();
+        let mut tmp = [0u8; 256];
+        payload.extend_from_slice(match m {
+            Message::State(x) => postcard::to_slice(&x, &mut tmp).unwrap(),
+            Message::Plan(x) => postcard::to_slice(&x, &mut tmp).unwrap(),
+            Message::Heartbeat(x) => postcard::to_slice(&x, &mut tmp).unwrap(),
+            Message::Fault(x) => postcard::to_slice(&x, &mut tmp).unwrap(),
+        });
+        for (pos, byte, op) in edits {
+            let at = usize::from(pos) % (payload.len() + 1);
+            match op {
+                0 if at < payload.len() => payload[at] = byte,
+                1 => payload.insert(at, byte),
+                _ if at < payload.len() => { payload.remove(at); }
+                _ => {}
+            }
+        }
+        let id = id.unwrap_or(m.id() as u8);
+        let (f, n) = forge(PROTOCOL_VERSION, id, &payload);
+        match decode(&f[..n]) {
+            Ok(got) => {
+                prop_assert_eq!(got.id() as u8, id);
+                let (again, len) = frame(&got);
+                prop_assert_eq!(&again[..len - 1], &f[..n]);
+            }
+            Err(LinkError::UnknownMessage(x)) => {
+                prop_assert!(x == id && MessageId::from_byte(id).is_none())
+            }
+            Err(
+                LinkError::Postcard(_)
+                | LinkError::TrailingBytes
+                | LinkError::NonCanonical
+                | LinkError::Invalid
+                | LinkError::Oversize,
+            ) => {}
+            Err(e) => prop_assert!(false, "{:?}", e),
+        }
+    }
+
     /// Valid frames with random bytes spliced in: the decoder never panics, accepted frames
     /// re-encode, and every intact frame after a delimiter is recovered.
     #[test]
