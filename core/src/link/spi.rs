@@ -410,4 +410,65 @@ mod tests {
         assert_eq!(master.stats().rx_frames, 2);
         assert_eq!(master.spi.transactions, 4);
     }
+
+    #[test]
+    fn frames_queued_around_transactions_arrive_once_and_in_order() {
+        // The peripheral queues heartbeats at random moments, also between `arm` and
+        // `complete` (the DMA already loaded); the master sees each exactly once, in order.
+        let ready = Cell::new(false);
+        let mut pbuf = [0u8; DECODER_BUFFER_LEN];
+        let mut p = SpiPeripheral::new(Wire(&ready), &mut pbuf).unwrap();
+        let mut mbuf = [0u8; DECODER_BUFFER_LEN];
+        let mut master_decoder = Decoder::new(&mut mbuf);
+        let mut rng = 0x1234_5678u32;
+        let mut next = || {
+            rng ^= rng << 13;
+            rng ^= rng >> 17;
+            rng ^= rng << 5;
+            rng
+        };
+        let (mut queued, mut seen) = (0u32, 0u32);
+        let hb = |seq| {
+            Message::Heartbeat(Heartbeat {
+                seq,
+                ..Heartbeat::default()
+            })
+        };
+        for _ in 0..2000 {
+            match next() % 4 {
+                0 | 1 => {
+                    if p.queue(&hb(queued)).is_ok() {
+                        queued += 1;
+                    }
+                }
+                _ => {
+                    let mut dma = [0u8; SPI_TRANSFER_LEN];
+                    p.arm(&mut dma);
+                    if next() % 2 == 0 && p.queue(&hb(queued)).is_ok() {
+                        queued += 1; // during the transaction
+                    }
+                    p.complete(&[0u8; SPI_TRANSFER_LEN], |_| {}).unwrap();
+                    master_decoder.feed_all(&dma, |r| {
+                        let Ok(Message::Heartbeat(h)) = r else {
+                            panic!("{r:?}")
+                        };
+                        assert_eq!(h.seq, seen);
+                        seen += 1;
+                    });
+                    assert_eq!(ready.get(), p.staged() > 0);
+                }
+            }
+        }
+        // Drain what is left.
+        let mut dma = [0u8; SPI_TRANSFER_LEN];
+        p.arm(&mut dma);
+        p.complete(&[0u8; SPI_TRANSFER_LEN], |_| {}).unwrap();
+        master_decoder.feed_all(&dma, |r| {
+            assert!(matches!(r, Ok(Message::Heartbeat(h)) if h.seq == seen));
+            seen += 1;
+        });
+        assert!(!ready.get() && p.staged() == 0);
+        assert!(queued > 500);
+        assert_eq!(seen, queued);
+    }
 }
