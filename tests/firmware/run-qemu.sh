@@ -12,7 +12,7 @@ cd "$(dirname "$0")"
 
 FLASH_BUDGET=${FLASH_BUDGET:-1048576}            # 1 MiB: code + rodata + model (+ .data image)
 RAM_BUDGET=${RAM_BUDGET:-524288}                 # 512 KiB: .data + .bss (arena) + .uninit + stack high-water
-INFERENCE_BUDGET=${INFERENCE_BUDGET:-100000000}  # instructions per inference, worst golden case (DSP kernel: 79 M)
+INFERENCE_BUDGET=${INFERENCE_BUDGET:-86000000}   # instructions per inference, worst golden case (DSP kernel: 68.7 M)
 PORTABLE_BUDGET=${PORTABLE_BUDGET:-240000000}    # the same with the portable kernels (YOPO_NO_DSP: 212 M)
 CPI=${CYCLES_PER_INSTRUCTION:-1.0}               # M7 cycles per instruction for the latency estimate
 CLOCK_MHZ=${CLOCK_MHZ:-480}
