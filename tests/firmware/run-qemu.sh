@@ -37,8 +37,13 @@ PORTABLE_ELF=target/portable/thumbv7em-none-eabihf/release/yopo-fw
 BINS=(yopo-fw)
 for f in src/bin/*.rs; do [ -e "$f" ] && BINS+=("$(basename "$f" .rs)"); done
 
-LOGDIR=${KEEP_LOGS:-$(mktemp -d)}
-mkdir -p "$LOGDIR"
+if [ -n "${KEEP_LOGS:-}" ]; then
+  LOGDIR=$KEEP_LOGS
+  mkdir -p "$LOGDIR"
+else
+  LOGDIR=$(mktemp -d)
+  trap 'rm -rf "$LOGDIR"' EXIT
+fi
 fail=0
 run_image() { # name elf
   echo "=== $1 (qemu-system-arm -machine mps2-an500 -cpu cortex-m7 -icount shift=0)"
