@@ -394,14 +394,14 @@ fn channels<const L: usize>(
     out_c: usize,
     out: &mut [i8],
 ) -> Result<(), KernelError> {
-    let mut rows = rows::<L>(out, out_c);
     let (entries, _) = params.0.as_chunks::<12>();
     let x = Prepared::new(main_buf, depth);
     for (co, (wc, entry)) in weights.chunks_exact(depth).zip(entries).enumerate() {
         let rq = Requant::new(&channel_params(entry), quant);
         let acc = mac::<L>(&x, wc);
-        for (row, a) in rows.iter_mut().zip(acc) {
-            let slot = row.get_mut(co).ok_or(KernelError::Shape)?;
+        // Channel `co` of the `L` pixels: `out[co]`, `out[co + out_c]`, ...
+        for (lane, a) in acc.into_iter().enumerate() {
+            let slot = out.get_mut(lane * out_c + co).ok_or(KernelError::Shape)?;
             *slot = rq.output(a);
         }
     }
