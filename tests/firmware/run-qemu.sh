@@ -12,7 +12,7 @@ cd "$(dirname "$0")"
 
 FLASH_BUDGET=${FLASH_BUDGET:-1048576}            # 1 MiB: code + rodata + model (+ .data image)
 RAM_BUDGET=${RAM_BUDGET:-524288}                 # 512 KiB: .data + .bss (arena) + .uninit + stack high-water
-INFERENCE_BUDGET=${INFERENCE_BUDGET:-86000000}   # instructions per inference, worst golden case (DSP kernel: 68.7 M)
+INFERENCE_BUDGET=${INFERENCE_BUDGET:-86000000}   # instructions per inference, worst golden case (DSP kernel: 68.5 M)
 PORTABLE_BUDGET=${PORTABLE_BUDGET:-240000000}    # the same with the portable kernels (YOPO_NO_DSP: 212 M)
 CPI=${CYCLES_PER_INSTRUCTION:-1.0}               # M7 cycles per instruction for the latency estimate
 CLOCK_MHZ=${CLOCK_MHZ:-480}
@@ -103,6 +103,7 @@ printf '%-58s %14d\n' "  golden test inputs, .golden, outside the budget (B)" "$
 printf '%-58s %14d\n' "RAM static: .data+.bss+.uninit (B)" "$static"
 printf '%-58s %14d\n' "  of which planner arena (B)" "$arena"
 printf '%-58s %14d\n' "RAM stack high-water, painted stack (B)" "$stack"
+printf '%-58s %14s\n' "  of which planning (Planner::plan, repainted before) (B)" "$(fw stack_plan_high_water)"
 printf '%-58s %14d %14d  %s\n' "RAM total (B)" "$ram" "$RAM_BUDGET" "$s_ram"
 printf '%-58s %14d %14d  %s\n' "instructions per inference, worst case" "$infer" "$INFERENCE_BUDGET" "$s_inf"
 printf '%-58s %14d\n' "  preprocess (worst case)" "$pre"

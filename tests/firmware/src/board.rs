@@ -107,6 +107,23 @@ pub fn stack_high_water() -> (usize, usize) {
     (top - p, top - bottom)
 }
 
+/// Paints the unused part of the stack area again (from `_stack_end` up to 256 bytes below
+/// the current stack pointer), so that a later [`stack_high_water`] measures only what runs
+/// after this call (plus what already ran above the current stack pointer).
+pub fn repaint_stack() {
+    let bottom = core::ptr::addr_of!(_stack_end) as usize;
+    let sp = cortex_m::register::msp::read() as usize;
+    let top = sp.saturating_sub(256) & !3;
+    let mut p = bottom;
+    while p < top {
+        // SAFETY: [bottom, top) lies below the stack pointer inside the stack area: no live
+        // data is there (an exception taken meanwhile pushes below `sp`, and what it writes is
+        // real stack use). `p` is 4-aligned.
+        unsafe { core::ptr::write_volatile(p as *mut u32, cortex_m_rt::STACK_PAINT_VALUE) };
+        p += 4;
+    }
+}
+
 /// Leaves QEMU with exit code 0 (`true`) or 1.
 pub fn exit(success: bool) -> ! {
     debug::exit(if success {

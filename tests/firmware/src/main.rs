@@ -124,6 +124,8 @@ fn run(counter: &Counter, arena: &mut [u8]) -> bool {
         ok = false;
     }
 
+    // Stack of the planning itself, from here (start-up and model loading are above).
+    board::repaint_stack();
     let mut run_fnv = golden::FNV_OFFSET;
     let mut worst = Stages::default();
     let mut sum = 0u64;
@@ -231,6 +233,9 @@ fn run(counter: &Counter, arena: &mut [u8]) -> bool {
         "FW backbone_milli_instructions_per_mac {}",
         worst.backbone * 1000 / macs.max(1) as u64
     );
+    let (plan_stack, _) = board::stack_high_water();
+    hprintln!("FW stack_plan_high_water {}", plan_stack);
+
     // Per-layer profile of one more inference on the last case's quantized depth image (still
     // in the first DEPTH_BYTES of the arena).
     let state = State {

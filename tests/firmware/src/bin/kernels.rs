@@ -502,11 +502,7 @@ struct Ratio(u64, u64);
 
 impl core::fmt::Display for Ratio {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
-        let h = if self.1 == 0 {
-            0
-        } else {
-            (self.0 * 100 + self.1 / 2) / self.1
-        };
+        let h = (self.0 * 100 + self.1 / 2).checked_div(self.1).unwrap_or(0);
         write!(f, "{}.{:02}", h / 100, h % 100)
     }
 }
@@ -525,7 +521,7 @@ fn main() -> ! {
             &mut *core::ptr::addr_of_mut!(OUTPUTS),
         )
     };
-    let mut rng = Rng(0x6B65_726E_656C_73);
+    let mut rng = Rng(0x006B_6572_6E65_6C73);
     hprintln!(
         "kernels: DSP instructions {}",
         if DSP_ENABLED { "on" } else { "off (models)" }
