@@ -23,9 +23,11 @@
 //!    depth values: 2 weight words, 4 `SXTB16`, 8 `LDRD`, 16 `SMLAD` and the loop's
 //!    `SUBS`/`BNE` = 32 instructions for 32 MACs. The weights are widened once per four
 //!    pixels, the im2col buffer once per pixel for all output channels. The weight tail
-//!    (`depth % 8` values) is one more step in Rust with a zero-padded copy; runs of 1-3
-//!    pixels use the same step in Rust.
-//! 3. **Requantize** every output with the same [`conv_output`] the reference kernel uses.
+//!    (`depth % 8` values) is one more step in Rust (the channel's last 8 weight bytes
+//!    shifted down, zero-filled); runs of 1-3 pixels use the same step in Rust.
+//! 3. **Requantize** every output with `Requant`, prepared once per channel and
+//!    bit-identical to the reference's [`conv_output`] (unit-tested on extreme operands);
+//!    the side-input layer calls [`conv_output`] itself.
 //!
 //! The split head convolution (side input) gets its own im2col region and its own
 //! accumulators, exactly as in [`crate::nn::reference::conv2d`].
@@ -36,16 +38,17 @@
 //! is at most `255 * 128`, so the lanes never overflow, and the accumulator is the same
 //! wrapping `i32` sum of `(x - zp) * w` over the window as the reference, in another order.
 //! Wrapping addition is associative and commutative, so the order changes no bit; padded and
-//! zero-padded values contribute `0 * w = 0`. The bias is added and the result requantized by
-//! the shared [`conv_output`]. The host tests run this file with the Rust models of the
+//! zero-padded values contribute `0 * w = 0`. The bias is added and the result requantized
+//! with the reference's arithmetic. The host tests run this file with the Rust models of the
 //! instructions ([`super::insn::emulated`]); the firmware `kernels` binary runs it with the
 //! real instructions in QEMU. Both compare every output byte with the reference kernel.
 //!
 //! # Bounds
 //!
 //! [`ConvGeometry::check`] validates all slices once; afterwards every access is a checked
-//! slice, an iterator or a fixed-size chunk (`as_chunks`), so no index can go out of bounds
-//! and the `asm!` blocks never touch memory.
+//! slice, an iterator or a fixed-size chunk (`as_chunks`), so no index can go out of bounds.
+//! The two `asm!` loops (multiply-accumulate, im2col widening) touch only slices whose
+//! lengths are checked right before them; their `SAFETY` comments give the arithmetic.
 
 use super::insn::{smlad, sxtb16, sxtb16_ror8};
 use crate::nn::graph::{ChannelParams, I32Table, ParamTable};
@@ -112,7 +115,10 @@ fn words(w: &[i8; 8]) -> [u32; 2] {
 #[inline(always)]
 fn tail_words(w: &[i8], tail: &[i8]) -> [u32; 2] {
     let v = match w.last_chunk::<8>() {
-        Some(last) => u64::from_le_bytes(bytemuck::must_cast(*last)) >> (8 * (8 - tail.len() % 8)),
+        // Callers pass a tail of 1..=7 values (shift 8..=56); `wrapping_shr` only keeps the
+        // function total.
+        Some(last) => u64::from_le_bytes(bytemuck::must_cast(*last))
+            .wrapping_shr(8 * (8 - (tail.len() % 8) as u32)),
         None => {
             let mut t = [0i8; 8];
             for (d, &s) in t.iter_mut().zip(tail) {
