@@ -17,4 +17,5 @@ pub mod quantize;
 pub mod recording;
 pub mod sim;
 pub mod sim_cmd;
+pub mod train;
 pub mod world;
