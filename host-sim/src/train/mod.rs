@@ -9,4 +9,8 @@
 //! `weights/arch/*.json` as a burn module) -> differentiable decode and MINCO -> costs and
 //! losses -> optimizer step -> checkpoint -> export (safetensors the float reference loads).
 
+pub mod cli;
 pub mod env;
+pub mod model;
+pub mod plot;
+pub mod trainer;

@@ -1,0 +1,363 @@
+//! The planner network as a burn module, built from an architecture file ([`Arch`]).
+//!
+//! [`Net`] holds one [`ConvUnit`] (a burn `Conv2d`, OIHW weights, plus an optional
+//! `BatchNorm`) per `conv` layer of the architecture, in file order; `add` and `concat` layers
+//! have no parameters and are replayed from the architecture in [`Net::forward`]. Tensors are
+//! NCHW here (burn's layout); the float reference and the int8 engine are HWC.
+//!
+//! **Names.** [`Net::to_params`] / [`Net::from_params`] translate to and from the safetensors
+//! keys `float_ref::FloatParams` reads: `name.weight` (`[out, in, k, k]`), `name.bias`, and for
+//! batch norm `name.bn.weight` (gamma), `name.bn.bias` (beta), `name.bn.running_mean`,
+//! `name.bn.running_var`. burn's own records (checkpoints) use burn's module paths
+//! (`convs.3.conv.weight`), which is fine for resuming; the exchange format is safetensors.
+//!
+//! **Train and eval.** burn picks the batch-norm behaviour from the device: on an autodiff
+//! device (`Device::flex().autodiff()`) batch norm normalises with the batch statistics and
+//! updates its running statistics (momentum 0.1, as PyTorch); on a plain device (what
+//! [`Module::valid`] returns) it uses the running statistics, which is what the float
+//! reference folds into the convolutions. The backend is never named: the same code runs on any
+//! burn device (CUDA, wgpu) that the caller passes.
+//!
+//! **Inputs.** [`Inputs::from_samples`] stacks depth `[N, 1, 96, 160]` and the observation map
+//! `[N, 9, 3, 5]`, built per sample by `yopo_core::observe::observation_map` (the firmware's own
+//! function) so training and flight see the same normalisation. The output is the raw head
+//! `[N, 35, 3, 5]` (channel `ch` of anchor `k = r * 5 + c` at `[n, ch, r, c]`).
+
+use anyhow::{bail, Context, Result};
+use burn::module::{Module, Param, RunningState};
+use burn::nn::conv::{Conv2d, Conv2dConfig};
+use burn::nn::{BatchNorm, BatchNormConfig, PaddingConfig2d};
+use burn::tensor::activation::relu;
+use burn::tensor::{Device, Tensor, TensorData};
+use yopo_core::config::{
+    PlannerConfig, GRID_COLS, GRID_ROWS, HEAD_CHANNELS, INPUT_HEIGHT, INPUT_WIDTH, N_ANCHORS,
+    OBS_CHANNELS,
+};
+use yopo_core::observe::{observation_map, ObsMap, State};
+
+use crate::arch::{Arch, Conv, Layer, DEPTH, OBS};
+use crate::float_ref::FloatParams;
+use crate::train::env::Sample;
+
+/// One convolution of the architecture with its optional batch norm.
+#[derive(Module, Debug)]
+pub struct ConvUnit {
+    /// The convolution (OIHW weight, bias only when the layer has its own).
+    pub conv: Conv2d,
+    /// Batch norm after the convolution (`bn: true` layers).
+    pub bn: Option<BatchNorm>,
+}
+
+/// Where a layer's input comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Src {
+    Depth,
+    Obs,
+    /// Output of layer `i`.
+    Layer(usize),
+}
+
+/// The network of an [`Arch`] as a burn module.
+#[derive(Module, Debug)]
+pub struct Net {
+    /// One unit per `conv` layer, in architecture order.
+    pub convs: Vec<ConvUnit>,
+    /// The architecture (the graph `forward` replays).
+    #[module(skip)]
+    pub arch: Arch,
+}
+
+/// A batch of network inputs on a device.
+#[derive(Clone, Debug)]
+pub struct Inputs {
+    /// Depth in [0, 1], `[N, 1, 96, 160]`.
+    pub depth: Tensor<4>,
+    /// Observation map, `[N, 9, 3, 5]`.
+    pub obs: Tensor<4>,
+}
+
+/// The observation map of a sample (body-frame velocity, acceleration and goal), computed by the
+/// firmware's `observe::observation_map` under `config`.
+pub fn sample_obs(config: &PlannerConfig, s: &Sample) -> Result<ObsMap> {
+    let state = State {
+        vel: s.vel,
+        acc: s.acc,
+        goal: s.goal,
+    };
+    observation_map(config, &state).map_err(|e| anyhow::anyhow!("observation map: {e:?}"))
+}
+
+impl Inputs {
+    /// Stacks samples into a batch on `device`.
+    pub fn from_samples(
+        config: &PlannerConfig,
+        batch: &[&Sample],
+        device: &Device,
+    ) -> Result<Self> {
+        let n = batch.len();
+        let px = INPUT_HEIGHT * INPUT_WIDTH;
+        let mut depth = Vec::with_capacity(n * px);
+        let mut obs = vec![0.0f32; n * OBS_CHANNELS * N_ANCHORS];
+        for (i, s) in batch.iter().enumerate() {
+            if s.depth.len() != px {
+                bail!("sample depth has {} values, expected {px}", s.depth.len());
+            }
+            depth.extend_from_slice(&s.depth);
+            let o = sample_obs(config, s)?;
+            for (k, cell) in o.iter().enumerate() {
+                for (ch, v) in cell.iter().enumerate() {
+                    obs[(i * OBS_CHANNELS + ch) * N_ANCHORS + k] = *v;
+                }
+            }
+        }
+        Ok(Inputs {
+            depth: Tensor::from_data(
+                TensorData::new(depth, [n, 1, INPUT_HEIGHT, INPUT_WIDTH]),
+                device,
+            ),
+            obs: Tensor::from_data(
+                TensorData::new(obs, [n, OBS_CHANNELS, GRID_ROWS, GRID_COLS]),
+                device,
+            ),
+        })
+    }
+}
+
+fn tensor<const D: usize>(data: &[f32], shape: [usize; D], device: &Device) -> Tensor<D> {
+    Tensor::from_data(TensorData::new(data.to_vec(), shape), device)
+}
+
+fn to_vec<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>> {
+    t.into_data()
+        .try_to_vec::<f32>()
+        .map_err(|e| anyhow::anyhow!("tensor data: {e:?}"))
+}
+
+fn conv_config(c: &Conv) -> Conv2dConfig {
+    Conv2dConfig::new([c.in_channels, c.out_channels], [c.kernel, c.kernel])
+        .with_stride([c.stride, c.stride])
+        .with_padding(PaddingConfig2d::Explicit(c.pad, c.pad, c.pad, c.pad))
+        .with_bias(c.bias)
+}
+
+impl Net {
+    /// The network of `arch` with the parameters `params` (safetensors keys; e.g. from
+    /// `init::random_params` or an exported checkpoint) on `device`.
+    pub fn from_params(arch: &Arch, params: &FloatParams, device: &Device) -> Result<Net> {
+        arch.validate()?;
+        let mut convs = Vec::new();
+        for c in arch.convs() {
+            let (co, ci, k) = (c.out_channels, c.in_channels, c.kernel);
+            let mut conv = conv_config(c).init(device);
+            let w = params.get(&format!("{}.weight", c.name), &[co, ci, k, k])?;
+            conv.weight = Param::from_tensor(tensor(w, [co, ci, k, k], device));
+            conv.bias = if c.bias {
+                let b = params.get(&format!("{}.bias", c.name), &[co])?;
+                Some(Param::from_tensor(tensor(b, [co], device)))
+            } else {
+                None
+            };
+            let bn = if c.bn {
+                let p = |n: &str| params.get(&format!("{}.bn.{n}", c.name), &[co]);
+                let mut bn = BatchNormConfig::new(co)
+                    .with_epsilon(arch.bn_eps as f64)
+                    .init(device);
+                bn.gamma = Param::from_tensor(tensor(p("weight")?, [co], device));
+                bn.beta = Param::from_tensor(tensor(p("bias")?, [co], device));
+                bn.running_mean = RunningState::new(tensor(p("running_mean")?, [co], device));
+                bn.running_var = RunningState::new(tensor(p("running_var")?, [co], device));
+                Some(bn)
+            } else {
+                None
+            };
+            convs.push(ConvUnit { conv, bn });
+        }
+        Ok(Net {
+            convs,
+            arch: arch.clone(),
+        })
+    }
+
+    /// The parameters under the safetensors keys the float reference reads (running
+    /// statistics included: export a model in either mode, the values are the same).
+    pub fn to_params(&self) -> Result<FloatParams> {
+        let mut p = FloatParams::default();
+        for (c, u) in self.arch.convs().zip(&self.convs) {
+            let (co, ci, k) = (c.out_channels, c.in_channels, c.kernel);
+            p.insert(
+                format!("{}.weight", c.name),
+                vec![co, ci, k, k],
+                to_vec(u.conv.weight.val())?,
+            );
+            if let Some(b) = &u.conv.bias {
+                p.insert(format!("{}.bias", c.name), vec![co], to_vec(b.val())?);
+            }
+            if let Some(bn) = &u.bn {
+                for (n, t) in [
+                    ("weight", bn.gamma.val()),
+                    ("bias", bn.beta.val()),
+                    ("running_mean", bn.running_mean.value()),
+                    ("running_var", bn.running_var.value()),
+                ] {
+                    p.insert(format!("{}.bn.{n}", c.name), vec![co], to_vec(t)?);
+                }
+            }
+        }
+        Ok(p)
+    }
+
+    /// Raw head `[N, 35, 3, 5]` of a batch. Batch norm trains on an autodiff device and
+    /// evaluates (running statistics) on a plain one.
+    pub fn forward(&self, inputs: &Inputs) -> Tensor<4> {
+        let layers = &self.arch.layers;
+        let index = |name: &str| -> Src {
+            match name {
+                DEPTH => Src::Depth,
+                OBS => Src::Obs,
+                n => Src::Layer(layers.iter().position(|l| l.name() == n).unwrap_or(0)),
+            }
+        };
+        let mut outs: Vec<Tensor<4>> = Vec::with_capacity(layers.len());
+        let mut conv_i = 0;
+        for layer in layers {
+            let get = |n: &str| match index(n) {
+                Src::Depth => inputs.depth.clone(),
+                Src::Obs => inputs.obs.clone(),
+                Src::Layer(j) => outs[j].clone(),
+            };
+            let y = match layer {
+                Layer::Conv(c) => {
+                    let u = &self.convs[conv_i];
+                    conv_i += 1;
+                    let mut y = u.conv.forward(get(&c.input));
+                    if let Some(bn) = &u.bn {
+                        y = bn.forward(y);
+                    }
+                    if c.relu {
+                        relu(y)
+                    } else {
+                        y
+                    }
+                }
+                Layer::Add(a) => {
+                    let y = get(&a.inputs[0]) + get(&a.inputs[1]);
+                    if a.relu {
+                        relu(y)
+                    } else {
+                        y
+                    }
+                }
+                Layer::Concat(c) => Tensor::cat(c.inputs.iter().map(|n| get(n)).collect(), 1),
+            };
+            outs.push(y);
+        }
+        outs.pop().unwrap_or_else(|| inputs.obs.clone())
+    }
+
+    /// Eval-mode raw heads in the float reference's layout (HWC, `k * 35 + ch`), one per
+    /// sample: runs on `self` as it is (call on `valid()` for eval statistics).
+    pub fn heads_hwc(&self, inputs: &Inputs) -> Result<Vec<Vec<f32>>> {
+        let out = self.forward(inputs);
+        let [n, c, h, w] = out.dims();
+        if c != HEAD_CHANNELS || h * w != N_ANCHORS {
+            bail!("head is {n}x{c}x{h}x{w}");
+        }
+        let v = to_vec(out).context("head")?;
+        Ok((0..n)
+            .map(|i| {
+                let mut o = vec![0.0f32; N_ANCHORS * HEAD_CHANNELS];
+                for ch in 0..c {
+                    for k in 0..N_ANCHORS {
+                        o[k * HEAD_CHANNELS + ch] = v[(i * c + ch) * N_ANCHORS + k];
+                    }
+                }
+                o
+            })
+            .collect())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::float_ref::FloatModel;
+    use burn::optim::{AdamWConfig, GradientsParams};
+
+    fn sample(i: u64) -> Sample {
+        let depth = crate::calib::synthetic_depth(i);
+        let [vel, acc, goal] = crate::calib::random_state(i);
+        Sample {
+            depth,
+            vel,
+            acc,
+            goal,
+            position: [0.0; 3],
+            attitude: [0.0, 0.0, 0.0, 1.0],
+            world: 0,
+        }
+    }
+
+    fn max_diff(a: &[f32], b: &[f32]) -> f32 {
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f32::max)
+    }
+
+    /// The float reference reproduces the trainer's eval forward (head within 1e-4), before
+    /// and after a training step has moved weights and batch-norm statistics.
+    #[test]
+    fn float_reference_matches_eval_forward() {
+        let arch = crate::arch::builder::compact();
+        let init =
+            crate::init::random_params(&arch, 3, &crate::calib::synthetic_samples(0, 4)).unwrap();
+        let device = Device::flex().autodiff();
+        let mut net = Net::from_params(&arch, &init, &device).unwrap();
+        // Names and layouts round-trip exactly.
+        assert_eq!(net.to_params().unwrap(), init);
+        let samples: Vec<Sample> = (10..14).map(sample).collect();
+        let refs: Vec<&Sample> = samples.iter().collect();
+        let cfg = PlannerConfig::UPSTREAM;
+        for step in 0..2 {
+            let eval = net.valid();
+            let plain = Device::flex();
+            let x = Inputs::from_samples(&cfg, &refs, &plain).unwrap();
+            let got = eval.heads_hwc(&x).unwrap();
+            let float = FloatModel::new(&arch, &net.to_params().unwrap()).unwrap();
+            for (s, g) in samples.iter().zip(&got) {
+                let obs = sample_obs(&cfg, s).unwrap();
+                let want = float.forward(&s.depth, &obs).unwrap();
+                let scale = want.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+                assert!(scale > 0.1, "degenerate head");
+                let d = max_diff(g, &want);
+                assert!(d < 1e-4, "step {step}: max |burn - float_ref| = {d}");
+            }
+            // One training step (train-mode BN, AdamW): weights and running stats move.
+            let x = Inputs::from_samples(&cfg, &refs, &device).unwrap();
+            let loss = net.forward(&x).powf_scalar(2.0).mean();
+            let grads = GradientsParams::from_grads(loss.backward(), &net);
+            let mut optim = AdamWConfig::new().init();
+            net = optim.step(1e-2, net, grads);
+        }
+        let after = net.to_params().unwrap();
+        let moved = max_diff(
+            &after.tensors["stem.bn.running_mean"].data,
+            &init.tensors["stem.bn.running_mean"].data,
+        );
+        assert!(moved > 0.0, "running statistics did not update");
+    }
+
+    #[test]
+    fn observation_channels_are_laid_out_nchw() {
+        let s = sample(5);
+        let cfg = PlannerConfig::UPSTREAM;
+        let x = Inputs::from_samples(&cfg, &[&s], &Device::flex()).unwrap();
+        let v = to_vec(x.obs).unwrap();
+        let o = sample_obs(&cfg, &s).unwrap();
+        for (k, cell) in o.iter().enumerate() {
+            for (ch, want) in cell.iter().enumerate() {
+                assert_eq!(v[ch * N_ANCHORS + k], *want);
+            }
+        }
+    }
+}
