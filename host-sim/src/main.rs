@@ -37,6 +37,8 @@ enum Command {
     BenchRender(yopo_host::world::cli::BenchRenderArgs),
     /// Decode a raw head output (file or generated) and print the candidates and the plan.
     Decode(yopo_host::decode_cmd::DecodeArgs),
+    /// Generate (or load from the cache) the training dataset and print its generation speed.
+    Dataset(yopo_host::train::data::DatasetArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -63,6 +65,7 @@ fn main() -> anyhow::Result<()> {
         Command::World(args) => yopo_host::world::cli::run_world(&args)?,
         Command::BenchRender(args) => yopo_host::world::cli::run_bench_render(&args)?,
         Command::Decode(args) => yopo_host::decode_cmd::run(args)?,
+        Command::Dataset(args) => yopo_host::train::data::run(args)?,
     }
     Ok(())
 }

@@ -9,4 +9,6 @@
 //! `weights/arch/*.json` as a burn module) -> differentiable decode and MINCO -> costs and
 //! losses -> optimizer step -> checkpoint -> export (safetensors the float reference loads).
 
+pub mod data;
 pub mod env;
+pub mod fmm;
