@@ -10,7 +10,9 @@
 //! losses -> optimizer step -> checkpoint -> export (safetensors the float reference loads).
 
 pub mod cli;
+pub mod data;
 pub mod env;
+pub mod fmm;
 pub mod model;
 pub mod plot;
 pub mod trainer;
