@@ -9,4 +9,7 @@
 //! `weights/arch/*.json` as a burn module) -> differentiable decode and MINCO -> costs and
 //! losses -> optimizer step -> checkpoint -> export (safetensors the float reference loads).
 
+pub mod cost;
+pub mod diff;
 pub mod env;
+pub mod loss;
