@@ -474,6 +474,7 @@ pub fn trajectory_costs(
 
 /// Test support shared by the train tests: an analytic world and a gradient checker.
 #[cfg(test)]
+#[allow(clippy::needless_range_loop)]
 pub(crate) mod testkit {
     use super::*;
     use burn::tensor::Device;
@@ -591,6 +592,7 @@ pub(crate) mod testkit {
 }
 
 #[cfg(test)]
+#[allow(clippy::needless_range_loop, clippy::type_complexity)]
 mod tests {
     use super::testkit::*;
     use super::*;

@@ -167,7 +167,9 @@ fn bernstein5(i: usize, order: usize, s: f64) -> f64 {
     // B_i(s) = sum_{k >= i} C(5, i) C(5 - i, k - i) (-1)^(k - i) s^k
     (i..=5)
         .map(|k| {
-            let c = binom(5, i) * binom(5 - i, k - i) * if (k - i) % 2 == 0 { 1.0 } else { -1.0 };
+            let c = binom(5, i)
+                * binom(5 - i, k - i)
+                * if (k - i).is_multiple_of(2) { 1.0 } else { -1.0 };
             if k < order {
                 0.0
             } else {
@@ -202,7 +204,12 @@ fn energy_form(order: usize) -> Vec<f32> {
             let mut row = vec![0.0f64; 6];
             for (m, r) in row.iter_mut().enumerate().skip(j).take(order + 1) {
                 let k = m - j;
-                *r = binom(order, k) * if (order - k) % 2 == 0 { 1.0 } else { -1.0 };
+                *r = binom(order, k)
+                    * if (order - k).is_multiple_of(2) {
+                        1.0
+                    } else {
+                        -1.0
+                    };
             }
             row
         })
@@ -384,6 +391,7 @@ pub fn rollout(d: &Decoded, head_vel: Tensor<2>, head_acc: Tensor<2>) -> Rollout
 }
 
 #[cfg(test)]
+#[allow(clippy::needless_range_loop, clippy::type_complexity)]
 mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};

@@ -289,6 +289,7 @@ pub fn batch_loss(
 }
 
 #[cfg(test)]
+#[allow(clippy::needless_range_loop, clippy::type_complexity)]
 mod tests {
     use super::*;
     use crate::train::cost::testkit::{check_grad, fd_noise, sample, sums, SphereWorld};
