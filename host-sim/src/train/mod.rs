@@ -10,9 +10,12 @@
 //! losses -> optimizer step -> checkpoint -> export (safetensors the float reference loads).
 
 pub mod cli;
+pub mod cost;
 pub mod data;
+pub mod diff;
 pub mod env;
 pub mod fmm;
+pub mod loss;
 pub mod model;
 pub mod plot;
 pub mod trainer;
