@@ -39,6 +39,10 @@ enum Command {
     Decode(yopo_host::decode_cmd::DecodeArgs),
     /// Generate (or load from the cache) the training dataset and print its generation speed.
     Dataset(yopo_host::train::data::DatasetArgs),
+    /// Train the planner network with the report's differentiable costs (checkpoints, resume).
+    Train(yopo_host::train::cli::TrainArgs),
+    /// Export a training checkpoint: float safetensors, the architecture file, optionally the blob.
+    Export(yopo_host::train::cli::ExportArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -66,6 +70,8 @@ fn main() -> anyhow::Result<()> {
         Command::BenchRender(args) => yopo_host::world::cli::run_bench_render(&args)?,
         Command::Decode(args) => yopo_host::decode_cmd::run(args)?,
         Command::Dataset(args) => yopo_host::train::data::run(args)?,
+        Command::Train(args) => yopo_host::train::cli::run_train(args)?,
+        Command::Export(args) => yopo_host::train::cli::run_export(args)?,
     }
     Ok(())
 }
