@@ -567,4 +567,38 @@ mod tests {
         assert!(err < 0.5 * std, "int8 head error {err} vs float std {std}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
+
+    /// The shipped trained model (`weights/compact.{safetensors,blob}`): the float weights load
+    /// into the float reference, the blob validates, and int8 follows float on held-out frames.
+    #[test]
+    fn shipped_trained_weights_load_and_agree() {
+        let st = crate::arch::repo_path("weights/compact.safetensors");
+        let blob_path = crate::arch::repo_path("weights/compact.blob");
+        if !st.exists() && !blob_path.exists() {
+            eprintln!("no trained weights shipped yet");
+            return;
+        }
+        let arch = Arch::load(&crate::arch::repo_path("weights/arch/compact.json")).unwrap();
+        let float = FloatModel::load(&arch, &st).unwrap();
+        let blob = std::fs::read(&blob_path).unwrap();
+        let model = Model::from_bytes(&blob).unwrap();
+        let mut arena = vec![0u8; model.arena_bytes()];
+        for s in crate::calib::sim_samples(2_000_000, 2) {
+            let want = float.forward(&s.depth, &s.obs).unwrap();
+            let (head, _) = crate::quantize::run_int8(&model, &mut arena, &s).unwrap();
+            let n = want.len() as f32;
+            let mean = want.iter().sum::<f32>() / n;
+            let std = (want.iter().map(|v| (v - mean).powi(2)).sum::<f32>() / n).sqrt();
+            let err = head
+                .iter()
+                .zip(&want)
+                .map(|(a, b)| (a - b).abs())
+                .sum::<f32>()
+                / n;
+            assert!(
+                std > 0.05 && err < 0.25 * std,
+                "int8 error {err} vs float std {std}"
+            );
+        }
+    }
 }
