@@ -31,6 +31,7 @@ use crate::train::data::{Dataset, DatasetConfig};
 use crate::train::env::{CostField, Sample};
 use crate::train::loss::{batch_loss, LossConfig, LossParts};
 use crate::train::model::{sample_obs, Inputs, Net};
+use crate::train::qat::FakeQuant;
 use crate::train::trainer::{self, load_net, Objective, TrainConfig, TrainOutcome, TrainState};
 use crate::world::MazeKind;
 
@@ -240,6 +241,16 @@ pub struct TrainArgs {
     /// Resume from `<out>/checkpoint` (same dataset and seed).
     #[arg(long)]
     pub resume: bool,
+    /// Start from these float weights (safetensors of `yopo export`, batch-norm statistics
+    /// included) instead of random ones: fine-tuning, for example `weights/compact.safetensors`
+    /// on a new dataset. The optimizer starts fresh. Ignored with `--resume`.
+    #[arg(long, conflicts_with = "resume")]
+    pub init: Option<PathBuf>,
+    /// Quantization-aware fine-tuning (`train::qat`): the forward pass rounds onto the int8
+    /// engine's grids, calibrated (MSE ranges, 64 dataset frames) on the starting weights and
+    /// kept in `<out>/fake_quant.json`. Needs `--init` or `--resume`.
+    #[arg(long)]
+    pub qat: bool,
     /// Seed of the initial weights, the validation split and the shuffling.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -279,6 +290,10 @@ pub struct TrainArgs {
     /// Dataset: samples per world.
     #[arg(long, default_value_t = 2500)]
     pub samples_per_world: usize,
+    /// Dataset: fraction of goals nearer than the 10 m goal length, uniform in distance
+    /// (upstream 0.1).
+    #[arg(long, default_value_t = 0.1)]
+    pub near_goal_fraction: f32,
     /// Dataset: maze kinds (comma-separated; default all four).
     #[arg(long, value_delimiter = ',')]
     pub kinds: Vec<MazeKind>,
@@ -342,6 +357,7 @@ pub fn dataset_config(a: &TrainArgs) -> DatasetConfig {
         cfg.kinds = a.kinds.clone();
     }
     cfg.fmm.enabled = !a.no_fmm;
+    cfg.near_goal_fraction = a.near_goal_fraction;
     cfg
 }
 
@@ -406,11 +422,19 @@ pub fn train(a: &TrainArgs) -> Result<TrainOutcome> {
             "loss": &loss,
             "arch": &arch.name,
             "dataset_path": a.data.as_ref().map(|d| resolve(d)),
+            "init": a.init.as_ref().map(|d| resolve(d)),
         }))?,
     )?;
     let net = if a.resume {
         // Replaced by the checkpoint.
         Net::from_params(&arch, &trainer::zero_params(&arch), &device)?
+    } else if let Some(init) = &a.init {
+        let path = resolve(init);
+        let params = FloatParams::load(&path)
+            .with_context(|| format!("initial weights {}", path.display()))?;
+        eprintln!("fine-tuning from {}", path.display());
+        Net::from_params(&arch, &params, &device)
+            .with_context(|| format!("{} does not fit {}", path.display(), arch.name))?
     } else {
         Net::from_params(
             &arch,
@@ -422,6 +446,31 @@ pub fn train(a: &TrainArgs) -> Result<TrainOutcome> {
         field: &data,
         cfg: loss,
     };
+    let mut net = net;
+    if a.qat {
+        let path = out.join("fake_quant.json");
+        let fq = if a.resume {
+            FakeQuant::load(&path)?
+        } else if a.init.is_some() {
+            let float = FloatModel::new(&arch, &net.to_params()?)?;
+            let n = data.samples().len();
+            let cal = calib_samples(data.samples(), &spread(n, 64, false), &loss.planner)?;
+            let ranges = crate::quantize::calibrate(&float, &cal, Method::Mse, 0.01, false)?;
+            let fq = FakeQuant::from_calibration(&ranges);
+            fq.save(&path)?;
+            eprintln!(
+                "quantization-aware: grids of {} on 64 dataset frames in {}",
+                arch.name,
+                path.display()
+            );
+            fq
+        } else {
+            anyhow::bail!(
+                "--qat fine-tunes trained weights: give --init (or --resume a --qat run)"
+            );
+        };
+        net.fake_quant = Some(fq);
+    }
     let outcome = trainer::train(
         &tcfg,
         net,

@@ -1135,6 +1135,9 @@ pub struct DatasetArgs {
     /// Skip the goal cost-to-go fields.
     #[arg(long)]
     pub no_fmm: bool,
+    /// Fraction of goals nearer than the 10 m goal length, uniform in distance (upstream 0.1).
+    #[arg(long, default_value_t = 0.1)]
+    pub near_goal_fraction: f32,
 }
 
 /// Run `yopo dataset`.
@@ -1144,6 +1147,7 @@ pub fn run(args: DatasetArgs) -> Result<()> {
         cfg.kinds = args.kinds.clone();
     }
     cfg.fmm.enabled = !args.no_fmm;
+    cfg.near_goal_fraction = args.near_goal_fraction;
     let path = args
         .out
         .clone()

@@ -18,4 +18,5 @@ pub mod fmm;
 pub mod loss;
 pub mod model;
 pub mod plot;
+pub mod qat;
 pub mod trainer;

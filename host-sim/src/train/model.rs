@@ -38,6 +38,7 @@ use yopo_core::observe::{observation_map, ObsMap, State};
 use crate::arch::{Arch, Conv, Layer, DEPTH, OBS};
 use crate::float_ref::FloatParams;
 use crate::train::env::Sample;
+use crate::train::qat::{fake_quant, fake_quant_weights, FakeQuant};
 
 /// One convolution of the architecture with its optional batch norm.
 #[derive(Module, Debug)]
@@ -46,6 +47,32 @@ pub struct ConvUnit {
     pub conv: Conv2d,
     /// Batch norm after the convolution (`bn: true` layers).
     pub bn: Option<BatchNorm>,
+}
+
+impl ConvUnit {
+    /// The engine's view of this unit: batch norm folded with its running statistics into the
+    /// weights and bias, weights on their per-channel int8 grids (straight through).
+    fn forward_folded_quantized(&self, c: &Conv, x: Tensor<4>) -> Tensor<4> {
+        let w = self.conv.weight.val();
+        let co = c.out_channels;
+        let bias = self.conv.bias.as_ref().map(|b| b.val());
+        let (w, b) = match &self.bn {
+            Some(bn) => {
+                let eps = bn.epsilon as f32;
+                let scale = bn.gamma.val() / (bn.running_var.value() + eps).sqrt();
+                let shift = bn.beta.val() - bn.running_mean.value() * scale.clone();
+                let b = match bias {
+                    Some(b) => b * scale.clone() + shift,
+                    None => shift,
+                };
+                (w * scale.reshape([co, 1, 1, 1]), Some(b))
+            }
+            None => (w, bias),
+        };
+        let options =
+            burn::tensor::ops::ConvOptions::new([c.stride, c.stride], [c.pad, c.pad], [1, 1], 1);
+        burn::tensor::module::conv2d(x, fake_quant_weights(w), b, options)
+    }
 }
 
 /// Where a layer's input comes from.
@@ -65,6 +92,11 @@ pub struct Net {
     /// The architecture (the graph `forward` replays).
     #[module(skip)]
     pub arch: Arch,
+    /// Quantization-aware fine-tuning: when set, `forward` rounds inputs, folded weights and
+    /// every activation onto the int8 engine's grids ([`crate::train::qat`]) and batch norm
+    /// uses its running statistics (frozen).
+    #[module(skip)]
+    pub fake_quant: Option<FakeQuant>,
 }
 
 /// A batch of network inputs on a device.
@@ -175,6 +207,7 @@ impl Net {
         Ok(Net {
             convs,
             arch: arch.clone(),
+            fake_quant: None,
         })
     }
 
@@ -209,6 +242,13 @@ impl Net {
     /// Raw head `[N, 35, 3, 5]` of a batch. Batch norm trains on an autodiff device and
     /// evaluates (running statistics) on a plain one.
     pub fn forward(&self, inputs: &Inputs) -> Tensor<4> {
+        self.forward_all(inputs)
+            .pop()
+            .unwrap_or_else(|| inputs.obs.clone())
+    }
+
+    /// Every layer's output (NCHW), in architecture order; the last is the head.
+    pub fn forward_all(&self, inputs: &Inputs) -> Vec<Tensor<4>> {
         let layers = &self.arch.layers;
         let index = |name: &str| -> Src {
             match name {
@@ -217,15 +257,33 @@ impl Net {
                 n => Src::Layer(layers.iter().position(|l| l.name() == n).unwrap_or(0)),
             }
         };
+        let fq = self.fake_quant.as_ref();
+        let (depth, obs) = match fq {
+            Some(q) => (
+                fake_quant(inputs.depth.clone(), q.depth),
+                fake_quant(inputs.obs.clone(), q.obs),
+            ),
+            None => (inputs.depth.clone(), inputs.obs.clone()),
+        };
         let mut outs: Vec<Tensor<4>> = Vec::with_capacity(layers.len());
         let mut conv_i = 0;
-        for layer in layers {
+        for (li, layer) in layers.iter().enumerate() {
             let get = |n: &str| match index(n) {
-                Src::Depth => inputs.depth.clone(),
-                Src::Obs => inputs.obs.clone(),
+                Src::Depth => depth.clone(),
+                Src::Obs => obs.clone(),
                 Src::Layer(j) => outs[j].clone(),
             };
             let y = match layer {
+                Layer::Conv(c) if fq.is_some() => {
+                    let u = &self.convs[conv_i];
+                    conv_i += 1;
+                    let y = u.forward_folded_quantized(c, get(&c.input));
+                    if c.relu {
+                        relu(y)
+                    } else {
+                        y
+                    }
+                }
                 Layer::Conv(c) => {
                     let u = &self.convs[conv_i];
                     conv_i += 1;
@@ -249,9 +307,13 @@ impl Net {
                 }
                 Layer::Concat(c) => Tensor::cat(c.inputs.iter().map(|n| get(n)).collect(), 1),
             };
+            let y = match (fq.and_then(|q| q.layers.get(li)), layer) {
+                (Some(&q), Layer::Conv(_) | Layer::Add(_)) => fake_quant(y, q),
+                _ => y,
+            };
             outs.push(y);
         }
-        outs.pop().unwrap_or_else(|| inputs.obs.clone())
+        outs
     }
 
     /// Eval-mode raw heads in the float reference's layout (HWC, `k * 35 + ch`), one per
@@ -345,6 +407,90 @@ mod tests {
             &init.tensors["stem.bn.running_mean"].data,
         );
         assert!(moved > 0.0, "running statistics did not update");
+    }
+
+    /// With fake quantization the trainer's forward is the int8 engine's computation: on a
+    /// random network (whose post-training quantization is poor, head SQNR ~14 dB) the
+    /// fake-quantized head is far closer to the engine's head than the float head is.
+    #[test]
+    fn fake_quant_forward_tracks_the_int8_engine() {
+        let arch = crate::arch::builder::compact();
+        let init =
+            crate::init::random_params(&arch, 3, &crate::calib::synthetic_samples(0, 4)).unwrap();
+        let cfg = PlannerConfig::UPSTREAM;
+        let float = FloatModel::new(&arch, &init).unwrap();
+        let train: Vec<Sample> = (20..26).map(sample).collect();
+        let calib: Vec<crate::calib::Sample> = train
+            .iter()
+            .map(|s| crate::calib::Sample {
+                depth: s.depth.clone(),
+                obs: sample_obs(&cfg, s).unwrap(),
+                state: [s.vel, s.acc, s.goal],
+            })
+            .collect();
+        let ranges =
+            crate::quantize::calibrate(&float, &calib[..4], crate::calib::Method::Mse, 0.01, false)
+                .unwrap();
+        let q = crate::quantize::quantize(&float, &ranges).unwrap();
+        let model = yopo_core::blob::Model::from_bytes(&q.blob).unwrap();
+        let mut arena = vec![0u8; model.arena_bytes()];
+        let plain = Device::flex();
+        let mut net = Net::from_params(&arch, &init, &plain).unwrap();
+        net.fake_quant = Some(FakeQuant::from_calibration(&ranges));
+        let refs: Vec<&Sample> = train.iter().collect();
+        let got = net
+            .heads_hwc(&Inputs::from_samples(&cfg, &refs, &plain).unwrap())
+            .unwrap();
+        let (mut d_qat, mut d_float, mut n) = (0.0f64, 0.0f64, 0usize);
+        for (c, g) in calib.iter().zip(&got) {
+            let (int8, _) = crate::quantize::run_int8(&model, &mut arena, c).unwrap();
+            let f = float.forward(&c.depth, &c.obs).unwrap();
+            for ((a, b), x) in g.iter().zip(int8.iter()).zip(f.iter()) {
+                d_qat += f64::from((a - b).abs());
+                d_float += f64::from((x - b).abs());
+                n += 1;
+            }
+        }
+        // Layer by layer on one frame: the stem is exact; elsewhere one-step rounding
+        // differences (summation order) propagate, but stay well below the float's error.
+        let outs = net.forward_all(&Inputs::from_samples(&cfg, &refs[..1], &plain).unwrap());
+        let (_, tensors) = crate::quantize::run_int8(&model, &mut arena, &calib[0]).unwrap();
+        let acts = float.forward_all(&calib[0].depth, &calib[0].obs).unwrap();
+        for (li, o) in outs.into_iter().enumerate() {
+            let Some(Some(t)) = q.tensor_of_layer[li].map(|id| tensors[id as usize].clone()) else {
+                continue; // the concat
+            };
+            let [_, c, h, w] = o.dims();
+            let v = to_vec(o).unwrap();
+            let (mut dq, mut df) = (0.0f64, 0.0f64);
+            for ch in 0..c {
+                for p in 0..h * w {
+                    let engine = t[p * c + ch];
+                    dq += f64::from((v[ch * h * w + p] - engine).abs());
+                    df += f64::from((acts[li][p * c + ch] - engine).abs());
+                }
+            }
+            let name = arch.layers[li].name();
+            if li == 0 {
+                assert!(
+                    dq < 1e-4 * (c * h * w) as f64,
+                    "{name}: fake quant is not the engine"
+                );
+            }
+            assert!(
+                dq < 0.4 * df,
+                "{name}: |fake-quant - int8| {dq} vs |float - int8| {df}"
+            );
+        }
+        let (d_qat, d_float) = (d_qat / n as f64, d_float / n as f64);
+        assert!(
+            d_float > 1e-3,
+            "float and int8 agree suspiciously well: {d_float}"
+        );
+        assert!(
+            d_qat < 0.5 * d_float,
+            "mean |fake-quant - int8| = {d_qat}, mean |float - int8| = {d_float}"
+        );
     }
 
     #[test]

@@ -446,7 +446,9 @@ pub fn train(
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let log_path = out.join("loss.csv");
     let (mut net, mut optim, mut state, mut log) = if resume {
-        let (n, o, s) = load_checkpoint(out, cfg, device)?;
+        let (mut n, o, s) = load_checkpoint(out, cfg, device)?;
+        // Not part of the record: the caller's grids (quantization-aware runs) carry over.
+        n.fake_quant = net.fake_quant.clone();
         if s.dataset_len != samples.len() || s.seed != cfg.seed {
             bail!(
                 "--resume: the checkpoint was trained on {} samples with seed {}, this run has {} with seed {}",
