@@ -108,6 +108,35 @@ impl FloatParams {
             .with_context(|| format!("writing {}", path.display()))
     }
 
+    /// Placeholder parameters of `arch`'s shapes: zero weights and biases, identity batch norm
+    /// (gamma 1, beta 0, mean 0, variance 1). For shape-only uses: a skeleton to load a
+    /// checkpoint into, an arena plan.
+    pub fn zeros(arch: &crate::arch::Arch) -> FloatParams {
+        let mut p = FloatParams::default();
+        for c in arch.convs() {
+            let (o, i, k) = (c.out_channels, c.in_channels, c.kernel);
+            p.insert(
+                format!("{}.weight", c.name),
+                vec![o, i, k, k],
+                vec![0.0; o * i * k * k],
+            );
+            if c.bias {
+                p.insert(format!("{}.bias", c.name), vec![o], vec![0.0; o]);
+            }
+            if c.bn {
+                for (n, v) in [
+                    ("weight", 1.0),
+                    ("bias", 0.0),
+                    ("running_mean", 0.0),
+                    ("running_var", 1.0),
+                ] {
+                    p.insert(format!("{}.bn.{n}", c.name), vec![o], vec![v; o]);
+                }
+            }
+        }
+        p
+    }
+
     /// Inserts a tensor.
     pub fn insert(&mut self, key: String, shape: Vec<usize>, data: Vec<f32>) {
         self.tensors.insert(key, FTensor { shape, data });

@@ -574,28 +574,7 @@ pub fn run(args: QuantizeArgs) -> Result<()> {
 /// The engine's arena requirement for `arch` (its greedy lifetime plan, `Model::arena_bytes`),
 /// from a blob built with placeholder weights: the plan depends on shapes only.
 pub fn engine_arena_bytes(arch: &Arch) -> Result<usize> {
-    let mut params = FloatParams::default();
-    for c in arch.convs() {
-        let (o, i, k) = (c.out_channels, c.in_channels, c.kernel);
-        params.insert(
-            format!("{}.weight", c.name),
-            vec![o, i, k, k],
-            vec![0.0; o * i * k * k],
-        );
-        if c.bias {
-            params.insert(format!("{}.bias", c.name), vec![o], vec![0.0; o]);
-        }
-        if c.bn {
-            for (n, v) in [
-                ("weight", 1.0),
-                ("bias", 0.0),
-                ("running_mean", 0.0),
-                ("running_var", 1.0),
-            ] {
-                params.insert(format!("{}.bn.{n}", c.name), vec![o], vec![v; o]);
-            }
-        }
-    }
+    let params = FloatParams::zeros(arch);
     let float = FloatModel::new(arch, &params)?;
     let cal = Calibration {
         layers: vec![(-1.0, 1.0); arch.layers.len()],

@@ -57,6 +57,10 @@ pub struct ExportArgs {
     /// Range estimator for `--blob`.
     #[arg(long, value_enum, default_value_t = Method::Minmax)]
     pub method: Method,
+    /// Quantize `--blob` onto these grids instead of calibrating: the `fake_quant.json` of a
+    /// `yopo train --qat` run, the grids the network was fine-tuned on.
+    #[arg(long)]
+    pub grids: Option<PathBuf>,
 }
 
 /// The calibration samples (depth + observation map) of dataset samples `idx`.
@@ -92,13 +96,17 @@ pub fn quantize_on_dataset(
     data: &Dataset,
     n: usize,
     method: Method,
+    grids: Option<&FakeQuant>,
     out: &std::path::Path,
 ) -> Result<crate::quantize::Report> {
     let cfg = LossConfig::default().planner;
     let samples = data.samples();
     let cal = calib_samples(samples, &spread(samples.len(), n, false), &cfg)?;
     let held = calib_samples(samples, &spread(samples.len(), n, true), &cfg)?;
-    let ranges = crate::quantize::calibrate(float, &cal, method, 0.01, false)?;
+    let ranges = match grids {
+        Some(g) => g.to_calibration(float.arch.layers.len())?,
+        None => crate::quantize::calibrate(float, &cal, method, 0.01, false)?,
+    };
     let q = crate::quantize::quantize(float, &ranges)?;
     let model =
         yopo_core::blob::Model::from_bytes(&q.blob).map_err(|e| anyhow::anyhow!("{e:?}"))?;
@@ -106,9 +114,12 @@ pub fn quantize_on_dataset(
         std::fs::create_dir_all(d)?;
     }
     std::fs::write(out, &q.blob).with_context(|| format!("writing {}", out.display()))?;
+    let how = match grids {
+        Some(_) => "onto the quantization-aware run's grids".to_string(),
+        None => format!("on {} dataset frames ({method:?})", cal.len()),
+    };
     println!(
-        "quantized on {} dataset frames ({method:?}): {} ({} bytes, arena {} bytes)",
-        cal.len(),
+        "quantized {how}: {} ({} bytes, arena {} bytes)",
         out.display(),
         q.blob.len(),
         model.arena_bytes()
@@ -205,7 +216,18 @@ pub fn export_with(a: &ExportArgs, data: Option<&Dataset>) -> Result<PathBuf> {
                 &loaded
             }
         };
-        quantize_on_dataset(&float, data, a.calib, a.method, &resolve(blob))?;
+        let grids = match &a.grids {
+            Some(p) => Some(FakeQuant::load(&resolve(p))?),
+            None => None,
+        };
+        quantize_on_dataset(
+            &float,
+            data,
+            a.calib,
+            a.method,
+            grids.as_ref(),
+            &resolve(blob),
+        )?;
     }
     Ok(out)
 }
@@ -427,7 +449,7 @@ pub fn train(a: &TrainArgs) -> Result<TrainOutcome> {
     )?;
     let net = if a.resume {
         // Replaced by the checkpoint.
-        Net::from_params(&arch, &trainer::zero_params(&arch), &device)?
+        Net::from_params(&arch, &FloatParams::zeros(&arch), &device)?
     } else if let Some(init) = &a.init {
         let path = resolve(init);
         let params = FloatParams::load(&path)
@@ -590,6 +612,7 @@ mod tests {
                 blob: Some(dir.join("smoke.blob")),
                 calib: 2,
                 method: Method::Minmax,
+                grids: None,
             },
             Some(&data),
         )

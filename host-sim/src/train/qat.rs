@@ -54,6 +54,24 @@ impl FakeQuant {
         }
     }
 
+    /// The calibration whose `quantize::quant_params` are exactly these grids (each range is
+    /// its grid's `[-128, 127]` span), for quantizing a network of `n_layers` layers onto them.
+    pub fn to_calibration(&self, n_layers: usize) -> Result<Calibration> {
+        anyhow::ensure!(
+            self.layers.len() == n_layers,
+            "grids for {} layers, the network has {n_layers}",
+            self.layers.len()
+        );
+        let span = |q: &QuantParams| {
+            let zp = f32::from(q.zero_point);
+            ((-128.0 - zp) * q.scale, (127.0 - zp) * q.scale)
+        };
+        Ok(Calibration {
+            layers: self.layers.iter().map(span).collect(),
+            obs: span(&self.obs),
+        })
+    }
+
     /// Reads `path` (JSON, [`FakeQuant::save`]).
     pub fn load(path: &std::path::Path) -> Result<FakeQuant> {
         let s =
@@ -143,6 +161,21 @@ mod tests {
             let want = f32::from(q[i]) * s[i / (ci * k * k)];
             assert!((g - want).abs() <= 1e-6, "{i}: {g} vs {want}");
         }
+    }
+
+    #[test]
+    fn grids_round_trip_through_a_calibration() {
+        let fq = FakeQuant {
+            depth: DEPTH_QUANT,
+            obs: quant_params(-0.93, 1.07),
+            layers: [(0.0, 5.3), (-2.25, 3.5), (-0.01, 0.7), (-7.0, 0.0)]
+                .iter()
+                .map(|&(lo, hi)| quant_params(lo, hi))
+                .collect(),
+        };
+        let cal = fq.to_calibration(4).unwrap();
+        assert_eq!(FakeQuant::from_calibration(&cal), fq);
+        assert!(fq.to_calibration(5).is_err());
     }
 
     #[test]

@@ -259,36 +259,9 @@ pub fn load_net(dir: &Path, device: &Device) -> Result<Net> {
     };
     let arch = Arch::load(&p.arch())?;
     // A skeleton of the right shapes; the record replaces every tensor (and its parameter id).
-    let skeleton = Net::from_params(&arch, &zero_params(&arch), device)?;
+    let skeleton = Net::from_params(&arch, &crate::float_ref::FloatParams::zeros(&arch), device)?;
     let rec = ModuleRecord::load(p.model()).map_err(rec_err)?;
     skeleton.try_load_record(rec).map_err(rec_err)
-}
-
-/// Zero parameters of the right shapes (running variance 1): a skeleton to load records into.
-pub fn zero_params(arch: &Arch) -> crate::float_ref::FloatParams {
-    let mut p = crate::float_ref::FloatParams::default();
-    for c in arch.convs() {
-        let co = c.out_channels;
-        p.insert(
-            format!("{}.weight", c.name),
-            vec![co, c.in_channels, c.kernel, c.kernel],
-            vec![0.0; co * c.in_channels * c.kernel * c.kernel],
-        );
-        if c.bias {
-            p.insert(format!("{}.bias", c.name), vec![co], vec![0.0; co]);
-        }
-        if c.bn {
-            for (n, v) in [
-                ("weight", 1.0),
-                ("bias", 0.0),
-                ("running_mean", 0.0),
-                ("running_var", 1.0),
-            ] {
-                p.insert(format!("{}.bn.{n}", c.name), vec![co], vec![v; co]);
-            }
-        }
-    }
-    p
 }
 
 /// Reads the checkpoint of run `out`: network, optimizer, state.
