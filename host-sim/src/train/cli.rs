@@ -491,6 +491,14 @@ pub fn train(a: &TrainArgs) -> Result<TrainOutcome> {
                 "--qat fine-tunes trained weights: give --init (or --resume a --qat run)"
             );
         };
+        anyhow::ensure!(
+            fq.layers.len() == arch.layers.len(),
+            "{}: grids for {} layers, {} has {}",
+            path.display(),
+            fq.layers.len(),
+            arch.name,
+            arch.layers.len()
+        );
         net.fake_quant = Some(fq);
     }
     let outcome = trainer::train(
