@@ -52,8 +52,8 @@ pub fn channel_stats(batch: &[Vec<f32>], c: usize) -> (Vec<f32>, Vec<f32>) {
 pub fn random_params(arch: &Arch, seed: u64, samples: &[Sample]) -> Result<FloatParams> {
     arch.validate()?;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut params = FloatParams::default();
-    // 1. He-normal weights; neutral BN and zero biases.
+    // 1. He-normal weights over the neutral placeholder (zero biases, identity BN).
+    let mut params = FloatParams::zeros(arch);
     for c in arch.convs() {
         let fan_in = c.in_channels * c.kernel * c.kernel;
         let std = (2.0 / fan_in as f32).sqrt();
@@ -65,27 +65,6 @@ pub fn random_params(arch: &Arch, seed: u64, samples: &[Sample]) -> Result<Float
             vec![c.out_channels, c.in_channels, c.kernel, c.kernel],
             w,
         );
-        if c.bias {
-            params.insert(
-                format!("{}.bias", c.name),
-                vec![c.out_channels],
-                vec![0.0; c.out_channels],
-            );
-        }
-        if c.bn {
-            for (n, v) in [
-                ("weight", 1.0),
-                ("bias", 0.0),
-                ("running_mean", 0.0),
-                ("running_var", 1.0),
-            ] {
-                params.insert(
-                    format!("{}.bn.{n}", c.name),
-                    vec![c.out_channels],
-                    vec![v; c.out_channels],
-                );
-            }
-        }
     }
     // 2. Layer by layer on the samples.
     let model = FloatModel::new(arch, &params)?;

@@ -89,6 +89,19 @@ fn spread(len: usize, n: usize, half: bool) -> Vec<usize> {
         .collect()
 }
 
+/// The ranges of `float`'s tensors on `n` dataset frames spread evenly over `samples` (the
+/// calibration half; [`quantize_on_dataset`] reports on the other half).
+pub fn calibrate_on_dataset(
+    float: &FloatModel,
+    samples: &[Sample],
+    n: usize,
+    method: Method,
+) -> Result<crate::quantize::Calibration> {
+    let cfg = LossConfig::default().planner;
+    let cal = calib_samples(samples, &spread(samples.len(), n, false), &cfg)?;
+    crate::quantize::calibrate(float, &cal, method, 0.01, false)
+}
+
 /// Quantizes `float` on `n` frames of `data` (evenly spread over its worlds), writes the blob
 /// and prints the agreement on `n` other frames.
 pub fn quantize_on_dataset(
@@ -101,11 +114,10 @@ pub fn quantize_on_dataset(
 ) -> Result<crate::quantize::Report> {
     let cfg = LossConfig::default().planner;
     let samples = data.samples();
-    let cal = calib_samples(samples, &spread(samples.len(), n, false), &cfg)?;
     let held = calib_samples(samples, &spread(samples.len(), n, true), &cfg)?;
     let ranges = match grids {
         Some(g) => g.to_calibration(float.arch.layers.len())?,
-        None => crate::quantize::calibrate(float, &cal, method, 0.01, false)?,
+        None => calibrate_on_dataset(float, samples, n, method)?,
     };
     let q = crate::quantize::quantize(float, &ranges)?;
     let model =
@@ -116,7 +128,7 @@ pub fn quantize_on_dataset(
     std::fs::write(out, &q.blob).with_context(|| format!("writing {}", out.display()))?;
     let how = match grids {
         Some(_) => "onto the quantization-aware run's grids".to_string(),
-        None => format!("on {} dataset frames ({method:?})", cal.len()),
+        None => format!("on {} dataset frames ({method:?})", held.len()),
     };
     println!(
         "quantized {how}: {} ({} bytes, arena {} bytes)",
@@ -475,9 +487,7 @@ pub fn train(a: &TrainArgs) -> Result<TrainOutcome> {
             FakeQuant::load(&path)?
         } else if a.init.is_some() {
             let float = FloatModel::new(&arch, &net.to_params()?)?;
-            let n = data.samples().len();
-            let cal = calib_samples(data.samples(), &spread(n, 64, false), &loss.planner)?;
-            let ranges = crate::quantize::calibrate(&float, &cal, Method::Mse, 0.01, false)?;
+            let ranges = calibrate_on_dataset(&float, data.samples(), 64, Method::Mse)?;
             let fq = FakeQuant::from_calibration(&ranges);
             fq.save(&path)?;
             eprintln!(

@@ -50,6 +50,16 @@ pub struct ConvUnit {
 }
 
 impl ConvUnit {
+    /// Convolution then batch norm (batch statistics on an autodiff device, running ones on a
+    /// plain device).
+    fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        let y = self.conv.forward(x);
+        match &self.bn {
+            Some(bn) => bn.forward(y),
+            None => y,
+        }
+    }
+
     /// The engine's view of this unit: batch norm folded with its running statistics into the
     /// weights and bias, weights on their per-channel int8 grids (straight through).
     fn forward_folded_quantized(&self, c: &Conv, x: Tensor<4>) -> Tensor<4> {
@@ -274,23 +284,15 @@ impl Net {
                 Src::Layer(j) => outs[j].clone(),
             };
             let y = match layer {
-                Layer::Conv(c) if fq.is_some() => {
-                    let u = &self.convs[conv_i];
-                    conv_i += 1;
-                    let y = u.forward_folded_quantized(c, get(&c.input));
-                    if c.relu {
-                        relu(y)
-                    } else {
-                        y
-                    }
-                }
                 Layer::Conv(c) => {
                     let u = &self.convs[conv_i];
                     conv_i += 1;
-                    let mut y = u.conv.forward(get(&c.input));
-                    if let Some(bn) = &u.bn {
-                        y = bn.forward(y);
-                    }
+                    let x = get(&c.input);
+                    let y = if fq.is_some() {
+                        u.forward_folded_quantized(c, x)
+                    } else {
+                        u.forward(x)
+                    };
                     if c.relu {
                         relu(y)
                     } else {
@@ -442,8 +444,10 @@ mod tests {
             .heads_hwc(&Inputs::from_samples(&cfg, &refs, &plain).unwrap())
             .unwrap();
         let (mut d_qat, mut d_float, mut n) = (0.0f64, 0.0f64, 0usize);
+        let mut first_tensors = None;
         for (c, g) in calib.iter().zip(&got) {
-            let (int8, _) = crate::quantize::run_int8(&model, &mut arena, c).unwrap();
+            let (int8, tensors) = crate::quantize::run_int8(&model, &mut arena, c).unwrap();
+            first_tensors.get_or_insert(tensors);
             let f = float.forward(&c.depth, &c.obs).unwrap();
             for ((a, b), x) in g.iter().zip(int8.iter()).zip(f.iter()) {
                 d_qat += f64::from((a - b).abs());
@@ -454,7 +458,7 @@ mod tests {
         // Layer by layer on one frame: the stem is exact; elsewhere one-step rounding
         // differences (summation order) propagate, but stay well below the float's error.
         let outs = net.forward_all(&Inputs::from_samples(&cfg, &refs[..1], &plain).unwrap());
-        let (_, tensors) = crate::quantize::run_int8(&model, &mut arena, &calib[0]).unwrap();
+        let tensors = first_tensors.unwrap();
         let acts = float.forward_all(&calib[0].depth, &calib[0].obs).unwrap();
         for (li, o) in outs.into_iter().enumerate() {
             let Some(Some(t)) = q.tensor_of_layer[li].map(|id| tensors[id as usize].clone()) else {
