@@ -70,10 +70,14 @@ fn deserialize<T: DeserializeOwned>(payload: &[u8]) -> Result<T, LinkError> {
 }
 
 /// Decodes one frame: its COBS bytes without the closing `0x00` (a received slice between
-/// two delimiters).
+/// two delimiters). A slice that contains a `0x00` is not one frame ([`LinkError::Cobs`]).
 pub fn decode(encoded: &[u8]) -> Result<Message, LinkError> {
     if encoded.len() >= MAX_ENCODED_FRAME {
         return Err(LinkError::Oversize);
+    }
+    // `cobs::decode` stops at the first delimiter and ignores what follows it; a frame has none.
+    if encoded.contains(&0) {
+        return Err(LinkError::Cobs);
     }
     let mut raw = [0u8; MAX_RAW_FRAME];
     let n = match cobs::decode(encoded, &mut raw) {

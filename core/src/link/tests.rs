@@ -215,6 +215,23 @@ fn well_formed_frames_with_bad_contents_get_their_own_errors() {
     assert_eq!(decode(&f[..n]), Err(LinkError::Oversize));
 }
 
+/// Regression (fuzz target `link`, fuzz/regressions/link/): `cobs::decode` stops at the first
+/// `0x00` and ignores the rest, so a slice holding a delimiter and a valid frame before or
+/// after it was accepted, with the other bytes silently dropped.
+#[test]
+fn one_shot_decoding_refuses_slices_with_a_delimiter() {
+    let (out, n) = frame(&Message::State(state_msg()));
+    let body = &out[..n - 1];
+    assert!(decode(body).is_ok());
+    let mut led = std::vec![0u8];
+    led.extend_from_slice(body);
+    assert_eq!(decode(&led), Err(LinkError::Cobs));
+    let mut trailing = body.to_vec();
+    trailing.extend_from_slice(&[0, 9, 9, 9]);
+    assert_eq!(decode(&trailing), Err(LinkError::Cobs));
+    assert_eq!(decode(&out[..n]), Err(LinkError::Cobs));
+}
+
 #[test]
 fn decoder_resynchronises_after_garbage_corruption_and_oversize() {
     let msgs = all_messages();

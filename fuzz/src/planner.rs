@@ -1,0 +1,122 @@
+//! Target `planner`: the whole planner, frame and state in, plan out, with the shipped model
+//! (`weights/compact.blob`).
+//!
+//! Input layout: the configuration selector of [`crate::head`], the state (`9 x f32`), then a
+//! frame as [`crate::preprocess`] reads it (geometry, flags, optional stride, pixel bytes).
+//!
+//! Invariants:
+//! - the planner answers `Ok` exactly when the configuration validates, preprocessing accepts
+//!   the frame ([`crate::preprocess::expected_error`]) and the state can be observed; otherwise
+//!   the error names the stage that refused;
+//! - a plan is what decoding its own head output gives ([`crate::invariants`], all of them),
+//!   with `degraded_input` from the frame's statistics; the head is finite;
+//! - planning the same frame again gives the same head bit for bit, and the plan of that head
+//!   with the first plan as the previous one (top-k continuity);
+//! - an arena one byte short is [`PlannerError::ArenaTooSmall`].
+use crate::bytes::{Reader, Writer};
+use crate::head::{read_config, read_state, write_state};
+use crate::invariants::{decode_select_plan, plan_bytes};
+use crate::preprocess::{expected_error, read_frame, write_frame};
+use std::sync::OnceLock;
+use yopo_core::blob::Model;
+use yopo_core::observe::{observation_map, State};
+use yopo_core::plan::{PlanFlags, NO_ANCHOR};
+use yopo_core::planner::{Planner, PlannerError};
+use yopo_core::preprocess::{DepthEncoding, PreprocessConfig};
+
+/// The shipped int8 model.
+pub static BLOB: &[u8] = include_bytes!("../../weights/compact.blob");
+
+fn model() -> &'static Model<'static> {
+    static MODEL: OnceLock<Model<'static>> = OnceLock::new();
+    MODEL.get_or_init(|| Model::from_bytes(BLOB).expect("the shipped blob validates"))
+}
+
+/// An input of this target: upstream configuration, `state`, a frame of a supported size.
+pub fn input(state: &State, size: u8, encoding: DepthEncoding, pixels: &[u8]) -> Vec<u8> {
+    let mut w = Writer::default();
+    w.u8(0);
+    write_state(&mut w, state);
+    write_frame(&mut w, size, encoding, false, pixels);
+    w.bytes
+}
+
+/// Runs the target on `data`.
+pub fn check(data: &[u8]) {
+    let mut r = Reader::new(data);
+    let config = read_config(&mut r);
+    let state = read_state(&mut r);
+    let frame = read_frame(&mut r);
+    let frame = frame.view();
+    let model = model().clone();
+
+    let mut planner = match Planner::new(config, model) {
+        Ok(p) => p,
+        Err(e) => {
+            assert!(
+                config.validate().is_err(),
+                "valid configuration refused: {e:?}"
+            );
+            assert!(matches!(e, PlannerError::Config(_)), "{e:?}");
+            return;
+        }
+    };
+    assert!(config.validate().is_ok(), "invalid configuration accepted");
+    let need = planner.arena_bytes();
+    let mut arena = vec![0u8; need];
+    let short = planner.plan(&mut arena[..need - 1], &frame, &state);
+    assert_eq!(
+        short.err(),
+        Some(PlannerError::ArenaTooSmall {
+            need,
+            have: need - 1
+        })
+    );
+
+    let pre = PreprocessConfig::from_planner(&config);
+    let expected = match expected_error(&frame, &pre, planner.model().depth_quant()) {
+        Some(e) => Some(PlannerError::Preprocess(e)),
+        None => observation_map(&config, &state)
+            .err()
+            .map(PlannerError::Observe),
+    };
+    let first = planner.plan(&mut arena, &frame, &state);
+    let first = match (first, expected) {
+        (Err(e), Some(x)) => {
+            assert_eq!(e, x);
+            return;
+        }
+        (Ok(_), Some(x)) => panic!("accepted, but expected {x:?}"),
+        (Err(e), None) => panic!("refused a valid frame and state: {e:?}"),
+        (Ok(report), None) => report,
+    };
+    assert!(first.head.iter().all(|v| v.is_finite()), "non-finite head");
+    let stats = first.depth.expect("plan reports the depth statistics");
+    let flags = PlanFlags {
+        degraded_input: stats.degraded,
+        ..PlanFlags::default()
+    };
+    let expect = decode_select_plan(&config, &state, &first.head, None, flags);
+    assert_eq!(
+        plan_bytes(&first.plan),
+        plan_bytes(&expect),
+        "plan != decode of its head"
+    );
+
+    let second = planner
+        .plan(&mut arena, &frame, &state)
+        .expect("the same frame and state again");
+    let bits = |h: &[f32]| h.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+    assert_eq!(
+        bits(&first.head),
+        bits(&second.head),
+        "network not deterministic"
+    );
+    let previous = (first.plan.anchor != NO_ANCHOR).then(|| first.plan.inner());
+    let expect = decode_select_plan(&config, &state, &second.head, previous, flags);
+    assert_eq!(
+        plan_bytes(&second.plan),
+        plan_bytes(&expect),
+        "continuity plan differs"
+    );
+}

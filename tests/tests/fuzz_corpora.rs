@@ -1,0 +1,272 @@
+//! The fuzz corpora as ordinary tests (stable, no libFuzzer): every file under
+//! `fuzz/corpus/<target>/` and `fuzz/regressions/<target>/` goes through the target's check
+//! (`yopo_fuzz::<target>::check`), which asserts the target's invariants.
+//!
+//! The seed files (`seed-*`) are generated here from real inputs: tiny synthetic blobs, every
+//! link message, head outputs of the shipped model on simulator frames, simulator depth frames
+//! in both encodings. `UPDATE_CORPUS=1 cargo test -p yopo-tests --test fuzz_corpora` rewrites
+//! them; without it the test checks that the committed seeds are what this file generates.
+//! Files found by fuzzing (`cargo fuzz cmin`-ed) sit beside them under their hash names.
+use glam::{Quat, Vec3};
+use std::path::{Path, PathBuf};
+use yopo_core::blob::Model;
+use yopo_core::config::PlannerConfig;
+use yopo_core::decode::RAW_LEN;
+use yopo_core::link::{
+    encode, Fault, FaultCode, Health, Heartbeat, Message, PlanMsg, Role, StateMsg,
+    MAX_ENCODED_FRAME,
+};
+use yopo_core::nn::synth::{tiny_model, TINY_WEIGHTS_BYTES};
+use yopo_core::observe::State;
+use yopo_core::plan::{plan_from_head, PlanFlags};
+use yopo_core::planner::Planner;
+use yopo_core::preprocess::{DepthEncoding, DepthFrame};
+use yopo_host::arch::repo_path;
+use yopo_host::camera::DepthCamera;
+use yopo_host::world::{MazeKind, World, WorldParams, START};
+
+const REGEN: &str = "UPDATE_CORPUS=1 cargo test -p yopo-tests --test fuzz_corpora";
+
+fn fuzz_dir() -> PathBuf {
+    repo_path("fuzz")
+}
+
+/// A simulator frame: 160 x 90 millimetres and metres.
+fn sim_frame(kind: MazeKind, seed: u64, yaw: f32) -> (Vec<u8>, Vec<u8>) {
+    let world = World::generate(&WorldParams::new(kind, seed));
+    let raw =
+        DepthCamera::upstream().render(&world, START + Vec3::ZERO, Quat::from_rotation_z(yaw));
+    assert_eq!((raw.width, raw.height), (160, 90));
+    let mm = raw
+        .millimetres
+        .iter()
+        .flat_map(|v| v.to_le_bytes())
+        .collect();
+    let m = raw.metres.iter().flat_map(|v| v.to_le_bytes()).collect();
+    (mm, m)
+}
+
+fn state(i: u32) -> State {
+    let s = i as f32;
+    State {
+        vel: [3.0 + s, 0.5 - s, 0.1],
+        acc: [0.2, -0.4 * s, 0.0],
+        goal: [20.0, 4.0 * s - 2.0, 0.5],
+    }
+}
+
+fn tiny_blob(seed: u64, width: usize) -> Vec<u8> {
+    let mut w = vec![0u8; TINY_WEIGHTS_BYTES];
+    let mut b = vec![0u8; TINY_WEIGHTS_BYTES + 64 * 1024];
+    let n = tiny_model(seed, width, &mut w, &mut b).expect("tiny model");
+    b.truncate(n);
+    b
+}
+
+fn messages() -> Vec<(&'static str, Message)> {
+    let st = StateMsg {
+        seq: 7,
+        timestamp_us: 1_234_567,
+        vel: [3.0, 0.1, -0.2],
+        acc: [0.5, 0.0, 0.1],
+        goal: [15.0, -2.0, 0.5],
+    };
+    let cfg = PlannerConfig::UPSTREAM;
+    let mut raw = [0.0f32; RAW_LEN];
+    raw[7 * 35 + 14] = 2.0;
+    let plan = plan_from_head(&cfg, &st.state(), &raw, None, PlanFlags::default());
+    vec![
+        ("state", Message::State(st)),
+        ("plan", Message::Plan(PlanMsg::from_plan(8, &st, &plan))),
+        (
+            "heartbeat",
+            Message::Heartbeat(Heartbeat {
+                seq: 300,
+                role: Role::Planner,
+                health: Health::Degraded,
+                uptime_ms: 99_000,
+                rx_frames: 1_000_000,
+                rx_errors: 3,
+            }),
+        ),
+        (
+            "fault",
+            Message::Fault(Fault {
+                seq: 2,
+                code: FaultCode::DepthTimeout,
+                detail: 120,
+                timestamp_us: u64::MAX,
+            }),
+        ),
+    ]
+}
+
+/// `(target, name, bytes)` of every seed.
+fn seeds() -> Vec<(&'static str, String, Vec<u8>)> {
+    let mut out = Vec::new();
+    for (seed, width) in [(1u64, 1usize), (2, 1)] {
+        out.push((
+            "blob",
+            format!("tiny-{seed}-w{width}"),
+            tiny_blob(seed, width),
+        ));
+    }
+
+    let mut stream = vec![0u8];
+    for (name, msg) in messages() {
+        let mut wire = [0u8; MAX_ENCODED_FRAME];
+        let n = encode(&msg, &mut wire).expect("encode");
+        out.push(("link", format!("frame-{name}"), wire[..n - 1].to_vec()));
+        stream.extend_from_slice(&wire[..n]);
+        // The raw frame (version, id, payload): COBS-decode the frame and drop the CRC.
+        let mut raw = vec![0u8; n];
+        let m = cobs::decode(&wire[..n - 1], &mut raw).expect("cobs");
+        out.push(("link", format!("raw-{name}"), raw[..m - 4].to_vec()));
+    }
+    out.push(("link", "stream".into(), stream));
+
+    let frames = [
+        ("forest", sim_frame(MazeKind::Forest, 1, 0.0)),
+        ("walls", sim_frame(MazeKind::Walls, 2, 0.4)),
+    ];
+    for (name, (mm, m)) in &frames {
+        out.push((
+            "preprocess",
+            format!("{name}-16uc1"),
+            yopo_fuzz::preprocess::input(0, DepthEncoding::Mono16Mm, false, mm),
+        ));
+        out.push((
+            "preprocess",
+            format!("{name}-32fc1"),
+            yopo_fuzz::preprocess::input(0, DepthEncoding::Float32M, false, m),
+        ));
+    }
+    // A 640 x 480 frame tiled from one row of a simulator frame (flags bit 2).
+    let mut tiled =
+        yopo_fuzz::preprocess::input(3, DepthEncoding::Mono16Mm, false, &frames[0].1 .0[..320]);
+    tiled[3] |= 4;
+    out.push(("preprocess", "tiled-640x480".into(), tiled));
+
+    // Planner inputs, and the shipped model's heads on them for the head target.
+    let model = Model::from_bytes(yopo_fuzz::planner::BLOB).expect("shipped blob");
+    for (i, (name, (mm, _))) in frames.iter().enumerate() {
+        let st = state(i as u32);
+        out.push((
+            "planner",
+            (*name).to_string(),
+            yopo_fuzz::planner::input(&st, 0, DepthEncoding::Mono16Mm, mm),
+        ));
+        let mut planner = Planner::new(PlannerConfig::UPSTREAM, model.clone()).expect("planner");
+        let mut arena = vec![0u8; planner.arena_bytes()];
+        let frame = DepthFrame {
+            width: 160,
+            height: 90,
+            encoding: DepthEncoding::Mono16Mm,
+            step: 0,
+            big_endian: false,
+            data: mm,
+        };
+        let report = planner.plan(&mut arena, &frame, &st).expect("plan");
+        out.push((
+            "head",
+            format!("{name}-6ms"),
+            yopo_fuzz::head::input(6.0, &st, &report.head, None),
+        ));
+        out.push((
+            "head",
+            format!("{name}-3ms-previous"),
+            yopo_fuzz::head::input(3.0, &st, &report.head, Some([2.0, 0.5, 0.0])),
+        ));
+    }
+    let mut special = [0.0f32; RAW_LEN];
+    let values = [
+        f32::NAN,
+        f32::INFINITY,
+        -f32::INFINITY,
+        f32::MAX,
+        -f32::MAX,
+        1e-45,
+        -0.0,
+        40.0,
+    ];
+    for (i, v) in special.iter_mut().enumerate() {
+        *v = values[i % values.len()];
+    }
+    out.push((
+        "head",
+        "special-values".into(),
+        yopo_fuzz::head::input(6.0, &state(0), &special, None),
+    ));
+    out.push((
+        "head",
+        "zeros".into(),
+        yopo_fuzz::head::input(6.0, &state(0), &[0.0; RAW_LEN], None),
+    ));
+    out
+}
+
+/// Serialises the tests that read the corpus (regeneration writes it).
+static FILES: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn files(dir: &Path) -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map(|d| {
+            d.filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| p.is_file())
+                .collect()
+        })
+        .unwrap_or_default();
+    v.sort();
+    v
+}
+
+#[test]
+fn seed_corpora_are_what_their_sources_give() {
+    let _files = FILES.lock().unwrap_or_else(|e| e.into_inner());
+    let update = std::env::var_os("UPDATE_CORPUS").is_some_and(|v| v != "0");
+    for (target, name, bytes) in seeds() {
+        let p = fuzz_dir()
+            .join("corpus")
+            .join(target)
+            .join(format!("seed-{name}"));
+        if update {
+            std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+            std::fs::write(&p, &bytes).unwrap();
+        } else {
+            let have = std::fs::read(&p)
+                .unwrap_or_else(|e| panic!("{}: {e} (regenerate: {REGEN})", p.display()));
+            assert!(
+                have == bytes,
+                "{} is stale (regenerate: {REGEN})",
+                p.display()
+            );
+        }
+    }
+}
+
+#[test]
+fn corpora_and_regressions_hold_the_invariants() {
+    let _files = FILES.lock().unwrap_or_else(|e| e.into_inner());
+    let mut failures = Vec::new();
+    for (target, check) in yopo_fuzz::TARGETS {
+        let mut n = 0;
+        for sub in ["corpus", "regressions"] {
+            for p in files(&fuzz_dir().join(sub).join(target)) {
+                let data = std::fs::read(&p).unwrap();
+                if std::panic::catch_unwind(|| check(&data)).is_err() {
+                    failures.push(p.display().to_string());
+                }
+                n += 1;
+            }
+        }
+        assert!(
+            n > 0,
+            "no corpus for fuzz target {target} (regenerate: {REGEN})"
+        );
+        println!("{target}: {n} inputs");
+    }
+    assert!(
+        failures.is_empty(),
+        "inputs that break an invariant: {failures:?}"
+    );
+}
