@@ -331,3 +331,99 @@ pub fn decode_select_plan(
     }
     p
 }
+
+#[cfg(test)]
+mod tests {
+    //! The checks bite: each invariant rejects a hand-broken output.
+    use super::*;
+    use yopo_core::decode::RAW_LEN;
+
+    fn raw() -> RawHead {
+        let mut raw = [0.0f32; RAW_LEN];
+        for (i, v) in raw.iter_mut().enumerate() {
+            *v = ((i * 37 % 101) as f32 / 50.0) - 1.0;
+        }
+        raw
+    }
+
+    fn state() -> State {
+        State {
+            vel: [3.0, 0.2, 0.0],
+            acc: [0.1, 0.0, 0.0],
+            goal: [10.0, 0.0, 0.0],
+        }
+    }
+
+    #[test]
+    fn a_decoded_head_passes_every_check() {
+        let cfg = PlannerConfig::UPSTREAM;
+        let p = decode_select_plan(&cfg, &state(), &raw(), None, PlanFlags::default());
+        assert_ne!(p.anchor, NO_ANCHOR);
+    }
+
+    #[test]
+    #[should_panic(expected = "inner waypoint: yaw")]
+    fn an_inner_waypoint_outside_its_frustum_is_caught() {
+        let cfg = PlannerConfig::UPSTREAM;
+        let raw = raw();
+        let mut c = decode_all(&cfg, &raw)[0];
+        // Mirror the waypoint to the other side of the image.
+        c.inner[1] = -c.inner[1];
+        candidate(&cfg, &anchors(&cfg)[0], &raw[..HEAD_CHANNELS], &c);
+    }
+
+    #[test]
+    #[should_panic(expected = "the best admitted are")]
+    fn choosing_another_admitted_candidate_is_caught() {
+        let cfg = PlannerConfig::UPSTREAM;
+        let mut raw = raw();
+        for k in 0..N_ANCHORS {
+            for i in 0..10 {
+                raw[k * HEAD_CHANNELS + 15 + i] = 5.0; // corridor means near 1
+                raw[k * HEAD_CHANNELS + 25 + i] = -5.0; // scales near b_min: admitted
+            }
+        }
+        let cands = decode_all(&cfg, &raw);
+        let mut s = select(&cfg, &cands, None);
+        assert!(
+            s.admitted.count_ones() >= 2,
+            "the test needs two admitted candidates"
+        );
+        let other = (0..N_ANCHORS as u8)
+            .find(|&k| s.admitted & (1 << k) != 0 && Some(k) != s.index)
+            .unwrap();
+        s.index = Some(other);
+        selection(&cfg, &cands, &s);
+    }
+
+    #[test]
+    #[should_panic(expected = "nothing admitted but no braking flag")]
+    fn a_missing_braking_flag_is_caught() {
+        let cfg = PlannerConfig::UPSTREAM;
+        let mut raw = raw();
+        for k in 0..N_ANCHORS {
+            for i in 0..10 {
+                raw[k * HEAD_CHANNELS + 15 + i] = -10.0; // corridor means far below their scales
+            }
+        }
+        let cands = decode_all(&cfg, &raw);
+        let mut s = select(&cfg, &cands, None);
+        assert_eq!(s.admitted, 0);
+        s.brake = false;
+        selection(&cfg, &cands, &s);
+    }
+
+    #[test]
+    #[should_panic(expected = "does not start at the drone")]
+    fn a_plan_that_does_not_start_at_the_drone_is_caught() {
+        let cfg = PlannerConfig::UPSTREAM;
+        let raw = raw();
+        let cands = decode_all(&cfg, &raw);
+        let s = select(&cfg, &cands, None);
+        let mut p = plan_from_head(&cfg, &state(), &raw, None, PlanFlags::default());
+        for axis in &mut p.trajectory.control[0] {
+            axis[0] += 0.5;
+        }
+        plan(&cfg, &state(), &cands, &s, &p);
+    }
+}
