@@ -31,7 +31,8 @@ pub fn with_fixed_crc(bytes: &[u8]) -> Option<Vec<u8>> {
 /// Runs the target on `data`.
 pub fn check(data: &[u8]) {
     check_blob(data);
-    if let Some(fixed) = with_fixed_crc(data) {
+    // Only when the checksum was wrong: otherwise the same blob would be checked twice.
+    if let Some(fixed) = with_fixed_crc(data).filter(|f| f[..] != *data) {
         check_blob(&fixed);
     }
 }

@@ -282,30 +282,21 @@ pub fn trajectory_finite(t: &Trajectory) {
     }
 }
 
-/// The plan as a link message: encodes, decodes back to the same bytes.
-pub fn plan_message(state: &State, plan: &Plan) {
-    let state_msg = StateMsg {
-        seq: 1,
-        timestamp_us: 2,
-        vel: state.vel,
-        acc: state.acc,
-        goal: state.goal,
-    };
-    let msg = Message::Plan(PlanMsg::from_plan(3, &state_msg, plan));
-    let mut wire = [0u8; link::MAX_ENCODED_FRAME];
-    let n = link::encode(&msg, &mut wire).expect("every plan fits a frame");
-    let back = link::decode(&wire[..n - 1]).expect("a plan frame decodes");
-    let mut again = [0u8; link::MAX_ENCODED_FRAME];
-    let m = link::encode(&back, &mut again).expect("re-encodes");
-    assert_eq!(wire[..n], again[..m]);
-}
-
-/// The plan's wire bytes (a [`PlanMsg`]): every field, bit for bit.
+/// The plan's wire bytes (a [`PlanMsg`]: every field, bit for bit), checked to decode and
+/// re-encode to the same bytes.
 pub fn plan_bytes(plan: &Plan) -> Vec<u8> {
-    let msg = Message::Plan(PlanMsg::from_plan(0, &StateMsg::default(), plan));
-    let mut wire = [0u8; link::MAX_ENCODED_FRAME];
-    let n = link::encode(&msg, &mut wire).expect("every plan fits a frame");
-    wire[..n].to_vec()
+    let wire = crate::link::wire(&Message::Plan(PlanMsg::from_plan(
+        0,
+        &StateMsg::default(),
+        plan,
+    )));
+    let back = link::decode(&wire[..wire.len() - 1]).expect("a plan frame decodes");
+    assert_eq!(
+        crate::link::wire(&back),
+        wire,
+        "a plan message does not round-trip"
+    );
+    wire
 }
 
 /// All three invariants for one raw head output, stage by stage (decode, select with
@@ -324,10 +315,10 @@ pub fn decode_select_plan(
     let p = plan_from_selection(config, state, &cands, &s, flags_in);
     plan(config, state, &cands, &s, &p);
     assert_eq!(p.flags.degraded_input, flags_in.degraded_input);
-    plan_message(state, &p);
+    let bytes = plan_bytes(&p);
     if previous_inner.is_none() {
         let q = plan_from_head(config, state, raw, None, flags_in);
-        assert_eq!(plan_bytes(&p), plan_bytes(&q), "plan_from_head differs");
+        assert_eq!(bytes, plan_bytes(&q), "plan_from_head differs");
     }
     p
 }
@@ -342,6 +333,15 @@ mod tests {
         let mut raw = [0.0f32; RAW_LEN];
         for (i, v) in raw.iter_mut().enumerate() {
             *v = ((i * 37 % 101) as f32 / 50.0) - 1.0;
+        }
+        raw
+    }
+
+    /// `raw` with every cell's corridor means and scales at these raw values.
+    fn with_corridors(mut raw: RawHead, mu: f32, b: f32) -> RawHead {
+        for cell in raw.chunks_exact_mut(HEAD_CHANNELS) {
+            cell[15..25].fill(mu);
+            cell[25..35].fill(b);
         }
         raw
     }
@@ -376,13 +376,8 @@ mod tests {
     #[should_panic(expected = "the best admitted are")]
     fn choosing_another_admitted_candidate_is_caught() {
         let cfg = PlannerConfig::UPSTREAM;
-        let mut raw = raw();
-        for k in 0..N_ANCHORS {
-            for i in 0..10 {
-                raw[k * HEAD_CHANNELS + 15 + i] = 5.0; // corridor means near 1
-                raw[k * HEAD_CHANNELS + 25 + i] = -5.0; // scales near b_min: admitted
-            }
-        }
+        // Means near 1, scales near b_min: every candidate admitted.
+        let raw = with_corridors(raw(), 5.0, -5.0);
         let cands = decode_all(&cfg, &raw);
         let mut s = select(&cfg, &cands, None);
         assert!(
@@ -400,12 +395,8 @@ mod tests {
     #[should_panic(expected = "nothing admitted but no braking flag")]
     fn a_missing_braking_flag_is_caught() {
         let cfg = PlannerConfig::UPSTREAM;
-        let mut raw = raw();
-        for k in 0..N_ANCHORS {
-            for i in 0..10 {
-                raw[k * HEAD_CHANNELS + 15 + i] = -10.0; // corridor means far below their scales
-            }
-        }
+        // Means near 0, far below their scales: nothing admitted.
+        let raw = with_corridors(raw(), -10.0, 0.0);
         let cands = decode_all(&cfg, &raw);
         let mut s = select(&cfg, &cands, None);
         assert_eq!(s.admitted, 0);
