@@ -108,13 +108,64 @@ impl From<GraphError> for BlobError {
 impl core::fmt::Display for BlobError {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         match self {
-            BlobError::Graph(g) => write!(f, "weights blob: {g}"),
-            other => write!(f, "weights blob rejected: {other:?}"),
+            BlobError::TooShort { len } => write!(
+                f,
+                "weights blob is {len} bytes, shorter than its {PREFIX_BYTES}-byte prefix"
+            ),
+            BlobError::BadMagic => f.write_str("weights blob does not start with the magic YOPB"),
+            BlobError::UnsupportedVersion { found } => write!(
+                f,
+                "weights blob format version {found} is not supported (this loader reads \
+                 version {FORMAT_VERSION})"
+            ),
+            BlobError::BadFlags { found } => {
+                write!(f, "weights blob sets reserved flags {found:#06x}")
+            }
+            BlobError::LengthMismatch { expected, found } => write!(
+                f,
+                "weights blob is {found} bytes, but its prefix implies {expected} bytes"
+            ),
+            BlobError::CrcMismatch { stored, computed } => write!(
+                f,
+                "weights blob CRC-32 mismatch: stored {stored:#010x}, computed {computed:#010x}"
+            ),
+            BlobError::NonZeroPadding => {
+                f.write_str("weights blob padding between header and weights is not zero")
+            }
+            BlobError::HeaderDecode => f.write_str(
+                "weights blob header does not decode, or has more ops or tensors than the core \
+                 holds",
+            ),
+            BlobError::TrailingHeaderBytes => {
+                f.write_str("weights blob header is shorter than its declared length")
+            }
+            BlobError::Graph(g) => write!(f, "weights blob graph is invalid: {g}"),
+            BlobError::Arena(a) => write!(f, "weights blob arena planning failed: {a}"),
+            BlobError::BufferTooSmall { need, have } => write!(
+                f,
+                "blob output buffer too small: need {need} bytes, have {have}"
+            ),
+            BlobError::TooManyOps => write!(
+                f,
+                "model builder reached the limit of {} ops",
+                crate::nn::graph::MAX_OPS
+            ),
+            BlobError::BadArgument => f.write_str(
+                "model builder argument is invalid (unknown tensor, bad scale or bad shape)",
+            ),
         }
     }
 }
 
-impl core::error::Error for BlobError {}
+impl core::error::Error for BlobError {
+    fn source(&self) -> Option<&(dyn core::error::Error + 'static)> {
+        match self {
+            BlobError::Graph(g) => Some(g),
+            BlobError::Arena(a) => Some(a),
+            _ => None,
+        }
+    }
+}
 
 fn align4(n: usize) -> Option<usize> {
     n.checked_add(3).map(|v| v & !3)

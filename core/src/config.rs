@@ -81,19 +81,26 @@ pub enum ConfigError {
 impl core::fmt::Display for ConfigError {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         match self {
-            ConfigError::NotPositive(name) => {
-                write!(f, "config field `{name}` must be finite and > 0")
-            }
-            ConfigError::OutOfRange(name) => write!(f, "config field `{name}` is out of range"),
+            ConfigError::NotPositive(name) => write!(
+                f,
+                "configuration field `{name}` must be a finite number greater than 0"
+            ),
+            ConfigError::OutOfRange(name) => write!(
+                f,
+                "configuration field `{name}` is outside the range the core supports"
+            ),
         }
     }
 }
+
+impl core::error::Error for ConfigError {}
 
 /// Largest accepted distance field (`tail_radius_max`, `goal_length`, `max_depth`), metres.
 pub const MAX_DISTANCE: f32 = 1000.0;
 
 impl PlannerConfig {
-    /// The upstream YOPO-MINCO defaults (`YOPO/config/traj_opt.yaml` at the MINCO snapshot).
+    /// The upstream YOPO-MINCO defaults (its trajectory-optimisation configuration,
+    /// `traj_opt.yaml`).
     pub const UPSTREAM: PlannerConfig = PlannerConfig {
         camera_hfov_deg: 90.0,
         camera_vfov_deg: 60.0,

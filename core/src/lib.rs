@@ -10,22 +10,84 @@
 //!
 //! ## Data flow
 //!
-//! The modules follow the data, one way:
+//! [`planner::Planner::plan`] runs one step in this order (the [`planner::Stage`] hooks of
+//! [`planner::Planner::plan_staged`] mark the three stages):
 //!
 //! ```text
-//! frame -> preprocess -> backbone -> head -> decode -> minco -> select -> plan -> link
+//! frame -> preprocess -> observe -> nn (backbone, head) -> decode -> select -> minco -> plan
 //! ```
 //!
-//! | stage | module | what it does |
-//! |---|---|---|
-//! | configuration | [`config`] | upstream defaults, deploy-speed scaling |
-//! | anchors | [`anchor`] | the 3x5 lattice of homotopy anchors, their rotations |
-//! | observation | [`observe`] | normalised state rotated into each anchor's frame (9x3x5) |
-//! | decode | [`decode`] | 35 raw head channels per anchor -> [`decode::Candidate`] |
-//! | MINCO | [`minco`] | two-piece minimum-jerk trajectory from a candidate |
-//! | select | [`select`] | corridor admission, argmax score, braking fallback |
-//! | plan | [`plan`] | what the flight controller receives |
-//! | link | [`link`] | messages, frames and transports to the flight controller |
+//! ```text
+//! [Preprocess] DepthFrame --preprocess--> i8 96x160 depth --> nn: backbone --+
+//! [Backbone]   State --observe--> 3x5x9 observation map ----> nn: head <-----+
+//!                                                                 |
+//!                                                        f32 3x5x35 head output
+//!                                                                 v
+//! [Decode]     decode (15 candidates) -> select (one) -> minco (the chosen one) -> Plan
+//! ```
+//!
+//! 1. **Preprocess** ([`preprocess`]): the depth frame is resampled, validated, normalised,
+//!    quantized to the model's input scale and hole-filled into the first
+//!    [`planner::DEPTH_BYTES`] of the caller's arena; too many invalid pixels set
+//!    `degraded_input`.
+//! 2. **Backbone** ([`observe`], [`nn`] via [`blob::Model::run`]): the state is turned into
+//!    the 3x5x9 observation map (checked and normalised, rotated into each anchor's frame),
+//!    *then* the one int8 graph runs: the backbone on the depth image and the head, whose
+//!    first convolution takes the observation map as a side input at its own scale; the
+//!    3x5x35 head output is dequantized to `f32`.
+//! 3. **Decode** ([`plan::plan_from_head`]): all 15 cells are decoded into candidates
+//!    ([`decode`]), one is selected ([`select`]: corridor admission, argmax score, braking
+//!    fallback, top-k continuity against the previous plan), and only then is the two-piece
+//!    MINCO trajectory of the chosen candidate solved ([`minco`], in
+//!    [`plan::plan_from_selection`]); with no candidate, an invalid state or configuration or
+//!    a failed solve, a stop trajectory is planned instead. The result is the [`plan::Plan`],
+//!    which the planner also keeps for the next step's continuity.
+//!
+//! The planner never touches the link: the firmware reads the state from a
+//! [`link::StateMsg`] and sends the plan as [`link::PlanMsg::from_plan`] over its transport.
+//!
+//! ## Modules
+//!
+//! Every module of the crate, nested ones under their parent:
+//!
+//! | module | what it holds |
+//! |---|---|
+//! | [`anchor`] | the 3x5 lattice of homotopy anchors, their angles and rotations |
+//! | [`arch`] | target-specific kernels; the only module where `unsafe` (inline assembly) is allowed |
+//! | [`arch::insn`] | `SMLAD`, `SXTB16`, `SXTAB16`: one register-only `asm!` each on Armv7E-M, Rust models elsewhere |
+//! | [`arch::insn::emulated`] | the bit-exact Rust models of those instructions |
+//! | `arch::insn::dsp_asm` | (private, DSP targets only) the `asm!` versions |
+//! | [`arch::dsp`] | CMSIS-NN-style int8 convolution; its two `asm!` loops load from and store to checked slices |
+//! | `arch::tests` | (tests only) the DSP kernel against the reference kernel, byte for byte |
+//! | [`blob`] | the weights blob: validated zero-copy [`blob::Model`], blob writer, model builder |
+//! | [`config`] | [`config::PlannerConfig`]: upstream defaults, deploy-speed scaling, validation; contract sizes |
+//! | [`decode`] | 35 raw head channels per anchor -> [`decode::Candidate`] |
+//! | [`link`] | the flight-controller link: versions, sizes, [`link::LinkError`] |
+//! | [`link::message`] | the four messages (state, plan, heartbeat, fault) and the plan-flag bits |
+//! | [`link::message::flag_bits`] | the wire bit of each [`plan::PlanFlags`] flag |
+//! | [`link::frame`] | framing (version, id, postcard, CRC-32C, COBS) and the streaming decoder |
+//! | [`link::uart`] | the link over an `embedded-io` byte stream (UART, USB CDC, TCP) |
+//! | [`link::spi`] | the link over SPI: controller (flight controller) and peripheral (co-processor) ends |
+//! | [`link::convert`] | NED/ENU world estimates and attitude to the FLU body [`link::StateMsg`] |
+//! | `link::tests` | (tests only) round trips, corruption, resynchronisation, random streams |
+//! | [`minco`] | two-piece minimum-jerk MINCO trajectories: solve, sample, bounds, re-timing |
+//! | [`nn`] | the int8 inference engine |
+//! | [`nn::graph`] | the versioned op list and its validation |
+//! | [`nn::requantize`] | fixed-point multipliers, TFLite single rounding |
+//! | [`nn::reference`] | plain scalar kernels, the definition of the arithmetic |
+//! | [`nn::fast`] | blocked portable kernels, bit-exact with the reference |
+//! | [`nn::arena`] | tensor lifetimes and their placement in the caller's arena |
+//! | [`nn::exec`] | the executor: quantize the observation, run the ops, dequantize the head |
+//! | [`nn::synth`] | a seeded synthetic model with the full contract, for tests and benchmarks |
+//! | `nn::tests` | (tests only) fast against reference kernels, the executor, hostile blobs |
+//! | [`observe`] | the state normalised and rotated into each anchor's frame (3x5x9) |
+//! | [`plan`] | [`plan::Plan`] and [`plan::PlanFlags`]: decode, select, MINCO of the chosen candidate |
+//! | [`planner`] | [`planner::Planner`]: frame and state in, plan out, in one caller-owned arena |
+//! | [`preprocess`] | a raw depth frame to the network's 96x160 input |
+//! | [`select`] | corridor admission, argmax score, braking fallback, top-k continuity |
+//! | `error_messages` | (tests only) every error variant prints a readable sentence |
+//!
+//! Most modules also have an inline `#[cfg(test)] mod tests` with their unit tests.
 //!
 //! ## Frames and units
 //!
@@ -52,7 +114,8 @@
 )]
 
 pub mod anchor;
-// The one module where `unsafe` is allowed (single DSP instructions in `asm!`, issue 6).
+// The one module where `unsafe` is allowed: inline assembly of the DSP instructions and of
+// the convolution's load/store loops (see its module docs).
 #[allow(unsafe_code)]
 pub mod arch;
 pub mod blob;
@@ -66,3 +129,6 @@ pub mod plan;
 pub mod planner;
 pub mod preprocess;
 pub mod select;
+
+#[cfg(test)]
+mod error_messages;

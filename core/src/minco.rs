@@ -99,14 +99,28 @@ pub enum MincoError {
 
 impl core::fmt::Display for MincoError {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
-        f.write_str(match self {
-            MincoError::NonFinite => "trajectory boundary state is not finite",
-            MincoError::Duration => "trajectory piece duration is not finite or out of range",
-            MincoError::Scale => "time-scale factor is not finite or out of range",
-            MincoError::Overflow => "trajectory control points overflow f32",
-        })
+        match self {
+            MincoError::NonFinite => f.write_str(
+                "a trajectory boundary position, velocity or acceleration is NaN or infinite",
+            ),
+            MincoError::Duration => write!(
+                f,
+                "a trajectory piece duration is NaN, infinite or outside {MIN_DURATION} s to \
+                 {MAX_DURATION} s"
+            ),
+            MincoError::Scale => write!(
+                f,
+                "a time-scale factor or limit is NaN, infinite or not positive, or moves a \
+                 piece duration outside {MIN_DURATION} s to {MAX_DURATION} s"
+            ),
+            MincoError::Overflow => {
+                f.write_str("the trajectory inputs are finite but its control points overflow f32")
+            }
+        }
     }
 }
+
+impl core::error::Error for MincoError {}
 
 /// Shortest piece duration the solver accepts (s). Decode clamps far above this.
 pub const MIN_DURATION: f32 = 1e-3;

@@ -54,9 +54,28 @@ pub enum ObserveError {
 impl core::fmt::Display for ObserveError {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         match self {
-            ObserveError::NonFinite(name) => write!(f, "state field `{name}` is not finite"),
-            ObserveError::Overflow(name) => write!(f, "state field `{name}` is out of range"),
-            ObserveError::Config(e) => write!(f, "invalid configuration: {e}"),
+            ObserveError::NonFinite(name) => {
+                write!(f, "state field `{name}` contains NaN or an infinity")
+            }
+            ObserveError::Overflow(name) => write!(
+                f,
+                "state field `{name}` is so large that its normalised value overflows f32"
+            ),
+            ObserveError::Config(e) => {
+                write!(
+                    f,
+                    "the state cannot be normalised, the configuration is invalid: {e}"
+                )
+            }
+        }
+    }
+}
+
+impl core::error::Error for ObserveError {
+    fn source(&self) -> Option<&(dyn core::error::Error + 'static)> {
+        match self {
+            ObserveError::Config(e) => Some(e),
+            _ => None,
         }
     }
 }

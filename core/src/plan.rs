@@ -54,6 +54,119 @@ pub struct PlanFlags {
     pub invalid_config: bool,
 }
 
+impl PlanFlags {
+    /// No flag set (the same as `PlanFlags::default()`, usable in `const`).
+    pub const NONE: PlanFlags = PlanFlags {
+        braking: false,
+        all_invalid: false,
+        degraded_input: false,
+        state_invalid: false,
+        solve_failed: false,
+        continuity: false,
+        invalid_config: false,
+    };
+    /// Only [`PlanFlags::braking`].
+    pub const BRAKING: PlanFlags = PlanFlags {
+        braking: true,
+        ..PlanFlags::NONE
+    };
+    /// Only [`PlanFlags::all_invalid`].
+    pub const ALL_INVALID: PlanFlags = PlanFlags {
+        all_invalid: true,
+        ..PlanFlags::NONE
+    };
+    /// Only [`PlanFlags::degraded_input`].
+    pub const DEGRADED_INPUT: PlanFlags = PlanFlags {
+        degraded_input: true,
+        ..PlanFlags::NONE
+    };
+    /// Only [`PlanFlags::state_invalid`].
+    pub const STATE_INVALID: PlanFlags = PlanFlags {
+        state_invalid: true,
+        ..PlanFlags::NONE
+    };
+    /// Only [`PlanFlags::solve_failed`].
+    pub const SOLVE_FAILED: PlanFlags = PlanFlags {
+        solve_failed: true,
+        ..PlanFlags::NONE
+    };
+    /// Only [`PlanFlags::continuity`].
+    pub const CONTINUITY: PlanFlags = PlanFlags {
+        continuity: true,
+        ..PlanFlags::NONE
+    };
+    /// Only [`PlanFlags::invalid_config`].
+    pub const INVALID_CONFIG: PlanFlags = PlanFlags {
+        invalid_config: true,
+        ..PlanFlags::NONE
+    };
+
+    /// Every flag alone with its canonical name (the field name), in the order of their
+    /// wire bits ([`crate::link::message::flag_bits`], bit 0 first). The one list printers
+    /// name flags from: [`PlanFlags::iter_names`] and the `Display` impl use it.
+    pub const NAMES: [(PlanFlags, &'static str); 7] = [
+        (PlanFlags::BRAKING, "braking"),
+        (PlanFlags::ALL_INVALID, "all_invalid"),
+        (PlanFlags::DEGRADED_INPUT, "degraded_input"),
+        (PlanFlags::STATE_INVALID, "state_invalid"),
+        (PlanFlags::SOLVE_FAILED, "solve_failed"),
+        (PlanFlags::CONTINUITY, "continuity"),
+        (PlanFlags::INVALID_CONFIG, "invalid_config"),
+    ];
+
+    /// Whether every flag set in `other` is also set in `self` (`true` for
+    /// [`PlanFlags::NONE`]).
+    pub const fn contains(&self, other: PlanFlags) -> bool {
+        (self.braking || !other.braking)
+            && (self.all_invalid || !other.all_invalid)
+            && (self.degraded_input || !other.degraded_input)
+            && (self.state_invalid || !other.state_invalid)
+            && (self.solve_failed || !other.solve_failed)
+            && (self.continuity || !other.continuity)
+            && (self.invalid_config || !other.invalid_config)
+    }
+
+    /// Whether no flag is set.
+    pub const fn is_empty(&self) -> bool {
+        PlanFlags::NONE.contains(*self)
+    }
+
+    /// The canonical names of the set flags, in [`PlanFlags::NAMES`] order.
+    pub fn iter_names(&self) -> impl Iterator<Item = &'static str> {
+        let flags = *self;
+        PlanFlags::NAMES
+            .into_iter()
+            .filter(move |(f, _)| flags.contains(*f))
+            .map(|(_, name)| name)
+    }
+
+    /// The single flag of canonical name `name` (as in [`PlanFlags::NAMES`]); `None` for any
+    /// other string.
+    pub fn from_name(name: &str) -> Option<PlanFlags> {
+        PlanFlags::NAMES
+            .into_iter()
+            .find(|(_, n)| *n == name)
+            .map(|(f, _)| f)
+    }
+}
+
+/// The set flags' canonical names joined by `|` in [`PlanFlags::NAMES`] order, e.g.
+/// `braking|all_invalid`; `none` when no flag is set.
+impl core::fmt::Display for PlanFlags {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        if self.is_empty() {
+            return f.write_str("none");
+        }
+        for (i, name) in self.iter_names().enumerate() {
+            if i > 0 {
+                f.write_str("|")?;
+            }
+            f.write_str(name)?;
+        }
+        Ok(())
+    }
+}
+
 /// One plan: the chosen anchor, its trajectory and score, and flags.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Plan {
@@ -315,6 +428,48 @@ mod tests {
                 assert!((a[ax] - b[ax]).abs() <= 1e-5 * a[ax].abs().max(1.0));
             }
         }
+    }
+
+    #[test]
+    fn flag_names_are_one_list() {
+        use core::fmt::Write;
+        let text = |f: PlanFlags| {
+            let mut s = heapless::String::<128>::new();
+            write!(s, "{f}").unwrap();
+            s
+        };
+        assert_eq!(text(PlanFlags::NONE), "none");
+        assert_eq!(PlanFlags::NONE, PlanFlags::default());
+        assert!(PlanFlags::NONE.is_empty() && PlanFlags::NONE.iter_names().next().is_none());
+        let fallback = PlanFlags {
+            braking: true,
+            all_invalid: true,
+            degraded_input: true,
+            ..PlanFlags::NONE
+        };
+        assert_eq!(text(fallback), "braking|all_invalid|degraded_input");
+        assert!(fallback.contains(PlanFlags::BRAKING) && !fallback.contains(PlanFlags::CONTINUITY));
+        // Every flag: alone it names itself, every name parses back, the names are distinct,
+        // and all of them together print every name.
+        let mut all = PlanFlags::NONE;
+        for (i, (flag, name)) in PlanFlags::NAMES.iter().enumerate() {
+            assert_eq!(text(*flag), *name);
+            assert_eq!(PlanFlags::from_name(name), Some(*flag));
+            assert!(!flag.is_empty() && flag.iter_names().eq([*name]));
+            for (other, _) in &PlanFlags::NAMES[i + 1..] {
+                assert!(!flag.contains(*other) && !other.contains(*flag));
+            }
+            all = crate::link::message::flags_from_byte(
+                crate::link::message::flags_to_byte(&all)
+                    | crate::link::message::flags_to_byte(flag),
+            );
+        }
+        assert!(all.iter_names().eq(PlanFlags::NAMES.map(|(_, n)| n)));
+        assert_eq!(
+            text(all),
+            "braking|all_invalid|degraded_input|state_invalid|solve_failed|continuity|invalid_config"
+        );
+        assert_eq!(PlanFlags::from_name("fallback"), None);
     }
 
     #[test]

@@ -65,15 +65,28 @@ pub enum PlannerError {
 impl core::fmt::Display for PlannerError {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         match self {
+            PlannerError::Config(e) => write!(f, "planner configuration rejected: {e}"),
+            PlannerError::Preprocess(e) => write!(f, "cannot plan on this frame: {e}"),
+            PlannerError::Observe(e) => write!(f, "cannot plan from this state: {e}"),
             PlannerError::ArenaTooSmall { need, have } => {
                 write!(f, "planner arena too small: need {need} bytes, have {have}")
             }
-            other => write!(f, "planning failed: {other:?}"),
+            PlannerError::Run(e) => write!(f, "the network failed: {e}"),
         }
     }
 }
 
-impl core::error::Error for PlannerError {}
+impl core::error::Error for PlannerError {
+    fn source(&self) -> Option<&(dyn core::error::Error + 'static)> {
+        match self {
+            PlannerError::Config(e) => Some(e),
+            PlannerError::Preprocess(e) => Some(e),
+            PlannerError::Observe(e) => Some(e),
+            PlannerError::ArenaTooSmall { .. } => None,
+            PlannerError::Run(e) => Some(e),
+        }
+    }
+}
 
 /// One planning step's result.
 #[derive(Clone, Copy, Debug, PartialEq)]

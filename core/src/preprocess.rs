@@ -1,6 +1,6 @@
 //! Depth preprocessing: a raw depth frame in, the network's 96 x 160 input out.
 //!
-//! Steps, following upstream inference (`yopo-minco-upstream.md` section 6):
+//! Steps, following how upstream YOPO-MINCO prepares depth images at inference:
 //!
 //! 1. **Decode** a `16UC1` frame (millimetres, 0 = invalid) or a `32FC1` frame (metres,
 //!    NaN/inf = invalid), little- or big-endian, with any row stride (`step`, bytes per row,
@@ -199,7 +199,37 @@ pub enum PreprocessError {
 
 impl core::fmt::Display for PreprocessError {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
-        write!(f, "depth frame rejected: {self:?}")
+        match *self {
+            PreprocessError::UnsupportedSize { width, height } => {
+                write!(f, "depth frame {width}x{height} is not a supported size (")?;
+                for (i, (w, h)) in SUPPORTED_SIZES.iter().enumerate() {
+                    let sep = match i {
+                        0 => "",
+                        _ if i + 1 == SUPPORTED_SIZES.len() => " or ",
+                        _ => ", ",
+                    };
+                    write!(f, "{sep}{w}x{h}")?;
+                }
+                f.write_str(")")
+            }
+            PreprocessError::StrideTooSmall { step, min } => write!(
+                f,
+                "depth frame row step of {step} bytes is smaller than a packed row ({min} bytes)"
+            ),
+            PreprocessError::DataTooShort { need, have } => write!(
+                f,
+                "depth frame data is {have} bytes, the frame needs {need} bytes"
+            ),
+            PreprocessError::OutputLength { found } => write!(
+                f,
+                "preprocessing output buffer has {found} elements, expected {INPUT_PIXELS} \
+                 ({INPUT_HEIGHT} x {INPUT_WIDTH})"
+            ),
+            PreprocessError::BadConfig => f.write_str(
+                "preprocessing configuration value out of range, or the input scale is not \
+                 positive",
+            ),
+        }
     }
 }
 

@@ -97,14 +97,14 @@ s_pinf=$(status "$p_infer" "$PORTABLE_BUDGET")
 echo
 echo "=== budgets: yopo-fw, $($QEMU --version | head -n1), mps2-an500 Cortex-M7, -icount shift=0"
 printf '%-58s %14s %14s  %s\n' item measured budget status
-printf '%-58s %14d %14d  %s\n' "flash: .vector_table+.text+.rodata+.data (B)" "$flash" "$FLASH_BUDGET" "$s_flash"
-printf '%-58s %14d\n' "  of which model blob (B)" "$model"
-printf '%-58s %14d\n' "  golden test inputs, .golden, outside the budget (B)" "$golden"
-printf '%-58s %14d\n' "RAM static: .data+.bss+.uninit (B)" "$static"
-printf '%-58s %14d\n' "  of which planner arena (B)" "$arena"
-printf '%-58s %14d\n' "RAM stack high-water, painted stack (B)" "$stack"
-printf '%-58s %14s\n' "  of which planning (Planner::plan, repainted before) (B)" "$(fw stack_plan_high_water)"
-printf '%-58s %14d %14d  %s\n' "RAM total (B)" "$ram" "$RAM_BUDGET" "$s_ram"
+printf '%-58s %14d %14d  %s\n' "flash: .vector_table+.text+.rodata+.data (bytes)" "$flash" "$FLASH_BUDGET" "$s_flash"
+printf '%-58s %14d\n' "  of which model blob (bytes)" "$model"
+printf '%-58s %14d\n' "  golden test inputs, .golden, outside the budget (bytes)" "$golden"
+printf '%-58s %14d\n' "RAM static: .data+.bss+.uninit (bytes)" "$static"
+printf '%-58s %14d\n' "  of which planner arena (bytes)" "$arena"
+printf '%-58s %14d\n' "RAM stack high-water, painted stack (bytes)" "$stack"
+printf '%-58s %14s\n' "  of which Planner::plan (stack repainted before) (bytes)" "$(fw stack_plan_high_water)"
+printf '%-58s %14d %14d  %s\n' "RAM total (bytes)" "$ram" "$RAM_BUDGET" "$s_ram"
 printf '%-58s %14d %14d  %s\n' "instructions per inference, worst case" "$infer" "$INFERENCE_BUDGET" "$s_inf"
 printf '%-58s %14d\n' "  preprocess (worst case)" "$pre"
 printf '%-58s %14d\n' "  backbone: observation + network (worst case)" "$bb"
@@ -117,7 +117,7 @@ echo "portable kernels (YOPO_NO_DSP=1, same golden cases, verdict $(fw verdict "
 printf '%-58s %14d %14d  %s\n' "  instructions per inference, worst case" "$p_infer" "$PORTABLE_BUDGET" "$s_pinf"
 printf '%-58s %14s\n' "  backbone instructions per MAC" "$(per_mac "$p_bb" "$macs")"
 printf '%-58s %14s\n' "  est. latency @${CLOCK_MHZ} MHz, ${CPI} cycles/instruction (ms)" "$(ms "$p_infer")"
-printf '%-58s %14d\n' "  stack high-water (B)" "$p_stack"
+printf '%-58s %14d\n' "  stack high-water (bytes)" "$p_stack"
 extra=$(for f in "$LOGDIR"/*.log; do case "$f" in */yopo-fw.log|*/yopo-fw-portable.log) ;; *) grep -h '^FW ' "$f" || true ;; esac; done)
 if [ -n "$extra" ]; then echo "other binaries:"; echo "$extra" | sed 's/^FW /  /'; fi
 for s in "$s_flash" "$s_ram" "$s_inf" "$s_pinf"; do

@@ -47,8 +47,13 @@
 //!
 //! [`ConvGeometry::check`] validates all slices once; afterwards every access is a checked
 //! slice, an iterator or a fixed-size chunk (`as_chunks`), so no index can go out of bounds.
-//! The two `asm!` loops (multiply-accumulate, im2col widening) touch only slices whose
-//! lengths are checked right before them; their `SAFETY` comments give the arithmetic.
+//! The two `asm!` loops (DSP targets only) read and write memory themselves, through
+//! pointers taken from slices: the multiply-accumulate loop *loads* weights (`LDR`) and
+//! im2col words (`LDRD`) and stores nothing (`options(readonly, nostack)`); the im2col
+//! widening loop *loads* int8 input groups (`LDR`) and *stores* the widened words into the
+//! im2col buffer (`STRD`, `options(nostack)`). Each accesses only the slices whose lengths
+//! are checked against its loop count right before it; their `SAFETY` comments give the
+//! arithmetic. Off DSP targets both loops are plain Rust.
 
 use super::insn::{smlad, sxtb16, sxtb16_ror8};
 use crate::nn::graph::{ChannelParams, I32Table, ParamTable};

@@ -1,4 +1,5 @@
-//! The four Armv7E-M DSP instructions the kernel uses, one function each.
+//! The Armv7E-M DSP instructions the kernel uses (`SMLAD`, `SXTB16`, `SXTAB16`, the latter two
+//! also with `ROR #8`), one function per form.
 //!
 //! On a DSP core (`cfg(yopo_arm_dsp)`, set by `core/build.rs` for `thumbv7em-*` and
 //! `thumbv8m.main-*`) each function is one instruction in an `asm!` block. Everywhere else it

@@ -1,14 +1,25 @@
 //! Target-specific kernels: the one module of the core where `unsafe` is allowed.
 //!
-//! The only `unsafe` here is `core::arch::asm!` around single register-only DSP
-//! instructions ([`insn`]); each block documents why it is sound. Memory is never touched
-//! from assembly: the kernels load and store through checked slices in plain Rust, after the
-//! operands were validated once.
+//! The only `unsafe` here is `core::arch::asm!`, in two kinds of blocks; each documents why
+//! it is sound in its `SAFETY` comment:
+//!
+//! * [`insn`]: one DSP instruction per block (`SMLAD`, `SXTB16`, `SXTAB16`), register
+//!   operands only. These blocks do not access memory or the stack and are declared
+//!   `pure, nomem, nostack`.
+//! * [`dsp`]: two loops that **do access memory** through raw pointers taken from slices.
+//!   The multiply-accumulate loop of four output pixels *loads* the weights (`LDR`) and the
+//!   im2col buffer (`LDRD`) and writes only registers (`readonly, nostack`); the im2col
+//!   widening loop *loads* four int8 inputs per group (`LDR`) and *stores* the two widened
+//!   q15 words into the im2col buffer (`STRD`) (`nostack`). Both run only after the slice
+//!   lengths were checked against the loop count right before the block, so every load and
+//!   store stays inside those slices; everything else in the kernels (im2col of other
+//!   channel counts, the depth tail, runs of fewer than four pixels, requantization) is
+//!   plain Rust on checked slices.
 //!
 //! | module | what |
 //! |---|---|
-//! | [`insn`] | `SMLAD`, `SXTB16`, `SXTAB16` as `asm!` on Armv7E-M, bit-exact Rust models elsewhere |
-//! | [`dsp`] | CMSIS-NN-style int8 convolution (im2col to q15, 2 channels x 2 pixels) |
+//! | [`insn`] | `SMLAD`, `SXTB16`, `SXTAB16` as register-only `asm!` on Armv7E-M, bit-exact Rust models elsewhere |
+//! | [`dsp`] | CMSIS-NN-style int8 convolution: im2col to q15, one output channel x four pixels per step, `asm!` load/store loops |
 //!
 //! [`DSP_ENABLED`] says whether the real instructions are used on this target
 //! (`cfg(yopo_arm_dsp)`, set by `core/build.rs` for `thumbv7em-*` and `thumbv8m.main-*`;

@@ -39,14 +39,21 @@ pub enum ConvertError {
 
 impl core::fmt::Display for ConvertError {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
-        f.write_str(match self {
-            ConvertError::NonFinite => "world state is not finite",
-            ConvertError::DegenerateQuaternion => {
-                "attitude quaternion has zero or overflowing norm"
-            }
-        })
+        match self {
+            ConvertError::NonFinite => f.write_str(
+                "a world-state value (attitude, position, velocity, acceleration or goal) is \
+                     NaN or infinite, or overflows when rotated into the body frame",
+            ),
+            ConvertError::DegenerateQuaternion => write!(
+                f,
+                "attitude quaternion has a squared norm below {MIN_QUATERNION_NORM_SQ:e} or \
+                 overflowing: it is no rotation"
+            ),
+        }
     }
 }
+
+impl core::error::Error for ConvertError {}
 
 /// Smallest squared norm accepted for an attitude quaternion before normalisation.
 pub const MIN_QUATERNION_NORM_SQ: f32 = 1e-6;

@@ -129,24 +129,50 @@ pub enum LinkError {
 impl core::fmt::Display for LinkError {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         match self {
-            LinkError::Oversize => f.write_str("frame longer than any message"),
-            LinkError::Cobs => f.write_str("broken COBS encoding"),
-            LinkError::Truncated => f.write_str("frame shorter than header and CRC"),
-            LinkError::BadCrc => f.write_str("CRC mismatch"),
-            LinkError::BadVersion(v) => {
-                write!(f, "protocol version {v}, expected {PROTOCOL_VERSION}")
+            LinkError::Oversize => write!(
+                f,
+                "frame is longer than any frame of the protocol (at most {MAX_ENCODED_FRAME} \
+                 bytes with its delimiter) or than the decoder's buffer"
+            ),
+            LinkError::Cobs => {
+                f.write_str("frame has a broken COBS encoding (a block runs past its end)")
             }
-            LinkError::UnknownMessage(id) => write!(f, "unknown message id {id:#04x}"),
-            LinkError::Postcard(e) => write!(f, "payload: {e}"),
-            LinkError::TrailingBytes => f.write_str("bytes after the message"),
-            LinkError::NonCanonical => f.write_str("payload is not in canonical form"),
-            LinkError::Invalid => f.write_str("field outside its domain"),
-            LinkError::BufferTooSmall => f.write_str("output buffer too small"),
+            LinkError::Truncated => write!(
+                f,
+                "frame is shorter than its {HEADER_LEN}-byte header and {CRC_LEN}-byte CRC"
+            ),
+            LinkError::BadCrc => f.write_str("frame CRC-32C does not match its bytes"),
+            LinkError::BadVersion(v) => write!(
+                f,
+                "frame of protocol version {v}, this end speaks version {PROTOCOL_VERSION}"
+            ),
+            LinkError::UnknownMessage(id) => write!(f, "frame has unknown message id {id:#04x}"),
+            LinkError::Postcard(e) => {
+                write!(f, "payload does not decode as the message of its id: {e}")
+            }
+            LinkError::TrailingBytes => f.write_str("payload has bytes after the message"),
+            LinkError::NonCanonical => f.write_str(
+                "payload is not the message's canonical encoding (for example an over-long \
+                 varint)",
+            ),
+            LinkError::Invalid => {
+                f.write_str("a message field is outside its domain (reserved plan-flag bits set)")
+            }
+            LinkError::BufferTooSmall => {
+                f.write_str("the output buffer is too small for the encoded frame")
+            }
         }
     }
 }
 
-impl core::error::Error for LinkError {}
+impl core::error::Error for LinkError {
+    fn source(&self) -> Option<&(dyn core::error::Error + 'static)> {
+        match self {
+            LinkError::Postcard(e) => Some(e),
+            _ => None,
+        }
+    }
+}
 
 /// Accepted and rejected frame counts of one receiver (for [`Heartbeat`]).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]

@@ -64,13 +64,37 @@ pub enum SpiError<S, P> {
     Frame(LinkError),
 }
 
-impl<S: core::fmt::Debug, P: core::fmt::Debug> core::fmt::Display for SpiError<S, P> {
+/// The bus and pin errors are the HAL's own types, of which `embedded-hal` only promises
+/// `Debug` and a generic [`kind`](embedded_hal::spi::Error::kind): the text names the kind,
+/// then the HAL's own description of the error.
+impl<S: embedded_hal::spi::Error, P: embedded_hal::digital::Error> core::fmt::Display
+    for SpiError<S, P>
+{
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         match self {
-            SpiError::Spi(e) => write!(f, "SPI error: {e:?}"),
-            SpiError::Pin(e) => write!(f, "data-ready pin error: {e:?}"),
-            SpiError::QueueFull => f.write_str("frame does not fit the next transaction"),
-            SpiError::Frame(e) => write!(f, "frame: {e}"),
+            SpiError::Spi(e) => write!(f, "SPI transfer failed: {} (HAL error {e:?})", e.kind()),
+            SpiError::Pin(e) => write!(
+                f,
+                "data-ready pin access failed: {} (HAL error {e:?})",
+                e.kind()
+            ),
+            SpiError::QueueFull => f.write_str(
+                "the frame does not fit the rest of this SPI transaction: send the queue first",
+            ),
+            SpiError::Frame(e) => write!(f, "the message could not be framed: {e}"),
+        }
+    }
+}
+
+/// [`SpiError::Frame`] has its [`LinkError`] as source; the HAL errors are not required to
+/// implement `Error`, so they are only described.
+impl<S: embedded_hal::spi::Error, P: embedded_hal::digital::Error> core::error::Error
+    for SpiError<S, P>
+{
+    fn source(&self) -> Option<&(dyn core::error::Error + 'static)> {
+        match self {
+            SpiError::Frame(e) => Some(e),
+            _ => None,
         }
     }
 }

@@ -132,6 +132,10 @@ fn plan_age_and_staleness_on_the_fc_clock() {
 
 #[test]
 fn flags_pack_and_unpack() {
+    // The canonical flag names are in wire-bit order: entry `i` is bit `i`.
+    for (i, (flag, _)) in PlanFlags::NAMES.iter().enumerate() {
+        assert_eq!(flags_to_byte(flag), 1 << i);
+    }
     for b in 0..0x80u8 {
         assert_eq!(flags_to_byte(&flags_from_byte(b)), b);
     }

@@ -29,12 +29,24 @@ pub enum UartError<E> {
     Frame(LinkError),
 }
 
-impl<E: core::fmt::Debug> core::fmt::Display for UartError<E> {
+/// `embedded-io` errors are `core::error::Error`, so the stream's error is shown by its own
+/// `Display`.
+impl<E: core::fmt::Display> core::fmt::Display for UartError<E> {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         match self {
-            UartError::Io(e) => write!(f, "stream error: {e:?}"),
-            UartError::Eof => f.write_str("end of stream"),
-            UartError::Frame(e) => write!(f, "bad frame: {e}"),
+            UartError::Io(e) => write!(f, "the byte stream failed: {e}"),
+            UartError::Eof => f.write_str("the byte stream ended (the other side closed it)"),
+            UartError::Frame(e) => write!(f, "a received frame was refused: {e}"),
+        }
+    }
+}
+
+impl<E: core::error::Error + 'static> core::error::Error for UartError<E> {
+    fn source(&self) -> Option<&(dyn core::error::Error + 'static)> {
+        match self {
+            UartError::Io(e) => Some(e),
+            UartError::Eof => None,
+            UartError::Frame(e) => Some(e),
         }
     }
 }

@@ -50,6 +50,27 @@ pub enum ArenaError {
     TooLarge,
 }
 
+impl core::fmt::Display for ArenaError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            ArenaError::Capacity => f.write_str(
+                "arena planning scratch too short: fewer offset or order entries than tensors \
+                 (or more than 65535 tensors)",
+            ),
+            ArenaError::Overflow => {
+                f.write_str("arena plan overflows: its size does not fit in usize or u32")
+            }
+            ArenaError::TooLarge => write!(
+                f,
+                "arena plan needs more than {MAX_ARENA_BYTES} bytes ({} MiB)",
+                MAX_ARENA_BYTES >> 20
+            ),
+        }
+    }
+}
+
+impl core::error::Error for ArenaError {}
+
 fn align_up(n: usize) -> Option<usize> {
     n.checked_add(ALIGN - 1).map(|v| v / ALIGN * ALIGN)
 }

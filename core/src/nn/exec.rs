@@ -64,15 +64,37 @@ pub enum RunError {
 impl core::fmt::Display for RunError {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         match self {
-            RunError::ArenaTooSmall { need, have } => {
-                write!(f, "arena too small: need {need} bytes, have {have}")
+            RunError::ArenaTooSmall { need, have } => write!(
+                f,
+                "inference arena too small: the model needs {need} bytes, {have} were given"
+            ),
+            RunError::DepthLength { expected, found } => write!(
+                f,
+                "quantized depth input has {found} elements, the model needs {expected}"
+            ),
+            RunError::NonFiniteObservation { cell, channel } => write!(
+                f,
+                "observation value of anchor cell {cell}, channel {channel} is NaN or infinite"
+            ),
+            RunError::Kernel { op, error } => {
+                write!(f, "the kernel of op {op} rejected its operands: {error}")
             }
-            other => write!(f, "inference failed: {other:?}"),
+            RunError::Corrupt { op } => write!(
+                f,
+                "tensor ranges of op {op} are inconsistent with the graph (corrupt model plan)"
+            ),
         }
     }
 }
 
-impl core::error::Error for RunError {}
+impl core::error::Error for RunError {
+    fn source(&self) -> Option<&(dyn core::error::Error + 'static)> {
+        match self {
+            RunError::Kernel { error, .. } => Some(error),
+            _ => None,
+        }
+    }
+}
 
 /// Quantizes one real value: `clamp(round_half_away(x / scale) + zp, -128, 127)`.
 #[inline]

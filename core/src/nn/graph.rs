@@ -303,7 +303,94 @@ pub enum GraphError {
 
 impl core::fmt::Display for GraphError {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
-        write!(f, "invalid graph: {self:?}")
+        match *self {
+            GraphError::UnsupportedGraphVersion { found } => write!(
+                f,
+                "graph version {found} is not supported (this core runs version {GRAPH_VERSION})"
+            ),
+            GraphError::Empty => f.write_str("the graph has no op"),
+            GraphError::TensorCount { expected, found } => write!(
+                f,
+                "the tensor table has {found} entries, expected {expected} (two inputs plus one \
+                 output per op)"
+            ),
+            GraphError::BadShape { tensor } => write!(
+                f,
+                "tensor {tensor} has a zero dimension or more than {MAX_TENSOR_BYTES} elements"
+            ),
+            GraphError::BadScale { tensor } => {
+                write!(
+                    f,
+                    "tensor {tensor} has a scale that is not finite and positive"
+                )
+            }
+            GraphError::InputShape { tensor } if tensor == DEPTH_INPUT => write!(
+                f,
+                "the depth input (tensor {tensor}) is not {INPUT_HEIGHT} x {INPUT_WIDTH} x 1"
+            ),
+            GraphError::InputShape { tensor } => write!(
+                f,
+                "the observation input (tensor {tensor}) is not {GRID_ROWS} x {GRID_COLS} x \
+                 {OBS_CHANNELS}"
+            ),
+            GraphError::OutputShape => write!(
+                f,
+                "the head output (last tensor) is not {GRID_ROWS} x {GRID_COLS} x {HEAD_CHANNELS}"
+            ),
+            GraphError::BadInput { op, tensor } => write!(
+                f,
+                "op {op} reads tensor {tensor}, which does not exist or is not produced before it"
+            ),
+            GraphError::BadGeometry { op } => {
+                write!(
+                    f,
+                    "op {op} has an unsupported kernel size, stride or padding"
+                )
+            }
+            GraphError::ShapeMismatch { op } => write!(
+                f,
+                "op {op} declares an output shape it does not compute, or its inputs differ in \
+                 shape"
+            ),
+            GraphError::TooManyTaps { op } => {
+                write!(f, "op {op} has more than {MAX_TAPS} kernel taps")
+            }
+            GraphError::RegionOutOfBounds { op } => {
+                write!(
+                    f,
+                    "a weight region of op {op} lies outside the weight section"
+                )
+            }
+            GraphError::RegionLength {
+                op,
+                expected,
+                found,
+            } => write!(
+                f,
+                "a weight region of op {op} is {found} bytes, its shapes need {expected}"
+            ),
+            GraphError::Misaligned { op } => write!(
+                f,
+                "an i32 region of op {op} starts at an offset that is not a multiple of 4"
+            ),
+            GraphError::WeightOutOfRange { op } => write!(
+                f,
+                "op {op} has a weight of -128 (symmetric int8 weights are in -127..=127)"
+            ),
+            GraphError::BadRequant { op, channel } => write!(
+                f,
+                "op {op}, output channel {channel}: negative multiplier or shift outside \
+                 {SHIFT_MIN}..={SHIFT_MAX}"
+            ),
+            GraphError::BiasOutOfRange { op, channel } => write!(
+                f,
+                "op {op}, output channel {channel}: bias magnitude exceeds {MAX_BIAS}"
+            ),
+            GraphError::BadActivation { op } => write!(
+                f,
+                "op {op} has an activation minimum above its activation maximum"
+            ),
+        }
     }
 }
 

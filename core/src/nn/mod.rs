@@ -26,7 +26,7 @@
 //! Upstream concatenates the 9-channel observation map (normalised velocity, acceleration,
 //! goal, values in about `[-1, 1]`) with the 64 image-feature channels before the head. A
 //! plain int8 concat would force both onto one scale, the features' range, and quantize the
-//! observation about 5.6x too coarsely (`embedded-int8.md` section 6). Here the first head
+//! observation about 5.6x too coarsely. Here the first head
 //! convolution is *split*: the features are its main input, the observation map a
 //! [`graph::SideInput`] at its own scale, with its own weights. Both accumulators are summed
 //! after scaling by their own multipliers and one shared shift, with one rounding
@@ -39,10 +39,11 @@
 //! |---|---|
 //! | [`graph`] | the versioned op list and its validation |
 //! | [`requantize`] | fixed-point multiplier arithmetic |
-//! | [`reference`] | plain scalar kernels (the definition) |
+//! | [`reference`](mod@reference) | plain scalar kernels (the definition) |
 //! | [`fast`] | blocked portable kernels, bit-exact with `reference` |
 //! | [`arena`] | tensor lifetime planning |
 //! | [`exec`] | the executor over the caller's arena |
+//! | [`synth`] | a seeded synthetic model with the full contract, for tests and benchmarks |
 //!
 //! [`requantize`]: requantize::requantize
 

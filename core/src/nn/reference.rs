@@ -75,6 +75,21 @@ pub enum KernelError {
     Quant,
 }
 
+impl core::fmt::Display for KernelError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(match self {
+            KernelError::Shape => {
+                "slice lengths disagree with the convolution geometry, or the geometry is degenerate"
+            }
+            KernelError::Quant => {
+                "a zero point is outside -128..=127, or the activation minimum exceeds the maximum"
+            }
+        })
+    }
+}
+
+impl core::error::Error for KernelError {}
+
 impl ConvGeometry {
     /// Checks the slice lengths of a convolution against this geometry.
     pub fn check(

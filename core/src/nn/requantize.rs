@@ -11,7 +11,7 @@
 //!
 //! computed in `i64` with an arithmetic (flooring) right shift, so ties round **half up**
 //! (towards +inf): `-2.5 -> -2`, `2.5 -> 3`. This is TFLite's `TFLITE_SINGLE_ROUNDING` and
-//! CMSIS-NN's `CMSIS_NN_USE_SINGLE_ROUNDING` (`embedded-int8.md` 1.2). One 64-bit multiply, one
+//! CMSIS-NN's `CMSIS_NN_USE_SINGLE_ROUNDING`. One 64-bit multiply, one
 //! add, one shift: no double rounding.
 //!
 //! Valid parameters: `M` in `[0, 2^31)` and `shift` in `[-31, 30]` (so `total_shift` in
@@ -151,7 +151,8 @@ mod tests {
 
     #[test]
     fn ties_round_half_up_like_tflite_single_rounding() {
-        // multiplier 0.5 (M = 2^30, shift 0), the ORT-vs-TFLite tie test of embedded-int8.md 1.4.
+        // Multiplier 0.5 (M = 2^30, shift 0): every odd input is a tie, and each goes up
+        // (towards +inf), neither to even nor away from zero: -2.5 -> -2, -1.5 -> -1, 2.5 -> 3.
         let got: [i32; 11] = core::array::from_fn(|i| requantize(i as i32 - 5, 1 << 30, 0));
         assert_eq!(got, [-2, -2, -1, -1, 0, 0, 1, 1, 2, 2, 3]);
     }
