@@ -120,6 +120,23 @@ printf '%-58s %14s\n' "  est. latency @${CLOCK_MHZ} MHz, ${CPI} cycles/instructi
 printf '%-58s %14d\n' "  stack high-water (bytes)" "$p_stack"
 extra=$(for f in "$LOGDIR"/*.log; do case "$f" in */yopo-fw.log|*/yopo-fw-portable.log) ;; *) grep -h '^FW ' "$f" || true ;; esac; done)
 if [ -n "$extra" ]; then echo "other binaries:"; echo "$extra" | sed 's/^FW /  /'; fi
+# --- the firmware budget the simulator's m7-480 timing flies ----------------------------------
+# `yopo sim --timing m7-480` reads weights/timing/<arch>.json; it must be what this image measured
+# (the golden image runs the compact architecture). UPDATE_TIMING=1 rewrites it.
+timing_file=../../weights/timing/compact.json
+timing_json=$(printf '{\n  "arch": "compact",\n  "measured_on": "QEMU mps2-an500 Cortex-M7, -icount shift=0, Arm DSP kernels, worst of %s golden cases",\n  "preprocess": %d,\n  "backbone": %d,\n  "decode": %d,\n  "inference_max": %d,\n  "inference_mean": %d\n}' \
+  "$(fw cases)" "$pre" "$bb" "$dec" "$infer" "$mean")
+if [ -n "${UPDATE_TIMING:-}" ]; then
+  mkdir -p "$(dirname "$timing_file")"
+  echo "$timing_json" >"$timing_file"
+  echo "wrote $timing_file"
+elif ! diff <(echo "$timing_json") "$timing_file" >/dev/null 2>&1; then
+  echo "FAIL: $timing_file differs from this measurement (UPDATE_TIMING=1 tests/firmware/run-qemu.sh rewrites it):"
+  diff <(echo "$timing_json") "$timing_file" || true
+  fail=1
+else
+  echo "timing budget $timing_file matches this measurement"
+fi
 for s in "$s_flash" "$s_ram" "$s_inf" "$s_pinf"; do
   [ "$s" = ok ] || { echo "FAIL: over budget"; fail=1; break; }
 done

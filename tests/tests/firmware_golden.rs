@@ -10,7 +10,7 @@
 //! ```
 //!
 //! Inputs: simulator frames (four maze kinds, both encodings, big endian with row padding, a
-//! degraded frame) and the three real PCL frames from `../shared/third_party_depth/`, the
+//! degraded frame) and the three real PCL frames of `tests/data/pcl/`, the
 //! latter decimated to 160 x 96 at exactly the pixels the planner's nearest resampling reads
 //! from 640 x 480 (`decimated_real_frames_plan_like_native` proves the plans are identical).
 
@@ -29,10 +29,10 @@ use yopo_core::nn::exec::Kernels;
 use yopo_core::observe::observation_map;
 use yopo_core::planner::{PlanReport, Planner, DEPTH_BYTES};
 use yopo_core::preprocess::{DepthEncoding, DepthFrame};
-use yopo_host::arch::repo_path;
-use yopo_host::camera::DepthCamera;
+use yopo_host::model::arch::repo_path;
 use yopo_host::recording::tiff::read_depth_tiff;
 use yopo_host::recording::Depth;
+use yopo_host::world::camera::DepthCamera;
 use yopo_host::world::{MazeKind, World, WorldParams, START};
 
 const REGEN: &str = "UPDATE_GOLDEN=1 cargo test -p yopo-tests --test firmware_golden";
@@ -42,7 +42,7 @@ fn golden_dir() -> PathBuf {
 }
 
 fn pcl_dir() -> PathBuf {
-    repo_path("../shared/third_party_depth/pcl_grabber_sequences")
+    repo_path("tests/data/pcl")
 }
 
 const PCL_FRAMES: [&str; 3] = [
@@ -154,8 +154,7 @@ fn sim_case(
 
 /// A PCL 640 x 480 frame as millimetres.
 fn pcl_millimetres(file: &str) -> (u32, u32, Vec<u16>) {
-    let f = read_depth_tiff(pcl_dir().join(file))
-        .expect("real PCL frame (../shared/third_party_depth)");
+    let f = read_depth_tiff(pcl_dir().join(file)).expect("real PCL frame (tests/data/pcl)");
     match f.depth {
         Depth::Mono16Mm(mm) => (f.width, f.height, mm),
         Depth::Float32M(_) => panic!("PCL frames are 16UC1"),

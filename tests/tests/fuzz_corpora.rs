@@ -21,8 +21,8 @@ use yopo_core::observe::State;
 use yopo_core::plan::{plan_from_head, PlanFlags};
 use yopo_core::planner::Planner;
 use yopo_core::preprocess::{DepthEncoding, DepthFrame};
-use yopo_host::arch::repo_path;
-use yopo_host::camera::DepthCamera;
+use yopo_host::model::arch::repo_path;
+use yopo_host::world::camera::DepthCamera;
 use yopo_host::world::{MazeKind, World, WorldParams, START};
 
 const REGEN: &str = "UPDATE_CORPUS=1 cargo test -p yopo-tests --test fuzz_corpora";

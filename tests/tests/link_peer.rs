@@ -4,7 +4,7 @@
 use clap::Parser;
 use std::net::{TcpListener, TcpStream};
 use yopo_core::link::{encode, Message, MAX_ENCODED_FRAME};
-use yopo_host::link_peer::{fly, serve, LinkPeerArgs};
+use yopo_host::cli::link_peer::{fly, serve, LinkPeerArgs};
 
 #[derive(Parser)]
 struct Cli {

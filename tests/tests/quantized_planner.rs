@@ -9,10 +9,10 @@ use yopo_core::config::PlannerConfig;
 use yopo_core::observe::{observation_map, State};
 use yopo_core::planner::Planner;
 use yopo_core::preprocess::{preprocess_f32, DepthEncoding, DepthFrame, PreprocessConfig};
-use yopo_host::arch::builder;
-use yopo_host::calib::synthetic_samples;
-use yopo_host::camera::DepthCamera;
-use yopo_host::float_ref::FloatModel;
+use yopo_host::model::arch::builder;
+use yopo_host::model::calib::synthetic_samples;
+use yopo_host::model::float_ref::FloatModel;
+use yopo_host::world::camera::DepthCamera;
 use yopo_host::world::{MazeKind, World, WorldParams, START};
 
 static BLOB: &[u8] = include_bytes!("../../weights/compact-random.blob");
@@ -52,7 +52,7 @@ fn compact_blob_plans_and_matches_float_reference_on_a_sim_frame() {
     // float: the host reference of the same random network on the same preprocessed frame.
     let arch = builder::compact();
     let params =
-        yopo_host::init::random_params(&arch, 1, &synthetic_samples(0, 8)).expect("weights");
+        yopo_host::model::init::random_params(&arch, 1, &synthetic_samples(0, 8)).expect("weights");
     let float = FloatModel::new(&arch, &params).expect("float model");
     let mut depth = vec![0f32; 96 * 160];
     preprocess_f32(&frame, &PreprocessConfig::from_planner(&cfg), &mut depth).expect("preprocess");

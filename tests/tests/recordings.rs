@@ -22,11 +22,10 @@ fn data(name: &str) -> PathBuf {
 }
 
 fn pcl_dir() -> PathBuf {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../shared/third_party_depth/pcl_grabber_sequences");
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/pcl");
     assert!(
         p.is_dir(),
-        "{} missing: the shared real depth frames are needed (see docs/RECORDINGS.md)",
+        "{} missing: the real PCL depth frames (tests/data/pcl/PROVENANCE.md) are needed",
         p.display()
     );
     p
@@ -334,7 +333,8 @@ fn mcap_written_by_yopo_reads_back_identical() {
 #[test]
 fn record_from_tiff_reads_back_identical() {
     use clap::Parser;
-    use yopo_host::recording::record::{self, RecordArgs};
+    use yopo_host::cli::record::{self, RecordArgs};
+    use yopo_host::recording::write;
     let dir = tmp_dir("tiff");
     let out = dir.join("pcl.mcap");
     let (dir_s, out_s) = (pcl_dir().display().to_string(), out.display().to_string());
@@ -362,15 +362,15 @@ fn record_from_tiff_reads_back_identical() {
         let mm_back = c
             .frames
             .iter()
-            .find(|f| f.topic == record::TOPIC_DEPTH_MM && f.time_ns == src.time_ns)
+            .find(|f| f.topic == write::TOPIC_DEPTH_MM && f.time_ns == src.time_ns)
             .unwrap();
         assert!(mm_back.depth.bits_eq(&src.depth));
         let m_back = c
             .frames
             .iter()
-            .find(|f| f.topic == record::TOPIC_DEPTH_M && f.time_ns == src.time_ns)
+            .find(|f| f.topic == write::TOPIC_DEPTH_M && f.time_ns == src.time_ns)
             .unwrap();
-        assert!(m_back.depth.bits_eq(&Depth::Float32M(record::mm_to_m(mm))));
+        assert!(m_back.depth.bits_eq(&Depth::Float32M(write::mm_to_m(mm))));
         assert_eq!(m_back.invalid_fraction(), src.invalid_fraction());
     }
     let _ = std::fs::remove_dir_all(dir);

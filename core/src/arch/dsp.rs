@@ -56,6 +56,7 @@
 //! arithmetic. Off DSP targets both loops are plain Rust.
 
 use super::insn::{smlad, sxtb16, sxtb16_ror8};
+use crate::nn::fast::clip;
 use crate::nn::graph::{ChannelParams, I32Table, ParamTable};
 use crate::nn::reference::{conv_output, ConvGeometry, ConvQuant, KernelError, SideOperand};
 use crate::nn::requantize::{SHIFT_MAX, SHIFT_MIN};
@@ -449,15 +450,6 @@ fn channels_side<const L: usize>(
         }
     }
     Ok(())
-}
-
-/// Valid tap range `lo..hi` of one output coordinate and the padded start position.
-#[inline(always)]
-fn clip(o: usize, stride: usize, pad: usize, k: usize, n: usize) -> (usize, usize, usize) {
-    let start = o.saturating_mul(stride);
-    let lo = pad.saturating_sub(start).min(k);
-    let hi = n.saturating_add(pad).saturating_sub(start).min(k).max(lo);
-    (lo, hi, start)
 }
 
 /// One operand of the convolution (main or side input) as the im2col step sees it.

@@ -58,8 +58,16 @@ struct Window {
     ix0: usize,
 }
 
+/// Valid tap range `lo..hi` of one output coordinate and the padded start position (shared
+/// by the portable and the Arm DSP kernels).
 #[inline(always)]
-fn clip(o: usize, stride: usize, pad: usize, k: usize, n: usize) -> (usize, usize, usize) {
+pub(crate) fn clip(
+    o: usize,
+    stride: usize,
+    pad: usize,
+    k: usize,
+    n: usize,
+) -> (usize, usize, usize) {
     let start = o.saturating_mul(stride); // position of tap 0 in padded coordinates
     let lo = pad.saturating_sub(start).min(k);
     // `saturating_add`: `check` bounds `n + pad`, but this must not wrap even if it did not.

@@ -6,9 +6,7 @@ use std::path::PathBuf;
 use anyhow::{bail, Result};
 use clap::Args;
 
-use crate::arch::{budget, builder, Arch};
-use crate::calib::synthetic_samples;
-use crate::init::random_params;
+use crate::model::arch::{budget, builder, Arch};
 
 /// `yopo arch`.
 #[derive(Args, Debug)]
@@ -47,7 +45,7 @@ pub fn totals(arch: &Arch) -> Result<Totals> {
         macs: costs.iter().map(|c| c.macs).sum(),
         params: costs.iter().map(|c| c.params).sum(),
         live_peak: arch.peak_live_bytes()?,
-        arena: crate::quantize::engine_arena_bytes(arch)?,
+        arena: crate::model::quantize::engine_arena_bytes(arch)?,
     })
 }
 
@@ -102,7 +100,7 @@ pub fn budget_violations(t: &Totals) -> Vec<String> {
 pub fn run(args: ArchArgs) -> Result<()> {
     if args.write_builtin {
         for a in [builder::upstream_r18(), builder::compact()] {
-            let path = crate::arch::repo_path(&format!("weights/arch/{}.json", a.name));
+            let path = crate::model::arch::repo_path(&format!("weights/arch/{}.json", a.name));
             std::fs::create_dir_all(path.parent().unwrap_or(&path))?;
             std::fs::write(&path, a.to_json())?;
             println!("wrote {}", path.display());
@@ -111,8 +109,8 @@ pub fn run(args: ArchArgs) -> Result<()> {
     let files = match args.file {
         Some(f) => vec![f],
         None => vec![
-            crate::arch::repo_path("weights/arch/compact.json"),
-            crate::arch::repo_path("weights/arch/upstream-r18.json"),
+            crate::model::arch::repo_path("weights/arch/compact.json"),
+            crate::model::arch::repo_path("weights/arch/upstream-r18.json"),
         ],
     };
     let mut failed = false;
@@ -136,45 +134,5 @@ pub fn run(args: ArchArgs) -> Result<()> {
     if failed {
         bail!("architecture exceeds the compact budgets");
     }
-    Ok(())
-}
-
-/// `yopo random-weights`.
-#[derive(Args, Debug)]
-pub struct RandomWeightsArgs {
-    /// Architecture file.
-    #[arg(long, default_value = "weights/arch/compact.json")]
-    pub arch: PathBuf,
-    /// RNG seed.
-    #[arg(long, default_value_t = 1)]
-    pub seed: u64,
-    /// Synthetic frames used to set the batch-norm statistics.
-    #[arg(long, default_value_t = 8)]
-    pub frames: usize,
-    /// Output safetensors file (default `weights/random/<arch name>.safetensors`).
-    #[arg(long)]
-    pub out: Option<PathBuf>,
-}
-
-/// Runs `yopo random-weights`.
-pub fn run_random_weights(args: RandomWeightsArgs) -> Result<()> {
-    let arch = Arch::load(&crate::arch::resolve(&args.arch))?;
-    let samples = synthetic_samples(0, args.frames);
-    let params = random_params(&arch, args.seed, &samples)?;
-    let out = args.out.unwrap_or_else(|| {
-        crate::arch::repo_path(&format!("weights/random/{}.safetensors", arch.name))
-    });
-    let meta = [
-        ("arch".to_string(), arch.name.clone()),
-        ("seed".to_string(), args.seed.to_string()),
-        (
-            "init".to_string(),
-            format!("he-normal, bn stats on {} synthetic frames", args.frames),
-        ),
-    ]
-    .into_iter()
-    .collect();
-    params.save(&out, Some(meta))?;
-    println!("wrote {} ({} tensors)", out.display(), params.tensors.len());
     Ok(())
 }

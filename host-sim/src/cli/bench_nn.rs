@@ -12,11 +12,11 @@ use yopo_core::blob::Model;
 use yopo_core::config::{HEAD_CHANNELS, N_ANCHORS};
 use yopo_core::nn::exec::Kernels;
 
-use crate::arch::Arch;
-use crate::calib::{synthetic_samples, Method, HELD_OUT};
-use crate::float_ref::FloatModel;
-use crate::init::random_params;
-use crate::quantize::{calibrate, quantize, quantize_depth};
+use crate::model::arch::Arch;
+use crate::model::calib::{synthetic_samples, Method, HELD_OUT};
+use crate::model::float_ref::FloatModel;
+use crate::model::init::random_params;
+use crate::model::quantize::{calibrate, quantize, quantize_depth};
 
 /// `yopo bench-nn`.
 #[derive(Args, Debug)]
@@ -62,11 +62,14 @@ pub fn run(args: BenchArgs) -> Result<()> {
     }
     let files = if args.arch.is_empty() {
         vec![
-            crate::arch::repo_path("weights/arch/compact.json"),
-            crate::arch::repo_path("weights/arch/upstream-r18.json"),
+            crate::model::arch::repo_path("weights/arch/compact.json"),
+            crate::model::arch::repo_path("weights/arch/upstream-r18.json"),
         ]
     } else {
-        args.arch.iter().map(|p| crate::arch::resolve(p)).collect()
+        args.arch
+            .iter()
+            .map(|p| crate::model::arch::resolve(p))
+            .collect()
     };
     println!(
         "{:<14} {:<16} {:>10} {:>12} {:>14}",

@@ -1,7 +1,6 @@
 //! `yopo decode`: decode one raw head output and print the 15 candidates and the plan.
 //!
-//! The interim main job until the backbone runs: it exercises the whole decoding half of the
-//! core (`decode` -> `select` -> `minco` -> `plan`) on a recorded or generated head output.
+//! It exercises the whole decoding half of the core (`decode` -> `select` -> `minco` -> `plan`) on a recorded or generated head output.
 //!
 //! ## Raw head-output file format
 //!
@@ -198,21 +197,7 @@ pub fn report(config: &PlannerConfig, state: &State, raw: &RawHead, source: &str
             if is_admitted(config, c) { "yes" } else { "no" }
         );
     }
-    let f = plan.flags;
-    let mut flags: Vec<&str> = Vec::new();
-    for (on, name) in [
-        (f.braking, "braking"),
-        (f.all_invalid, "all_invalid"),
-        (f.degraded_input, "degraded_input"),
-        (f.state_invalid, "state_invalid"),
-        (f.solve_failed, "solve_failed"),
-        (f.continuity, "continuity"),
-        (f.invalid_config, "invalid_config"),
-    ] {
-        if on {
-            flags.push(name);
-        }
-    }
+    let flags: Vec<&str> = plan.flags.iter_names().collect();
     let anchor = if plan.anchor == NO_ANCHOR {
         "none (stop from the current state)".to_string()
     } else {

@@ -42,9 +42,10 @@ use yopo_core::link::{
     DECODER_BUFFER_LEN,
 };
 
-use crate::arch::resolve;
-use crate::camera::DepthCamera;
-use crate::planners::{load_blob, CoreFrame, Int8Planner, SIM_ENCODING};
+use super::choice;
+use crate::model::arch::resolve;
+use crate::sim::planners::{load_blob, Int8Planner};
+use crate::world::camera::{CoreFrame, DepthCamera, SIM_ENCODING};
 use crate::world::{MazeKind, World, WorldParams, START};
 
 /// Which end of the link to play.
@@ -69,7 +70,7 @@ pub struct LinkPeerArgs {
     #[arg(long, default_value = "weights/compact-random.blob")]
     pub blob: PathBuf,
     /// Planner: maze type of the simulated camera's world.
-    #[arg(long, value_enum, default_value_t = MazeKind::Forest)]
+    #[arg(long, default_value_t = MazeKind::Forest, value_parser = choice::<MazeKind>(&MazeKind::NAMES))]
     pub maze: MazeKind,
     /// Planner: world seed.
     #[arg(long, default_value_t = 1)]

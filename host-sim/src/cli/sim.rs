@@ -6,19 +6,24 @@
 //! the table, writes `results.json`, `episodes.csv` and one top-down PNG per episode under
 //! `out/sim/`, and says where they are.
 //!
-//! The learned planners fly through the same [`Planner`] interface ([`crate::planners`]):
+//! The learned planners fly through the same [`Planner`] interface ([`crate::sim::planners`]):
 //! `--planner int8 --blob PATH`, `--planner float --weights PATH [--arch PATH]`, or both from
 //! deterministic untrained weights with `--random-weights SEED` (the pipeline, timing and the
 //! float vs int8 agreement are real; the flying is not). `--planner int8,float,baseline` flies
 //! the same episodes with each planner in turn.
 
-use crate::arch::{resolve, Arch};
-use crate::float_ref::FloatModel;
-use crate::planners::{load_blob, random_models, FloatPlanner, Int8Planner};
+use super::choice;
+use crate::model::arch::{resolve, Arch};
+use crate::model::float_ref::FloatModel;
 use crate::sim::baseline::{Baseline, BaselineParams};
 use crate::sim::episode::SimParams;
 use crate::sim::planner::Planner;
+use crate::sim::planners::{load_blob, random_models, FloatPlanner, Int8Planner};
+use crate::sim::report::{Report, Run};
+use crate::sim::sensing::Sensing;
+use crate::sim::split::{check_report_seeds, ModelSeeds};
 use crate::sim::suite::{run_suite, Scenario, SuiteResult, SuiteSpec};
+use crate::sim::timing::{Coprocessor, FirmwareBudget, Timing};
 use crate::world::MazeKind;
 use clap::{Args, ValueEnum};
 use std::path::{Path, PathBuf};
@@ -67,29 +72,65 @@ pub struct SimArgs {
     #[arg(long, value_name = "SEED", conflicts_with_all = ["blob", "weights"])]
     pub random_weights: Option<u64>,
     /// Maze types (comma-separated).
-    #[arg(long, value_enum, value_delimiter = ',', default_values_t = MazeKind::ALL.to_vec())]
+    #[arg(long, value_delimiter = ',', default_values_t = MazeKind::ALL.to_vec(), value_parser = choice::<MazeKind>(&MazeKind::NAMES))]
     pub mazes: Vec<MazeKind>,
+    /// Suite preset: `default` (4 maze types x 2 seeds x 2 scenarios x 2 speeds = 32 episodes)
+    /// or `full` (4 x 7 seeds x 2 x 2 x densities 1, 1.5, 2 = 336 episodes). `--seeds` and
+    /// `--densities` override the preset's.
+    #[arg(long, default_value = "default", value_parser = ["default", "full"])]
+    pub suite: String,
     /// Number of world seeds per maze type (seeds first-seed, first-seed+1, ...).
-    #[arg(long, default_value_t = 2)]
-    pub seeds: u64,
-    /// First world seed.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long)]
+    pub seeds: Option<u64>,
+    /// First world seed. Reported figures fly evaluation seeds (10 000 and up), which no
+    /// training run or model choice may use.
+    #[arg(long, default_value_t = crate::sim::split::EVAL_SEEDS.start)]
     pub first_seed: u64,
+    /// Fly tuning seeds (below 10 000) or seeds the model has seen; the result is labelled as
+    /// a tuning run, not a report.
+    #[arg(long)]
+    pub tuning: bool,
     /// Deploy speeds (m/s, comma-separated).
     #[arg(long, value_delimiter = ',', default_values_t = vec![3.0, 6.0])]
     pub speeds: Vec<f32>,
     /// Goal scenarios (comma-separated).
-    #[arg(long, value_enum, value_delimiter = ',', default_values_t = vec![Scenario::Straight, Scenario::Switching])]
+    #[arg(long, value_delimiter = ',', default_values_t = vec![Scenario::Straight, Scenario::Switching], value_parser = choice::<Scenario>(&Scenario::NAMES))]
     pub scenarios: Vec<Scenario>,
     /// Run only the first N episodes of the grid.
     #[arg(long)]
     pub episodes: Option<usize>,
-    /// Obstacle density multiplier of the worlds.
-    #[arg(long, default_value_t = 1.0)]
-    pub density: f32,
-    /// Planning latency: frame to active plan (ms).
+    /// Obstacle density multipliers of the worlds (comma-separated; 1 = nominal).
+    #[arg(long, value_delimiter = ',')]
+    pub densities: Option<Vec<f32>>,
+    /// Timing model: `m7-480` (one plan at a time on a 480 MHz Cortex-M7, the flown model's
+    /// measured firmware instructions, busy frames dropped), `custom` (the same with
+    /// `--clock-mhz`, `--cpi`, `--instructions`), or `host` (every 30 Hz frame planned,
+    /// `--latency-ms` to an active plan).
+    #[arg(long, default_value = "m7-480", value_parser = ["m7-480", "custom", "host"])]
+    pub timing: String,
+    /// Co-processor clock (MHz); default 480.
+    #[arg(long)]
+    pub clock_mhz: Option<f64>,
+    /// Co-processor cycles per instruction; default 1.0.
+    #[arg(long)]
+    pub cpi: Option<f64>,
+    /// Instructions per plan; default: the flown architecture's firmware budget
+    /// (`weights/timing/<arch>.json`).
+    #[arg(long)]
+    pub instructions: Option<u64>,
+    /// Link baud rate to the flight controller.
+    #[arg(long, default_value_t = 460_800)]
+    pub baud: u32,
+    /// Age of the state when its frame reaches the co-processor (ms).
+    #[arg(long, default_value_t = 10.0)]
+    pub state_age_ms: f32,
+    /// `--timing host`: frame to active plan (ms).
     #[arg(long, default_value_t = 20.0)]
     pub latency_ms: f32,
+    /// Sensing: `realistic` (D435-like depth errors, estimated state) or `ideal` (noise-free
+    /// depth, true state).
+    #[arg(long, default_value_t = Sensing::Realistic, value_parser = choice::<Sensing>(&Sensing::NAMES))]
+    pub sensing: Sensing,
     /// Drone radius (m).
     #[arg(long, default_value_t = 0.25)]
     pub radius: f32,
@@ -130,6 +171,8 @@ fn shipped(dir: &Path, ext: &str) -> Vec<PathBuf> {
 struct Models {
     blob: Option<(Vec<u8>, String)>,
     float: Option<(FloatModel, String)>,
+    /// The model cards (seen world seeds) of the loaded files, where they have one.
+    cards: Vec<ModelSeeds>,
 }
 
 impl Models {
@@ -170,6 +213,7 @@ impl Models {
                     .ok_or_else(|| no_weights("int8", "--blob"))?,
             };
             m.blob = Some((load_blob(&path)?, path.display().to_string()));
+            m.card(&path)?;
         }
         if need_float {
             let path = match &args.weights {
@@ -181,9 +225,64 @@ impl Models {
             };
             let arch = Arch::load(&resolve(&args.arch))?;
             m.float = Some((FloatModel::load(&arch, &path)?, path.display().to_string()));
+            m.card(&path)?;
         }
         Ok(m)
     }
+
+    fn card(&mut self, weights: &Path) -> anyhow::Result<()> {
+        let p = ModelSeeds::card_path(weights);
+        if p.exists() {
+            self.cards.push(ModelSeeds::load(&p)?);
+        }
+        Ok(())
+    }
+}
+
+/// The timing model of `args` for the architecture flown.
+fn timing(args: &SimArgs) -> anyhow::Result<Timing> {
+    let t = match args.timing.as_str() {
+        "host" => Timing::Host {
+            latency_s: args.latency_ms / 1000.0,
+        },
+        name => {
+            let arch = Arch::load(&resolve(&args.arch))?;
+            let file = FirmwareBudget::path(&resolve(Path::new("weights/timing")), &arch.name);
+            let mut c = match (args.instructions, FirmwareBudget::load(&file)) {
+                (_, Ok(b)) => Coprocessor::m7_480(&b),
+                (Some(i), Err(_)) => Coprocessor::m7_480(&FirmwareBudget {
+                    arch: arch.name.clone(),
+                    measured_on: "given".into(),
+                    preprocess: 0,
+                    backbone: 0,
+                    decode: 0,
+                    inference_max: i,
+                    inference_mean: i,
+                }),
+                (None, Err(e)) => {
+                    return Err(e.context(format!(
+                        "--timing {name}: no firmware budget for {} (give --instructions)",
+                        arch.name
+                    )))
+                }
+            };
+            if name == "custom" {
+                c.name = "custom";
+            } else if args.clock_mhz.is_some() || args.cpi.is_some() || args.instructions.is_some()
+            {
+                anyhow::bail!("--clock-mhz, --cpi and --instructions need --timing custom");
+            }
+            c.clock_hz = args.clock_mhz.map_or(c.clock_hz, |m| m * 1e6);
+            c.cpi = args.cpi.unwrap_or(c.cpi);
+            c.instructions = args.instructions.unwrap_or(c.instructions);
+            c.baud = args.baud;
+            c.state_age_s = args.state_age_ms / 1000.0;
+            Timing::Coprocessor(c)
+        }
+    };
+    t.validate()
+        .map_err(|e| e.context(format!("--timing {}", args.timing)))?;
+    Ok(t)
 }
 
 /// Runs `yopo sim`.
@@ -191,7 +290,7 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
     let mut choices: Vec<PlannerChoice> = Vec::new();
     for &c in &args.planner {
         let c = match c {
-            // The int8 core planner flies by default once trained weights ship.
+            // The shipped int8 model when there is one, else the baseline.
             PlannerChoice::Auto => {
                 if shipped(&args.weights_dir, "blob").is_empty() {
                     eprintln!(
@@ -214,25 +313,38 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
         !args.mazes.is_empty(),
         "--mazes: give at least one maze type"
     );
-    anyhow::ensure!(args.seeds > 0, "--seeds: give at least one seed");
+    let (preset_seeds, preset_densities) = match args.suite.as_str() {
+        "full" => (7, vec![1.0, 1.5, 2.0]),
+        _ => (2, vec![1.0]),
+    };
+    let n_seeds = args.seeds.unwrap_or(preset_seeds);
+    let densities = args.densities.clone().unwrap_or(preset_densities);
+    anyhow::ensure!(n_seeds > 0, "--seeds: give at least one seed");
     anyhow::ensure!(!args.speeds.is_empty(), "--speeds: give at least one speed");
     anyhow::ensure!(
-        args.latency_ms.is_finite() && args.latency_ms >= 0.0,
-        "--latency-ms must be >= 0"
+        !densities.is_empty() && densities.iter().all(|d| d.is_finite() && *d > 0.0),
+        "--densities: give positive densities"
     );
+    let seeds: Vec<u64> = (args.first_seed..args.first_seed + n_seeds).collect();
     let models = Models::load(&args, &choices)?;
+    for card in &models.cards {
+        check_report_seeds(&seeds, Some(card), args.tuning)?;
+    }
+    check_report_seeds(&seeds, None, args.tuning)?;
+    let timing = timing(&args)?;
     let sim = SimParams {
-        latency: args.latency_ms / 1000.0,
+        timing,
+        sensing: args.sensing,
         drone_radius: args.radius,
         ..SimParams::default()
     };
     let several = choices.len() > 1;
     let mut spec = SuiteSpec {
         mazes: args.mazes.clone(),
-        seeds: (args.first_seed..args.first_seed + args.seeds).collect(),
+        seeds,
         scenarios: args.scenarios.clone(),
         speeds: args.speeds.clone(),
-        density: args.density,
+        densities,
         sim,
         max_episodes: args.episodes,
         pictures: None,
@@ -241,16 +353,29 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
             .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
         progress: true,
     };
-    let n = spec.mazes.len() * spec.seeds.len() * spec.scenarios.len() * spec.speeds.len();
+    println!(
+        "yopo sim: {} suite, world seeds {}..={}{}, timing {}, sensing {}",
+        args.suite,
+        spec.seeds[0],
+        spec.seeds[spec.seeds.len() - 1],
+        if args.tuning {
+            " (TUNING RUN: not a report)"
+        } else {
+            " (held-out evaluation seeds)"
+        },
+        describe_timing(&timing),
+        args.sensing
+    );
+    let n = spec.mazes.len()
+        * spec.seeds.len()
+        * spec.scenarios.len()
+        * spec.speeds.len()
+        * spec.densities.len();
     let n = args.episodes.map_or(n, |m| m.min(n));
     let mut results: Vec<(PlannerChoice, SuiteResult)> = Vec::new();
     for &choice in &choices {
-        // One planner: out/sim/ as before; several: out/sim/<planner>/ each.
-        let out = if several {
-            args.out.join(choice.name())
-        } else {
-            args.out.clone()
-        };
+        // Each planner's episodes, table and pictures in out/sim/<planner>/.
+        let out = args.out.join(choice.name());
         spec.pictures = (!args.no_pictures).then(|| out.join("pictures"));
         let weights = match choice {
             PlannerChoice::Int8 => models.blob.as_ref().map(|b| b.1.as_str()),
@@ -258,11 +383,12 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
             _ => None,
         };
         eprintln!(
-            "flying {n} episodes ({} maze types x {} seeds x {} scenarios x {} speeds) with the {} planner{} on {} threads",
+            "flying {n} episodes ({} maze types x {} seeds x {} scenarios x {} speeds x {} densities) with the {} planner{} on {} threads",
             spec.mazes.len(),
             spec.seeds.len(),
             spec.scenarios.len(),
             spec.speeds.len(),
+            spec.densities.len(),
             choice.name(),
             weights.map(|w| format!(" ({w})")).unwrap_or_default(),
             spec.threads
@@ -281,7 +407,7 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
             result.threads
         );
         let (json, csv) = result.save(&out)?;
-        println!("results: {} and {}", json.display(), csv.display());
+        println!("episodes: {} and {}", json.display(), csv.display());
         if let Some(dir) = &spec.pictures {
             println!(
                 "pictures: {}/ (one top-down PNG per episode: path blue = arrived, orange = timeout, red = collided)",
@@ -290,10 +416,47 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
         }
         results.push((choice, result));
     }
+    let summary = args.out.join("summary.png");
+    let all: Vec<&SuiteResult> = results.iter().map(|(_, r)| r).collect();
+    crate::sim::plot::suite_summary_png(&summary, &all)?;
+    println!(
+        "summary: {} (success rate by maze type and speed, 95 % Wilson intervals)",
+        summary.display()
+    );
     if several {
         println!("{}", comparison(&results));
     }
+    let runs: Vec<Run<'_>> = results
+        .iter()
+        .map(|(c, r)| Run {
+            planner: c.name(),
+            result: r,
+        })
+        .collect();
+    let report = Report::new(&args.suite, args.tuning, &runs);
+    let path = report.save(&args.out)?;
+    print!("{}", report.text());
+    println!("results: {}", path.display());
     Ok(())
+}
+
+/// One line about the timing model.
+fn describe_timing(t: &Timing) -> String {
+    match t {
+        Timing::Host { latency_s } => {
+            format!("host (every 30 Hz frame planned, {:.0} ms to an active plan)", latency_s * 1e3)
+        }
+        Timing::Coprocessor(c) => format!(
+            "{} ({:.1} M instructions at {:.0} MHz, CPI {:.2}: {:.1} ms per plan, busy frames dropped; state age {:.0} ms; link {} baud)",
+            c.name,
+            c.instructions as f64 / 1e6,
+            c.clock_hz / 1e6,
+            c.cpi,
+            c.compute_s() * 1e3,
+            c.state_age_s * 1e3,
+            c.baud
+        ),
+    }
 }
 
 /// Flies the suite with one planner.
@@ -387,7 +550,10 @@ mod tests {
         let a = Cli::parse_from(["yopo"]).sim;
         assert_eq!(a.planner, vec![PlannerChoice::Auto]);
         assert_eq!(a.mazes, MazeKind::ALL.to_vec());
-        assert_eq!((a.seeds, a.speeds.clone()), (2, vec![3.0, 6.0]));
+        assert_eq!((a.seeds, a.speeds.clone()), (None, vec![3.0, 6.0]));
+        assert_eq!((a.suite.as_str(), a.timing.as_str()), ("default", "m7-480"));
+        assert_eq!(a.sensing, Sensing::Realistic);
+        assert_eq!(a.first_seed, crate::sim::split::EVAL_SEEDS.start);
         assert_eq!(a.scenarios.len(), 2);
         assert_eq!(a.out, PathBuf::from("out/sim"));
     }

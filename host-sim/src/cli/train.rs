@@ -1,4 +1,4 @@
-//! `yopo train` and `yopo export`.
+//! `yopo train` (and the `yopo export` that follows it).
 //!
 //! ```sh
 //! cargo run --release -p yopo-host --bin yopo -- train --out out/train --epochs 3
@@ -14,254 +14,25 @@
 //! on other dataset frames; `yopo quantize --weights ... --sim` does the same on the
 //! simulator-camera calibration frames of `calib`.
 
-use std::collections::HashMap;
 use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use burn::module::Module;
-use burn::tensor::{Device, Tensor};
+use burn::tensor::Device;
 use clap::Args;
-use yopo_core::config::PlannerConfig;
 
-use crate::arch::{resolve, Arch};
-use crate::calib::Method;
-use crate::float_ref::{FloatModel, FloatParams};
+use super::choice;
+use crate::model::arch::{resolve, Arch};
+use crate::model::calib::Method;
+use crate::model::float_ref::{FloatModel, FloatParams};
+use crate::train::calib::{calibrate_on_dataset, initial_params};
 use crate::train::data::{Dataset, DatasetConfig};
-use crate::train::env::{CostField, Sample};
-use crate::train::loss::{batch_loss, LossConfig, LossParts};
-use crate::train::model::{sample_obs, Inputs, Net};
+use crate::train::loss::LossConfig;
+use crate::train::model::Net;
+use crate::train::objective::CostObjective;
 use crate::train::qat::FakeQuant;
-use crate::train::trainer::{self, load_net, Objective, TrainConfig, TrainOutcome, TrainState};
+use crate::train::trainer::{self, TrainConfig, TrainOutcome};
 use crate::world::MazeKind;
-
-/// `yopo export`: a checkpoint to float safetensors (the float reference's keys) and the
-/// architecture file.
-#[derive(Args, Debug, Clone)]
-pub struct ExportArgs {
-    /// Checkpoint directory (`<train out>/checkpoint`).
-    #[arg(long, default_value = "out/train/checkpoint")]
-    pub checkpoint: PathBuf,
-    /// Output safetensors.
-    #[arg(long, default_value = "out/train/compact.safetensors")]
-    pub out: PathBuf,
-    /// Where to write the architecture file (default: beside `--out`, `<stem>.arch.json`).
-    #[arg(long)]
-    pub arch_out: Option<PathBuf>,
-    /// Also quantize to this int8 blob, calibrated on frames of the run's dataset.
-    #[arg(long)]
-    pub blob: Option<PathBuf>,
-    /// Calibration frames for `--blob` (and as many held-out frames for its report).
-    #[arg(long, default_value_t = 64)]
-    pub calib: usize,
-    /// Range estimator for `--blob`.
-    #[arg(long, value_enum, default_value_t = Method::Minmax)]
-    pub method: Method,
-    /// Quantize `--blob` onto these grids instead of calibrating: the `fake_quant.json` of a
-    /// `yopo train --qat` run, the grids the network was fine-tuned on.
-    #[arg(long)]
-    pub grids: Option<PathBuf>,
-}
-
-/// The calibration samples (depth + observation map) of dataset samples `idx`.
-pub fn calib_samples(
-    samples: &[Sample],
-    idx: &[usize],
-    cfg: &PlannerConfig,
-) -> Result<Vec<crate::calib::Sample>> {
-    idx.iter()
-        .map(|&i| {
-            let s = &samples[i];
-            Ok(crate::calib::Sample {
-                depth: s.depth.clone(),
-                obs: sample_obs(cfg, s)?,
-                state: [s.vel, s.acc, s.goal],
-            })
-        })
-        .collect()
-}
-
-/// `n` indices spread evenly over `0..len`, starting at `offset` (0 or 1/2 of the stride).
-fn spread(len: usize, n: usize, half: bool) -> Vec<usize> {
-    let n = n.min(len).max(1);
-    (0..n)
-        .map(|i| ((2 * i + usize::from(half)) * len / (2 * n)).min(len - 1))
-        .collect()
-}
-
-/// The ranges of `float`'s tensors on `n` dataset frames spread evenly over `samples` (the
-/// calibration half; [`quantize_on_dataset`] reports on the other half).
-pub fn calibrate_on_dataset(
-    float: &FloatModel,
-    samples: &[Sample],
-    n: usize,
-    method: Method,
-) -> Result<crate::quantize::Calibration> {
-    let cfg = LossConfig::default().planner;
-    let cal = calib_samples(samples, &spread(samples.len(), n, false), &cfg)?;
-    crate::quantize::calibrate(float, &cal, method, 0.01, false)
-}
-
-/// Quantizes `float` on `n` frames of `data` (evenly spread over its worlds), writes the blob
-/// and prints the agreement on `n` other frames.
-pub fn quantize_on_dataset(
-    float: &FloatModel,
-    data: &Dataset,
-    n: usize,
-    method: Method,
-    grids: Option<&FakeQuant>,
-    out: &std::path::Path,
-) -> Result<crate::quantize::Report> {
-    let cfg = LossConfig::default().planner;
-    let samples = data.samples();
-    let held = calib_samples(samples, &spread(samples.len(), n, true), &cfg)?;
-    let ranges = match grids {
-        Some(g) => g.to_calibration(float.arch.layers.len())?,
-        None => calibrate_on_dataset(float, samples, n, method)?,
-    };
-    let q = crate::quantize::quantize(float, &ranges)?;
-    let model =
-        yopo_core::blob::Model::from_bytes(&q.blob).map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    if let Some(d) = out.parent() {
-        std::fs::create_dir_all(d)?;
-    }
-    std::fs::write(out, &q.blob).with_context(|| format!("writing {}", out.display()))?;
-    let how = match grids {
-        Some(_) => "onto the quantization-aware run's grids".to_string(),
-        None => format!("on {} dataset frames ({method:?})", held.len()),
-    };
-    println!(
-        "quantized {how}: {} ({} bytes, arena {} bytes)",
-        out.display(),
-        q.blob.len(),
-        model.arena_bytes()
-    );
-    let report = crate::quantize::evaluate(float, &q, &held, false)?;
-    report.print(false);
-    Ok(report)
-}
-
-/// The dataset a run was trained on (from `<run>/run.json`, through the cache).
-pub fn run_dataset(run_dir: &std::path::Path) -> Result<Dataset> {
-    let p = run_dir.join("run.json");
-    let v: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?,
-    )?;
-    let cfg: DatasetConfig = serde_json::from_value(v["dataset"].clone())
-        .with_context(|| format!("dataset configuration in {}", p.display()))?;
-    let path = v["dataset_path"].as_str().map(PathBuf::from);
-    Dataset::load_or_generate(&cfg, path.as_deref(), true)
-}
-
-/// Exports the checkpoint in `a.checkpoint`; returns the safetensors path.
-pub fn export(a: &ExportArgs) -> Result<PathBuf> {
-    export_with(a, None)
-}
-
-/// [`export`], quantizing on `data` (else on the run's dataset) when `a.blob` is given.
-pub fn export_with(a: &ExportArgs, data: Option<&Dataset>) -> Result<PathBuf> {
-    let dir = resolve(&a.checkpoint);
-    let device = Device::flex();
-    let net = load_net(&dir, &device)?.valid();
-    let params = net.to_params()?;
-    let state: Option<TrainState> = std::fs::read_to_string(dir.join("state.json"))
-        .ok()
-        .and_then(|s| serde_json::from_str(&s).ok());
-    let mut meta = HashMap::new();
-    meta.insert("format".to_string(), "yopo-float".to_string());
-    meta.insert("arch".to_string(), net.arch.name.clone());
-    if let Some(s) = &state {
-        meta.insert("step".into(), s.step.to_string());
-        meta.insert("epoch".into(), s.epoch.to_string());
-        meta.insert("samples".into(), s.samples.to_string());
-        meta.insert("seed".into(), s.seed.to_string());
-    }
-    let out = resolve(&a.out);
-    params.save(&out, Some(meta))?;
-    let arch_out = a.arch_out.as_ref().map(|p| resolve(p)).unwrap_or_else(|| {
-        out.with_file_name(format!(
-            "{}.arch.json",
-            out.file_stem()
-                .map_or("model".into(), |s| s.to_string_lossy())
-        ))
-    });
-    if let Some(d) = arch_out.parent() {
-        std::fs::create_dir_all(d)?;
-    }
-    std::fs::write(&arch_out, net.arch.to_json())
-        .with_context(|| format!("writing {}", arch_out.display()))?;
-    // The float reference loads the file and reproduces the trainer's eval forward.
-    let float = FloatModel::load(&Arch::load(&arch_out)?, &out)?;
-    let cfg = PlannerConfig::UPSTREAM;
-    let samples: Vec<Sample> = (0..4u64).map(check_sample).collect();
-    let refs: Vec<&Sample> = samples.iter().collect();
-    let heads = net.heads_hwc(&Inputs::from_samples(&cfg, &refs, &device)?)?;
-    let mut max_diff = 0.0f32;
-    for (s, h) in samples.iter().zip(&heads) {
-        let want = float.forward(&s.depth, &sample_obs(&cfg, s)?)?;
-        for (x, y) in h.iter().zip(want.iter()) {
-            max_diff = max_diff.max((x - y).abs());
-        }
-    }
-    println!(
-        "exported {} ({} tensors{}) and {}; float reference vs trainer eval forward: max |head diff| {max_diff:.2e} on 4 frames",
-        out.display(),
-        params.tensors.len(),
-        state
-            .map(|s| format!(", step {}, {} samples", s.step, s.samples))
-            .unwrap_or_default(),
-        arch_out.display()
-    );
-    anyhow::ensure!(
-        max_diff < 1e-3,
-        "exported weights do not reproduce the trainer's forward (max diff {max_diff})"
-    );
-    if let Some(blob) = &a.blob {
-        let loaded;
-        let data = match data {
-            Some(d) => d,
-            None => {
-                let run_dir = dir
-                    .parent()
-                    .context("checkpoint directory without parent")?;
-                loaded = run_dataset(run_dir)?;
-                &loaded
-            }
-        };
-        let grids = match &a.grids {
-            Some(p) => Some(FakeQuant::load(&resolve(p))?),
-            None => None,
-        };
-        quantize_on_dataset(
-            &float,
-            data,
-            a.calib,
-            a.method,
-            grids.as_ref(),
-            &resolve(blob),
-        )?;
-    }
-    Ok(out)
-}
-
-/// A deterministic check frame (synthetic scene and state of `crate::calib`).
-fn check_sample(i: u64) -> Sample {
-    let [vel, acc, goal] = crate::calib::random_state(1_000_000 + i);
-    Sample {
-        depth: crate::calib::synthetic_depth(1_000_000 + i),
-        vel,
-        acc,
-        goal,
-        position: [0.0; 3],
-        attitude: [0.0, 0.0, 0.0, 1.0],
-        world: 0,
-    }
-}
-
-/// Runs `yopo export`.
-pub fn run_export(a: ExportArgs) -> Result<()> {
-    export(&a).map(|_| ())
-}
 
 /// `yopo train`: generate (or load) the dataset, train, checkpoint, log, plot.
 #[derive(Args, Debug, Clone)]
@@ -329,7 +100,7 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = 0.1)]
     pub near_goal_fraction: f32,
     /// Dataset: maze kinds (comma-separated; default all four).
-    #[arg(long, value_delimiter = ',')]
+    #[arg(long, value_delimiter = ',', value_parser = choice::<MazeKind>(&MazeKind::NAMES))]
     pub kinds: Vec<MazeKind>,
     /// Dataset: skip the geodesic goal fields (Euclidean goal cost everywhere).
     #[arg(long)]
@@ -342,48 +113,6 @@ pub struct TrainArgs {
     pub quiet: bool,
 }
 
-/// The real objective: the report's losses of `train::loss` on the dataset's fields.
-pub struct CostObjective<'a> {
-    /// Signed distance and goal cost-to-go.
-    pub field: &'a dyn CostField,
-    /// Loss weights and the decode configuration.
-    pub cfg: LossConfig,
-}
-
-impl Objective for CostObjective<'_> {
-    fn loss(
-        &self,
-        head: Tensor<4>,
-        batch: &[&Sample],
-        indices: &[usize],
-    ) -> Result<(Tensor<1>, Vec<(String, f32)>)> {
-        let (l, p) = batch_loss(head, batch, indices, self.field, &self.cfg);
-        Ok((l, loss_parts(&p)))
-    }
-}
-
-/// The loss parts as (name, value) columns of the log.
-pub fn loss_parts(p: &LossParts) -> Vec<(String, f32)> {
-    [
-        ("generation", p.generation),
-        ("rank", p.rank),
-        ("inner_reg", p.inner_reg),
-        ("radius", p.radius),
-        ("cost", p.cost),
-        ("safety", p.safety),
-        ("jerk", p.jerk),
-        ("acc", p.acc),
-        ("time", p.time),
-        ("goal", p.goal),
-        ("feasible", p.feasible),
-        ("collision_rate", p.collision_rate),
-        ("all_collide_rate", p.all_collide_rate),
-    ]
-    .into_iter()
-    .map(|(k, v)| (k.to_string(), v))
-    .collect()
-}
-
 /// The dataset configuration of `a`.
 pub fn dataset_config(a: &TrainArgs) -> DatasetConfig {
     let mut cfg = DatasetConfig::new(a.data_seed, a.worlds, a.samples_per_world);
@@ -393,28 +122,6 @@ pub fn dataset_config(a: &TrainArgs) -> DatasetConfig {
     cfg.fmm.enabled = !a.no_fmm;
     cfg.near_goal_fraction = a.near_goal_fraction;
     cfg
-}
-
-/// Initial weights of `arch`: `init::random_params` with the batch-norm statistics measured on
-/// the first dataset frames.
-pub fn initial_params(
-    arch: &Arch,
-    seed: u64,
-    samples: &[Sample],
-    cfg: &PlannerConfig,
-) -> Result<FloatParams> {
-    let calib: Vec<crate::calib::Sample> = samples
-        .iter()
-        .take(8)
-        .map(|s| {
-            Ok(crate::calib::Sample {
-                depth: s.depth.clone(),
-                obs: sample_obs(cfg, s)?,
-                state: [s.vel, s.acc, s.goal],
-            })
-        })
-        .collect::<Result<_>>()?;
-    crate::init::random_params(arch, seed, &calib)
 }
 
 /// Runs `yopo train`: returns the run's outcome.
@@ -542,14 +249,16 @@ pub fn train(a: &TrainArgs) -> Result<TrainOutcome> {
 }
 
 /// Runs `yopo train`.
-pub fn run_train(a: TrainArgs) -> Result<()> {
+pub fn run(a: TrainArgs) -> Result<()> {
     train(&a).map(|_| ())
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::train::trainer::{load_net, TrainConfig};
+    use crate::cli::export::{export_with, ExportArgs};
+    use crate::train::calib::calib_samples;
+    use crate::train::trainer::load_net;
     use yopo_core::blob::Model;
 
     /// CI-sized end to end: data -> loss -> step -> checkpoint -> resume -> export -> quantize.
@@ -559,7 +268,7 @@ mod tests {
         let _ = std::fs::remove_dir_all(&dir);
         let data = Dataset::tiny(3);
         assert_eq!(data.samples().len(), 8);
-        let arch = crate::arch::builder::compact();
+        let arch = crate::model::arch::builder::compact();
         let loss = LossConfig::default();
         let device = Device::flex().autodiff();
         let init = initial_params(&arch, 0, data.samples(), &loss.planner).unwrap();
@@ -643,7 +352,7 @@ mod tests {
         let model = Model::from_bytes(&blob).unwrap();
         let mut arena = vec![0u8; model.arena_bytes()];
         let s = calib_samples(data.samples(), &[0], &loss.planner).unwrap();
-        let (head, _) = crate::quantize::run_int8(&model, &mut arena, &s[0]).unwrap();
+        let (head, _) = crate::model::quantize::run_int8(&model, &mut arena, &s[0]).unwrap();
         let want = float.forward(&s[0].depth, &s[0].obs).unwrap();
         let n = want.len() as f32;
         let mean = want.iter().sum::<f32>() / n;
@@ -662,20 +371,20 @@ mod tests {
     /// into the float reference, the blob validates, and int8 follows float on held-out frames.
     #[test]
     fn shipped_trained_weights_load_and_agree() {
-        let st = crate::arch::repo_path("weights/compact.safetensors");
-        let blob_path = crate::arch::repo_path("weights/compact.blob");
+        let st = crate::model::arch::repo_path("weights/compact.safetensors");
+        let blob_path = crate::model::arch::repo_path("weights/compact.blob");
         if !st.exists() && !blob_path.exists() {
             eprintln!("no trained weights shipped yet");
             return;
         }
-        let arch = Arch::load(&crate::arch::repo_path("weights/arch/compact.json")).unwrap();
+        let arch = Arch::load(&crate::model::arch::repo_path("weights/arch/compact.json")).unwrap();
         let float = FloatModel::load(&arch, &st).unwrap();
         let blob = std::fs::read(&blob_path).unwrap();
         let model = Model::from_bytes(&blob).unwrap();
         let mut arena = vec![0u8; model.arena_bytes()];
-        for s in crate::calib::sim_samples(2_000_000, 2) {
+        for s in crate::model::calib::sim_samples(2_000_000, 2) {
             let want = float.forward(&s.depth, &s.obs).unwrap();
-            let (head, _) = crate::quantize::run_int8(&model, &mut arena, &s).unwrap();
+            let (head, _) = crate::model::quantize::run_int8(&model, &mut arena, &s).unwrap();
             let n = want.len() as f32;
             let mean = want.iter().sum::<f32>() / n;
             let std = (want.iter().map(|v| (v - mean).powi(2)).sum::<f32>() / n).sqrt();

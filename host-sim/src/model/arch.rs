@@ -645,7 +645,8 @@ pub fn resolve(p: &Path) -> std::path::PathBuf {
     }
 }
 
-/// Budgets of the compact architecture (issue 3).
+/// Budgets of the compact architecture: what fits the Cortex-M7 target (MACs for the frame
+/// time, parameters for flash, the activation arena for SRAM).
 pub mod budget {
     /// MACs per frame.
     pub const MAX_MACS: u64 = 40_000_000;
@@ -682,7 +683,7 @@ mod tests {
         let a = builder::upstream_r18();
         let costs = a.costs().unwrap();
         let macs: u64 = costs.iter().map(|c| c.macs).sum();
-        // yopo-minco-upstream.md 1.5: ~536.9 M MACs (backbone 535.5 M + head 1.4 M).
+        // Upstream ResNet-18 YOPO: ~536.9 M MACs (backbone 535.5 M + head 1.4 M).
         assert!((536_000_000..538_000_000).contains(&macs), "{macs}");
         // 11,291,235 conv weights/biases; BN folding adds one bias per BN channel (9,728 / 2).
         let params: u64 = costs.iter().map(|c| c.params).sum();

@@ -1,7 +1,8 @@
 //! Calibration inputs: deterministic synthetic depth frames and planner states.
 //!
-//! Until the simulator camera renders real scenes, calibration and held-out evaluation use
-//! frames rendered analytically here: a pinhole camera at the body origin looking along +x
+//! Two kinds of frames: [`sim_samples`], rendered by the simulator's camera in generated
+//! worlds and preprocessed by the core (what flies), and [`synthetic_samples`], rendered
+//! analytically here for tests that must not depend on the simulator: a pinhole camera at the body origin looking along +x
 //! (FLU), 160x96 pixels, 90 deg horizontal field of view, over a random scene of ground plane,
 //! back wall, vertical columns (tree trunks, poles) and axis-aligned boxes. Depth is the
 //! distance along the optical axis (x), clipped to 20 m and divided by 20, which is what the
@@ -14,7 +15,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use yopo_core::config::{PlannerConfig, INPUT_HEIGHT, INPUT_WIDTH, N_ANCHORS, OBS_CHANNELS};
 
-use crate::float_ref::ObsMap;
+use crate::model::float_ref::ObsMap;
 
 /// One calibration sample: normalised depth (96x160, row-major, [0, 1]) and observation map.
 #[derive(Clone, Debug)]
@@ -259,17 +260,18 @@ pub fn samples_from_dir(dir: &std::path::Path, n: usize) -> anyhow::Result<Vec<S
         .collect()
 }
 
-/// Samples rendered by the simulator's upstream depth camera (`crate::camera`, 160x90 ->
-/// 160x96 nearest) in generated worlds (`crate::world`): sample `i` uses maze kind `i mod 4`
+/// Samples rendered by the simulator's upstream depth camera (`crate::world::camera`, 160x90,
+/// through the core's preprocessing to 160x96) in generated worlds (`crate::world`): sample `i` uses maze kind `i mod 4`
 /// and world seed `(i / 4) mod 4`, a seeded collision-free pose along the course (x 0..30 m,
 /// |y| < 8 m, z 1..3 m, at least 0.6 m from obstacles) with yaw ~ N(0, 20 deg), small roll and
 /// pitch, and the random state of its index.
 pub fn sim_samples(first: u64, n: usize) -> Vec<Sample> {
-    use crate::camera::DepthCamera;
+    use crate::world::camera::{DepthCamera, SIM_ENCODING};
     use crate::world::{MazeKind, World, WorldParams};
     use glam::{EulerRot, Quat, Vec3};
+    use yopo_core::preprocess::PreprocessConfig;
     let cam = DepthCamera::upstream();
-    let max_depth = PlannerConfig::UPSTREAM.max_depth;
+    let pre = PreprocessConfig::from_planner(&PlannerConfig::UPSTREAM);
     let mut worlds: std::collections::HashMap<(usize, u64), World> =
         std::collections::HashMap::new();
     (first..first + n as u64)
@@ -296,7 +298,10 @@ pub fn sim_samples(first: u64, n: usize) -> Vec<Sample> {
             let pitch = 5f32.to_radians() * normal(&mut rng);
             let roll = 5f32.to_radians() * normal(&mut rng);
             let att = Quat::from_euler(EulerRot::ZYX, yaw, pitch, roll);
-            let depth = cam.render(world, pos, att).network_frame(max_depth);
+            let depth = cam
+                .render(world, pos, att)
+                .network_frame(SIM_ENCODING, &pre)
+                .expect("the simulator camera's frames are valid core input");
             let state = random_state(i);
             Sample {
                 depth,
@@ -311,7 +316,7 @@ pub fn sim_samples(first: u64, n: usize) -> Vec<Sample> {
 pub const HELD_OUT: u64 = 1_000_000;
 
 /// Activation range estimator for calibration.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Method {
     /// Observed minimum and maximum.
     Minmax,
@@ -320,6 +325,38 @@ pub enum Method {
     /// The min/max range shrunk by the factor (1.0, 0.975, ... 0.2) that minimises the int8
     /// quantize-dequantize mean squared error over the observed values.
     Mse,
+}
+
+impl Method {
+    /// Command-line names: `minmax`, `percentile`, `mse`.
+    pub const NAMES: [&'static str; 3] = ["minmax", "percentile", "mse"];
+
+    /// Lower-case name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Minmax => "minmax",
+            Method::Percentile => "percentile",
+            Method::Mse => "mse",
+        }
+    }
+}
+
+impl std::str::FromStr for Method {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        [Method::Minmax, Method::Percentile, Method::Mse]
+            .into_iter()
+            .find(|m| m.name() == s)
+            .ok_or_else(|| {
+                format!("unknown calibration method {s:?} (one of: minmax, percentile, mse)")
+            })
+    }
+}
+
+impl std::fmt::Display for Method {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
 }
 
 /// Mean squared error of quantizing `values` to int8 over `[lo, hi]` (affine, 256 levels).

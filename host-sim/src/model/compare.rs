@@ -8,7 +8,7 @@ use yopo_core::observe::State;
 use yopo_core::plan::candidate_trajectory;
 use yopo_core::select::select;
 
-use crate::calib::Sample;
+use crate::model::calib::Sample;
 
 /// One frame's comparison.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -16,7 +16,7 @@ use safetensors::tensor::TensorView;
 use safetensors::{Dtype, SafeTensors};
 use yopo_core::config::{HEAD_CHANNELS, INPUT_HEIGHT, INPUT_WIDTH, N_ANCHORS, OBS_CHANNELS};
 
-use crate::arch::{Arch, Conv, Layer, Shape, DEPTH, OBS};
+use crate::model::arch::{Arch, Conv, Layer, Shape, DEPTH, OBS};
 
 /// The 3x5x9 observation map, cell-major (HWC): `obs[k][ch]`, k = r*5 + c.
 pub use yopo_core::observe::ObsMap;
@@ -111,7 +111,7 @@ impl FloatParams {
     /// Placeholder parameters of `arch`'s shapes: zero weights and biases, identity batch norm
     /// (gamma 1, beta 0, mean 0, variance 1). For shape-only uses: a skeleton to load a
     /// checkpoint into, an arena plan.
-    pub fn zeros(arch: &crate::arch::Arch) -> FloatParams {
+    pub fn zeros(arch: &crate::model::arch::Arch) -> FloatParams {
         let mut p = FloatParams::default();
         for c in arch.convs() {
             let (o, i, k) = (c.out_channels, c.in_channels, c.kernel);

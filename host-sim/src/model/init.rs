@@ -1,8 +1,8 @@
 //! Deterministic random weights for an architecture, with batch-norm statistics measured on
 //! calibration frames.
 //!
-//! Until trained weights exist, tests and the quantization report use random networks. A
-//! plainly random network is useless for that: activations vanish or explode layer by layer
+//! Tests, `yopo quantize` without `--weights` and `--random-weights` runs use random
+//! networks. A plainly random network is useless for that: activations vanish or explode layer by layer
 //! and the head saturates. So the weights are data-dependent:
 //!
 //! 1. every conv weight is He-normal (`std = sqrt(2 / fan_in)`), seeded (ChaCha8);
@@ -20,9 +20,9 @@ use anyhow::{Context, Result};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::arch::{Arch, Layer, DEPTH, OBS};
-use crate::calib::{normal, Sample};
-use crate::float_ref::{FloatModel, FloatParams, FoldedConv};
+use crate::model::arch::{Arch, Layer, DEPTH, OBS};
+use crate::model::calib::{normal, Sample};
+use crate::model::float_ref::{FloatModel, FloatParams, FoldedConv};
 
 /// Per-channel mean and variance of an HWC tensor batch with `c` channels.
 pub fn channel_stats(batch: &[Vec<f32>], c: usize) -> (Vec<f32>, Vec<f32>) {
@@ -97,7 +97,7 @@ pub fn random_params(arch: &Arch, seed: u64, samples: &[Sample]) -> Result<Float
                 let in_shape = model.shape_of(&c.input).context("input shape")?;
                 let folded = FoldedConv::fold(&raw, &params, arch.bn_eps)?;
                 let pre: Vec<Vec<f32>> = (0..samples.len())
-                    .map(|f| crate::float_ref::conv2d(inputs(f)[0], in_shape, &folded))
+                    .map(|f| crate::model::float_ref::conv2d(inputs(f)[0], in_shape, &folded))
                     .collect();
                 let (mean, var) = channel_stats(&pre, c.out_channels);
                 if c.bn {
@@ -133,7 +133,7 @@ pub fn random_params(arch: &Arch, seed: u64, samples: &[Sample]) -> Result<Float
                 }
                 let folded = FoldedConv::fold(c, &params, arch.bn_eps)?;
                 (0..samples.len())
-                    .map(|f| crate::float_ref::conv2d(inputs(f)[0], in_shape, &folded))
+                    .map(|f| crate::model::float_ref::conv2d(inputs(f)[0], in_shape, &folded))
                     .collect()
             }
             _ => (0..samples.len())
@@ -148,8 +148,8 @@ pub fn random_params(arch: &Arch, seed: u64, samples: &[Sample]) -> Result<Float
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::arch::builder;
-    use crate::calib::synthetic_samples;
+    use crate::model::arch::builder;
+    use crate::model::calib::synthetic_samples;
 
     #[test]
     fn random_compact_weights_are_deterministic_and_well_scaled() {
@@ -158,7 +158,7 @@ mod tests {
         let p = random_params(&arch, 1, &samples).unwrap();
         assert_eq!(p, random_params(&arch, 1, &samples).unwrap());
         let m = FloatModel::new(&arch, &p).unwrap();
-        let held = synthetic_samples(crate::calib::HELD_OUT, 2);
+        let held = synthetic_samples(crate::model::calib::HELD_OUT, 2);
         let acts = m.forward_all(&held[0].depth, &held[0].obs).unwrap();
         // Neither vanish nor saturate: every conv's output RMS stays within a sane band on
         // held-out frames, and the raw head output is about unit scale.

@@ -19,11 +19,8 @@
 //! [`evaluate`] then runs the int8 model (fast kernels) and the float reference on held-out
 //! frames and reports the SQNR of every tensor and the end-to-end agreement.
 
-use std::path::PathBuf;
-
 use anyhow::{bail, Context, Result};
-use clap::Args;
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::ProgressBar;
 use yopo_core::blob::{
     conv_multiplier, encoded_len, side_multipliers, ConvSpec, Model, ModelBuilder,
 };
@@ -31,9 +28,9 @@ use yopo_core::config::{HEAD_CHANNELS, N_ANCHORS};
 use yopo_core::nn::exec::{dequantize_value, quantize_value, Kernels};
 use yopo_core::nn::graph::{ChannelParams, QuantParams, TensorDesc, DEPTH_INPUT, OBS_INPUT};
 
-use crate::arch::{Arch, Layer, DEPTH, OBS};
-use crate::calib::{synthetic_samples, Method, RangeObserver, Sample, HELD_OUT};
-use crate::float_ref::{FloatModel, FloatParams, HeadOut};
+use crate::model::arch::{Arch, Layer, DEPTH, OBS};
+use crate::model::calib::{Method, RangeObserver, Sample};
+use crate::model::float_ref::{FloatModel, FloatParams, HeadOut};
 
 /// Quantization of the normalised depth input: `[0, 1]` onto `[-128, 127]`.
 pub const DEPTH_QUANT: QuantParams = QuantParams {
@@ -51,18 +48,7 @@ pub struct Calibration {
 }
 
 fn progress(n: usize, what: &str, show: bool) -> ProgressBar {
-    if !show {
-        return ProgressBar::hidden();
-    }
-    let pb = ProgressBar::new(n as u64);
-    let style = ProgressStyle::with_template(
-        "{msg:>12} [{bar:40}] {pos}/{len} frames ({elapsed}, eta {eta})",
-    )
-    .unwrap_or_else(|_| ProgressStyle::default_bar())
-    .progress_chars("=> ");
-    pb.set_style(style);
-    pb.set_message(what.to_string());
-    pb
+    crate::progress::bar(n as u64, what, "frames", show)
 }
 
 /// Runs the float model over `samples` and measures every tensor's range.
@@ -372,7 +358,7 @@ pub struct Report {
     /// Frames evaluated.
     pub frames: usize,
     /// End-to-end comparison of decoded outputs, one entry per frame.
-    pub decoded: Vec<crate::quant_compare::FrameComparison>,
+    pub decoded: Vec<crate::model::compare::FrameComparison>,
 }
 
 /// Runs both models on `samples` and compares them.
@@ -410,7 +396,7 @@ pub fn evaluate(
         }
         let mut hf_arr = [0.0f32; N_ANCHORS * HEAD_CHANNELS];
         hf_arr.copy_from_slice(hf);
-        decoded.push(crate::quant_compare::compare(s, &hf_arr, &h8));
+        decoded.push(crate::model::compare::compare(s, &hf_arr, &h8));
         pb.inc(1);
     }
     pb.finish_and_clear();
@@ -461,114 +447,8 @@ impl Report {
             "raw head (525 values/frame): max |err| {:.4}, mean |err| {:.4} (float std {:.3})",
             self.head_max_abs, self.head_mean_abs, self.head_std
         );
-        crate::quant_compare::print_summary(&self.decoded);
+        crate::model::compare::print_summary(&self.decoded);
     }
-}
-
-/// `yopo quantize`.
-#[derive(Args, Debug)]
-pub struct QuantizeArgs {
-    /// Architecture file.
-    #[arg(long, default_value = "weights/arch/compact.json")]
-    pub arch: PathBuf,
-    /// Float weights (safetensors). Default: deterministic random weights (`--seed`).
-    #[arg(long)]
-    pub weights: Option<PathBuf>,
-    /// Seed of the random weights when `--weights` is not given.
-    #[arg(long, default_value_t = 1)]
-    pub seed: u64,
-    /// Calibration frames: how many (synthetic, or the first of `--calib-dir`).
-    #[arg(long, default_value_t = 32)]
-    pub calib: usize,
-    /// Calibrate and evaluate on frames rendered by the simulator camera in generated worlds
-    /// instead of the analytic synthetic scenes.
-    #[arg(long)]
-    pub sim: bool,
-    /// Directory of depth PNGs (8/16-bit grayscale, value = depth / 20 m) to calibrate on
-    /// instead of synthetic frames.
-    #[arg(long)]
-    pub calib_dir: Option<PathBuf>,
-    /// Range estimator.
-    #[arg(long, value_enum, default_value_t = Method::Minmax)]
-    pub method: Method,
-    /// Tail percentage clipped on each side by `--method percentile`.
-    #[arg(long, default_value_t = 0.01)]
-    pub percentile: f32,
-    /// Held-out frames for the report: synthetic (simulator with `--sim`), disjoint from the
-    /// calibration frames.
-    #[arg(long, default_value_t = 16)]
-    pub eval: usize,
-    /// Output blob (default `weights/<arch name>-random.blob` or `weights/<weights stem>.blob`).
-    #[arg(long)]
-    pub out: Option<PathBuf>,
-    /// Do not print the per-tensor table.
-    #[arg(long)]
-    pub summary: bool,
-}
-
-/// Runs `yopo quantize`.
-pub fn run(args: QuantizeArgs) -> Result<()> {
-    let arch = Arch::load(&crate::arch::resolve(&args.arch))?;
-    let (params, stem) = match &args.weights {
-        Some(w) => (
-            FloatParams::load(&crate::arch::resolve(w))?,
-            w.file_stem()
-                .map(|s| s.to_string_lossy().to_string())
-                .unwrap_or_default(),
-        ),
-        None => {
-            println!(
-                "weights: deterministic random (seed {}), BN statistics on 8 synthetic frames",
-                args.seed
-            );
-            (
-                crate::init::random_params(&arch, args.seed, &synthetic_samples(0, 8))?,
-                format!("{}-random", arch.name),
-            )
-        }
-    };
-    let float = FloatModel::new(&arch, &params)?;
-    let calib = match &args.calib_dir {
-        Some(d) => crate::calib::samples_from_dir(&crate::arch::resolve(d), args.calib)?,
-        None if args.sim => crate::calib::sim_samples(0, args.calib),
-        None => synthetic_samples(0, args.calib),
-    };
-    let t0 = std::time::Instant::now();
-    let cal = calibrate(&float, &calib, args.method, args.percentile, true)?;
-    let q = quantize(&float, &cal)?;
-    let model = Model::from_bytes(&q.blob).map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    println!(
-        "{}: {} calibration frames ({:?}, {}), blob {} bytes, arena {} bytes ({:.1} KiB), {:.2} M MACs, {:.1} s",
-        arch.name,
-        calib.len(),
-        args.method,
-        args.calib_dir.as_ref().map_or(
-            if args.sim { "simulator camera".to_string() } else { "synthetic".to_string() },
-            |d| d.display().to_string()
-        ),
-        q.blob.len(),
-        model.arena_bytes(),
-        model.arena_bytes() as f64 / 1024.0,
-        model.macs() as f64 / 1e6,
-        t0.elapsed().as_secs_f64()
-    );
-    let out = args
-        .out
-        .clone()
-        .unwrap_or_else(|| crate::arch::repo_path(&format!("weights/{stem}.blob")));
-    if let Some(d) = out.parent() {
-        std::fs::create_dir_all(d)?;
-    }
-    std::fs::write(&out, &q.blob).with_context(|| format!("writing {}", out.display()))?;
-    println!("wrote {}", out.display());
-    let held = if args.sim {
-        crate::calib::sim_samples(HELD_OUT, args.eval)
-    } else {
-        synthetic_samples(HELD_OUT, args.eval)
-    };
-    let report = evaluate(&float, &q, &held, true)?;
-    report.print(!args.summary);
-    Ok(())
 }
 
 /// The engine's arena requirement for `arch` (its greedy lifetime plan, `Model::arena_bytes`),
@@ -588,7 +468,8 @@ pub fn engine_arena_bytes(arch: &Arch) -> Result<usize> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::arch::builder;
+    use crate::model::arch::builder;
+    use crate::model::calib::{synthetic_samples, HELD_OUT};
 
     #[test]
     fn quant_params_cover_the_range_and_zero_exactly() {
@@ -609,12 +490,13 @@ mod tests {
     /// network with random weights of seed 1. It must load and still match that float model.
     #[test]
     fn committed_compact_blob_matches_its_float_model() {
-        let bytes = std::fs::read(crate::arch::repo_path("weights/compact-random.blob")).unwrap();
+        let bytes =
+            std::fs::read(crate::model::arch::repo_path("weights/compact-random.blob")).unwrap();
         let model = Model::from_bytes(&bytes).unwrap();
-        assert!(model.arena_bytes() <= crate::arch::budget::MAX_ARENA);
-        assert!(model.macs() <= crate::arch::budget::MAX_MACS);
+        assert!(model.arena_bytes() <= crate::model::arch::budget::MAX_ARENA);
+        assert!(model.macs() <= crate::model::arch::budget::MAX_MACS);
         let arch = builder::compact();
-        let params = crate::init::random_params(&arch, 1, &synthetic_samples(0, 8)).unwrap();
+        let params = crate::model::init::random_params(&arch, 1, &synthetic_samples(0, 8)).unwrap();
         let float = FloatModel::new(&arch, &params).unwrap();
         let ids = (0..arch.layers.len()).map(|_| None).collect();
         let q = Quantized {
@@ -634,7 +516,7 @@ mod tests {
         let arena = engine_arena_bytes(&builder::compact()).unwrap();
         let bound = builder::compact().peak_live_bytes().unwrap();
         assert!(
-            arena >= bound - 4 && arena <= crate::arch::budget::MAX_ARENA,
+            arena >= bound - 4 && arena <= crate::model::arch::budget::MAX_ARENA,
             "{arena} vs {bound}"
         );
     }
@@ -642,7 +524,7 @@ mod tests {
     #[test]
     fn int8_compact_agrees_with_float_reference() {
         let arch = builder::compact();
-        let params = crate::init::random_params(&arch, 3, &synthetic_samples(0, 4)).unwrap();
+        let params = crate::model::init::random_params(&arch, 3, &synthetic_samples(0, 4)).unwrap();
         let float = FloatModel::new(&arch, &params).unwrap();
         let cal = calibrate(
             &float,

@@ -1,41 +1,17 @@
-//! The planners `yopo replay` runs over recorded frames ([`crate::planners`], shared with the
-//! simulator), and how their plans are compared.
+//! How two plans of the same recorded frame are compared (int8 core planner against the float
+//! reference, in `yopo replay`), and the short texts the replay table prints.
 //!
 //! * **int8**: the core planner ([`yopo_core::planner::Planner`]): the recorded frame goes
 //!   through the core's preprocessing (nearest resampling to 160x96, clip, normalise,
 //!   quantize, hole filling), the int8 network and the decode/MINCO/selection half, in one
 //!   caller-owned arena, exactly as on the flight computer.
-//! * **float**: the host float reference ([`crate::float_ref::FloatModel`]) on the same
+//! * **float**: the host float reference ([`crate::model::float_ref::FloatModel`]) on the same
 //!   preprocessing kept in `f32` ([`yopo_core::preprocess::preprocess_f32`]), decoded by the
 //!   same [`yopo_core::plan::plan_from_head`].
 //!
 //! Both keep their own previous plan (top-k continuity), as two vehicles would.
 
-use yopo_core::plan::{Plan, PlanFlags, NO_ANCHOR};
-
-pub use crate::planners::{CoreFrame, FloatPlanner, Int8Planner};
-
-/// Short flag letters: B braking, A all invalid, D degraded input, S state invalid,
-/// F solve failed, C continuity (top-k kept the previous homotopy); `-` for none.
-pub fn flag_letters(f: &PlanFlags) -> String {
-    let mut s = String::new();
-    for (on, c) in [
-        (f.braking, 'B'),
-        (f.all_invalid, 'A'),
-        (f.degraded_input, 'D'),
-        (f.state_invalid, 'S'),
-        (f.solve_failed, 'F'),
-        (f.continuity, 'C'),
-    ] {
-        if on {
-            s.push(c);
-        }
-    }
-    if s.is_empty() {
-        s.push('-');
-    }
-    s
-}
+use yopo_core::plan::{Plan, NO_ANCHOR};
 
 /// Anchor index as text (`-` for none).
 pub fn anchor_text(p: &Plan) -> String {
@@ -114,11 +90,12 @@ impl Agreement {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::arch::{repo_path, Arch};
-    use crate::calib::{synthetic_samples, Method};
-    use crate::float_ref::FloatModel;
+    use crate::model::arch::{repo_path, Arch};
+    use crate::model::calib::{synthetic_samples, Method};
+    use crate::model::float_ref::FloatModel;
     use crate::recording::tiff::read_depth_tiff;
     use crate::recording::{Depth, RecordedFrame};
+    use crate::sim::planners::{FloatPlanner, Int8Planner};
     use yopo_core::config::PlannerConfig;
     use yopo_core::observe::State;
 
@@ -127,9 +104,9 @@ mod tests {
     #[test]
     fn planners_run_on_real_frames() {
         let arch = Arch::load(&repo_path("weights/arch/compact.json")).unwrap();
-        let params = crate::init::random_params(&arch, 1, &synthetic_samples(0, 4)).unwrap();
+        let params = crate::model::init::random_params(&arch, 1, &synthetic_samples(0, 4)).unwrap();
         let float = FloatModel::new(&arch, &params).unwrap();
-        let cal = crate::quantize::calibrate(
+        let cal = crate::model::quantize::calibrate(
             &float,
             &synthetic_samples(0, 4),
             Method::Minmax,
@@ -137,16 +114,16 @@ mod tests {
             false,
         )
         .unwrap();
-        let blob = crate::quantize::quantize(&float, &cal).unwrap().blob;
+        let blob = crate::model::quantize::quantize(&float, &cal).unwrap().blob;
         let config = PlannerConfig::at_speed(6.0);
-        let dir = repo_path("../shared/third_party_depth/pcl_grabber_sequences");
+        let dir = repo_path("tests/data/pcl");
         assert!(dir.is_dir(), "{} missing", dir.display());
         let f = read_depth_tiff(dir.join("frame_20121214T142255.814212_depth.tiff")).unwrap();
         let Depth::Mono16Mm(mm) = &f.depth else {
             panic!()
         };
         let metric = RecordedFrame {
-            depth: Depth::Float32M(crate::recording::record::mm_to_m(mm)),
+            depth: Depth::Float32M(crate::recording::write::mm_to_m(mm)),
             ..f.clone()
         };
         let state = State {
@@ -154,10 +131,7 @@ mod tests {
             acc: [0.0; 3],
             goal: [10.0, 0.0, 0.0],
         };
-        let (a, b) = (
-            CoreFrame::new(&f).unwrap(),
-            CoreFrame::new(&metric).unwrap(),
-        );
+        let (a, b) = (f.core_frame().unwrap(), metric.core_frame().unwrap());
         let mut p1 = Int8Planner::new(&blob, config).unwrap();
         let mut p2 = Int8Planner::new(&blob, config).unwrap();
         let x = p1.plan(&a.frame(), &state).unwrap();

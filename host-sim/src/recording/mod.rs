@@ -34,16 +34,17 @@
 
 pub mod bag;
 pub mod cdr;
+pub mod compare;
 pub mod mcap_io;
 pub mod msgs;
 pub mod record;
 pub mod replay;
-pub mod replay_plan;
 pub mod ros1;
 pub mod scripted;
 pub mod sim_record;
 pub mod tiff;
 pub mod wire;
+pub mod write;
 
 use std::collections::BTreeMap;
 use std::fmt;
@@ -53,6 +54,9 @@ pub use msgs::{CameraInfoMsg, Depth, OdometryMsg};
 pub use wire::DecodeError;
 
 use msgs::ImageMsg;
+use yopo_core::preprocess::DepthEncoding;
+
+use crate::world::camera::CoreFrame;
 use wire::WireReader;
 
 /// One depth frame of a recording.
@@ -72,6 +76,21 @@ pub struct RecordedFrame {
 }
 
 impl RecordedFrame {
+    /// The frame packed for the core planner; frames wider or taller than 65535 pixels are
+    /// refused.
+    pub fn core_frame(&self) -> anyhow::Result<CoreFrame> {
+        let encoding = match self.depth {
+            Depth::Mono16Mm(_) => DepthEncoding::Mono16Mm,
+            Depth::Float32M(_) => DepthEncoding::Float32M,
+        };
+        CoreFrame::pack(
+            self.width as usize,
+            self.height as usize,
+            encoding,
+            self.depth.to_le_bytes(),
+        )
+    }
+
     /// ROS encoding of the frame: `16UC1` (mm) or `32FC1` (m).
     pub fn encoding(&self) -> &'static str {
         self.depth.encoding()
@@ -456,22 +475,11 @@ impl Recording {
     /// Messages that fail to decode are counted in [`Contents::errors`], not fatal; a damaged
     /// container is.
     pub fn read_all(&self, progress: bool) -> Result<Contents, RecordingError> {
-        let bar = if progress {
-            let bar = match self.message_count_hint() {
-                Some(n) => indicatif::ProgressBar::new(n),
-                None => indicatif::ProgressBar::new_spinner(),
-            };
-            bar.set_style(
-                indicatif::ProgressStyle::with_template(
-                    "{spinner} reading {msg} [{bar:30}] {pos}/{len} messages",
-                )
-                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-            );
-            bar.set_message(self.path.display().to_string());
-            bar
-        } else {
-            indicatif::ProgressBar::hidden()
+        let bar = match self.message_count_hint() {
+            Some(n) => crate::progress::bar(n, "reading", "messages", progress),
+            None => crate::progress::spinner("reading", progress),
         };
+        bar.set_message(self.path.display().to_string());
         let mut c = Contents::default();
         for m in self.messages() {
             bar.inc(1);

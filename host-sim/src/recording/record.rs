@@ -1,4 +1,5 @@
-//! `yopo record`: write depth frames, odometry and camera info to a ROS 2 MCAP.
+//! Recording flights: depth frames, odometry and camera info of a simulated flight or a PCL
+//! depth-TIFF sequence, written to a ROS 2 MCAP (what `yopo record` runs).
 //!
 //! Sources:
 //! * default: a **flown episode** in a seeded world (`--world`, `--seed`): the closed loop
@@ -8,175 +9,63 @@
 //! * `--scripted`: the same world and camera along a scripted reactive path
 //!   ([`super::scripted`]) at `--rate` frames per second;
 //! * `--from-tiff DIR`: a PCL depth-TIFF sequence (`*_depth.tiff` + `intrinsics.xml`), e.g.
-//!   the real frames in `../shared/third_party_depth/pcl_grabber_sequences/`, converted to
-//!   `16UC1` and/or `32FC1` images with their `CameraInfo` (no odometry: the camera was still).
+//!   the real frames in `tests/data/pcl/`, converted to `16UC1` and/or `32FC1` images with
+//!   their `CameraInfo` (no odometry: the camera was still).
 //!
 //! Topics: `/camera/depth/image_rect_raw` (16UC1 mm), `/camera/depth/image_metric` (32FC1 m),
 //! `/camera/depth/camera_info`, `/odom` (frame `odom` -> `base_link`).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use clap::{Parser, ValueEnum};
-
 use glam::Vec3;
 
-use super::mcap_io::McapRecorder;
-use super::msgs::{CameraInfoMsg, Depth};
+use super::msgs::CameraInfoMsg;
 use super::scripted::{self, ScriptParams};
 use super::sim_record::{write_sim_frames, RecordingPlanner, SimFrame};
 use super::tiff::{depth_tiffs_in, read_depth_tiff, PclIntrinsics};
-use super::{RecordedFrame, RecordingError};
-use crate::camera::{to_millimetres, DepthCamera};
+use super::write::{create, write_frame, Encodings, TOPIC_CAMERA_INFO};
 use crate::sim::baseline::{Baseline, BaselineParams};
 use crate::sim::episode::{fly, EpisodeSpec, GoalSchedule, RenderFn, SimParams};
 use crate::sim::planner::Pose;
+use crate::world::camera::DepthCamera;
 use crate::world::{MazeKind, World, WorldParams, START};
 
-/// Topic of 16UC1 frames.
-pub const TOPIC_DEPTH_MM: &str = "/camera/depth/image_rect_raw";
-/// Topic of 32FC1 frames.
-pub const TOPIC_DEPTH_M: &str = "/camera/depth/image_metric";
-/// Topic of the camera info.
-pub const TOPIC_CAMERA_INFO: &str = "/camera/depth/camera_info";
-/// Topic of the odometry.
-pub const TOPIC_ODOM: &str = "/odom";
-
-/// Which depth encodings to write.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum Encodings {
-    /// `16UC1` millimetres on `/camera/depth/image_rect_raw` (what RealSense publishes).
-    Mm,
-    /// `32FC1` metres on `/camera/depth/image_metric` (what simulators publish).
-    M,
-    /// Both.
-    Both,
-}
-
-impl Encodings {
-    fn mm(self) -> bool {
-        matches!(self, Encodings::Mm | Encodings::Both)
-    }
-    fn m(self) -> bool {
-        matches!(self, Encodings::M | Encodings::Both)
-    }
-}
-
-/// `yopo record` options.
-#[derive(Debug, Parser)]
-pub struct RecordArgs {
-    /// Output: an `.mcap` file, or any other name for a rosbag2 directory (MCAP storage:
-    /// `NAME/NAME_0.mcap` + `metadata.yaml`, what `ros2 bag play NAME` expects).
-    #[arg(long, short, default_value = "yopo-record.mcap")]
+/// What to record: the source (a flight in a seeded world, or a TIFF directory), the
+/// encodings and the output.
+#[derive(Debug, Clone)]
+pub struct RecordOptions {
+    /// An `.mcap` file, or any other name for a rosbag2 directory.
     pub out: PathBuf,
-    /// Convert a PCL depth-TIFF sequence (directory with `*_depth.tiff` and
-    /// `intrinsics.xml`) instead of simulating.
-    #[arg(long, value_name = "DIR")]
+    /// Convert this PCL depth-TIFF directory instead of simulating.
     pub from_tiff: Option<PathBuf>,
-    /// World type.
-    #[arg(long, value_enum, default_value_t = MazeKind::Forest)]
     pub world: MazeKind,
-    /// World seed.
-    #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Goal in the world frame, metres `x,y,z` (start: 0,0,2).
-    #[arg(long, value_parser = super::replay::parse_vec3, default_value = "20,0,2")]
+    /// Goal, world frame, m.
     pub goal: [f32; 3],
-    /// Speed, m/s (deploy speed of the flown planner, cruise speed of the script).
-    #[arg(long, default_value_t = 3.0)]
+    /// Deploy speed of the flown planner, cruise speed of the script, m/s.
     pub speed: f32,
-    /// Fly the scripted reactive path instead of the closed loop with the baseline planner.
-    #[arg(long)]
+    /// Fly the scripted reactive path instead of the closed loop with the baseline.
     pub scripted: bool,
-    /// Frames per second of the scripted flight (the closed loop renders at its 30 Hz).
-    #[arg(long, default_value_t = 30.0)]
+    /// Frames per second of the scripted flight.
     pub rate: f32,
     /// Longest flight, s.
-    #[arg(long, default_value_t = 30.0)]
     pub timeout: f32,
-    /// Depth encodings to write.
-    #[arg(long, value_enum, default_value_t = Encodings::Both)]
     pub encoding: Encodings,
+    /// Progress on stderr.
+    pub progress: bool,
 }
 
-/// Metres (f32) of a millimetre frame: 0 -> NaN (REP 117 "invalid").
-pub fn mm_to_m(mm: &[u16]) -> Vec<f32> {
-    mm.iter()
-        .map(|&v| {
-            if v == 0 {
-                f32::NAN
-            } else {
-                f32::from(v) / 1000.0
-            }
-        })
-        .collect()
-}
-
-/// Writes one frame in the requested encodings and returns how many images that was.
-/// `frame.depth` may be either encoding; the other is derived (mm -> m as [`mm_to_m`];
-/// m -> mm as the camera's 16UC1 buffer, [`to_millimetres`]: rounded, invalid -> 0).
-pub fn write_frame(
-    rec: &mut McapRecorder,
-    enc: Encodings,
-    frame: &RecordedFrame,
-) -> Result<usize, RecordingError> {
-    let (mm, m) = match &frame.depth {
-        Depth::Mono16Mm(v) => (Depth::Mono16Mm(v.clone()), Depth::Float32M(mm_to_m(v))),
-        Depth::Float32M(v) => (
-            Depth::Mono16Mm(v.iter().map(|&x| to_millimetres(x)).collect()),
-            Depth::Float32M(v.clone()),
-        ),
-    };
-    let mut n = 0;
-    for (on, topic, d) in [
-        (enc.mm(), TOPIC_DEPTH_MM, &mm),
-        (enc.m(), TOPIC_DEPTH_M, &m),
-    ] {
-        if on {
-            rec.write_depth(
-                topic,
-                frame.time_ns,
-                frame.stamp_ns,
-                &frame.frame_id,
-                frame.width,
-                frame.height,
-                d,
-            )?;
-            n += 1;
-        }
-    }
-    Ok(n)
-}
-
-/// An `.mcap` path is a plain file; anything else a rosbag2 directory.
-pub fn create(out: &std::path::Path) -> anyhow::Result<McapRecorder> {
-    Ok(if out.extension().is_some_and(|e| e == "mcap") {
-        McapRecorder::create(out)?
-    } else {
-        McapRecorder::create_bag_dir(out)?
-    })
-}
-
-fn progress(n: u64, what: &str) -> indicatif::ProgressBar {
-    let bar = indicatif::ProgressBar::new(n);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} frames ({eta})")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-    );
-    bar.set_message(what.to_owned());
-    bar
-}
-
-/// Runs `yopo record`.
-pub fn run(args: RecordArgs) -> anyhow::Result<()> {
-    match &args.from_tiff {
-        Some(dir) => run_tiff(&args, dir),
-        None => run_world(&args),
+/// Records what `opts` asks for and says what was written (one line, for a person).
+pub fn record(opts: &RecordOptions) -> anyhow::Result<String> {
+    match &opts.from_tiff {
+        Some(dir) => record_tiffs(opts, dir),
+        None => record_flight(opts),
     }
 }
 
 /// Frames of a simulated flight: the closed loop with the baseline, or the script.
-pub fn simulate(args: &RecordArgs, world: &World, cam: &DepthCamera) -> anyhow::Result<Flown> {
+pub fn simulate(args: &RecordOptions, world: &World, cam: &DepthCamera) -> anyhow::Result<Flown> {
     let goal = Vec3::from_array(args.goal);
     let d = goal - START;
     let start_yaw = d.y.atan2(d.x);
@@ -225,9 +114,10 @@ pub fn simulate(args: &RecordArgs, world: &World, cam: &DepthCamera) -> anyhow::
             switch: None,
         },
         timeout: args.timeout,
+        seed: args.seed,
     };
     let render: &RenderFn<'_> =
-        &|w: &World, pose: Pose| cam.render(w, pose.position, pose.attitude);
+        &|w: &World, pose: Pose, _frame: u64| cam.render(w, pose.position, pose.attitude);
     let log = fly(
         world,
         &mut planner,
@@ -251,10 +141,10 @@ pub struct Flown {
     pub min_clearance: f32,
 }
 
-fn run_world(args: &RecordArgs) -> anyhow::Result<()> {
+fn record_flight(args: &RecordOptions) -> anyhow::Result<String> {
     let world = World::generate(&WorldParams::new(args.world, args.seed));
     let cam = DepthCamera::upstream();
-    let spinner = indicatif::ProgressBar::new_spinner();
+    let spinner = crate::progress::spinner("flying", args.progress);
     spinner.set_message(format!(
         "flying {} seed {} ({})",
         args.world,
@@ -265,11 +155,15 @@ fn run_world(args: &RecordArgs) -> anyhow::Result<()> {
             "closed loop, baseline planner"
         }
     ));
-    spinner.enable_steady_tick(std::time::Duration::from_millis(120));
     let flown = simulate(args, &world, &cam)?;
     spinner.finish_and_clear();
     let mut rec = create(&args.out)?;
-    let bar = progress(flown.frames.len() as u64, "recording");
+    let bar = crate::progress::bar(
+        flown.frames.len() as u64,
+        "recording",
+        "frames",
+        args.progress,
+    );
     let images = write_sim_frames(
         &mut rec,
         args.encoding,
@@ -282,7 +176,7 @@ fn run_world(args: &RecordArgs) -> anyhow::Result<()> {
     rec.finish()?;
     let size = std::fs::metadata(&mcap).map(|m| m.len()).unwrap_or(0);
     let last = flown.frames.last().map(|f| f.t).unwrap_or(0.0);
-    println!(
+    Ok(format!(
         "wrote {}: {} frames ({} images), {:.1} s of flight in {} seed {} ({}, {}, min clearance {:.2} m), {:.1} KiB",
         args.out.display(),
         flown.frames.len(),
@@ -294,11 +188,10 @@ fn run_world(args: &RecordArgs) -> anyhow::Result<()> {
         flown.outcome,
         flown.min_clearance,
         size as f64 / 1024.0
-    );
-    Ok(())
+    ))
 }
 
-fn run_tiff(args: &RecordArgs, dir: &std::path::Path) -> anyhow::Result<()> {
+fn record_tiffs(args: &RecordOptions, dir: &Path) -> anyhow::Result<String> {
     let files = depth_tiffs_in(dir)?;
     anyhow::ensure!(
         !files.is_empty(),
@@ -316,7 +209,7 @@ fn run_tiff(args: &RecordArgs, dir: &std::path::Path) -> anyhow::Result<()> {
         None
     };
     let mut rec = create(&args.out)?;
-    let bar = progress(files.len() as u64, "recording");
+    let bar = crate::progress::bar(files.len() as u64, "recording", "frames", args.progress);
     for f in &files {
         let frame = read_depth_tiff(f)?;
         write_frame(&mut rec, args.encoding, &frame)
@@ -333,27 +226,27 @@ fn run_tiff(args: &RecordArgs, dir: &std::path::Path) -> anyhow::Result<()> {
     let mcap = rec.mcap_path().to_path_buf();
     rec.finish()?;
     let size = std::fs::metadata(&mcap).map(|m| m.len()).unwrap_or(0);
-    println!(
+    Ok(format!(
         "wrote {} ({} frames from {}, {:.1} KiB, zstd chunks)",
         args.out.display(),
         files.len(),
         dir.display(),
         size as f64 / 1024.0
-    );
-    Ok(())
+    ))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::recording::write::{TOPIC_DEPTH_M, TOPIC_DEPTH_MM};
 
     /// `yopo record` in a seeded world (scripted path and closed loop with the baseline): the
     /// file reads back to the frames the camera rendered, bit for bit, with the poses they were
     /// rendered from; recording twice gives the same bytes.
     #[test]
     fn simulated_flights_read_back_identical_and_reproducible() {
-        use crate::camera::{to_millimetres, DepthCamera};
         use crate::recording::{Depth, Recording};
+        use crate::world::camera::{to_millimetres, DepthCamera};
         use crate::world::{MazeKind, World, WorldParams};
         use std::path::PathBuf;
         let dir = std::env::temp_dir().join(format!("yopo-rec-sim-{}", std::process::id()));
@@ -361,7 +254,8 @@ mod tests {
         let world = World::generate(&WorldParams::new(MazeKind::Forest, 1));
         let cam = DepthCamera::upstream();
         for scripted in [true, false] {
-            let args = |out: PathBuf| RecordArgs {
+            let args = |out: PathBuf| RecordOptions {
+                progress: false,
                 out,
                 from_tiff: None,
                 encoding: Encodings::Both,
@@ -377,8 +271,8 @@ mod tests {
                 dir.join(format!("a{scripted}.mcap")),
                 dir.join(format!("b{scripted}.mcap")),
             );
-            run(args(a.clone())).unwrap();
-            run(args(b.clone())).unwrap();
+            record(&args(a.clone())).unwrap();
+            record(&args(b.clone())).unwrap();
             assert_eq!(
                 std::fs::read(&a).unwrap(),
                 std::fs::read(&b).unwrap(),

@@ -17,11 +17,11 @@ use glam::{Quat, Vec3};
 
 use super::mcap_io::McapRecorder;
 use super::msgs::{CameraInfoMsg, Depth, OdometryMsg};
-use super::record::{Encodings, TOPIC_CAMERA_INFO, TOPIC_ODOM};
 use super::wire::Header;
+use super::write::{write_frame, Encodings, TOPIC_CAMERA_INFO, TOPIC_ODOM};
 use super::{RecordedFrame, RecordingError};
-use crate::camera::Intrinsics;
 use crate::sim::planner::{Plan, Planner, PlannerInput, Pose};
+use crate::world::camera::Intrinsics;
 
 /// Log time of the first message of a simulated recording: 2023-11-14 22:13:20 UTC
 /// (1.7e9 s), fixed so that recordings are reproducible.
@@ -157,7 +157,7 @@ pub fn write_sim_frames(
                 height: cam.height as u32,
                 depth: Depth::Float32M(f.depth_m.clone()),
             };
-            images += super::record::write_frame(rec, enc, &frame)?;
+            images += write_frame(rec, enc, &frame)?;
             rec.write_camera_info(
                 TOPIC_CAMERA_INFO,
                 time_ns,

@@ -2,8 +2,8 @@
 //! (`frame_YYYYMMDDTHHMMSS.ffffff_depth.tiff`, millimetres, 0 = invalid) with the
 //! intrinsics in an `intrinsics.xml` (`<depth><focal_length_x>…`).
 //!
-//! The project's real-camera test frames (`../shared/third_party_depth/pcl_grabber_sequences/`)
-//! are in this form: 640x480 from an OpenNI structured-light camera, fx = fy = 525,
+//! The project's real-camera test frames (`tests/data/pcl/`, BSD-3-Clause, from the Point Cloud
+//! Library's test suite) are in this form: 640x480 from an OpenNI structured-light camera, fx = fy = 525,
 //! cx = 320, cy = 240.
 
 use std::path::{Path, PathBuf};

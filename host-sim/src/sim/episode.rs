@@ -6,10 +6,16 @@
 //! * physics every tick (1/600 s), collision check every tick: collided when the signed
 //!   distance at the drone centre is below [`SimParams::drone_radius`];
 //! * control every 12 ticks (50 Hz): sample the active reference, yaw policy, PD command;
-//! * frames every 20 ticks (30 Hz): the planner gets the state at frame time; its plan
-//!   becomes active [`SimParams::latency`] later (rounded up to a tick). The plan's trajectory
-//!   is in the body frame at frame time; it is put in the world with the pose at frame time
-//!   and sampled at `t - t_frame`, so latency shows as a plan that starts in the past.
+//! * camera frames every 20 ticks (30 Hz). The timing model ([`SimParams::timing`],
+//!   [`super::timing`]) says which frames are planned (a co-processor drops the frames that
+//!   arrive while it is busy), how old the state is that the plan is made from, and when the
+//!   plan becomes active (rounded up to a tick). The plan's trajectory is in the body frame of
+//!   that state; it is put in the world with the estimated pose of that instant and sampled at
+//!   `t - t_state`, so latency shows as a plan that starts in the past;
+//! * sensing ([`SimParams::sensing`], [`super::sensing`]): the depth frame is rendered from the
+//!   true pose (with the camera's noise model, seeded by [`EpisodeSpec::seed`] and the frame
+//!   number); the planner's velocity, acceleration and goal and the controller's feedback come
+//!   from the estimated state.
 //!
 //! Flags: see [`super::planner`] (a stop is flown as the stop trajectory the plan carries; a
 //! valid but unadmitted candidate keeps the previous plan). Before the first plan is
@@ -19,8 +25,10 @@ use super::control::{acc_command, Gains, RefPoint, CONTROL_DT};
 use super::metrics::{command_jerk, path_length, percentile, EpisodeMetrics, Outcome};
 use super::planner::{Plan, Planner, PlannerInput, Pose};
 use super::quad::{Command, QuadParams, QuadState};
+use super::sensing::{Estimate, Sensing, StateErrors};
+use super::timing::Timing;
 use super::yaw::YawPolicy;
-use crate::camera::RawDepth;
+use crate::world::camera::RawDepth;
 use crate::world::World;
 use glam::{Mat3, Vec3};
 use std::collections::VecDeque;
@@ -37,8 +45,10 @@ pub const FRAME_EVERY: u32 = 20;
 /// Parameters of the closed loop.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct SimParams {
-    /// Time from a frame to its plan becoming active (s).
-    pub latency: f32,
+    /// When frames are planned and plans take effect.
+    pub timing: Timing,
+    /// Depth and state errors.
+    pub sensing: Sensing,
     /// Drone radius (m): collision when the clearance of the centre falls below it.
     pub drone_radius: f32,
     /// Arrival when the drone centre is within this distance of the goal (m).
@@ -54,7 +64,8 @@ pub struct SimParams {
 impl Default for SimParams {
     fn default() -> Self {
         SimParams {
-            latency: 0.02,
+            timing: Timing::HOST,
+            sensing: Sensing::Ideal,
             drone_radius: 0.25,
             arrival_radius: 1.0,
             quad: QuadParams::default(),
@@ -95,6 +106,8 @@ pub struct EpisodeSpec {
     pub goals: GoalSchedule,
     /// Timeout (s).
     pub timeout: f32,
+    /// Seed of the episode's sensor and estimate errors.
+    pub seed: u64,
 }
 
 /// What happened in an episode.
@@ -153,8 +166,72 @@ impl Reference {
     }
 }
 
-/// Renders the depth frame seen from a pose (the camera at the body origin).
-pub type RenderFn<'a> = dyn Fn(&World, Pose) -> RawDepth + 'a;
+/// What the vehicle believed at one physics tick (its estimate, world frame).
+#[derive(Clone, Copy)]
+struct Belief {
+    tick: u32,
+    pos: Vec3,
+    vel: Vec3,
+    attitude: glam::Quat,
+    ref_acc: Vec3,
+    goal: Vec3,
+}
+
+/// Counts of the timing model in one episode.
+#[derive(Default)]
+struct TimingStats {
+    frames: u32,
+    dropped: u32,
+    plans: u32,
+    first_tick: Option<u32>,
+    last_tick: u32,
+    latency_ticks: u64,
+}
+
+impl TimingStats {
+    fn planned(&mut self, tick: u32, latency_ticks: u32) {
+        self.plans += 1;
+        self.first_tick.get_or_insert(tick);
+        self.last_tick = tick;
+        self.latency_ticks += u64::from(latency_ticks);
+    }
+
+    fn mean_period_s(&self, dt: f32) -> f32 {
+        match self.first_tick {
+            Some(first) if self.plans > 1 => {
+                (self.last_tick - first) as f32 * dt / (self.plans - 1) as f32
+            }
+            _ => 0.0,
+        }
+    }
+
+    fn mean_latency_s(&self, dt: f32) -> f32 {
+        if self.plans == 0 {
+            0.0
+        } else {
+            self.latency_ticks as f32 * dt / self.plans as f32
+        }
+    }
+}
+
+/// Bytes of `plan` on the link to the flight controller (a COBS-framed `PlanMsg`).
+pub fn plan_wire_bytes(plan: &Plan) -> usize {
+    use yopo_core::link::{encode, Message, PlanMsg, StateMsg, MAX_ENCODED_FRAME};
+    let state = StateMsg {
+        seq: 0,
+        timestamp_us: 0,
+        vel: [0.0; 3],
+        acc: [0.0; 3],
+        goal: [0.0; 3],
+    };
+    let msg = Message::Plan(PlanMsg::from_plan(0, &state, plan));
+    let mut buf = [0u8; MAX_ENCODED_FRAME];
+    encode(&msg, &mut buf).unwrap_or(MAX_ENCODED_FRAME)
+}
+
+/// Renders the depth frame seen from a pose (the camera at the body origin); the third argument
+/// is the frame number (the noise model's stream).
+pub type RenderFn<'a> = dyn Fn(&World, Pose, u64) -> RawDepth + 'a;
 
 /// Flies `spec` in `world` with `planner`. Deterministic except for the planner times.
 /// `render` produces the depth frame (metres) when the planner needs one.
@@ -167,7 +244,6 @@ pub fn fly(
 ) -> EpisodeLog {
     planner.reset();
     let dt = 1.0 / PHYSICS_HZ as f32;
-    let latency_ticks = (params.latency * PHYSICS_HZ as f32 - 1e-3).ceil().max(0.0) as u32;
     let timeout_ticks = (spec.timeout * PHYSICS_HZ as f32).round() as u32;
     let mut s = QuadState::hover(spec.start, spec.start_yaw);
     let mut active = Reference::Hold(spec.start);
@@ -185,8 +261,15 @@ pub fn fly(
     let mut min_clearance = world.sdf(spec.start);
     let (mut plan_us_sum, mut plan_us_max, mut frames, mut braking_frames) =
         (0.0f64, 0.0f32, 0u32, 0u32);
+    let mut timing = TimingStats::default();
+    let mut free_at = 0u32;
+    let mut errors = StateErrors::new(params.sensing, spec.seed);
+    let mut est = Estimate::EXACT;
+    // What the vehicle believed at each recent tick, for plans made from an aged state.
+    let mut history: VecDeque<Belief> = VecDeque::new();
     let mut outcome = Outcome::Timeout;
     let mut tick: u32 = 0;
+    let mut frame_no: u64 = 0;
     loop {
         let t = tick as f32 * dt;
         let (goal, final_goal) = spec.goals.at(t);
@@ -194,49 +277,75 @@ pub fn fly(
             switch_pos = Some(s.pos);
             goals.push(goal);
         }
+        if tick.is_multiple_of(CONTROL_EVERY) {
+            est = errors.step(CONTROL_DT);
+        }
+        history.push_back(Belief {
+            tick,
+            pos: s.pos + est.pos,
+            vel: s.vel + est.vel,
+            attitude: s.attitude() * est.att,
+            ref_acc: last_ref_acc,
+            goal,
+        });
+        while history.len() > PHYSICS_HZ as usize + 1 {
+            history.pop_front();
+        }
         if tick.is_multiple_of(FRAME_EVERY) {
-            let pose = Pose {
-                position: s.pos,
-                attitude: s.attitude(),
-            };
-            let inv = pose.attitude.inverse();
-            let depth = match render {
-                Some(r) if planner.needs_depth() => Some(r(world, pose)),
-                _ => None,
-            };
-            let input = PlannerInput {
-                time: t,
-                vel: (inv * s.vel).to_array(),
-                acc: (inv * last_ref_acc).to_array(),
-                goal: (inv * (goal - s.pos)).to_array(),
-                depth: depth.as_ref(),
-                previous: previous.as_ref(),
-                pose,
-                world,
-            };
-            let t0 = Instant::now();
-            let plan = planner.plan(&input);
-            let us = t0.elapsed().as_secs_f32() * 1e6;
-            plan_us_sum += us as f64;
-            plan_us_max = plan_us_max.max(us);
-            frames += 1;
-            braking_frames += plan.flags.braking as u32;
-            let f = plan.flags;
-            let stop = f.all_invalid || f.state_invalid || f.solve_failed || f.invalid_config;
-            // A valid but unadmitted candidate: keep flying the previous plan, as upstream.
-            let keep_previous = f.braking && !stop && previous.is_some();
-            if !keep_previous {
-                pending.push_back((
-                    tick + latency_ticks,
-                    Reference::Plan {
-                        trajectory: plan.trajectory,
-                        origin: pose.position,
-                        rot: Mat3::from_quat(pose.attitude),
-                        t_frame: t,
-                    },
-                ));
+            frame_no += 1;
+            timing.frames += 1;
+            if params.timing.accepts(tick, free_at) {
+                let truth = Pose {
+                    position: s.pos,
+                    attitude: s.attitude(),
+                };
+                let age = params.timing.delays(PHYSICS_HZ, 0).state_age;
+                let back = (age as usize).min(history.len() - 1);
+                let b = history[history.len() - 1 - back];
+                let inv = b.attitude.inverse();
+                let depth = match render {
+                    Some(r) if planner.needs_depth() => Some(r(world, truth, frame_no)),
+                    _ => None,
+                };
+                let input = PlannerInput {
+                    time: b.tick as f32 * dt,
+                    vel: (inv * b.vel).to_array(),
+                    acc: (inv * b.ref_acc).to_array(),
+                    goal: (inv * (b.goal - b.pos)).to_array(),
+                    depth: depth.as_ref(),
+                    previous: previous.as_ref(),
+                    pose: truth,
+                    world,
+                };
+                let t0 = Instant::now();
+                let plan = planner.plan(&input);
+                let us = t0.elapsed().as_secs_f32() * 1e6;
+                plan_us_sum += us as f64;
+                plan_us_max = plan_us_max.max(us);
+                frames += 1;
+                braking_frames += plan.flags.braking as u32;
+                let d = params.timing.delays(PHYSICS_HZ, plan_wire_bytes(&plan));
+                free_at = tick + d.busy;
+                timing.planned(tick, d.active_after + (tick - b.tick));
+                let f = plan.flags;
+                let stop = f.all_invalid || f.state_invalid || f.solve_failed || f.invalid_config;
+                // A valid but unadmitted candidate: keep flying the previous plan, as upstream.
+                let keep_previous = f.braking && !stop && previous.is_some();
+                if !keep_previous {
+                    pending.push_back((
+                        tick + d.active_after,
+                        Reference::Plan {
+                            trajectory: plan.trajectory,
+                            origin: b.pos,
+                            rot: Mat3::from_quat(b.attitude),
+                            t_frame: b.tick as f32 * dt,
+                        },
+                    ));
+                }
+                previous = Some(plan);
+            } else {
+                timing.dropped += 1;
             }
-            previous = Some(plan);
         }
         while pending.front().is_some_and(|(at, _)| *at <= tick) {
             if let Some((_, r)) = pending.pop_front() {
@@ -247,9 +356,13 @@ pub fn fly(
             let r = active.sample(t);
             last_ref_acc = r.acc;
             ref_accs.push(r.acc.to_array());
-            let yaw = params.yaw.update(s.yaw, s.vel, goal - s.pos, CONTROL_DT);
+            // The flight controller flies its estimate: feedback from the estimated state.
+            let (pos_est, vel_est) = (s.pos + est.pos, s.vel + est.vel);
+            let yaw = params
+                .yaw
+                .update(s.yaw, vel_est, goal - pos_est, CONTROL_DT);
             cmd = Command {
-                acc: acc_command(&params.gains, &r, s.pos, s.vel),
+                acc: acc_command(&params.gains, &r, pos_est, vel_est),
                 yaw,
             };
             if tick > 0 {
@@ -302,6 +415,10 @@ pub fn fly(
             frames,
             braking_frames,
             final_goal_distance: (s.pos - *goals.last().unwrap_or(&spec.goals.first)).length(),
+            camera_frames: timing.frames,
+            dropped_frames: timing.dropped,
+            plan_period_s: timing.mean_period_s(dt),
+            latency_s: timing.mean_latency_s(dt),
             final_position: s.pos.to_array(),
         },
         path,
@@ -325,6 +442,7 @@ mod tests {
                 switch: None,
             },
             timeout,
+            seed: 0,
         }
     }
 
@@ -379,13 +497,118 @@ mod tests {
             .any(|p| (p[0] - 10.0).abs() < 0.5 && p[1] > 2.5 && p[1] < 5.5));
     }
 
+    /// A planner that notes when it was asked, and the state it got.
+    struct Clocked {
+        inner: Baseline,
+        times: Vec<f32>,
+    }
+
+    impl Planner for Clocked {
+        fn name(&self) -> &str {
+            "clocked"
+        }
+        fn needs_depth(&self) -> bool {
+            false
+        }
+        fn plan(&mut self, input: &PlannerInput<'_>) -> Plan {
+            self.times.push(input.time);
+            self.inner.plan(input)
+        }
+    }
+
+    fn m7(instructions: u64) -> Timing {
+        Timing::Coprocessor(crate::sim::timing::Coprocessor {
+            name: "test",
+            clock_hz: 480e6,
+            cpi: 1.0,
+            instructions,
+            baud: 460_800,
+            state_age_s: 0.010,
+        })
+    }
+
+    #[test]
+    fn a_busy_coprocessor_drops_frames_and_plans_late() {
+        let world = world_with(Vec::new());
+        let timing = m7(68_500_000);
+        let params = SimParams {
+            timing,
+            ..SimParams::default()
+        };
+        let mut p = Clocked {
+            inner: baseline(3.0),
+            times: Vec::new(),
+        };
+        let log = fly(&world, &mut p, &straight(3.0), &params, None);
+        let m = &log.metrics;
+        // 142.7 ms per plan: of every five 30 Hz frames, one is planned and four are dropped.
+        assert_eq!(m.camera_frames, 90);
+        assert_eq!(m.frames, 18);
+        assert_eq!(m.dropped_frames, 72);
+        assert_eq!(m.frames + m.dropped_frames, m.camera_frames);
+        // Period: five frames. Latency: state age + compute + the plan on the wire.
+        let tick = 1.0 / PHYSICS_HZ as f32;
+        assert!(
+            (m.plan_period_s - 5.0 / 30.0).abs() <= tick,
+            "{}",
+            m.plan_period_s
+        );
+        let d = timing.delays(
+            PHYSICS_HZ,
+            plan_wire_bytes(&p.inner.plan(&PlannerInput {
+                time: 0.0,
+                vel: [0.0; 3],
+                acc: [0.0; 3],
+                goal: [10.0, 0.0, 0.0],
+                depth: None,
+                previous: None,
+                pose: Pose {
+                    position: START,
+                    attitude: glam::Quat::IDENTITY,
+                },
+                world: &world,
+            })),
+        );
+        let want = (d.active_after + d.state_age) as f32 * tick;
+        assert!(
+            (m.latency_s - want).abs() <= tick,
+            "{} vs {want}",
+            m.latency_s
+        );
+        assert!((0.150..0.162).contains(&m.latency_s), "{}", m.latency_s);
+        // Each plan is made from the state 10 ms (6 ticks) before its frame.
+        for (i, t) in p.times.iter().enumerate() {
+            let frame = (i * 5 * FRAME_EVERY as usize) as f32 * tick;
+            assert!(
+                (frame - t - 6.0 * tick).abs() < 1e-4 || (i == 0 && *t == 0.0),
+                "{i}: {t}"
+            );
+        }
+    }
+
+    #[test]
+    fn the_host_timing_plans_every_frame() {
+        let world = world_with(Vec::new());
+        let log = fly(
+            &world,
+            &mut baseline(3.0),
+            &straight(1.0),
+            &SimParams::default(),
+            None,
+        );
+        let m = &log.metrics;
+        assert_eq!((m.camera_frames, m.frames, m.dropped_frames), (30, 30, 0));
+        assert!((m.plan_period_s - 1.0 / 30.0).abs() < 1e-4);
+        assert!((m.latency_s - 0.02).abs() < 1.0 / PHYSICS_HZ as f32);
+    }
+
     #[test]
     fn latency_delays_the_first_plan() {
         // With a 0.3 s latency the drone holds its start for the first 0.3 s.
         let world = world_with(Vec::new());
         let mut b = baseline(6.0);
         let params = SimParams {
-            latency: 0.3,
+            timing: Timing::Host { latency_s: 0.3 },
             ..SimParams::default()
         };
         let log = fly(&world, &mut b, &straight(0.5), &params, None);
@@ -430,8 +653,9 @@ mod tests {
             rot: Mat3::IDENTITY,
         };
         let world = world_with(vec![wall]);
-        let camera = crate::camera::DepthCamera::upstream();
-        let render = |w: &World, pose: Pose| camera.render(w, pose.position, pose.attitude);
+        let camera = crate::world::camera::DepthCamera::upstream();
+        let render =
+            |w: &World, pose: Pose, _frame: u64| camera.render(w, pose.position, pose.attitude);
         let mut rec = Recorder {
             inner: baseline(3.0),
             centre_depths: Vec::new(),

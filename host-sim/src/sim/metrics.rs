@@ -63,6 +63,14 @@ pub struct EpisodeMetrics {
     pub braking_frames: u32,
     /// Distance from the final position to the final goal (m).
     pub final_goal_distance: f32,
+    /// Camera frames during the flight.
+    pub camera_frames: u32,
+    /// Camera frames dropped because the planner was busy.
+    pub dropped_frames: u32,
+    /// Mean time between plans (s), 0 with fewer than two plans.
+    pub plan_period_s: f32,
+    /// Mean time from the state a plan was made from to the plan being active (s).
+    pub latency_s: f32,
     /// Final position (m, world).
     pub final_position: [f32; 3],
 }
@@ -96,6 +104,25 @@ pub fn percentile(values: &[f32], q: f32) -> f32 {
     v[rank.clamp(1, v.len()) - 1]
 }
 
+/// The 95 % Wilson score interval `(low, high)` of a success rate of `successes` in `n`
+/// episodes (z = 1.96); `(0, 1)` for no episodes. Unlike the normal approximation it stays
+/// inside [0, 1] and is not empty at 0 or n successes, which small suites hit often.
+pub fn wilson(successes: usize, n: usize) -> (f32, f32) {
+    if n == 0 {
+        return (0.0, 1.0);
+    }
+    let (k, n) = (successes.min(n) as f64, n as f64);
+    let z = 1.96f64;
+    let p = k / n;
+    let denom = 1.0 + z * z / n;
+    let centre = p + z * z / (2.0 * n);
+    let half = z * (p * (1.0 - p) / n + z * z / (4.0 * n * n)).sqrt();
+    (
+        ((centre - half) / denom).max(0.0) as f32,
+        ((centre + half) / denom).min(1.0) as f32,
+    )
+}
+
 /// Command jerk magnitudes from reference accelerations sampled every `dt` seconds.
 pub fn command_jerk(acc: &[[f32; 3]], dt: f32) -> Vec<f32> {
     acc.windows(2)
@@ -117,6 +144,10 @@ pub struct Aggregate {
     pub episodes: usize,
     /// Fraction of episodes that arrived without collision.
     pub success_rate: f32,
+    /// 95 % Wilson interval of the success rate, `[low, high]`.
+    pub ci95: [f32; 2],
+    /// Episodes that arrived.
+    pub arrived: usize,
     /// Episodes that collided.
     pub collisions: usize,
     /// Episodes that timed out.
@@ -131,6 +162,12 @@ pub struct Aggregate {
     pub min_clearance: f32,
     /// Mean planner time per frame (us), weighted by frames.
     pub planner_us_mean: f32,
+    /// Mean time between plans (s).
+    pub plan_period_s: f32,
+    /// Mean time from a plan's state to the plan being active (s).
+    pub latency_s: f32,
+    /// Fraction of camera frames dropped because the planner was busy.
+    pub dropped_fraction: f32,
 }
 
 /// Aggregates `episodes` under the label `maze` and `speed`.
@@ -150,11 +187,16 @@ pub fn aggregate<'a>(
     };
     let effs: Vec<f32> = eps.iter().filter_map(|e| e.path_efficiency).collect();
     let frames: u32 = eps.iter().map(|e| e.frames).sum();
+    let camera: u32 = eps.iter().map(|e| e.camera_frames).sum();
+    let arrived = eps.iter().filter(|e| e.success()).count();
+    let (lo, hi) = wilson(arrived, n);
     Aggregate {
         maze: maze.to_string(),
         speed,
         episodes: n,
         success_rate: mean(&|e| if e.success() { 1.0 } else { 0.0 }),
+        ci95: [lo, hi],
+        arrived,
         collisions: eps
             .iter()
             .filter(|e| e.outcome == Outcome::Collided)
@@ -179,12 +221,34 @@ pub fn aggregate<'a>(
                 .sum::<f32>()
                 / frames as f32
         },
+        plan_period_s: mean(&|e| e.plan_period_s),
+        latency_s: mean(&|e| e.latency_s),
+        dropped_fraction: if camera == 0 {
+            0.0
+        } else {
+            eps.iter().map(|e| e.dropped_frames).sum::<u32>() as f32 / camera as f32
+        },
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn wilson_interval_matches_known_values() {
+        let (lo, hi) = wilson(8, 10);
+        assert!(
+            (lo - 0.490).abs() < 5e-4 && (hi - 0.943).abs() < 5e-4,
+            "{lo} {hi}"
+        );
+        let (lo, hi) = wilson(0, 10);
+        assert_eq!(lo, 0.0);
+        assert!((hi - 0.278).abs() < 5e-4, "{hi}");
+        let (lo, hi) = wilson(10, 10);
+        assert!((lo - 0.722).abs() < 5e-4 && hi == 1.0, "{lo}");
+        assert_eq!(wilson(0, 0), (0.0, 1.0));
+    }
 
     fn ep(outcome: Outcome, eff: Option<f32>, speed: f32, clearance: f32) -> EpisodeMetrics {
         EpisodeMetrics {
@@ -199,6 +263,10 @@ mod tests {
             planner_us_max: 200.0,
             frames: 300,
             braking_frames: 0,
+            camera_frames: 300,
+            dropped_frames: 0,
+            plan_period_s: 1.0 / 30.0,
+            latency_s: 0.02,
             final_goal_distance: 0.5,
             final_position: [20.0, 0.0, 2.0],
         }

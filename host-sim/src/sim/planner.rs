@@ -17,7 +17,7 @@
 //! the world are in the input too, marked *privileged*: only the [`super::baseline`] reads
 //! them (it is the ceiling, not a deployable planner).
 
-use crate::camera::RawDepth;
+use crate::world::camera::RawDepth;
 use crate::world::World;
 use glam::{Quat, Vec3};
 pub use yopo_core::plan::{Plan, PlanFlags, NO_ANCHOR};

@@ -4,7 +4,7 @@
 //!   through the core's preprocessing (nearest resampling to 160x96, clip, normalise,
 //!   quantize, hole filling), the int8 network and the decode/MINCO/selection half, in one
 //!   caller-owned arena, exactly as on the flight computer.
-//! * [`FloatPlanner`]: the host float reference ([`crate::float_ref::FloatModel`]) on the same
+//! * [`FloatPlanner`]: the host float reference ([`crate::model::float_ref::FloatModel`]) on the same
 //!   preprocessing kept in `f32` ([`yopo_core::preprocess::preprocess_f32`]), decoded by the
 //!   same [`yopo_core::plan::plan_from_head`].
 //!
@@ -12,8 +12,8 @@
 //! in the simulator through [`crate::sim::planner::Planner`]: they see only what the firmware
 //! sees (the camera's raw depth frame and the body-frame velocity, acceleration and goal).
 //!
-//! The models come from files ([`load_blob`], [`FloatModel::load`]) or, until trained weights
-//! ship, from deterministic random weights ([`random_models`]: the `init` and `quantize` code
+//! The models come from files ([`load_blob`], [`FloatModel::load`]) or from deterministic
+//! random weights ([`random_models`]: the `init` and `quantize` code
 //! paths of `yopo replay --random-weights`). Random-weight plans mean nothing as flight; they
 //! exercise the whole pipeline and the float vs int8 agreement.
 
@@ -24,77 +24,12 @@ use yopo_core::config::{PlannerConfig, HEAD_CHANNELS, INPUT_HEIGHT, INPUT_WIDTH,
 use yopo_core::observe::{observation_map, State};
 use yopo_core::plan::{plan_from_head, Plan, PlanFlags};
 use yopo_core::planner::Planner;
-use yopo_core::preprocess::{preprocess_f32, DepthEncoding, DepthFrame, PreprocessConfig};
+use yopo_core::preprocess::{preprocess_f32, DepthFrame, PreprocessConfig};
 
-use crate::arch::Arch;
-use crate::camera::RawDepth;
-use crate::float_ref::FloatModel;
-use crate::recording::{Depth, RecordedFrame};
+use crate::model::arch::Arch;
+use crate::model::float_ref::FloatModel;
 use crate::sim::planner::PlannerInput;
-
-/// A depth frame packed for the core (tightly packed little-endian rows).
-pub struct CoreFrame {
-    bytes: Vec<u8>,
-    width: u16,
-    height: u16,
-    encoding: DepthEncoding,
-}
-
-impl CoreFrame {
-    /// Packs a recorded frame; frames wider or taller than 65535 pixels are refused.
-    pub fn new(f: &RecordedFrame) -> anyhow::Result<Self> {
-        let encoding = match f.depth {
-            Depth::Mono16Mm(_) => DepthEncoding::Mono16Mm,
-            Depth::Float32M(_) => DepthEncoding::Float32M,
-        };
-        Self::pack(
-            f.width as usize,
-            f.height as usize,
-            encoding,
-            f.depth.to_le_bytes(),
-        )
-    }
-
-    /// Packs the simulator camera's frame in `encoding` (its 16UC1 millimetres or its 32FC1
-    /// metres).
-    pub fn from_raw(d: &RawDepth, encoding: DepthEncoding) -> anyhow::Result<Self> {
-        let bytes = match encoding {
-            DepthEncoding::Mono16Mm => d.millimetres.iter().flat_map(|v| v.to_le_bytes()).collect(),
-            DepthEncoding::Float32M => d.metres.iter().flat_map(|v| v.to_le_bytes()).collect(),
-        };
-        Self::pack(d.width, d.height, encoding, bytes)
-    }
-
-    fn pack(
-        width: usize,
-        height: usize,
-        encoding: DepthEncoding,
-        bytes: Vec<u8>,
-    ) -> anyhow::Result<Self> {
-        Ok(CoreFrame {
-            width: u16::try_from(width).context("frame wider than 65535 pixels")?,
-            height: u16::try_from(height).context("frame taller than 65535 pixels")?,
-            encoding,
-            bytes,
-        })
-    }
-
-    /// The borrowed core frame.
-    pub fn frame(&self) -> DepthFrame<'_> {
-        let bpp = match self.encoding {
-            DepthEncoding::Mono16Mm => 2,
-            DepthEncoding::Float32M => 4,
-        };
-        DepthFrame {
-            width: self.width,
-            height: self.height,
-            encoding: self.encoding,
-            step: usize::from(self.width) * bpp,
-            big_endian: false,
-            data: &self.bytes,
-        }
-    }
-}
+use crate::world::camera::{CoreFrame, SIM_ENCODING};
 
 /// The float reference with its own previous plan.
 pub struct FloatPlanner<'m> {
@@ -206,10 +141,6 @@ impl SimAdapter {
     }
 }
 
-/// Camera encoding the simulator hands the learned planners: 16UC1 millimetres, the format
-/// of most depth cameras (the core reads 32FC1 the same way, see the replay tests).
-pub const SIM_ENCODING: DepthEncoding = DepthEncoding::Mono16Mm;
-
 /// The core's state of a simulator input (body frame at frame time).
 fn sim_state(input: &PlannerInput<'_>) -> State {
     State {
@@ -280,12 +211,18 @@ pub fn load_blob(path: &Path) -> anyhow::Result<Vec<u8>> {
 /// (`init::random_params`, normalised on 8 synthetic frames) and its int8 blob (min-max
 /// calibrated on 32 synthetic frames). Says so on stderr.
 pub fn random_models(arch: &Arch, seed: u64) -> anyhow::Result<(Vec<u8>, FloatModel)> {
-    let samples = crate::calib::synthetic_samples(0, 8);
-    let params = crate::init::random_params(arch, seed, &samples)?;
+    let samples = crate::model::calib::synthetic_samples(0, 8);
+    let params = crate::model::init::random_params(arch, seed, &samples)?;
     let float = FloatModel::new(arch, &params)?;
-    let calib = crate::calib::synthetic_samples(0, 32);
-    let cal = crate::quantize::calibrate(&float, &calib, crate::calib::Method::Minmax, 0.01, true)?;
-    let q = crate::quantize::quantize(&float, &cal)?;
+    let calib = crate::model::calib::synthetic_samples(0, 32);
+    let cal = crate::model::quantize::calibrate(
+        &float,
+        &calib,
+        crate::model::calib::Method::Minmax,
+        0.01,
+        true,
+    )?;
+    let q = crate::model::quantize::quantize(&float, &cal)?;
     eprintln!(
         "{}: random weights (seed {seed}), calibrated on {} synthetic frames, blob {} bytes",
         arch.name,
@@ -298,13 +235,15 @@ pub fn random_models(arch: &Arch, seed: u64) -> anyhow::Result<(Vec<u8>, FloatMo
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::arch::repo_path;
-    use crate::camera::DepthCamera;
+    use crate::model::arch::repo_path;
     use crate::sim::episode::{fly, EpisodeLog, EpisodeSpec, GoalSchedule, SimParams};
     use crate::sim::metrics::Outcome;
     use crate::sim::planner::{Planner as SimPlanner, Pose};
+    use crate::world::camera::DepthCamera;
+    use crate::world::camera::RawDepth;
     use crate::world::{MazeKind, Primitive, World, WorldParams, GOAL, START};
     use glam::{Mat3, Vec3};
+    use yopo_core::preprocess::DepthEncoding;
 
     /// Flies `planner` for at most 0.6 s towards a wall 8 m ahead (a sparse world), counting the plans.
     fn short_flight(planner: &mut dyn SimPlanner) -> (EpisodeLog, u32) {
@@ -322,10 +261,11 @@ mod tests {
                 switch: None,
             },
             timeout: 0.6,
+            seed: 0,
         };
         let camera = DepthCamera::upstream();
         let plans = std::cell::Cell::new(0u32);
-        let render = |w: &World, pose: Pose| {
+        let render = |w: &World, pose: Pose, _frame: u64| {
             plans.set(plans.get() + 1);
             camera.render(w, pose.position, pose.attitude)
         };

@@ -11,7 +11,8 @@ use super::episode::{fly, EpisodeSpec, GoalSchedule, SimParams};
 use super::metrics::{aggregate, Aggregate, EpisodeMetrics};
 use super::planner::{Planner, Pose};
 use super::plot::{top_down_png, Picture};
-use crate::camera::DepthCamera;
+use super::sensing::{d435_noise, Sensing};
+use crate::world::camera::DepthCamera;
 use crate::world::{self, MazeKind, World, WorldParams};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -21,7 +22,7 @@ use std::time::Instant;
 use yopo_core::config::PlannerConfig;
 
 /// Goal scenario of an episode.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, clap::ValueEnum, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Scenario {
     /// Fixed goal (20, 0, 2).
@@ -30,7 +31,26 @@ pub enum Scenario {
     Switching,
 }
 
+impl std::str::FromStr for Scenario {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        [Scenario::Straight, Scenario::Switching]
+            .into_iter()
+            .find(|k| k.name() == s)
+            .ok_or_else(|| format!("unknown scenario {s:?} (one of: straight, switching)"))
+    }
+}
+
+impl std::fmt::Display for Scenario {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 impl Scenario {
+    /// Command-line names.
+    pub const NAMES: [&'static str; 2] = ["straight", "switching"];
+
     /// Lower-case name.
     pub fn name(self) -> &'static str {
         match self {
@@ -53,6 +73,7 @@ impl Scenario {
                 },
             },
             timeout: 20.0 * scale,
+            seed: 0,
         }
     }
 }
@@ -68,8 +89,8 @@ pub struct SuiteSpec {
     pub scenarios: Vec<Scenario>,
     /// Deploy speeds (m/s).
     pub speeds: Vec<f32>,
-    /// Obstacle density multiplier of the worlds.
-    pub density: f32,
+    /// Obstacle density multipliers of the worlds (each maze and seed at each density).
+    pub densities: Vec<f32>,
     /// Closed-loop parameters.
     pub sim: SimParams,
     /// Cap on the number of episodes (the first ones of the grid), if any.
@@ -93,6 +114,8 @@ pub struct EpisodeRecord {
     pub scenario: Scenario,
     /// Deploy speed (m/s).
     pub speed: f32,
+    /// Obstacle density multiplier.
+    pub density: f32,
     /// Planner name.
     pub planner: String,
     /// Metrics.
@@ -108,6 +131,7 @@ struct CsvRow<'a> {
     seed: u64,
     scenario: &'a str,
     speed: f32,
+    density: f32,
     planner: &'a str,
     outcome: &'a str,
     success: bool,
@@ -121,6 +145,10 @@ struct CsvRow<'a> {
     planner_us_max: f32,
     frames: u32,
     braking_frames: u32,
+    camera_frames: u32,
+    dropped_frames: u32,
+    plan_period_s: f32,
+    latency_s: f32,
     final_goal_distance_m: f32,
     final_x: f32,
     final_y: f32,
@@ -138,6 +166,8 @@ pub struct SuiteResult {
     pub per_maze_speed: Vec<Aggregate>,
     /// Per speed over all maze types.
     pub per_speed: Vec<Aggregate>,
+    /// Per density over everything else (one entry per density of the suite).
+    pub per_density: Vec<Aggregate>,
     /// Everything.
     pub overall: Aggregate,
     /// Wall-clock time of the run (s).
@@ -154,6 +184,7 @@ struct Job {
     world: usize,
     maze: MazeKind,
     seed: u64,
+    density: f32,
     scenario: Scenario,
     speed: f32,
 }
@@ -167,20 +198,31 @@ pub fn run_suite<'p>(
     let started = Instant::now();
     let mut worlds: Vec<World> = Vec::new();
     let mut jobs: Vec<Job> = Vec::new();
-    for &maze in &spec.mazes {
-        for &seed in &spec.seeds {
-            let mut wp = WorldParams::new(maze, seed);
-            wp.density = spec.density;
-            worlds.push(World::generate(&wp));
-            for &scenario in &spec.scenarios {
-                for &speed in &spec.speeds {
-                    jobs.push(Job {
-                        world: worlds.len() - 1,
-                        maze,
-                        seed,
-                        scenario,
-                        speed,
-                    });
+    anyhow::ensure!(
+        !spec.densities.is_empty(),
+        "the suite needs at least one density"
+    );
+    for &density in &spec.densities {
+        for &maze in &spec.mazes {
+            for &seed in &spec.seeds {
+                let mut wp = WorldParams::new(maze, seed);
+                wp.density = density;
+                worlds.push(
+                    World::try_generate(&wp).map_err(|e| {
+                        anyhow::anyhow!("{maze} seed {seed} density {density}: {e}")
+                    })?,
+                );
+                for &scenario in &spec.scenarios {
+                    for &speed in &spec.speeds {
+                        jobs.push(Job {
+                            world: worlds.len() - 1,
+                            maze,
+                            seed,
+                            density,
+                            scenario,
+                            speed,
+                        });
+                    }
                 }
             }
         }
@@ -192,18 +234,7 @@ pub fn run_suite<'p>(
         std::fs::create_dir_all(dir)
             .map_err(|e| anyhow::anyhow!("creating {}: {e}", dir.display()))?;
     }
-    let bar = if spec.progress {
-        let b = indicatif::ProgressBar::new(jobs.len() as u64);
-        b.set_style(
-            indicatif::ProgressStyle::with_template(
-                "{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} episodes  {msg}",
-            )
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-        );
-        b
-    } else {
-        indicatif::ProgressBar::hidden()
-    };
+    let bar = crate::progress::bar(jobs.len() as u64, "flying", "episodes", spec.progress);
     let next = AtomicUsize::new(0);
     let results: Mutex<Vec<Option<anyhow::Result<EpisodeRecord>>>> =
         Mutex::new((0..jobs.len()).map(|_| None).collect());
@@ -266,6 +297,23 @@ pub fn run_suite<'p>(
             (!group.is_empty()).then(|| aggregate("all", speed, group))
         })
         .collect();
+    let per_density = if spec.densities.len() > 1 {
+        spec.densities
+            .iter()
+            .map(|&d| {
+                aggregate(
+                    &format!("density {d}"),
+                    0.0,
+                    episodes
+                        .iter()
+                        .filter(|e| e.density == d)
+                        .map(|e| &e.metrics),
+                )
+            })
+            .collect()
+    } else {
+        Vec::new()
+    };
     let overall = aggregate("all", 0.0, episodes.iter().map(|e| &e.metrics));
     Ok(SuiteResult {
         planner,
@@ -273,11 +321,29 @@ pub fn run_suite<'p>(
         episodes,
         per_maze_speed,
         per_speed,
+        per_density,
         overall,
         wall_s,
         threads,
         sim: spec.sim,
     })
+}
+
+/// The sensor-error seed of an episode: maze, world seed, scenario and speed.
+fn episode_seed(job: &Job) -> u64 {
+    let mut h = 0xcbf2_9ce4_8422_2325u64;
+    for b in job
+        .maze
+        .name()
+        .bytes()
+        .chain(job.seed.to_le_bytes())
+        .chain(job.scenario.name().bytes())
+        .chain(job.speed.to_bits().to_le_bytes())
+        .chain(job.density.to_bits().to_le_bytes())
+    {
+        h = (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
+    }
+    h
 }
 
 fn run_job<'p>(
@@ -291,18 +357,30 @@ fn run_job<'p>(
         .validate()
         .map_err(|e| anyhow::anyhow!("speed {} m/s: {e}", job.speed))?;
     let mut planner = make_planner(config)?;
-    let ep = job.scenario.episode(job.speed);
-    let camera = DepthCamera::upstream();
-    let render = |w: &World, pose: Pose| camera.render(w, pose.position, pose.attitude);
+    let mut ep = job.scenario.episode(job.speed);
+    // The same episode has the same sensor errors whichever planner flies it (paired runs).
+    ep.seed = episode_seed(job);
+    let mut camera = DepthCamera::upstream();
+    if spec.sim.sensing == Sensing::Realistic {
+        camera.noise = Some(d435_noise(ep.seed));
+    }
+    let render = |w: &World, pose: Pose, frame: u64| {
+        camera.render_frame(w, pose.position, pose.attitude, frame)
+    };
     let log = fly(world, planner.as_mut(), &ep, &spec.sim, Some(&render));
     let picture = match &spec.pictures {
         Some(dir) => {
             let file = dir.join(format!(
-                "{}-s{}-{}-{}ms.png",
+                "{}-s{}-{}-{}ms{}.png",
                 job.maze.name(),
                 job.seed,
                 job.scenario.name(),
-                job.speed
+                job.speed,
+                if job.density == 1.0 {
+                    String::new()
+                } else {
+                    format!("-d{}", job.density)
+                }
             ));
             top_down_png(
                 &file,
@@ -312,7 +390,14 @@ fn run_job<'p>(
                     start: ep.start,
                     goals: &log.goals,
                     outcome: log.metrics.outcome,
+                    flight_time: log.metrics.flight_time,
                     drone_radius: spec.sim.drone_radius,
+                    maze: job.maze.name(),
+                    seed: job.seed,
+                    speed: job.speed,
+                    density: job.density,
+                    scenario: job.scenario.name(),
+                    planner: planner.name(),
                 },
             )?;
             Some(file.display().to_string())
@@ -324,6 +409,7 @@ fn run_job<'p>(
         seed: job.seed,
         scenario: job.scenario,
         speed: job.speed,
+        density: job.density,
         planner: planner.name().to_string(),
         metrics: log.metrics,
         picture,
@@ -335,22 +421,25 @@ impl SuiteResult {
     pub fn table(&self) -> String {
         let mut s = String::new();
         s.push_str(&format!(
-            "{:<8} {:>5} {:>4} {:>8} {:>5} {:>5} {:>7} {:>6} {:>8} {:>7} {:>9}\n",
+            "{:<11} {:>5} {:>4} {:>8} {:>13} {:>5} {:>5} {:>7} {:>6} {:>8} {:>7} {:>9} {:>10} {:>9}\n",
             "maze",
             "m/s",
             "n",
             "success",
+            "95 % CI",
             "coll",
             "tout",
             "v_mean",
             "eff",
             "jerk_p95",
             "min_clr",
-            "plan_ms"
+            "host_ms",
+            "period_ms",
+            "lat_ms"
         ));
         let row = |a: &Aggregate| {
             format!(
-                "{:<8} {:>5} {:>4} {:>7.0}% {:>5} {:>5} {:>7.2} {:>6} {:>8.1} {:>7.2} {:>9.2}\n",
+                "{:<11} {:>5} {:>4} {:>7.1}% {:>13} {:>5} {:>5} {:>7.2} {:>6} {:>8.1} {:>7.2} {:>9.2} {:>10.1} {:>9.1}\n",
                 a.maze,
                 if a.speed > 0.0 {
                     format!("{:.1}", a.speed)
@@ -359,6 +448,7 @@ impl SuiteResult {
                 },
                 a.episodes,
                 100.0 * a.success_rate,
+                format!("{:.0}-{:.0} %", 100.0 * a.ci95[0], 100.0 * a.ci95[1]),
                 a.collisions,
                 a.timeouts,
                 a.mean_speed,
@@ -366,13 +456,16 @@ impl SuiteResult {
                     .map_or("-".to_string(), |e| format!("{e:.3}")),
                 a.jerk_p95,
                 a.min_clearance,
-                a.planner_us_mean / 1000.0
+                a.planner_us_mean / 1000.0,
+                1000.0 * a.plan_period_s,
+                1000.0 * a.latency_s
             )
         };
         self.per_maze_speed.iter().for_each(|a| s.push_str(&row(a)));
         if self.per_speed.len() > 1 {
             self.per_speed.iter().for_each(|a| s.push_str(&row(a)));
         }
+        self.per_density.iter().for_each(|a| s.push_str(&row(a)));
         s.push_str(&row(&self.overall));
         s
     }
@@ -395,6 +488,7 @@ impl SuiteResult {
                 seed: e.seed,
                 scenario: e.scenario.name(),
                 speed: e.speed,
+                density: e.density,
                 planner: &e.planner,
                 outcome: m.outcome.name(),
                 success: m.success(),
@@ -408,6 +502,10 @@ impl SuiteResult {
                 planner_us_max: m.planner_us_max,
                 frames: m.frames,
                 braking_frames: m.braking_frames,
+                camera_frames: m.camera_frames,
+                dropped_frames: m.dropped_frames,
+                plan_period_s: m.plan_period_s,
+                latency_s: m.latency_s,
                 final_goal_distance_m: m.final_goal_distance,
                 final_x: m.final_position[0],
                 final_y: m.final_position[1],
@@ -432,7 +530,7 @@ mod tests {
             seeds: vec![1],
             scenarios: vec![Scenario::Straight, Scenario::Switching],
             speeds: vec![6.0],
-            density: 1.0,
+            densities: vec![1.0],
             sim: SimParams::default(),
             max_episodes: Some(1),
             pictures: Some(dir.join("pictures")),
@@ -452,7 +550,7 @@ mod tests {
         assert_eq!(j["episodes"][0]["maze"], "forest");
         let csv = std::fs::read_to_string(csv).unwrap();
         assert_eq!(csv.lines().count(), 2);
-        assert!(csv.starts_with("maze,seed,scenario,speed,planner,outcome,success"));
+        assert!(csv.starts_with("maze,seed,scenario,speed,density,planner,outcome,success"));
         let png = std::fs::read(r.episodes[0].picture.as_ref().unwrap()).unwrap();
         assert_eq!(&png[1..4], b"PNG");
         std::fs::remove_dir_all(&dir).unwrap();

@@ -1,6 +1,6 @@
 //! Per-trajectory costs (the report's "Focused Differentiable Safety Cost", "Dynamic
-//! Feasibility", goal guidance; upstream weights, `../shared/reference/yopo-minco-upstream.md`
-//! sections 5 and 9).
+//! Feasibility", goal guidance, with the upstream YOPO-MINCO
+//! loss weights).
 //!
 //! ```text
 //! J = ws int|j|^2 + wa int|a|^2 + wc Safety + wg Goal + wf Feasible + wt (T0 + T1)

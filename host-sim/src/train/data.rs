@@ -37,7 +37,7 @@
 //!   `safe_dist` (0.6 m); roll and pitch ~ N(0, (30 deg / 3)^2), yaw ~ U[0, 360 deg);
 //!   attitude `Rz(yaw) Ry(pitch) Rx(roll)` (world <- body).
 //! * **Depth**: [`DepthCamera::upstream`] renders the 160 x 90 16UC1 frame, which goes
-//!   through the simulator planners' packing ([`CoreFrame::from_raw`] with [`SIM_ENCODING`])
+//!   through [`crate::world::camera::RawDepth::network_frame`] with [`SIM_ENCODING`]
 //!   and the core's own [`preprocess_f32`]: exactly the input of the float planner in flight
 //!   (the int8 planner quantizes the same values).
 //! * **State**, in the level heading frame (yaw of the body, no roll or pitch):
@@ -92,12 +92,12 @@ use rand_distr::{Distribution, LogNormal, StandardNormal};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use yopo_core::config::{PlannerConfig, INPUT_HEIGHT, INPUT_WIDTH};
-use yopo_core::preprocess::{preprocess_f32, PreprocessConfig};
+use yopo_core::preprocess::PreprocessConfig;
 
 use super::env::{CostField, Sample};
 use super::fmm;
-use crate::camera::DepthCamera;
-use crate::planners::{CoreFrame, SIM_ENCODING};
+use crate::world::camera::DepthCamera;
+use crate::world::camera::SIM_ENCODING;
 use crate::world::{Aabb, MazeKind, World, WorldParams};
 
 /// Fast-marching grid of the goal cost-to-go. Lengths in metres.
@@ -229,9 +229,17 @@ impl DatasetConfig {
         self.n_worlds * self.samples_per_world
     }
 
+    /// World seeds of the dataset's worlds, in order.
+    pub fn world_seeds(&self) -> Vec<u64> {
+        (0..self.n_worlds)
+            .map(|w| mix(self.seed, w as u64))
+            .collect()
+    }
+
     fn validate(&self) -> Result<()> {
         ensure!(self.n_worlds > 0, "n_worlds must be positive");
         ensure!(!self.kinds.is_empty(), "no maze kinds");
+        crate::sim::split::check_training_seeds(self.world_seeds())?;
         ensure!(
             u32::try_from(self.n_worlds).is_ok() && u32::try_from(self.n_samples()).is_ok(),
             "too many worlds or samples"
@@ -288,6 +296,7 @@ impl DatasetConfig {
     pub fn world_params(&self, w: usize) -> WorldParams {
         let kind = self.kinds[w % self.kinds.len()];
         let mut p = WorldParams::new(kind, mix(self.seed, w as u64));
+        debug_assert!(!crate::sim::split::is_eval_seed(p.seed));
         p.density = self.density;
         let a = self.arena_half;
         p.bounds = Aabb::new(
@@ -730,17 +739,7 @@ impl std::fmt::Debug for Dataset {
 }
 
 fn progress_bar(n: usize, show: bool, what: &str) -> indicatif::ProgressBar {
-    if !show {
-        return indicatif::ProgressBar::hidden();
-    }
-    let pb = indicatif::ProgressBar::new(n as u64);
-    pb.set_style(
-        indicatif::ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} {per_sec} eta {eta}")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-            .progress_chars("=> "),
-    );
-    pb.set_message(what.to_string());
-    pb
+    crate::progress::bar(n as u64, what, "samples", show)
 }
 
 impl Dataset {
@@ -828,11 +827,9 @@ impl Dataset {
         let to_body = |v: [f32; 3]| (body_from_world * (heading * Vec3::from_array(v))).to_array();
         let goal_world = position + heading * Vec3::from_array(goal_level);
 
-        let raw = camera.render(world, position, attitude);
-        let frame = CoreFrame::from_raw(&raw, SIM_ENCODING)?;
-        let mut depth = vec![0.0f32; INPUT_HEIGHT * INPUT_WIDTH];
-        preprocess_f32(&frame.frame(), pre, &mut depth)
-            .map_err(|e| anyhow::anyhow!("preprocessing a rendered frame: {e:?}"))?;
+        let depth = camera
+            .render(world, position, attitude)
+            .network_frame(SIM_ENCODING, pre)?;
         let t1 = Instant::now();
         render_ns.fetch_add((t1 - t0).as_nanos() as u64, Ordering::Relaxed);
 
@@ -1109,78 +1106,6 @@ impl CostField for Dataset {
     fn goal_cost(&self, sample: usize, p: [f32; 3]) -> Option<(f32, [f32; 3])> {
         self.goal_field(sample)?.value(p)
     }
-}
-
-/// `yopo dataset`: generate (or load from the cache) a training set and print its speed.
-#[derive(clap::Args, Debug)]
-pub struct DatasetArgs {
-    /// Master seed.
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
-    /// Number of worlds (kinds cycled).
-    #[arg(long, default_value_t = 8)]
-    pub worlds: usize,
-    /// Samples per world.
-    #[arg(long, default_value_t = 2500)]
-    pub samples_per_world: usize,
-    /// Maze kinds (comma-separated; default all four).
-    #[arg(long, value_delimiter = ',')]
-    pub kinds: Vec<MazeKind>,
-    /// Output file (default `target/yopo-data/<fingerprint>.bin`).
-    #[arg(long)]
-    pub out: Option<PathBuf>,
-    /// Regenerate even if the file exists.
-    #[arg(long)]
-    pub force: bool,
-    /// Skip the goal cost-to-go fields.
-    #[arg(long)]
-    pub no_fmm: bool,
-    /// Fraction of goals nearer than the 10 m goal length, uniform in distance (upstream 0.1).
-    #[arg(long, default_value_t = 0.1)]
-    pub near_goal_fraction: f32,
-}
-
-/// Run `yopo dataset`.
-pub fn run(args: DatasetArgs) -> Result<()> {
-    let mut cfg = DatasetConfig::new(args.seed, args.worlds, args.samples_per_world);
-    if !args.kinds.is_empty() {
-        cfg.kinds = args.kinds.clone();
-    }
-    cfg.fmm.enabled = !args.no_fmm;
-    cfg.near_goal_fraction = args.near_goal_fraction;
-    let path = args
-        .out
-        .clone()
-        .unwrap_or_else(|| Dataset::cache_path(&cfg));
-    let data = if args.force {
-        let d = Dataset::generate(&cfg, true)?;
-        d.save(&path)?;
-        d
-    } else {
-        let t = Instant::now();
-        let d = Dataset::load_or_generate(&cfg, Some(&path), true)?;
-        if d.stats().is_none() {
-            println!(
-                "loaded {} in {:.2} s",
-                path.display(),
-                t.elapsed().as_secs_f64()
-            );
-        }
-        d
-    };
-    if let Some(s) = data.stats() {
-        println!("{s}");
-        println!("threads: {}", rayon::current_num_threads());
-    }
-    let bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
-    println!(
-        "{}: {} worlds, {} samples, {:.1} MB",
-        path.display(),
-        data.worlds().len(),
-        data.samples().len(),
-        bytes as f64 / 1e6
-    );
-    Ok(())
 }
 
 #[cfg(test)]

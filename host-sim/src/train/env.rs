@@ -24,6 +24,24 @@ pub struct Sample {
     pub world: u32,
 }
 
+impl Sample {
+    /// The synthetic sample `i`: the analytic scene and random state of
+    /// [`crate::model::calib`] at the body origin, level (for tests and export checks that
+    /// must not depend on the simulator).
+    pub fn synthetic(i: u64) -> Sample {
+        let [vel, acc, goal] = crate::model::calib::random_state(i);
+        Sample {
+            depth: crate::model::calib::synthetic_depth(i),
+            vel,
+            acc,
+            goal,
+            position: [0.0; 3],
+            attitude: [0.0, 0.0, 0.0, 1.0],
+            world: 0,
+        }
+    }
+}
+
 /// The fields the costs read. Values and gradients are in the world frame.
 pub trait CostField: Sync {
     /// Signed distance (m) from world point `p` to the nearest obstacle of world `world`

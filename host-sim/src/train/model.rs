@@ -35,8 +35,8 @@ use yopo_core::config::{
 };
 use yopo_core::observe::{observation_map, ObsMap, State};
 
-use crate::arch::{Arch, Conv, Layer, DEPTH, OBS};
-use crate::float_ref::FloatParams;
+use crate::model::arch::{Arch, Conv, Layer, DEPTH, OBS};
+use crate::model::float_ref::FloatParams;
 use crate::train::env::Sample;
 use crate::train::qat::{fake_quant, fake_quant_weights, FakeQuant};
 
@@ -344,21 +344,11 @@ impl Net {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::float_ref::FloatModel;
+    use crate::model::float_ref::FloatModel;
     use burn::optim::{AdamWConfig, GradientsParams};
 
     fn sample(i: u64) -> Sample {
-        let depth = crate::calib::synthetic_depth(i);
-        let [vel, acc, goal] = crate::calib::random_state(i);
-        Sample {
-            depth,
-            vel,
-            acc,
-            goal,
-            position: [0.0; 3],
-            attitude: [0.0, 0.0, 0.0, 1.0],
-            world: 0,
-        }
+        Sample::synthetic(i)
     }
 
     fn max_diff(a: &[f32], b: &[f32]) -> f32 {
@@ -372,9 +362,13 @@ mod tests {
     /// and after a training step has moved weights and batch-norm statistics.
     #[test]
     fn float_reference_matches_eval_forward() {
-        let arch = crate::arch::builder::compact();
-        let init =
-            crate::init::random_params(&arch, 3, &crate::calib::synthetic_samples(0, 4)).unwrap();
+        let arch = crate::model::arch::builder::compact();
+        let init = crate::model::init::random_params(
+            &arch,
+            3,
+            &crate::model::calib::synthetic_samples(0, 4),
+        )
+        .unwrap();
         let device = Device::flex().autodiff();
         let mut net = Net::from_params(&arch, &init, &device).unwrap();
         // Names and layouts round-trip exactly.
@@ -416,24 +410,33 @@ mod tests {
     /// fake-quantized head is far closer to the engine's head than the float head is.
     #[test]
     fn fake_quant_forward_tracks_the_int8_engine() {
-        let arch = crate::arch::builder::compact();
-        let init =
-            crate::init::random_params(&arch, 3, &crate::calib::synthetic_samples(0, 4)).unwrap();
+        let arch = crate::model::arch::builder::compact();
+        let init = crate::model::init::random_params(
+            &arch,
+            3,
+            &crate::model::calib::synthetic_samples(0, 4),
+        )
+        .unwrap();
         let cfg = PlannerConfig::UPSTREAM;
         let float = FloatModel::new(&arch, &init).unwrap();
         let train: Vec<Sample> = (20..26).map(sample).collect();
-        let calib: Vec<crate::calib::Sample> = train
+        let calib: Vec<crate::model::calib::Sample> = train
             .iter()
-            .map(|s| crate::calib::Sample {
+            .map(|s| crate::model::calib::Sample {
                 depth: s.depth.clone(),
                 obs: sample_obs(&cfg, s).unwrap(),
                 state: [s.vel, s.acc, s.goal],
             })
             .collect();
-        let ranges =
-            crate::quantize::calibrate(&float, &calib[..4], crate::calib::Method::Mse, 0.01, false)
-                .unwrap();
-        let q = crate::quantize::quantize(&float, &ranges).unwrap();
+        let ranges = crate::model::quantize::calibrate(
+            &float,
+            &calib[..4],
+            crate::model::calib::Method::Mse,
+            0.01,
+            false,
+        )
+        .unwrap();
+        let q = crate::model::quantize::quantize(&float, &ranges).unwrap();
         let model = yopo_core::blob::Model::from_bytes(&q.blob).unwrap();
         let mut arena = vec![0u8; model.arena_bytes()];
         let plain = Device::flex();
@@ -446,7 +449,7 @@ mod tests {
         let (mut d_qat, mut d_float, mut n) = (0.0f64, 0.0f64, 0usize);
         let mut first_tensors = None;
         for (c, g) in calib.iter().zip(&got) {
-            let (int8, tensors) = crate::quantize::run_int8(&model, &mut arena, c).unwrap();
+            let (int8, tensors) = crate::model::quantize::run_int8(&model, &mut arena, c).unwrap();
             first_tensors.get_or_insert(tensors);
             let f = float.forward(&c.depth, &c.obs).unwrap();
             for ((a, b), x) in g.iter().zip(int8.iter()).zip(f.iter()) {

@@ -1,6 +1,6 @@
 //! Quantization-aware fine-tuning: the int8 engine's rounding inside the training graph.
 //!
-//! Post-training quantization (`crate::quantize`) rounds a network that never saw rounding. For
+//! Post-training quantization (`crate::model::quantize`) rounds a network that never saw rounding. For
 //! fine-tuning, [`FakeQuant`] makes [`Net::forward`](super::model::Net::forward) compute what
 //! the engine computes, in `f32`:
 //!
@@ -26,7 +26,7 @@ use burn::tensor::Tensor;
 use serde::{Deserialize, Serialize};
 use yopo_core::nn::graph::QuantParams;
 
-use crate::quantize::{quant_params, Calibration, DEPTH_QUANT};
+use crate::model::quantize::{quant_params, Calibration, DEPTH_QUANT};
 
 /// The quantization grids of a network's tensors.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -156,7 +156,7 @@ mod tests {
         let t = Tensor::<4>::from_data(TensorData::new(w.clone(), [co, ci, k, k]), &device);
         let got = vals(fake_quant_weights(t));
         // quantize_weights works on any per-channel row layout; OIHW rows are per channel too.
-        let (q, s) = crate::quantize::quantize_weights(&w, ci * k * k);
+        let (q, s) = crate::model::quantize::quantize_weights(&w, ci * k * k);
         for (i, g) in got.iter().enumerate() {
             let want = f32::from(q[i]) * s[i / (ci * k * k)];
             assert!((g - want).abs() <= 1e-6, "{i}: {g} vs {want}");

@@ -28,15 +28,15 @@ use burn::module::Module;
 use burn::optim::{AdamWConfig, GradientsParams};
 use burn::store::ModuleRecord;
 use burn::tensor::{Device, Tensor};
-use indicatif::{ProgressBar, ProgressStyle};
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use yopo_core::config::PlannerConfig;
 
-use crate::arch::Arch;
+use crate::model::arch::Arch;
 use crate::train::env::Sample;
+use crate::train::log::{read_log, write_log, LogRow};
 use crate::train::model::{Inputs, Net};
 
 /// What the trainer minimises: a scalar loss of the raw head of a batch, with named parts for
@@ -116,25 +116,6 @@ pub struct TrainState {
     pub skipped: u64,
     /// Number of samples of the dataset the run was started on.
     pub dataset_len: usize,
-}
-
-/// One row of the loss log.
-#[derive(Clone, Debug, PartialEq)]
-pub struct LogRow {
-    /// Step after which the row was taken.
-    pub step: u64,
-    /// Epoch.
-    pub epoch: usize,
-    /// Training samples consumed.
-    pub samples: u64,
-    /// Wall time, seconds.
-    pub wall_s: f64,
-    /// `train` or `val`.
-    pub split: String,
-    /// Total loss.
-    pub loss: f32,
-    /// Named parts.
-    pub parts: Vec<(String, f32)>,
 }
 
 /// The result of [`train`].
@@ -259,7 +240,11 @@ pub fn load_net(dir: &Path, device: &Device) -> Result<Net> {
     };
     let arch = Arch::load(&p.arch())?;
     // A skeleton of the right shapes; the record replaces every tensor (and its parameter id).
-    let skeleton = Net::from_params(&arch, &crate::float_ref::FloatParams::zeros(&arch), device)?;
+    let skeleton = Net::from_params(
+        &arch,
+        &crate::model::float_ref::FloatParams::zeros(&arch),
+        device,
+    )?;
     let rec = ModuleRecord::load(p.model()).map_err(rec_err)?;
     skeleton.try_load_record(rec).map_err(rec_err)
 }
@@ -325,78 +310,6 @@ pub fn evaluate(
     ))
 }
 
-/// Writes the log as CSV.
-pub fn write_log(path: &Path, rows: &[LogRow]) -> Result<()> {
-    let mut names: Vec<String> = Vec::new();
-    for r in rows {
-        for (k, _) in &r.parts {
-            if !names.contains(k) {
-                names.push(k.clone());
-            }
-        }
-    }
-    let mut w = csv::Writer::from_path(path).with_context(|| format!("{}", path.display()))?;
-    let mut header = vec![
-        "step".to_string(),
-        "epoch".into(),
-        "samples".into(),
-        "wall_s".into(),
-        "split".into(),
-        "loss".into(),
-    ];
-    header.extend(names.iter().cloned());
-    w.write_record(&header)?;
-    for r in rows {
-        let mut rec = vec![
-            r.step.to_string(),
-            r.epoch.to_string(),
-            r.samples.to_string(),
-            format!("{:.2}", r.wall_s),
-            r.split.clone(),
-            format!("{}", r.loss),
-        ];
-        for n in &names {
-            rec.push(
-                r.parts
-                    .iter()
-                    .find(|(k, _)| k == n)
-                    .map(|(_, v)| format!("{v}"))
-                    .unwrap_or_default(),
-            );
-        }
-        w.write_record(&rec)?;
-    }
-    w.flush()?;
-    Ok(())
-}
-
-/// Reads a log written by [`write_log`].
-pub fn read_log(path: &Path) -> Result<Vec<LogRow>> {
-    let mut r = csv::Reader::from_path(path).with_context(|| format!("{}", path.display()))?;
-    let header: Vec<String> = r.headers()?.iter().map(str::to_string).collect();
-    let mut rows = Vec::new();
-    for rec in r.records() {
-        let rec = rec?;
-        let f = |i: usize| rec.get(i).unwrap_or("");
-        let mut parts = Vec::new();
-        for (i, name) in header.iter().enumerate().skip(6) {
-            if let Ok(v) = f(i).parse::<f32>() {
-                parts.push((name.clone(), v));
-            }
-        }
-        rows.push(LogRow {
-            step: f(0).parse()?,
-            epoch: f(1).parse()?,
-            samples: f(2).parse()?,
-            wall_s: f(3).parse()?,
-            split: f(4).to_string(),
-            loss: f(5).parse()?,
-            parts,
-        });
-    }
-    Ok(rows)
-}
-
 /// Trains `net` (fresh) or resumes the checkpoint in `out` (`resume`), on `samples` with
 /// `objective`, on `device` (an autodiff device).
 #[allow(clippy::too_many_arguments)]
@@ -455,19 +368,10 @@ pub fn train(
         let t = (cfg.epochs * per_epoch) as u64;
         cfg.max_steps.map_or(t, |m| m.min(t))
     };
-    let bar = if cfg.progress {
-        let b = ProgressBar::new(total_steps);
-        b.set_style(
-            ProgressStyle::with_template(
-                "{elapsed_precise} [{bar:30}] step {pos}/{len} eta {eta} {msg}",
-            )
-            .unwrap_or_else(|_| ProgressStyle::default_bar())
-            .progress_chars("=> "),
-        );
+    let bar = {
+        let b = crate::progress::bar(total_steps, "training", "steps", cfg.progress);
         b.set_position(state.step);
         b
-    } else {
-        ProgressBar::hidden()
     };
     let t0 = Instant::now();
     let wall0 = state.wall_s;
@@ -598,8 +502,8 @@ pub fn train(
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
-    use crate::arch::builder::Builder;
-    use crate::arch::DEPTH;
+    use crate::model::arch::builder::Builder;
+    use crate::model::arch::DEPTH;
 
     /// A tiny network with the planner contract (96x160 depth, 3x5x35 head): fast tests.
     pub(crate) fn tiny_arch() -> Arch {
@@ -614,20 +518,7 @@ pub(crate) mod tests {
     }
 
     pub(crate) fn samples(n: u64) -> Vec<Sample> {
-        (0..n)
-            .map(|i| {
-                let [vel, acc, goal] = crate::calib::random_state(i);
-                Sample {
-                    depth: crate::calib::synthetic_depth(i),
-                    vel,
-                    acc,
-                    goal,
-                    position: [0.0; 3],
-                    attitude: [0.0, 0.0, 0.0, 1.0],
-                    world: 0,
-                }
-            })
-            .collect()
+        (0..n).map(Sample::synthetic).collect()
     }
 
     /// Test objective only (the real one is `train::loss`): pull the head towards a
@@ -655,7 +546,7 @@ pub(crate) mod tests {
         }
     }
 
-    fn params_of(net: &Net) -> crate::float_ref::FloatParams {
+    fn params_of(net: &Net) -> crate::model::float_ref::FloatParams {
         net.to_params().unwrap()
     }
 
@@ -666,8 +557,12 @@ pub(crate) mod tests {
         let arch = tiny_arch();
         let data = samples(10);
         let device = Device::flex().autodiff();
-        let init =
-            crate::init::random_params(&arch, 1, &crate::calib::synthetic_samples(0, 2)).unwrap();
+        let init = crate::model::init::random_params(
+            &arch,
+            1,
+            &crate::model::calib::synthetic_samples(0, 2),
+        )
+        .unwrap();
         let base = std::env::temp_dir().join(format!("yopo-train-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&base);
         let cfg = TrainConfig {

@@ -17,9 +17,8 @@
 //!   `-inf` closer than `min_depth`, `NaN` invalid (dropouts and edge holes of the noise
 //!   model).
 //! - `millimetres`: 16UC1, millimetres rounded to nearest, `0` for every kind of no return.
-//! - [`RawDepth::network_frame`]: the 160 x 96 frame the network consumes, resampled like
-//!   OpenCV `INTER_NEAREST` (source row `floor(r * 90 / 96)`), `min(depth, 20) / 20`; `+inf`
-//!   maps to 1, `-inf` and `NaN` map to 0 (upstream inpaints those; see the core preprocess).
+//! - [`RawDepth::network_frame`]: the 160 x 96 frame the network consumes, made by the core's
+//!   own preprocessing (nearest resampling, `min(depth, 20) / 20`, hole filling).
 //!
 //! # Rendering
 //! Exact ray-primitive intersection (quadratics, slabs), no sphere tracing. The world grid
@@ -28,6 +27,9 @@
 //! box straddles the camera plane), and only the rays in that rectangle are intersected with
 //! it (a z-buffer keeps the nearest). The rectangle is conservative, so the result equals
 //! intersecting every ray with every primitive.
+
+use anyhow::Context;
+use yopo_core::preprocess::{preprocess_f32, DepthEncoding, DepthFrame, PreprocessConfig};
 
 use crate::world::{Primitive, World};
 use glam::{Mat3, Quat, Vec3};
@@ -117,6 +119,14 @@ pub struct NoiseModel {
     pub edge_ratio: f32,
     /// Probability that the far side of an edge becomes a hole (NaN).
     pub edge_hole: f32,
+    /// Probability that a pixel of a thin structure (both horizontal neighbours two pixels
+    /// away farther by `edge_ratio`: a pole, a branch a few pixels wide) becomes a hole, as
+    /// stereo matching loses it.
+    pub thin_hole: f32,
+    /// Nearest depth the sensor measures (m): closer reads as too close (`-inf`).
+    pub min_range: f32,
+    /// Farthest depth the sensor reports (m): beyond is no return (`+inf`).
+    pub max_range: f32,
 }
 
 impl Default for NoiseModel {
@@ -130,6 +140,9 @@ impl Default for NoiseModel {
             dropout: 0.005,
             edge_ratio: 0.3,
             edge_hole: 0.5,
+            thin_hole: 0.0,
+            min_range: 0.0,
+            max_range: f32::INFINITY,
         }
     }
 }
@@ -179,18 +192,29 @@ impl NoiseModel {
                 if v + 1 < height {
                     check(at(u, v + 1));
                 }
+                let farther = |n: f32| !n.is_finite() || n - d > self.edge_ratio * d;
+                let thin =
+                    u >= 2 && u + 2 < width && farther(at(u - 2, v)) && farther(at(u + 2, v));
                 // Always draw the same number of variates per pixel so streams stay aligned.
                 let r_edge: f32 = rng.random();
                 let r_drop: f32 = rng.random();
                 let z: f32 = unit.map_or(0.0, |n| n.sample(&mut rng));
-                if (edge && r_edge < self.edge_hole) || r_drop < self.dropout {
+                let r_thin: f32 = if self.thin_hole > 0.0 {
+                    rng.random()
+                } else {
+                    1.0
+                };
+                if (edge && r_edge < self.edge_hole)
+                    || r_drop < self.dropout
+                    || (thin && r_thin < self.thin_hole)
+                {
                     metres[i] = f32::NAN;
                     continue;
                 }
                 let noisy = d + z * (self.sigma_base + self.sigma_quadratic * d * d);
-                metres[i] = if noisy > max_depth {
+                metres[i] = if noisy > max_depth.min(self.max_range) {
                     f32::INFINITY
-                } else if noisy < min_depth {
+                } else if noisy < min_depth.max(self.min_range) {
                     f32::NEG_INFINITY
                 } else {
                     noisy
@@ -228,38 +252,6 @@ pub fn to_millimetres(d: f32) -> u16 {
     }
 }
 
-/// Resample a `w x h` image to `dst_w x dst_h` like OpenCV `INTER_NEAREST`: destination pixel
-/// `(x, y)` takes source `(floor(x w / dst_w), floor(y h / dst_h))`.
-pub fn resize_nearest<T: Copy>(
-    src: &[T],
-    w: usize,
-    h: usize,
-    dst_w: usize,
-    dst_h: usize,
-) -> Vec<T> {
-    let mut out = Vec::with_capacity(dst_w * dst_h);
-    for y in 0..dst_h {
-        let sy = (y * h / dst_h).min(h - 1);
-        for x in 0..dst_w {
-            let sx = (x * w / dst_w).min(w - 1);
-            out.push(src[sy * w + sx]);
-        }
-    }
-    out
-}
-
-/// Normalised network depth of a metres value: `min(d, max_depth) / max_depth`, `+inf` -> 1,
-/// `-inf` / `NaN` / negative -> 0.
-pub fn normalise(d: f32, max_depth: f32) -> f32 {
-    if d == f32::INFINITY {
-        1.0
-    } else if d.is_nan() || d <= 0.0 {
-        0.0
-    } else {
-        d.min(max_depth) / max_depth
-    }
-}
-
 impl RawDepth {
     /// An empty frame of the given size (all `+inf` / 0).
     pub fn new(width: usize, height: usize) -> Self {
@@ -271,27 +263,20 @@ impl RawDepth {
         }
     }
 
-    /// The 160 x 96 network frame in `[0, 1]` (row-major), from the 32FC1 buffer.
-    pub fn network_frame(&self, max_depth: f32) -> Vec<f32> {
-        resize_nearest(&self.metres, self.width, self.height, NET_WIDTH, NET_HEIGHT)
-            .into_iter()
-            .map(|d| normalise(d, max_depth))
-            .collect()
-    }
-
-    /// The 160 x 96 network frame from the 16UC1 buffer (mm / 1000, 0 = no return -> 0), as
-    /// a consumer of a 16UC1 topic sees it.
-    pub fn network_frame_mono16(&self, max_depth: f32) -> Vec<f32> {
-        resize_nearest(
-            &self.millimetres,
-            self.width,
-            self.height,
-            NET_WIDTH,
-            NET_HEIGHT,
-        )
-        .into_iter()
-        .map(|mm| normalise(f32::from(mm) / 1000.0, max_depth))
-        .collect()
+    /// The 160 x 96 network frame in `[0, 1]` (row-major) exactly as the core planner makes it:
+    /// this frame in `encoding` through [`yopo_core::preprocess::preprocess_f32`] with `pre`
+    /// (resampling, clipping, normalising, hole filling). Calibration and training frames come
+    /// from here, so what is calibrated on is what flies.
+    pub fn network_frame(
+        &self,
+        encoding: DepthEncoding,
+        pre: &PreprocessConfig,
+    ) -> anyhow::Result<Vec<f32>> {
+        let frame = CoreFrame::from_raw(self, encoding)?;
+        let mut depth = vec![0.0f32; NET_HEIGHT * NET_WIDTH];
+        preprocess_f32(&frame.frame(), pre, &mut depth)
+            .map_err(|e| anyhow::anyhow!("preprocessing a rendered frame: {e}"))?;
+        Ok(depth)
     }
 
     /// Depth at pixel `(u, v)` (m).
@@ -1048,6 +1033,61 @@ impl Prepared {
     }
 }
 
+/// Camera encoding the simulator hands the learned planners: 16UC1 millimetres, the format
+/// of most depth cameras (the core reads 32FC1 the same way, see the replay tests).
+pub const SIM_ENCODING: DepthEncoding = DepthEncoding::Mono16Mm;
+
+/// A depth frame packed for the core (tightly packed little-endian rows).
+pub struct CoreFrame {
+    bytes: Vec<u8>,
+    width: u16,
+    height: u16,
+    encoding: DepthEncoding,
+}
+
+impl CoreFrame {
+    /// Packs the simulator camera's frame in `encoding` (its 16UC1 millimetres or its 32FC1
+    /// metres).
+    pub fn from_raw(d: &RawDepth, encoding: DepthEncoding) -> anyhow::Result<Self> {
+        let bytes = match encoding {
+            DepthEncoding::Mono16Mm => d.millimetres.iter().flat_map(|v| v.to_le_bytes()).collect(),
+            DepthEncoding::Float32M => d.metres.iter().flat_map(|v| v.to_le_bytes()).collect(),
+        };
+        Self::pack(d.width, d.height, encoding, bytes)
+    }
+
+    /// Packs tightly packed little-endian rows of `encoding`.
+    pub fn pack(
+        width: usize,
+        height: usize,
+        encoding: DepthEncoding,
+        bytes: Vec<u8>,
+    ) -> anyhow::Result<Self> {
+        Ok(CoreFrame {
+            width: u16::try_from(width).context("frame wider than 65535 pixels")?,
+            height: u16::try_from(height).context("frame taller than 65535 pixels")?,
+            encoding,
+            bytes,
+        })
+    }
+
+    /// The borrowed core frame.
+    pub fn frame(&self) -> DepthFrame<'_> {
+        let bpp = match self.encoding {
+            DepthEncoding::Mono16Mm => 2,
+            DepthEncoding::Float32M => 4,
+        };
+        DepthFrame {
+            width: self.width,
+            height: self.height,
+            encoding: self.encoding,
+            step: usize::from(self.width) * bpp,
+            big_endian: false,
+            data: &self.bytes,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1277,25 +1317,23 @@ mod tests {
         f.metres[0] = f32::INFINITY;
         f.metres[1] = f32::NAN;
         f.metres[2] = f32::NEG_INFINITY;
-        let n = f.network_frame(20.0);
+        let pre = PreprocessConfig::from_planner(&yopo_core::config::PlannerConfig::UPSTREAM);
+        let n = f.network_frame(DepthEncoding::Float32M, &pre).unwrap();
+        let n16 = f.network_frame(DepthEncoding::Mono16Mm, &pre).unwrap();
         assert_eq!(n.len(), 96 * 160);
-        for y in 0..96 {
-            let sy = y * 90 / 96; // INTER_NEAREST: floor(y * 0.9375)
-            assert_eq!(sy, (y as f64 * 0.9375).floor() as usize);
+        // Rows from 1 m on (nearer is below the planner's minimum depth and hole-filled).
+        for y in 5..96 {
+            let sy = y * 90 / 96; // nearest: floor(y * 0.9375)
             let want = (0.25 * sy as f32).min(20.0) / 20.0;
-            assert_eq!(n[y * 160 + 100], want, "row {y}");
-            assert_eq!(
-                f.network_frame_mono16(20.0)[y * 160 + 100],
-                (0.25 * sy as f32).min(20.0) / 20.0
-            );
+            assert!((n[y * 160 + 100] - want).abs() < 1e-6, "row {y}");
+            assert!((n16[y * 160 + 100] - want).abs() < 1e-6, "row {y}");
         }
-        assert_eq!((n[0], n[1], n[2]), (1.0, 0.0, 0.0));
+        assert!(n.iter().all(|v| (0.0..=1.0).contains(v)));
         assert_eq!(n[95 * 160], 1.0); // row 95 <- row 89 = 22.25 m, clipped to 20 m
         assert_eq!(to_millimetres(12.3456), 12346);
         assert_eq!(to_millimetres(f32::NAN), 0);
         assert_eq!(to_millimetres(f32::INFINITY), 0);
         assert_eq!(to_millimetres(-1.0), 0);
-        assert_eq!(normalise(10.0, 20.0), 0.5);
     }
 
     #[test]

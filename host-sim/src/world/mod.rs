@@ -19,7 +19,9 @@
 //!
 //! ```
 //! use glam::{Quat, Vec3};
-//! use yopo_host::camera::DepthCamera;
+//! use yopo_core::config::PlannerConfig;
+//! use yopo_core::preprocess::PreprocessConfig;
+//! use yopo_host::world::camera::{DepthCamera, SIM_ENCODING};
 //! use yopo_host::world::{MazeKind, World, WorldParams, START};
 //!
 //! let world = World::generate(&WorldParams::new(MazeKind::Forest, 1));
@@ -29,16 +31,20 @@
 //!
 //! let frame = DepthCamera::upstream().render(&world, START, Quat::IDENTITY);
 //! assert_eq!(frame.millimetres.len(), 160 * 90); // 16UC1, 0 = no return
-//! assert_eq!(frame.network_frame(20.0).len(), 160 * 96); // what the network consumes
+//! let pre = PreprocessConfig::from_planner(&PlannerConfig::UPSTREAM);
+//! let input = frame.network_frame(SIM_ENCODING, &pre)?; // the core's own preprocessing
+//! assert_eq!(input.len(), 160 * 96); // what the network consumes
+//! # Ok::<(), anyhow::Error>(())
 //! ```
 //!
 //! Queries go through a uniform x-y [`grid::Grid`]; [`World::sdf`] searches rings of cells
 //! outwards until the best distance found is no larger than the distance to any unvisited
 //! cell, so it returns bit-for-bit the brute-force minimum ([`World::sdf_brute`]).
 
-pub mod cli;
+pub mod camera;
 mod generate;
 pub mod grid;
+pub mod picture;
 pub mod primitive;
 
 pub use primitive::{Aabb, Footprint, Obstacle, Primitive};
@@ -47,7 +53,7 @@ use glam::Vec3;
 use grid::Grid;
 
 /// The upstream simulator's maze types that the current policy supports.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum MazeKind {
     /// Vertical trunks (capped cylinders) with spherical canopies (upstream maze 5).
     Forest,
@@ -77,6 +83,26 @@ impl MazeKind {
             MazeKind::Walls => "walls",
             MazeKind::Cave => "cave",
         }
+    }
+}
+
+impl MazeKind {
+    /// Lower-case names of [`MazeKind::ALL`], in the same order.
+    pub const NAMES: [&'static str; 4] = ["forest", "columns", "walls", "cave"];
+}
+
+impl std::str::FromStr for MazeKind {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        MazeKind::ALL
+            .into_iter()
+            .find(|k| k.name() == s)
+            .ok_or_else(|| {
+                format!(
+                    "unknown world kind {s:?} (one of: {})",
+                    MazeKind::NAMES.join(", ")
+                )
+            })
     }
 }
 
