@@ -80,8 +80,7 @@ pub fn run(args: WorldArgs) -> anyhow::Result<()> {
         clearance(GOAL)
     );
     println!(
-        "start frame: {} of {} pixels with a return; picture: {} (left: top view, dark = solid at z = 2 m, \
-         grey = footprints, green = start, red = goals; right: depth, near = bright)",
+        "start frame: {} of {} pixels with a return; picture: {} (top view with legend; depth frame)",
         valid,
         frame.millimetres.len(),
         args.out.display()

@@ -11,7 +11,7 @@
 //! (differentiable decode and two-piece MINCO) -> [`cost`] and [`loss`] ([`objective`]) ->
 //! [`trainer`] (optimizer steps, checkpoints, [`log`] and [`plot`]) -> [`calib`] (the trained
 //! network measured on dataset frames for its int8 blob). The commands that drive it are
-//! `yopo dataset`, `yopo train` and `yopo export` in [`crate::cli`].
+//! `yopo dataset`, `yopo train` and `yopo export` (`host-sim/src/cli/`).
 
 pub mod calib;
 pub mod cost;
