@@ -45,6 +45,7 @@ pub mod camera;
 mod generate;
 pub mod grid;
 pub mod picture;
+pub mod ply;
 pub mod primitive;
 
 pub use primitive::{Aabb, Footprint, Obstacle, Primitive};
