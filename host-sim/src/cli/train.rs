@@ -261,6 +261,20 @@ mod tests {
     use crate::train::trainer::load_net;
     use yopo_core::blob::Model;
 
+    /// Mean absolute int8 error of `head` against `want`, and the standard deviation of `want`.
+    fn error_and_spread(head: &[f32], want: &[f32]) -> (f32, f32) {
+        let n = want.len() as f32;
+        let mean = want.iter().sum::<f32>() / n;
+        let std = (want.iter().map(|v| (v - mean).powi(2)).sum::<f32>() / n).sqrt();
+        let err = head
+            .iter()
+            .zip(want)
+            .map(|(a, b)| (a - b).abs())
+            .sum::<f32>()
+            / n;
+        (err, std)
+    }
+
     /// CI-sized end to end: data -> loss -> step -> checkpoint -> resume -> export -> quantize.
     #[test]
     fn smoke_data_loss_step_checkpoint_resume_export_quantize() {
@@ -354,15 +368,7 @@ mod tests {
         let s = calib_samples(data.samples(), &[0], &loss.planner).unwrap();
         let (head, _) = crate::model::quantize::run_int8(&model, &mut arena, &s[0]).unwrap();
         let want = float.forward(&s[0].depth, &s[0].obs).unwrap();
-        let n = want.len() as f32;
-        let mean = want.iter().sum::<f32>() / n;
-        let std = (want.iter().map(|v| (v - mean).powi(2)).sum::<f32>() / n).sqrt();
-        let err = head
-            .iter()
-            .zip(&want)
-            .map(|(a, b)| (a - b).abs())
-            .sum::<f32>()
-            / n;
+        let (err, std) = error_and_spread(&head, &want);
         assert!(err < 0.5 * std, "int8 head error {err} vs float std {std}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
@@ -385,15 +391,7 @@ mod tests {
         for s in crate::model::calib::sim_samples(2_000_000, 2) {
             let want = float.forward(&s.depth, &s.obs).unwrap();
             let (head, _) = crate::model::quantize::run_int8(&model, &mut arena, &s).unwrap();
-            let n = want.len() as f32;
-            let mean = want.iter().sum::<f32>() / n;
-            let std = (want.iter().map(|v| (v - mean).powi(2)).sum::<f32>() / n).sqrt();
-            let err = head
-                .iter()
-                .zip(&want)
-                .map(|(a, b)| (a - b).abs())
-                .sum::<f32>()
-                / n;
+            let (err, std) = error_and_spread(&head, &want);
             assert!(
                 std > 0.05 && err < 0.25 * std,
                 "int8 error {err} vs float std {std}"
