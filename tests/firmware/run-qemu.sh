@@ -122,20 +122,47 @@ extra=$(for f in "$LOGDIR"/*.log; do case "$f" in */yopo-fw.log|*/yopo-fw-portab
 if [ -n "$extra" ]; then echo "other binaries:"; echo "$extra" | sed 's/^FW /  /'; fi
 # --- the firmware budget the simulator's m7-480 timing flies ----------------------------------
 # `yopo sim --timing m7-480` reads weights/timing/<arch>.json; it must be what this image measured
-# (the golden image runs the compact architecture). UPDATE_TIMING=1 rewrites it.
+# (the golden image runs the compact architecture). UPDATE_TIMING=1 rewrites it. The comparison
+# allows max(2 SysTick ticks = 80 instructions, 0.1 %) per figure: spans are measured in whole
+# ticks, so moving the code by a few bytes (another checkout path in the panic locations, another
+# rustc) shifts a span by one tick without changing what the simulator flies.
 timing_file=../../weights/timing/compact.json
 timing_json=$(printf '{\n  "arch": "compact",\n  "measured_on": "QEMU mps2-an500 Cortex-M7, -icount shift=0, Arm DSP kernels, worst of %s golden cases",\n  "preprocess": %d,\n  "backbone": %d,\n  "decode": %d,\n  "inference_max": %d,\n  "inference_mean": %d\n}' \
   "$(fw cases)" "$pre" "$bb" "$dec" "$infer" "$mean")
+recorded() { sed -n "s/^ *\"$1\": *\([0-9]*\),\{0,1\}$/\1/p" "$timing_file"; }
 if [ -n "${UPDATE_TIMING:-}" ]; then
   mkdir -p "$(dirname "$timing_file")"
   echo "$timing_json" >"$timing_file"
   echo "wrote $timing_file"
-elif ! diff <(echo "$timing_json") "$timing_file" >/dev/null 2>&1; then
-  echo "FAIL: $timing_file differs from this measurement (UPDATE_TIMING=1 tests/firmware/run-qemu.sh rewrites it):"
-  diff <(echo "$timing_json") "$timing_file" || true
+elif [ ! -f "$timing_file" ]; then
+  echo "FAIL: $timing_file missing (UPDATE_TIMING=1 tests/firmware/run-qemu.sh writes it)"
   fail=1
 else
-  echo "timing budget $timing_file matches this measurement"
+  timing_ok=1
+  for pair in "preprocess:$pre" "backbone:$bb" "decode:$dec" "inference_max:$infer" "inference_mean:$mean"; do
+    key=${pair%%:*}
+    now=${pair#*:}
+    was=$(recorded "$key")
+    if [ -z "$was" ]; then
+      echo "FAIL: $timing_file has no \"$key\""
+      timing_ok=0
+      continue
+    fi
+    delta=$((now > was ? now - was : was - now))
+    allowed=$((was / 1000 > 80 ? was / 1000 : 80))
+    if [ "$delta" -gt "$allowed" ]; then
+      echo "FAIL: $key measured $now, $timing_file says $was (off by $delta, more than $allowed)"
+      timing_ok=0
+    elif [ "$delta" -ne 0 ]; then
+      echo "note: $key measured $now, $timing_file says $was (off by $delta, within $allowed)"
+    fi
+  done
+  if [ "$timing_ok" = 1 ]; then
+    echo "timing budget $timing_file matches this measurement"
+  else
+    echo "(UPDATE_TIMING=1 tests/firmware/run-qemu.sh rewrites it)"
+    fail=1
+  fi
 fi
 for s in "$s_flash" "$s_ram" "$s_inf" "$s_pinf"; do
   [ "$s" = ok ] || { echo "FAIL: over budget"; fail=1; break; }
