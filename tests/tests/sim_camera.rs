@@ -1,4 +1,5 @@
-//! The simulated camera produces what the core's network contract expects.
+//! The simulated camera produces what the core's network contract expects, in generated worlds
+//! and in the shipped map file (`tests/data/maps/grove.ply`, written by trimesh).
 
 use yopo_core::config::{PlannerConfig, INPUT_HEIGHT, INPUT_WIDTH};
 use yopo_core::preprocess::{DepthEncoding, PreprocessConfig};
@@ -37,4 +38,35 @@ fn network_frame_matches_the_core_input_contract() {
             net.len()
         );
     }
+}
+
+#[test]
+fn the_shipped_map_is_read_and_seen() {
+    use yopo_host::world::map::{load, MapOptions};
+    use yopo_host::world::{GOAL, SWITCH_GOAL};
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("data/maps/grove.ply");
+    let ply = yopo_host::world::ply::load(&path).unwrap();
+    assert_eq!((ply.points.len(), ply.faces.len()), (2756, 5328));
+    assert!(ply.faces.iter().all(|f| f.len() == 3));
+    let world = load(&path, &MapOptions::default(), &[START, GOAL, SWITCH_GOAL]).unwrap();
+    assert!(!world.primitives().is_empty());
+    // The protocol's points are free, as the map's script promises.
+    for q in [START, GOAL, SWITCH_GOAL] {
+        assert!(world.sdf(q) >= 2.0, "{q}: {}", world.sdf(q));
+    }
+    // Something of the map is in view from the start, and something (a trunk, at the latest the
+    // first wall at x = 8 m) is in the way, beyond the 2.5 m kept clear around the start.
+    let cam = DepthCamera::upstream();
+    let raw = cam.render(&world, START, glam::Quat::IDENTITY);
+    let hits = raw
+        .millimetres
+        .iter()
+        .filter(|&&mm| mm > 0 && mm < 15_000)
+        .count();
+    assert!(
+        hits * 10 > raw.millimetres.len(),
+        "{hits} returns under 15 m"
+    );
+    let wall = world.raycast(START, glam::Vec3::X, 30.0).unwrap();
+    assert!((2.5..8.0).contains(&wall), "{wall}");
 }

@@ -23,7 +23,7 @@ pub struct DatasetArgs {
     /// Samples per world.
     #[arg(long, default_value_t = 2500)]
     pub samples_per_world: usize,
-    /// Maze kinds (comma-separated; default all four).
+    /// Maze kinds (comma-separated; default: the four benchmark kinds).
     #[arg(long, value_delimiter = ',', value_parser = choice::<MazeKind>(&MazeKind::NAMES))]
     pub kinds: Vec<MazeKind>,
     /// Output file (default `target/yopo-data/<fingerprint>.bin`).

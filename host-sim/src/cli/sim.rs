@@ -22,8 +22,9 @@ use crate::sim::planners::{load_blob, random_models, FloatPlanner, Int8Planner};
 use crate::sim::report::{Report, Run};
 use crate::sim::sensing::Sensing;
 use crate::sim::split::{check_report_seeds, ModelSeeds};
-use crate::sim::suite::{run_suite, Scenario, SuiteResult, SuiteSpec};
+use crate::sim::suite::{run_suite, MapWorld, Route, Scenario, SuiteResult, SuiteSpec};
 use crate::sim::timing::{Coprocessor, FirmwareBudget, Timing};
+use crate::world::map::MapOptions;
 use crate::world::MazeKind;
 use clap::{Args, ValueEnum};
 use std::path::{Path, PathBuf};
@@ -72,7 +73,7 @@ pub struct SimArgs {
     #[arg(long, value_name = "SEED", conflicts_with_all = ["blob", "weights"])]
     pub random_weights: Option<u64>,
     /// Maze types (comma-separated).
-    #[arg(long, value_delimiter = ',', default_values_t = MazeKind::ALL.to_vec(), value_parser = choice::<MazeKind>(&MazeKind::NAMES))]
+    #[arg(long, value_delimiter = ',', default_values_t = MazeKind::BENCHMARK.to_vec(), value_parser = choice::<MazeKind>(&MazeKind::NAMES))]
     pub mazes: Vec<MazeKind>,
     /// Suite preset: `default` (4 maze types x 2 seeds x 2 scenarios x 2 speeds = 32 episodes)
     /// or `full` (4 x 7 seeds x 2 x 2 x densities 1, 1.5, 2 = 336 episodes). `--seeds` and
@@ -146,6 +147,71 @@ pub struct SimArgs {
     /// Directory of the shipped weights (trained models are found here).
     #[arg(long, default_value = "weights")]
     pub weights_dir: PathBuf,
+    /// Fly a map from a PLY point cloud or mesh (the file's frame: z up, metres) instead of
+    /// the generated mazes; `--seeds` then counts repeats with fresh sensor errors.
+    #[arg(long, value_name = "MAP.ply", conflicts_with_all = ["mazes", "densities"])]
+    pub world_file: Option<PathBuf>,
+    /// `--world-file`: voxel edge (m); at least the point spacing of a point cloud.
+    #[arg(long, default_value_t = 0.25, requires = "world_file")]
+    pub voxel: f32,
+    /// `--world-file`: ground height (m), or `none` when the map has its own ground.
+    #[arg(long, default_value = "0", requires = "world_file")]
+    pub ground: String,
+    /// `--world-file`: start (x,y,z in m, map frame); default the protocol's (0,0,2).
+    #[arg(long, value_parser = super::parse_vec3, requires = "world_file", allow_hyphen_values = true)]
+    pub start: Option<[f32; 3]>,
+    /// `--world-file`: goal (x,y,z in m); default the protocol's (20,0,2).
+    #[arg(long, value_parser = super::parse_vec3, requires = "world_file", allow_hyphen_values = true)]
+    pub goal: Option<[f32; 3]>,
+    /// `--world-file`: the switching scenario's second goal; default the protocol's (10,15,2).
+    #[arg(long, value_parser = super::parse_vec3, requires = "world_file", allow_hyphen_values = true)]
+    pub switch_goal: Option<[f32; 3]>,
+}
+
+/// The map world of `--world-file`, with its route checked to start and end in free space.
+fn map_world(args: &SimArgs, path: &Path) -> anyhow::Result<MapWorld> {
+    let ground =
+        match args.ground.as_str() {
+            "none" => None,
+            g => Some(g.parse::<f32>().map_err(|_| {
+                anyhow::anyhow!("--ground: a height in metres or `none`, got {g:?}")
+            })?),
+        };
+    let options = MapOptions {
+        voxel: args.voxel,
+        ground,
+        ..MapOptions::default()
+    };
+    let p = Route::PROTOCOL;
+    let route = Route {
+        start: args.start.map_or(p.start, glam::Vec3::from_array),
+        goal: args.goal.map_or(p.goal, glam::Vec3::from_array),
+        switch_goal: args
+            .switch_goal
+            .map_or(p.switch_goal, glam::Vec3::from_array),
+    };
+    let world = crate::world::map::load(
+        path,
+        &options,
+        &[route.start, route.goal, route.switch_goal],
+    )?;
+    let clear = args.radius + 0.25;
+    for (what, q) in [
+        ("--start", route.start),
+        ("--goal", route.goal),
+        ("--switch-goal", route.switch_goal),
+    ] {
+        let d = world.sdf(q);
+        anyhow::ensure!(
+            d >= clear,
+            "{what} {q} is {d:.2} m from the map's obstacles in {} (needs {clear:.2} m of free space)",
+            path.display()
+        );
+    }
+    let name = path
+        .file_stem()
+        .map_or_else(|| "map".to_string(), |s| s.to_string_lossy().into_owned());
+    Ok(MapWorld { name, world, route })
 }
 
 /// Shipped trained model files in `dir` (int8 blobs `*.blob`, float `*.safetensors`); files
@@ -345,6 +411,11 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
         scenarios: args.scenarios.clone(),
         speeds: args.speeds.clone(),
         densities,
+        map: args
+            .world_file
+            .as_deref()
+            .map(|p| map_world(&args, p))
+            .transpose()?,
         sim,
         max_episodes: args.episodes,
         pictures: None,
@@ -366,11 +437,24 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
         describe_timing(&timing),
         args.sensing
     );
-    let n = spec.mazes.len()
-        * spec.seeds.len()
-        * spec.scenarios.len()
-        * spec.speeds.len()
-        * spec.densities.len();
+    if let Some(map) = &spec.map {
+        println!(
+            "map {} from {}: {} boxes of {} m voxels; start {}, goal {}; seeds {}..={} seed the sensor errors",
+            map.name,
+            args.world_file.as_deref().unwrap_or(Path::new("")).display(),
+            map.world.primitives().len(),
+            args.voxel,
+            map.route.start,
+            map.route.goal,
+            spec.seeds[0],
+            spec.seeds[spec.seeds.len() - 1],
+        );
+    }
+    let (worlds, densities) = match &spec.map {
+        Some(_) => (1, 1),
+        None => (spec.mazes.len(), spec.densities.len()),
+    };
+    let n = worlds * spec.seeds.len() * spec.scenarios.len() * spec.speeds.len() * densities;
     let n = args.episodes.map_or(n, |m| m.min(n));
     let mut results: Vec<(PlannerChoice, SuiteResult)> = Vec::new();
     for &choice in &choices {
@@ -383,12 +467,14 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
             _ => None,
         };
         eprintln!(
-            "flying {n} episodes ({} maze types x {} seeds x {} scenarios x {} speeds x {} densities) with the {} planner{} on {} threads",
-            spec.mazes.len(),
+            "flying {n} episodes ({} x {} seeds x {} scenarios x {} speeds x {} densities) with the {} planner{} on {} threads",
+            spec.map
+                .as_ref()
+                .map_or_else(|| format!("{worlds} maze types"), |m| format!("map {}", m.name)),
             spec.seeds.len(),
             spec.scenarios.len(),
             spec.speeds.len(),
-            spec.densities.len(),
+            densities,
             choice.name(),
             weights.map(|w| format!(" ({w})")).unwrap_or_default(),
             spec.threads
@@ -433,7 +519,11 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
             result: r,
         })
         .collect();
-    let report = Report::new(&args.suite, args.tuning, &runs);
+    let suite = match &spec.map {
+        Some(m) => format!("map {}", m.name),
+        None => args.suite.clone(),
+    };
+    let report = Report::new(&suite, args.tuning, &runs);
     let path = report.save(&args.out)?;
     print!("{}", report.text());
     println!("results: {}", path.display());
@@ -546,10 +636,38 @@ mod tests {
     }
 
     #[test]
+    fn map_options_need_a_map_file() {
+        let a = Cli::try_parse_from([
+            "yopo",
+            "--world-file",
+            "m.ply",
+            "--voxel",
+            "0.3",
+            "--start",
+            "-1,0,1.5",
+            "--ground",
+            "none",
+        ])
+        .unwrap()
+        .sim;
+        assert_eq!(a.world_file, Some(PathBuf::from("m.ply")));
+        assert_eq!((a.voxel, a.start), (0.3, Some([-1.0, 0.0, 1.5])));
+        assert!(Cli::try_parse_from(["yopo", "--voxel", "0.3"]).is_err());
+        assert!(
+            Cli::try_parse_from(["yopo", "--world-file", "m.ply", "--mazes", "walls"]).is_err()
+        );
+        let missing = map_world(&a, Path::new("no/such/map.ply")).unwrap_err();
+        assert!(
+            format!("{missing:#}").contains("no/such/map.ply"),
+            "{missing:#}"
+        );
+    }
+
+    #[test]
     fn defaults_are_the_short_benchmark() {
         let a = Cli::parse_from(["yopo"]).sim;
         assert_eq!(a.planner, vec![PlannerChoice::Auto]);
-        assert_eq!(a.mazes, MazeKind::ALL.to_vec());
+        assert_eq!(a.mazes, MazeKind::BENCHMARK.to_vec());
         assert_eq!((a.seeds, a.speeds.clone()), (None, vec![3.0, 6.0]));
         assert_eq!((a.suite.as_str(), a.timing.as_str()), ("default", "m7-480"));
         assert_eq!(a.sensing, Sensing::Realistic);

@@ -1,10 +1,10 @@
 //! `yopo train` (and the `yopo export` that follows it).
 //!
 //! ```sh
-//! cargo run --release -p yopo-host --bin yopo -- train --out out/train --epochs 3
-//! cargo run --release -p yopo-host --bin yopo -- train --out out/train --epochs 3 --resume
+//! cargo run --release -p yopo-host --features simd --bin yopo -- train --out out/train --epochs 3
+//! cargo run --release -p yopo-host --features simd --bin yopo -- train --out out/train --epochs 3 --resume
 //! touch out/train/STOP      # checkpoint and stop a running training cleanly
-//! cargo run --release -p yopo-host --bin yopo -- export --checkpoint out/train/checkpoint \
+//! cargo run --release -p yopo-host --features simd --bin yopo -- export --checkpoint out/train/checkpoint \
 //!     --out weights/compact.safetensors --arch-out weights/arch/compact.json \
 //!     --blob weights/compact.blob --calib 64
 //! ```
@@ -99,7 +99,7 @@ pub struct TrainArgs {
     /// (upstream 0.1).
     #[arg(long, default_value_t = 0.1)]
     pub near_goal_fraction: f32,
-    /// Dataset: maze kinds (comma-separated; default all four).
+    /// Dataset: maze kinds (comma-separated; default: the four benchmark kinds).
     #[arg(long, value_delimiter = ',', value_parser = choice::<MazeKind>(&MazeKind::NAMES))]
     pub kinds: Vec<MazeKind>,
     /// Dataset: skip the geodesic goal fields (Euclidean goal cost everywhere).
@@ -250,6 +250,11 @@ pub fn train(a: &TrainArgs) -> Result<TrainOutcome> {
 
 /// Runs `yopo train`.
 pub fn run(a: TrainArgs) -> Result<()> {
+    if !cfg!(feature = "simd") {
+        eprintln!(
+            "note: built without `--features simd`: burn-flex's SIMD CPU kernels are off (training steps about 1.5x slower)"
+        );
+    }
     train(&a).map(|_| ())
 }
 

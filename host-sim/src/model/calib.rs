@@ -278,9 +278,9 @@ pub fn sim_samples(first: u64, n: usize) -> Vec<Sample> {
         .map(|i| {
             let kind_i = (i % 4) as usize;
             let seed = (i / 4) % 4;
-            let world = worlds
-                .entry((kind_i, seed))
-                .or_insert_with(|| World::generate(&WorldParams::new(MazeKind::ALL[kind_i], seed)));
+            let world = worlds.entry((kind_i, seed)).or_insert_with(|| {
+                World::generate(&WorldParams::new(MazeKind::BENCHMARK[kind_i], seed))
+            });
             let mut rng = ChaCha8Rng::seed_from_u64(i ^ 0x51A1_CA11);
             let mut pos = Vec3::new(0.0, 0.0, 2.0);
             for _ in 0..100 {

@@ -14,6 +14,7 @@ use super::plot::{top_down_png, Picture};
 use super::sensing::{d435_noise, Sensing};
 use crate::world::camera::DepthCamera;
 use crate::world::{self, MazeKind, World, WorldParams};
+use glam::Vec3;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -59,23 +60,62 @@ impl Scenario {
         }
     }
 
-    /// The episode of this scenario at `speed` (m/s).
+    /// The episode of this scenario at `speed` (m/s) on the protocol's route.
     pub fn episode(self, speed: f32) -> EpisodeSpec {
+        self.episode_on(speed, &Route::PROTOCOL)
+    }
+
+    /// The episode of this scenario at `speed` (m/s) on `route`: it starts facing the goal, and
+    /// its timeout grows with the route beyond the protocol's 20 m.
+    pub fn episode_on(self, speed: f32, route: &Route) -> EpisodeSpec {
         let scale = (6.0 / speed).max(1.0);
+        let to_goal = route.goal - route.start;
+        let length = (to_goal.length() / 20.0).max(1.0);
         EpisodeSpec {
-            start: world::START,
-            start_yaw: 0.0,
+            start: route.start,
+            start_yaw: to_goal.y.atan2(to_goal.x),
             goals: GoalSchedule {
-                first: world::GOAL,
+                first: route.goal,
                 switch: match self {
                     Scenario::Straight => None,
-                    Scenario::Switching => Some((2.5 * 6.0 / speed, world::SWITCH_GOAL)),
+                    Scenario::Switching => Some((2.5 * 6.0 / speed, route.switch_goal)),
                 },
             },
-            timeout: 20.0 * scale,
+            timeout: 20.0 * scale * length,
             seed: 0,
         }
     }
+}
+
+/// Where the episodes start and what they fly to (m, world frame).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Route {
+    /// Start, hovering.
+    pub start: Vec3,
+    /// Goal of both scenarios.
+    pub goal: Vec3,
+    /// Goal the switching scenario switches to.
+    pub switch_goal: Vec3,
+}
+
+impl Route {
+    /// The upstream protocol: (0, 0, 2) to (20, 0, 2), switching to (10, 15, 2).
+    pub const PROTOCOL: Route = Route {
+        start: world::START,
+        goal: world::GOAL,
+        switch_goal: world::SWITCH_GOAL,
+    };
+}
+
+/// A world read from a map file, flown instead of the generated mazes.
+#[derive(Clone, Debug)]
+pub struct MapWorld {
+    /// Label in the tables (the file's stem).
+    pub name: String,
+    /// The world.
+    pub world: World,
+    /// Start and goals in the map's frame.
+    pub route: Route,
 }
 
 /// What to run.
@@ -91,6 +131,9 @@ pub struct SuiteSpec {
     pub speeds: Vec<f32>,
     /// Obstacle density multipliers of the worlds (each maze and seed at each density).
     pub densities: Vec<f32>,
+    /// A map world to fly instead of the mazes: then `mazes` and `densities` are not used and
+    /// `seeds` only seed the sensor errors (one repeat of every scenario and speed each).
+    pub map: Option<MapWorld>,
     /// Closed-loop parameters.
     pub sim: SimParams,
     /// Cap on the number of episodes (the first ones of the grid), if any.
@@ -182,7 +225,7 @@ pub struct SuiteResult {
 
 struct Job {
     world: usize,
-    maze: MazeKind,
+    maze: String,
     seed: u64,
     density: f32,
     scenario: Scenario,
@@ -202,27 +245,41 @@ pub fn run_suite<'p>(
         !spec.densities.is_empty(),
         "the suite needs at least one density"
     );
-    for &density in &spec.densities {
-        for &maze in &spec.mazes {
-            for &seed in &spec.seeds {
-                let mut wp = WorldParams::new(maze, seed);
-                wp.density = density;
-                worlds.push(
-                    World::try_generate(&wp).map_err(|e| {
+    let mut routes: Vec<Route> = Vec::new();
+    let mut labels: Vec<String> = Vec::new();
+    let push_jobs = |jobs: &mut Vec<Job>, world: usize, maze: &str, seed: u64, density: f32| {
+        for &scenario in &spec.scenarios {
+            for &speed in &spec.speeds {
+                jobs.push(Job {
+                    world,
+                    maze: maze.to_string(),
+                    seed,
+                    density,
+                    scenario,
+                    speed,
+                });
+            }
+        }
+    };
+    if let Some(map) = &spec.map {
+        worlds.push(map.world.clone());
+        routes.push(map.route);
+        labels.push(map.name.clone());
+        for &seed in &spec.seeds {
+            push_jobs(&mut jobs, 0, &map.name, seed, 1.0);
+        }
+    } else {
+        labels.extend(spec.mazes.iter().map(|m| m.name().to_string()));
+        for &density in &spec.densities {
+            for &maze in &spec.mazes {
+                for &seed in &spec.seeds {
+                    let mut wp = WorldParams::new(maze, seed);
+                    wp.density = density;
+                    worlds.push(World::try_generate(&wp).map_err(|e| {
                         anyhow::anyhow!("{maze} seed {seed} density {density}: {e}")
-                    })?,
-                );
-                for &scenario in &spec.scenarios {
-                    for &speed in &spec.speeds {
-                        jobs.push(Job {
-                            world: worlds.len() - 1,
-                            maze,
-                            seed,
-                            density,
-                            scenario,
-                            speed,
-                        });
-                    }
+                    })?);
+                    routes.push(Route::PROTOCOL);
+                    push_jobs(&mut jobs, worlds.len() - 1, maze.name(), seed, density);
                 }
             }
         }
@@ -245,7 +302,13 @@ pub fn run_suite<'p>(
             scope.spawn(|| loop {
                 let i = next.fetch_add(1, Ordering::Relaxed);
                 let Some(job) = jobs.get(i) else { break };
-                let r = run_job(spec, &worlds[job.world], job, make_planner);
+                let r = run_job(
+                    spec,
+                    &worlds[job.world],
+                    &routes[job.world],
+                    job,
+                    make_planner,
+                );
                 if let Ok(rec) = &r {
                     if rec.metrics.success() {
                         successes.fetch_add(1, Ordering::Relaxed);
@@ -273,15 +336,15 @@ pub fn run_suite<'p>(
         .map(|e| e.planner.clone())
         .unwrap_or_default();
     let mut per_maze_speed = Vec::new();
-    for &maze in &spec.mazes {
+    for maze in &labels {
         for &speed in &spec.speeds {
             let group: Vec<&EpisodeMetrics> = episodes
                 .iter()
-                .filter(|e| e.maze == maze.name() && e.speed == speed)
+                .filter(|e| &e.maze == maze && e.speed == speed)
                 .map(|e| &e.metrics)
                 .collect();
             if !group.is_empty() {
-                per_maze_speed.push(aggregate(maze.name(), speed, group));
+                per_maze_speed.push(aggregate(maze, speed, group));
             }
         }
     }
@@ -297,7 +360,7 @@ pub fn run_suite<'p>(
             (!group.is_empty()).then(|| aggregate("all", speed, group))
         })
         .collect();
-    let per_density = if spec.densities.len() > 1 {
+    let per_density = if spec.densities.len() > 1 && spec.map.is_none() {
         spec.densities
             .iter()
             .map(|&d| {
@@ -334,7 +397,6 @@ fn episode_seed(job: &Job) -> u64 {
     let mut h = 0xcbf2_9ce4_8422_2325u64;
     for b in job
         .maze
-        .name()
         .bytes()
         .chain(job.seed.to_le_bytes())
         .chain(job.scenario.name().bytes())
@@ -349,6 +411,7 @@ fn episode_seed(job: &Job) -> u64 {
 fn run_job<'p>(
     spec: &SuiteSpec,
     world: &World,
+    route: &Route,
     job: &Job,
     make_planner: &(dyn Fn(PlannerConfig) -> anyhow::Result<Box<dyn Planner + 'p>> + Sync),
 ) -> anyhow::Result<EpisodeRecord> {
@@ -357,7 +420,7 @@ fn run_job<'p>(
         .validate()
         .map_err(|e| anyhow::anyhow!("speed {} m/s: {e}", job.speed))?;
     let mut planner = make_planner(config)?;
-    let mut ep = job.scenario.episode(job.speed);
+    let mut ep = job.scenario.episode_on(job.speed, route);
     // The same episode has the same sensor errors whichever planner flies it (paired runs).
     ep.seed = episode_seed(job);
     let mut camera = DepthCamera::upstream();
@@ -372,7 +435,7 @@ fn run_job<'p>(
         Some(dir) => {
             let file = dir.join(format!(
                 "{}-s{}-{}-{}ms{}.png",
-                job.maze.name(),
+                job.maze,
                 job.seed,
                 job.scenario.name(),
                 job.speed,
@@ -392,7 +455,7 @@ fn run_job<'p>(
                     outcome: log.metrics.outcome,
                     flight_time: log.metrics.flight_time,
                     drone_radius: spec.sim.drone_radius,
-                    maze: job.maze.name(),
+                    maze: &job.maze,
                     seed: job.seed,
                     speed: job.speed,
                     density: job.density,
@@ -405,7 +468,7 @@ fn run_job<'p>(
         None => None,
     };
     Ok(EpisodeRecord {
-        maze: job.maze.name().to_string(),
+        maze: job.maze.clone(),
         seed: job.seed,
         scenario: job.scenario,
         speed: job.speed,
@@ -531,6 +594,7 @@ mod tests {
             scenarios: vec![Scenario::Straight, Scenario::Switching],
             speeds: vec![6.0],
             densities: vec![1.0],
+            map: None,
             sim: SimParams::default(),
             max_episodes: Some(1),
             pictures: Some(dir.join("pictures")),
@@ -554,6 +618,75 @@ mod tests {
         let png = std::fs::read(r.episodes[0].picture.as_ref().unwrap()).unwrap();
         assert_eq!(&png[1..4], b"PNG");
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_map_world_is_flown_on_its_route_with_one_repeat_per_seed() {
+        use crate::world::map::{from_ply, MapOptions};
+        use crate::world::ply::Ply;
+        // A 1 m post beside the straight line from (0, 0, 1.5) to (12, 0, 1.5), as a point cloud.
+        let points = (0..40)
+            .map(|i| Vec3::new(6.0, 1.5, 0.1 * i as f32))
+            .collect();
+        let route = Route {
+            start: Vec3::new(0.0, 0.0, 1.5),
+            goal: Vec3::new(12.0, 0.0, 1.5),
+            switch_goal: Vec3::new(12.0, 4.0, 1.5),
+        };
+        let world = from_ply(
+            &Ply {
+                points,
+                faces: Vec::new(),
+            },
+            &MapOptions::default(),
+            &[route.start, route.goal, route.switch_goal],
+        )
+        .unwrap();
+        let spec = SuiteSpec {
+            mazes: vec![MazeKind::Forest],
+            seeds: vec![10_000, 10_001],
+            scenarios: vec![Scenario::Straight],
+            speeds: vec![3.0],
+            densities: vec![1.0, 2.0],
+            map: Some(MapWorld {
+                name: "post".into(),
+                world,
+                route,
+            }),
+            sim: SimParams::default(),
+            max_episodes: None,
+            pictures: None,
+            threads: 2,
+            progress: false,
+        };
+        let make = |c| -> anyhow::Result<Box<dyn Planner>> {
+            Ok(Box::new(Baseline::new(c, BaselineParams::default())))
+        };
+        let r = run_suite(&spec, &make).unwrap();
+        assert_eq!(r.episodes.len(), 2, "one per seed, densities not used");
+        assert!(r.episodes.iter().all(|e| e.maze == "post"));
+        assert!(r.per_density.is_empty());
+        assert_eq!(r.per_maze_speed[0].maze, "post");
+        assert!(
+            r.episodes.iter().all(|e| e.metrics.success()),
+            "{}",
+            r.table()
+        );
+    }
+
+    #[test]
+    fn routes_start_facing_the_goal_and_scale_the_timeout() {
+        let p = Scenario::Straight.episode(6.0);
+        assert_eq!((p.start_yaw, p.timeout), (0.0, 20.0));
+        let r = Route {
+            start: Vec3::ZERO,
+            goal: Vec3::new(0.0, 40.0, 0.0),
+            switch_goal: Vec3::ONE,
+        };
+        let e = Scenario::Switching.episode_on(6.0, &r);
+        assert!((e.start_yaw - std::f32::consts::FRAC_PI_2).abs() < 1e-6);
+        assert_eq!(e.timeout, 40.0);
+        assert_eq!(e.goals.switch, Some((2.5, Vec3::ONE)));
     }
 
     #[test]

@@ -202,7 +202,7 @@ impl DatasetConfig {
             seed,
             n_worlds,
             samples_per_world,
-            kinds: MazeKind::ALL.to_vec(),
+            kinds: MazeKind::BENCHMARK.to_vec(),
             density: 1.0,
             arena_half: 30.0,
             sample_half: 20.0,

@@ -1225,7 +1225,8 @@ mod tests {
         for kind in MazeKind::ALL {
             let w = World::generate(&WorldParams::new(kind, 21));
             let mut hit = 0;
-            for &(p, q, pitch) in &poses {
+            // A camera inside a solid has no depth to compare (the Perlin world fills 12 %).
+            for &(p, q, pitch) in poses.iter().filter(|(p, _, _)| w.sdf(*p) > 0.1) {
                 let cam = DepthCamera::new(Intrinsics::UPSTREAM, 20.0, pitch);
                 let fast = cam.render(&w, p, q);
                 // Every 5th pixel (brute force is slow in the dev profile).

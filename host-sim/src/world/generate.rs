@@ -5,7 +5,8 @@
 //! [`WorldParams::clear_radius`] to a free point. Vertical obstacles start 0.2 m below the
 //! ground so that no sliver of free space opens under them.
 
-use super::primitive::Primitive;
+use super::primitive::{Aabb, Primitive};
+use super::voxel::Voxels;
 use super::{MazeKind, WorldParams};
 use glam::{Mat3, Vec2, Vec3};
 use rand::{Rng, SeedableRng};
@@ -19,6 +20,7 @@ pub(super) fn generate(p: &WorldParams) -> Vec<Primitive> {
         MazeKind::Columns => columns(p, &mut rng),
         MazeKind::Walls => walls(p, &mut rng),
         MazeKind::Cave => cave(p, &mut rng),
+        MazeKind::Perlin => perlin(p),
     };
     out.retain(|s| p.free_points.iter().all(|&q| s.sdf(q) >= p.clear_radius));
     out
@@ -231,4 +233,46 @@ fn cave(p: &WorldParams, rng: &mut ChaCha8Rng) -> Vec<Primitive> {
         }
     }
     out
+}
+
+/// Edge of the Perlin world's voxels (m).
+const PERLIN_VOXEL: f32 = 0.5;
+
+/// Voxels of the arena (ground to the top of `bounds`) where two-octave Perlin fBm with 5 m
+/// features exceeds the level that fills 12 % of them per unit density (at most 60 %), as
+/// merged boxes. Voxels that could come within the clear radius of a free point stay empty.
+fn perlin(p: &WorldParams) -> Vec<Primitive> {
+    use noise::{Fbm, MultiFractal, NoiseFn, Perlin};
+    let z_lo = p.ground.unwrap_or(p.bounds.min.z);
+    let z_hi = p.ceiling.unwrap_or(p.bounds.max.z);
+    // The lattice starts 0.37 voxel below the ground: no face at a round height such as the
+    // 2 m flight height, where a level ray would only graze it.
+    let region = Aabb::new(
+        p.bounds.min.truncate().extend(z_lo - 0.37 * PERLIN_VOXEL),
+        p.bounds.max.truncate().extend(z_hi),
+    );
+    let Ok(mut voxels) = Voxels::new(region, PERLIN_VOXEL) else {
+        return Vec::new();
+    };
+    let seed = (p.seed as u32) ^ ((p.seed >> 32) as u32);
+    let fbm = Fbm::<Perlin>::new(seed)
+        .set_octaves(2)
+        .set_frequency(1.0 / 5.0);
+    let cells: Vec<[usize; 3]> = voxels.indices().collect();
+    let values: Vec<f64> = cells
+        .iter()
+        .map(|&ijk| fbm.get(voxels.center(ijk).as_dvec3().to_array()))
+        .collect();
+    let fill = (0.12 * f64::from(p.density)).min(0.6);
+    let mut sorted = values.clone();
+    sorted.sort_by(f64::total_cmp);
+    let level = sorted[((1.0 - fill) * (sorted.len() - 1) as f64) as usize];
+    let keep_out = p.clear_radius + PERLIN_VOXEL * 0.5 * 3f32.sqrt();
+    for (&ijk, &v) in cells.iter().zip(&values) {
+        let c = voxels.center(ijk);
+        if v > level && p.free_points.iter().all(|&q| c.distance(q) > keep_out) {
+            voxels.set(ijk, true);
+        }
+    }
+    voxels.boxes()
 }

@@ -6,6 +6,9 @@
 //! exact distances — exact outside every solid, a lower bound of the depth inside — and its
 //! gradient is the analytic gradient of the closest part.
 //!
+//! Worlds that are not analytic — the Perlin-noise kind, maps read from PLY files
+//! ([`map`]) — are voxelised and enter as merged axis-aligned boxes ([`voxel`]).
+//!
 //! Worlds are generated from a [`WorldParams`] (maze kind after the upstream simulator's maze
 //! types, seed, density multiplier, bounds, ground, ceiling). The same parameters give the
 //! same world (ChaCha8 stream, f32 arithmetic; the few `sin`/`cos`/`atan2` calls come from
@@ -44,9 +47,11 @@
 pub mod camera;
 mod generate;
 pub mod grid;
+pub mod map;
 pub mod picture;
 pub mod ply;
 pub mod primitive;
+pub mod voxel;
 
 pub use primitive::{Aabb, Footprint, Obstacle, Primitive};
 
@@ -62,14 +67,26 @@ pub enum MazeKind {
     Columns,
     /// Long walls across the flight direction with gaps (upstream maze 7).
     Walls,
-    /// Cluttered 3-D field of spheres, boxes and capsules at all heights under a ceiling
-    /// (stands in for the upstream Perlin 3-D cave, maze 1).
+    /// Cluttered 3-D field of spheres, boxes and capsules at all heights under a ceiling.
     Cave,
+    /// Blobs where 3-D Perlin noise (two octaves, 5 m features) is above the level that fills
+    /// 12 % of the arena per unit density, in 0.5 m voxels (after upstream maze 1).
+    Perlin,
 }
 
 impl MazeKind {
-    /// All kinds, in benchmark order.
-    pub const ALL: [MazeKind; 4] = [
+    /// All kinds.
+    pub const ALL: [MazeKind; 5] = [
+        MazeKind::Forest,
+        MazeKind::Columns,
+        MazeKind::Walls,
+        MazeKind::Cave,
+        MazeKind::Perlin,
+    ];
+
+    /// The kinds of the benchmark suites and of the training datasets, in benchmark order;
+    /// [`MazeKind::Perlin`] is flown on its own, as a world the shipped model never trained in.
+    pub const BENCHMARK: [MazeKind; 4] = [
         MazeKind::Forest,
         MazeKind::Columns,
         MazeKind::Walls,
@@ -83,13 +100,14 @@ impl MazeKind {
             MazeKind::Columns => "columns",
             MazeKind::Walls => "walls",
             MazeKind::Cave => "cave",
+            MazeKind::Perlin => "perlin",
         }
     }
 }
 
 impl MazeKind {
     /// Lower-case names of [`MazeKind::ALL`], in the same order.
-    pub const NAMES: [&'static str; 4] = ["forest", "columns", "walls", "cave"];
+    pub const NAMES: [&'static str; 5] = ["forest", "columns", "walls", "cave", "perlin"];
 }
 
 impl std::str::FromStr for MazeKind {
