@@ -8,7 +8,7 @@
 //! |---|---|
 //! | [`progress`] | the one progress-bar style of long jobs |
 //! | [`figure`] | text, scale bars, legends and titles on PNG figures |
-//! | [`world`] | seeded worlds with exact signed distance, the depth camera, world pictures |
+//! | [`world`] | seeded worlds with exact signed distance (analytic solids; Perlin noise and PLY maps as voxel boxes), the depth camera, world pictures |
 //! | [`model`] | the network: architecture files, float reference, random weights, calibration, quantization |
 //! | [`sim`] | quadrotor, controller, planners that fly (baseline, int8 core, float), episodes, the benchmark suite |
 //! | [`recording`] | ROS 2 MCAP / ROS 1 bag / PCL TIFF readers, the MCAP writer, recorded flights, replay state |
