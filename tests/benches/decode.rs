@@ -2,7 +2,7 @@
 //! MINCO trajectory of every candidate, select one; plus `plan_from_head` (which solves only
 //! the chosen candidate, as upstream does at run time).
 //!
-//! `cargo bench -p yopo-core --bench decode` (host). Numbers are in `docs/DECODE.md`.
+//! `cargo bench -p yopo-tests --bench decode` (host). Numbers are in `docs/DECODE.md`.
 #![allow(missing_docs)] // criterion_group! generates an undocumented function
 use criterion::{criterion_group, criterion_main, Criterion};
 use std::hint::black_box;

@@ -8,7 +8,7 @@
 //! and a full synthetic random-weight model (`nn::synth::tiny_model`), reported as MAC/s
 //! (criterion's element throughput: one element = one multiply-accumulate).
 //!
-//! Run: `cargo bench -p yopo-core --bench engine`.
+//! Run: `cargo bench -p yopo-tests --bench engine`.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use std::hint::black_box;
