@@ -10,13 +10,46 @@
 //!
 //! Top-down maps use a [`MapFrame`] (metres to pixels, x east to the right, y north up); its
 //! [`metre_axes`] need [`AXIS_LEFT`], [`AXIS_TOP`] and [`AXIS_BOTTOM`] pixels of margin around
-//! the map.
+//! the map. [`png_figure`] draws a whole figure and writes it with the `png` crate (plotters
+//! only rasterises into an RGB buffer; its own image encoder is not built).
 
+use std::path::Path;
+
+use anyhow::Context;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
 /// The drawing area every function here draws on: a whole bitmap, pixel coordinates.
 pub type Area<'a> = DrawingArea<BitMapBackend<'a>, Shift>;
+
+/// Draws a `width` x `height` figure with `draw` on a white RGB raster and writes it to `file`.
+pub fn png_figure(
+    file: &Path,
+    width: u32,
+    height: u32,
+    draw: impl FnOnce(&Area<'_>) -> anyhow::Result<()>,
+) -> anyhow::Result<()> {
+    let mut rgb = vec![255u8; width as usize * height as usize * 3];
+    {
+        let area = BitMapBackend::with_buffer(&mut rgb, (width, height)).into_drawing_area();
+        draw(&area)?;
+        area.present()
+            .map_err(|e| anyhow::anyhow!("drawing {}: {e}", file.display()))?;
+    }
+    write_rgb_png(file, width, height, &rgb)
+}
+
+/// Writes an 8-bit RGB raster (`width * height * 3` bytes, rows top to bottom) as a PNG file.
+pub fn write_rgb_png(file: &Path, width: u32, height: u32, rgb: &[u8]) -> anyhow::Result<()> {
+    let out =
+        std::fs::File::create(file).with_context(|| format!("creating {}", file.display()))?;
+    let mut enc = png::Encoder::new(std::io::BufWriter::new(out), width, height);
+    enc.set_color(png::ColorType::Rgb);
+    enc.set_depth(png::BitDepth::Eight);
+    enc.write_header()
+        .and_then(|mut w| w.write_image_data(rgb))
+        .with_context(|| format!("writing {}", file.display()))
+}
 
 /// Side of one character cell at scale 1 (px).
 pub const GLYPH: i32 = 8;

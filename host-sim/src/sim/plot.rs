@@ -150,58 +150,57 @@ pub fn top_down_png(file: &Path, scene: &World, pic: &Picture<'_>) -> anyhow::Re
     let total_w = (side_x + leg_w + PAD).max(PAD + title_w + PAD);
     let total_h =
         (frame.top + h + figure::AXIS_BOTTOM + PAD).max(frame.top + leg_h + 14 + bar_h + PAD);
-    let root = BitMapBackend::new(file, (total_w as u32, total_h as u32)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| err(&e))?;
-    let z = pic.start.z;
-    for row in 0..h {
-        for col in 0..w {
-            let (x, y) = frame.to_world(col, row);
-            let d = scene.sdf(Vec3::new(x, y, z));
-            let c = if d < 0.0 {
-                OBSTACLE
-            } else if d < pic.drone_radius {
-                INFLATED
+    figure::png_figure(file, total_w as u32, total_h as u32, |root| {
+        root.fill(&WHITE).map_err(|e| err(&e))?;
+        let z = pic.start.z;
+        for row in 0..h {
+            for col in 0..w {
+                let (x, y) = frame.to_world(col, row);
+                let d = scene.sdf(Vec3::new(x, y, z));
+                let c = if d < 0.0 {
+                    OBSTACLE
+                } else if d < pic.drone_radius {
+                    INFLATED
+                } else {
+                    continue;
+                };
+                root.draw_pixel((frame.left + col, frame.top + row), &c)
+                    .map_err(|e| err(&e))?;
+            }
+        }
+        let px = |x: f32, y: f32| frame.to_px(x, y);
+        let pts: Vec<(i32, i32)> = pic.path.iter().map(|p| px(p[0], p[1])).collect();
+        root.draw(&PathElement::new(
+            pts,
+            outcome_colour(pic.outcome).stroke_width(2),
+        ))
+        .map_err(|e| err(&e))?;
+        let n = pic.goals.len();
+        for (i, g) in pic.goals.iter().enumerate() {
+            let style = if i + 1 == n {
+                MAGENTA.filled()
             } else {
-                continue;
+                MAGENTA.stroke_width(2)
             };
-            root.draw_pixel((frame.left + col, frame.top + row), &c)
+            root.draw(&Circle::new(px(g.x, g.y), 6, style))
                 .map_err(|e| err(&e))?;
         }
-    }
-    let px = |x: f32, y: f32| frame.to_px(x, y);
-    let pts: Vec<(i32, i32)> = pic.path.iter().map(|p| px(p[0], p[1])).collect();
-    root.draw(&PathElement::new(
-        pts,
-        outcome_colour(pic.outcome).stroke_width(2),
-    ))
-    .map_err(|e| err(&e))?;
-    let n = pic.goals.len();
-    for (i, g) in pic.goals.iter().enumerate() {
-        let style = if i + 1 == n {
-            MAGENTA.filled()
-        } else {
-            MAGENTA.stroke_width(2)
-        };
-        root.draw(&Circle::new(px(g.x, g.y), 6, style))
-            .map_err(|e| err(&e))?;
-    }
-    root.draw(&Circle::new(
-        px(pic.start.x, pic.start.y),
-        5,
-        START.filled(),
-    ))
-    .map_err(|e| err(&e))?;
-    if let (Outcome::Collided, Some(p)) = (pic.outcome, pic.path.last()) {
-        root.draw(&Circle::new(px(p[0], p[1]), 8, RED.stroke_width(2)))
-            .map_err(|e| err(&e))?;
-    }
-    figure::metre_axes(&root, &frame)?;
-    figure::title(&root, PAD, PAD, &title, Some(&subtitle))?;
-    figure::legend(&root, side_x, frame.top, Some("legend"), &items)?;
-    figure::scale_bar(&root, side_x, frame.top + leg_h + 14, ppm, bar_max)?;
-    root.present()
-        .map_err(|e| anyhow::anyhow!("writing {}: {e}", file.display()))?;
-    Ok(())
+        root.draw(&Circle::new(
+            px(pic.start.x, pic.start.y),
+            5,
+            START.filled(),
+        ))
+        .map_err(|e| err(&e))?;
+        if let (Outcome::Collided, Some(p)) = (pic.outcome, pic.path.last()) {
+            root.draw(&Circle::new(px(p[0], p[1]), 8, RED.stroke_width(2)))
+                .map_err(|e| err(&e))?;
+        }
+        figure::metre_axes(root, &frame)?;
+        figure::title(root, PAD, PAD, &title, Some(&subtitle))?;
+        figure::legend(root, side_x, frame.top, Some("legend"), &items)?;
+        figure::scale_bar(root, side_x, frame.top + leg_h + 14, ppm, bar_max)?;
+        Ok(())
+    })
 }
 
 /// The horizontal extent to draw: the world bounds, grown to hold the path and goals.
@@ -400,129 +399,128 @@ fn draw_summary(file: &Path, episodes: &[SummaryRow<'_>], sim: Option<&str>) -> 
     let side_x = left + plot_w + 16;
     let total_w = (side_x + leg_w + PAD).max(PAD + title_w + PAD);
     let total_h = (bottom + 40 + PAD).max(top + leg_h + PAD);
-    let root = BitMapBackend::new(file, (total_w as u32, total_h as u32)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| err(&e))?;
-    let y_of = |rate: f32| bottom - (rate.clamp(0.0, 1.0) * PLOT_H as f32).round() as i32;
-    // Grid and y axis.
-    for pct in (0..=100).step_by(20) {
-        let y = y_of(pct as f32 / 100.0);
-        let colour = if pct == 0 {
-            figure::FRAME
-        } else {
-            figure::GRID
-        };
+    figure::png_figure(file, total_w as u32, total_h as u32, |root| {
+        root.fill(&WHITE).map_err(|e| err(&e))?;
+        let y_of = |rate: f32| bottom - (rate.clamp(0.0, 1.0) * PLOT_H as f32).round() as i32;
+        // Grid and y axis.
+        for pct in (0..=100).step_by(20) {
+            let y = y_of(pct as f32 / 100.0);
+            let colour = if pct == 0 {
+                figure::FRAME
+            } else {
+                figure::GRID
+            };
+            root.draw(&PathElement::new(
+                vec![(left, y), (left + plot_w, y)],
+                colour,
+            ))
+            .map_err(|e| err(&e))?;
+            root.draw(&PathElement::new(
+                vec![(left - 4, y), (left, y)],
+                figure::FRAME,
+            ))
+            .map_err(|e| err(&e))?;
+            figure::text_aligned(
+                root,
+                left - 7,
+                y - figure::GLYPH / 2,
+                &format!("{pct} %"),
+                INK,
+                1,
+                Align::Right,
+            )?;
+        }
         root.draw(&PathElement::new(
-            vec![(left, y), (left + plot_w, y)],
-            colour,
-        ))
-        .map_err(|e| err(&e))?;
-        root.draw(&PathElement::new(
-            vec![(left - 4, y), (left, y)],
+            vec![(left, top), (left, bottom)],
             figure::FRAME,
         ))
         .map_err(|e| err(&e))?;
-        figure::text_aligned(
-            &root,
-            left - 7,
-            y - figure::GLYPH / 2,
-            &format!("{pct} %"),
-            INK,
-            1,
-            Align::Right,
-        )?;
-    }
-    root.draw(&PathElement::new(
-        vec![(left, top), (left, bottom)],
-        figure::FRAME,
-    ))
-    .map_err(|e| err(&e))?;
-    figure::text(&root, PAD, top - 14, "success", MUTED, 1)?;
-    // Bars.
-    let mut gx = left + GROUP_GAP;
-    for maze in &mazes {
-        let mut sx = gx;
-        for &speed in &speeds {
-            let sw = sub_w(speed);
-            let bars_w = planners.len() as i32 * slot;
-            let mut bx = sx + (sw - bars_w) / 2;
-            for (i, planner) in planners.iter().enumerate() {
-                let c = count(maze, speed, planner);
-                if c.episodes > 0 {
-                    let colour = PLANNER_COLOURS[i % PLANNER_COLOURS.len()];
-                    let rate = c.arrived as f32 / c.episodes as f32;
-                    let (x0, x1) = (bx + 4, bx + slot - 5);
-                    // At least 3 px high, so that a 0 % bar still shows its planner.
-                    let yr = y_of(rate).min(bottom - 3);
-                    root.draw(&Rectangle::new(
-                        [(x0, yr), (x1, bottom - 1)],
-                        lighten(colour, 0.35).filled(),
-                    ))
-                    .map_err(|e| err(&e))?;
-                    root.draw(&Rectangle::new([(x0, yr), (x1, bottom - 1)], colour))
+        figure::text(root, PAD, top - 14, "success", MUTED, 1)?;
+        // Bars.
+        let mut gx = left + GROUP_GAP;
+        for maze in &mazes {
+            let mut sx = gx;
+            for &speed in &speeds {
+                let sw = sub_w(speed);
+                let bars_w = planners.len() as i32 * slot;
+                let mut bx = sx + (sw - bars_w) / 2;
+                for (i, planner) in planners.iter().enumerate() {
+                    let c = count(maze, speed, planner);
+                    if c.episodes > 0 {
+                        let colour = PLANNER_COLOURS[i % PLANNER_COLOURS.len()];
+                        let rate = c.arrived as f32 / c.episodes as f32;
+                        let (x0, x1) = (bx + 4, bx + slot - 5);
+                        // At least 3 px high, so that a 0 % bar still shows its planner.
+                        let yr = y_of(rate).min(bottom - 3);
+                        root.draw(&Rectangle::new(
+                            [(x0, yr), (x1, bottom - 1)],
+                            lighten(colour, 0.35).filled(),
+                        ))
                         .map_err(|e| err(&e))?;
-                    let (lo, hi) = wilson(c.arrived, c.episodes);
-                    let cx = bx + slot / 2;
-                    let (ylo, yhi) = (y_of(lo), y_of(hi));
-                    // With several planners the whisker is in the planner's colour, darkened.
-                    let ink = if planners.len() > 1 {
-                        darken(colour, 0.35)
-                    } else {
-                        INK
-                    };
-                    root.draw(&PathElement::new(vec![(cx, ylo), (cx, yhi)], ink))
-                        .map_err(|e| err(&e))?;
-                    for y in [ylo, yhi] {
-                        root.draw(&PathElement::new(vec![(cx - 4, y), (cx + 4, y)], ink))
+                        root.draw(&Rectangle::new([(x0, yr), (x1, bottom - 1)], colour))
                             .map_err(|e| err(&e))?;
+                        let (lo, hi) = wilson(c.arrived, c.episodes);
+                        let cx = bx + slot / 2;
+                        let (ylo, yhi) = (y_of(lo), y_of(hi));
+                        // With several planners the whisker is in the planner's colour, darkened.
+                        let ink = if planners.len() > 1 {
+                            darken(colour, 0.35)
+                        } else {
+                            INK
+                        };
+                        root.draw(&PathElement::new(vec![(cx, ylo), (cx, yhi)], ink))
+                            .map_err(|e| err(&e))?;
+                        for y in [ylo, yhi] {
+                            root.draw(&PathElement::new(vec![(cx - 4, y), (cx + 4, y)], ink))
+                                .map_err(|e| err(&e))?;
+                        }
+                        figure::text_aligned(
+                            root,
+                            cx,
+                            yhi - 12,
+                            &format!("{}/{}", c.arrived, c.episodes),
+                            INK,
+                            1,
+                            Align::Centre,
+                        )?;
                     }
-                    figure::text_aligned(
-                        &root,
-                        cx,
-                        yhi - 12,
-                        &format!("{}/{}", c.arrived, c.episodes),
-                        INK,
-                        1,
-                        Align::Centre,
-                    )?;
+                    bx += slot;
                 }
-                bx += slot;
+                figure::text_aligned(
+                    root,
+                    sx + sw / 2,
+                    bottom + 6,
+                    &speed_label(speed),
+                    INK,
+                    1,
+                    Align::Centre,
+                )?;
+                sx += sw;
             }
+            let name = if *maze == "all" { "all mazes" } else { maze };
             figure::text_aligned(
-                &root,
-                sx + sw / 2,
-                bottom + 6,
-                &speed_label(speed),
+                root,
+                gx + group_w / 2,
+                bottom + 22,
+                &figure::fit(name, group_w + GROUP_GAP - 4, 1),
                 INK,
                 1,
                 Align::Centre,
             )?;
-            sx += sw;
+            if maze != &mazes[0] {
+                let x = gx - GROUP_GAP / 2;
+                root.draw(&PathElement::new(
+                    vec![(x, bottom), (x, bottom + 30)],
+                    figure::GRID,
+                ))
+                .map_err(|e| err(&e))?;
+            }
+            gx += group_w + GROUP_GAP;
         }
-        let name = if *maze == "all" { "all mazes" } else { maze };
-        figure::text_aligned(
-            &root,
-            gx + group_w / 2,
-            bottom + 22,
-            &figure::fit(name, group_w + GROUP_GAP - 4, 1),
-            INK,
-            1,
-            Align::Centre,
-        )?;
-        if maze != &mazes[0] {
-            let x = gx - GROUP_GAP / 2;
-            root.draw(&PathElement::new(
-                vec![(x, bottom), (x, bottom + 30)],
-                figure::GRID,
-            ))
-            .map_err(|e| err(&e))?;
-        }
-        gx += group_w + GROUP_GAP;
-    }
-    figure::title(&root, PAD, PAD, &title, Some(&subtitle))?;
-    figure::legend(&root, side_x, top, Some("planner"), &items)?;
-    root.present()
-        .map_err(|e| anyhow::anyhow!("writing {}: {e}", file.display()))?;
-    Ok(())
+        figure::title(root, PAD, PAD, &title, Some(&subtitle))?;
+        figure::legend(root, side_x, top, Some("planner"), &items)?;
+        Ok(())
+    })
 }
 
 #[cfg(test)]

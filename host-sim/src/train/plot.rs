@@ -107,116 +107,116 @@ pub fn loss_png(file: &Path, rows: &[LogRow]) -> Result<()> {
         .map(|p| if p.is_none() { 2 * PANEL_H } else { PANEL_H })
         .collect();
     let total_h: u32 = heights.iter().sum::<u32>() + (HEAD + FOOT) as u32;
-    let root = BitMapBackend::new(file, (W, total_h)).into_drawing_area();
-    let err = |e: &dyn std::fmt::Display| anyhow::anyhow!("drawing {}: {e}", file.display());
-    root.fill(&WHITE).map_err(|e| err(&e))?;
-    let last_step = rows.iter().map(|r| r.step).max().unwrap_or(1).max(1) as f64;
-    let steps = rows.iter().filter(|r| r.split == "train").count();
-    let checkpoints = rows.iter().filter(|r| r.split == "val").count();
-    let items = [
-        LegendItem::new(Swatch::Line(TRAIN), "training loss per step"),
-        LegendItem::new(Swatch::Line(AVERAGE), "50-step moving average"),
-        LegendItem::new(Swatch::Dot(VAL), "validation (checkpoints)"),
-    ];
-    let (lw, _) = figure::legend_size(None, &items);
-    figure::legend(&root, W as i32 - RIGHT - lw, PAD, None, &items)?;
-    figure::title(
-        &root,
-        10,
-        PAD + 4,
-        &format!("Training loss: {} steps", last_step as u64),
-        Some(&format!(
+    figure::png_figure(file, W, total_h, |root| {
+        let err = |e: &dyn std::fmt::Display| anyhow::anyhow!("drawing {}: {e}", file.display());
+        root.fill(&WHITE).map_err(|e| err(&e))?;
+        let last_step = rows.iter().map(|r| r.step).max().unwrap_or(1).max(1) as f64;
+        let steps = rows.iter().filter(|r| r.split == "train").count();
+        let checkpoints = rows.iter().filter(|r| r.split == "val").count();
+        let items = [
+            LegendItem::new(Swatch::Line(TRAIN), "training loss per step"),
+            LegendItem::new(Swatch::Line(AVERAGE), "50-step moving average"),
+            LegendItem::new(Swatch::Dot(VAL), "validation (checkpoints)"),
+        ];
+        let (lw, _) = figure::legend_size(None, &items);
+        figure::legend(root, W as i32 - RIGHT - lw, PAD, None, &items)?;
+        figure::title(
+            root,
+            10,
+            PAD + 4,
+            &format!("Training loss: {} steps", last_step as u64),
+            Some(&format!(
             "{steps} training rows, {checkpoints} validation checkpoints; y: 1st-99th percentile"
         )),
-    )?;
-    let pw = W as i32 - LEFT - RIGHT - 2 * PAD;
-    let mut y0 = HEAD;
-    for (panel, h) in panels.iter().zip(&heights) {
-        let area = root
-            .clone()
-            .shrink((LEFT, y0), (W - (LEFT + RIGHT) as u32, *h));
-        let train = series(rows, "train", *panel);
-        let val = series(rows, "val", *panel);
-        let avg = moving_average(&train, 50);
-        let (lo, hi) = robust_range(train.iter().chain(&val).map(|p| p.1));
-        let ph = *h as i32 - 2 * PAD;
-        let to_px = |x: f64, y: f64| -> (i32, i32) {
-            let px = PAD + (x / last_step * pw as f64).round() as i32;
-            let yy = ((y - lo) / (hi - lo)).clamp(0.0, 1.0);
-            let py = PAD + ((1.0 - yy) * ph as f64).round() as i32;
-            (px, py)
-        };
-        area.draw(&Rectangle::new(
-            [(PAD, PAD), (PAD + pw, PAD + ph)],
-            RGBColor(160, 160, 160),
-        ))
-        .map_err(|e| err(&e))?;
-        for i in 1..10 {
-            let x = PAD + pw * i / 10;
-            area.draw(&PathElement::new(
-                vec![(x, PAD), (x, PAD + ph)],
-                RGBColor(230, 230, 230),
+        )?;
+        let pw = W as i32 - LEFT - RIGHT - 2 * PAD;
+        let mut y0 = HEAD;
+        for (panel, h) in panels.iter().zip(&heights) {
+            let area = root
+                .clone()
+                .shrink((LEFT, y0), (W - (LEFT + RIGHT) as u32, *h));
+            let train = series(rows, "train", *panel);
+            let val = series(rows, "val", *panel);
+            let avg = moving_average(&train, 50);
+            let (lo, hi) = robust_range(train.iter().chain(&val).map(|p| p.1));
+            let ph = *h as i32 - 2 * PAD;
+            let to_px = |x: f64, y: f64| -> (i32, i32) {
+                let px = PAD + (x / last_step * pw as f64).round() as i32;
+                let yy = ((y - lo) / (hi - lo)).clamp(0.0, 1.0);
+                let py = PAD + ((1.0 - yy) * ph as f64).round() as i32;
+                (px, py)
+            };
+            area.draw(&Rectangle::new(
+                [(PAD, PAD), (PAD + pw, PAD + ph)],
+                RGBColor(160, 160, 160),
             ))
             .map_err(|e| err(&e))?;
-        }
-        // y labels at the ends of the range (and zero), left of the panel.
-        let ylabel = |y: i32, v: f64| {
-            figure::text_aligned(
-                &root,
-                LEFT + PAD - 5,
-                y0 + y - figure::GLYPH / 2,
-                &value_label(v),
-                INK,
-                1,
-                Align::Right,
-            )
-        };
-        ylabel(PAD + 4, hi)?;
-        ylabel(PAD + ph - 4, lo)?;
-        if lo < 0.0 && hi > 0.0 {
-            let (_, zy) = to_px(0.0, 0.0);
-            area.draw(&PathElement::new(
-                vec![(PAD, zy), (PAD + pw, zy)],
-                RGBColor(150, 150, 150),
-            ))
-            .map_err(|e| err(&e))?;
-            if zy > PAD + 16 && zy < PAD + ph - 16 {
-                ylabel(zy, 0.0)?;
-            }
-        }
-        let line = |s: &[(f64, f64)], c: RGBColor| {
-            PathElement::new(
-                s.iter().map(|&(x, y)| to_px(x, y)).collect::<Vec<_>>(),
-                c.stroke_width(1),
-            )
-        };
-        area.draw(&line(&train, TRAIN)).map_err(|e| err(&e))?;
-        area.draw(&line(&avg, AVERAGE)).map_err(|e| err(&e))?;
-        for &(x, y) in &val {
-            area.draw(&Circle::new(to_px(x, y), 3, VAL.filled()))
+            for i in 1..10 {
+                let x = PAD + pw * i / 10;
+                area.draw(&PathElement::new(
+                    vec![(x, PAD), (x, PAD + ph)],
+                    RGBColor(230, 230, 230),
+                ))
                 .map_err(|e| err(&e))?;
+            }
+            // y labels at the ends of the range (and zero), left of the panel.
+            let ylabel = |y: i32, v: f64| {
+                figure::text_aligned(
+                    root,
+                    LEFT + PAD - 5,
+                    y0 + y - figure::GLYPH / 2,
+                    &value_label(v),
+                    INK,
+                    1,
+                    Align::Right,
+                )
+            };
+            ylabel(PAD + 4, hi)?;
+            ylabel(PAD + ph - 4, lo)?;
+            if lo < 0.0 && hi > 0.0 {
+                let (_, zy) = to_px(0.0, 0.0);
+                area.draw(&PathElement::new(
+                    vec![(PAD, zy), (PAD + pw, zy)],
+                    RGBColor(150, 150, 150),
+                ))
+                .map_err(|e| err(&e))?;
+                if zy > PAD + 16 && zy < PAD + ph - 16 {
+                    ylabel(zy, 0.0)?;
+                }
+            }
+            let line = |s: &[(f64, f64)], c: RGBColor| {
+                PathElement::new(
+                    s.iter().map(|&(x, y)| to_px(x, y)).collect::<Vec<_>>(),
+                    c.stroke_width(1),
+                )
+            };
+            area.draw(&line(&train, TRAIN)).map_err(|e| err(&e))?;
+            area.draw(&line(&avg, AVERAGE)).map_err(|e| err(&e))?;
+            for &(x, y) in &val {
+                area.draw(&Circle::new(to_px(x, y), 3, VAL.filled()))
+                    .map_err(|e| err(&e))?;
+            }
+            let name = panel.unwrap_or("total loss");
+            figure::label(&area, PAD + 3, PAD + 3, name, INK, 1, WHITE)?;
+            y0 += *h as i32;
         }
-        let name = panel.unwrap_or("total loss");
-        figure::label(&area, PAD + 3, PAD + 3, name, INK, 1, WHITE)?;
-        y0 += *h as i32;
-    }
-    // Step labels below the last panel.
-    for i in 0..=10 {
-        let x = LEFT + PAD + pw * i / 10;
-        let step = (last_step * i as f64 / 10.0).round() as u64;
-        figure::text_aligned(&root, x, y0, &step.to_string(), INK, 1, Align::Centre)?;
-    }
-    figure::text_aligned(
-        &root,
-        LEFT + PAD + pw / 2,
-        y0 + 14,
-        "step",
-        MUTED,
-        1,
-        Align::Centre,
-    )?;
-    root.present().map_err(|e| err(&e))?;
-    Ok(())
+        // Step labels below the last panel.
+        for i in 0..=10 {
+            let x = LEFT + PAD + pw * i / 10;
+            let step = (last_step * i as f64 / 10.0).round() as u64;
+            figure::text_aligned(root, x, y0, &step.to_string(), INK, 1, Align::Centre)?;
+        }
+        figure::text_aligned(
+            root,
+            LEFT + PAD + pw / 2,
+            y0 + 14,
+            "step",
+            MUTED,
+            1,
+            Align::Centre,
+        )?;
+        Ok(())
+    })
 }
 
 #[cfg(test)]

@@ -93,15 +93,8 @@ impl Canvas {
         if let Some(e) = &self.error {
             anyhow::bail!("drawing {}: {e}", path.display());
         }
-        let file =
-            std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
-        let mut enc =
-            png::Encoder::new(std::io::BufWriter::new(file), self.w as u32, self.h as u32);
-        enc.set_color(png::ColorType::Rgb);
-        enc.set_depth(png::BitDepth::Eight);
         let data: Vec<u8> = self.px.iter().flatten().copied().collect();
-        enc.write_header()?.write_image_data(&data)?;
-        Ok(())
+        figure::write_rgb_png(path, self.w as u32, self.h as u32, &data)
     }
 }
 
