@@ -30,13 +30,21 @@ pub fn png_figure(
     draw: impl FnOnce(&Area<'_>) -> anyhow::Result<()>,
 ) -> anyhow::Result<()> {
     let mut rgb = vec![255u8; width as usize * height as usize * 3];
-    {
-        let area = BitMapBackend::with_buffer(&mut rgb, (width, height)).into_drawing_area();
-        draw(&area)?;
-        area.present()
-            .map_err(|e| anyhow::anyhow!("drawing {}: {e}", file.display()))?;
-    }
+    draw_on(&mut rgb, width, height, draw)
+        .with_context(|| format!("drawing {}", file.display()))?;
     write_rgb_png(file, width, height, &rgb)
+}
+
+/// Draws with `draw` over an existing 8-bit RGB raster (`width * height * 3` bytes).
+pub fn draw_on(
+    rgb: &mut [u8],
+    width: u32,
+    height: u32,
+    draw: impl FnOnce(&Area<'_>) -> anyhow::Result<()>,
+) -> anyhow::Result<()> {
+    let area = BitMapBackend::with_buffer(rgb, (width, height)).into_drawing_area();
+    draw(&area)?;
+    area.present().map_err(|e| anyhow::anyhow!("{e}"))
 }
 
 /// Writes an 8-bit RGB raster (`width * height * 3` bytes, rows top to bottom) as a PNG file.
@@ -568,11 +576,11 @@ mod tests {
     /// Draws on a white `w` x `h` RGB buffer and returns it.
     fn render(w: u32, h: u32, f: impl FnOnce(&Area<'_>)) -> Vec<u8> {
         let mut buf = vec![255u8; (w * h * 3) as usize];
-        {
-            let area = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
-            f(&area);
-            area.present().unwrap();
-        }
+        draw_on(&mut buf, w, h, |area| {
+            f(area);
+            Ok(())
+        })
+        .unwrap();
         buf
     }
 

@@ -72,12 +72,7 @@ impl Canvas {
     /// [`Canvas::save`].
     fn annotate(&mut self, f: impl FnOnce(&figure::Area<'_>) -> anyhow::Result<()>) {
         let mut buf: Vec<u8> = self.px.iter().flatten().copied().collect();
-        let r = {
-            let area = BitMapBackend::with_buffer(&mut buf, (self.w as u32, self.h as u32))
-                .into_drawing_area();
-            f(&area).and_then(|()| area.present().map_err(|e| anyhow::anyhow!("{e}")))
-        };
-        match r {
+        match figure::draw_on(&mut buf, self.w as u32, self.h as u32, f) {
             Ok(()) => {
                 for (p, c) in self.px.iter_mut().zip(buf.chunks_exact(3)) {
                     *p = [c[0], c[1], c[2]];
