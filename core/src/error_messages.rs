@@ -7,6 +7,7 @@
 //! value reaches fails the test.
 
 use crate::blob::BlobError;
+use crate::camera::{Axis, CameraError, CameraField};
 use crate::config::ConfigError;
 use crate::link::convert::ConvertError;
 use crate::link::spi::SpiError;
@@ -248,18 +249,66 @@ fn preprocess_error() {
         },
         PreprocessError::OutputLength { found: 7 },
         PreprocessError::BadConfig,
+        PreprocessError::FrameSizeMismatch {
+            width: 640,
+            height: 480,
+            camera_width: 848,
+            camera_height: 480,
+        },
     ];
-    check_all::<_, 5>(&all, |e| match e {
+    check_all::<_, 6>(&all, |e| match e {
         PreprocessError::UnsupportedSize { .. } => 0,
         PreprocessError::StrideTooSmall { .. } => 1,
         PreprocessError::DataTooShort { .. } => 2,
         PreprocessError::OutputLength { .. } => 3,
         PreprocessError::BadConfig => 4,
+        PreprocessError::FrameSizeMismatch { .. } => 5,
     });
     assert_eq!(
         readable(&all[0]),
-        "depth frame 741x500 is not a supported size (160x90, 160x96, 480x270 or 640x480)"
+        "depth frame 741x500 is not a supported size (160x90, 160x96, 480x270 or 640x480); \
+         other cameras need their intrinsics"
     );
+}
+
+#[test]
+fn camera_error() {
+    let all = [
+        CameraError::SizeOutOfRange {
+            width: 32,
+            height: 24,
+        },
+        CameraError::NotFinite {
+            field: CameraField::Fy,
+        },
+        CameraError::OutOfRange {
+            field: CameraField::Fx,
+            value: -3.0,
+        },
+        CameraError::OutOfRange {
+            field: CameraField::Pitch,
+            value: 1.2,
+        },
+        CameraError::PrincipalPointOutside {
+            field: CameraField::Cx,
+            value: 900.0,
+        },
+        CameraError::FieldOfViewTooNarrow {
+            axis: Axis::Columns,
+            covered: 0.31,
+        },
+    ];
+    check_all::<_, 5>(&all, |e| match e {
+        CameraError::SizeOutOfRange { .. } => 0,
+        CameraError::NotFinite { .. } => 1,
+        CameraError::OutOfRange { .. } => 2,
+        CameraError::PrincipalPointOutside { .. } => 3,
+        CameraError::FieldOfViewTooNarrow { .. } => 4,
+    });
+    assert!(readable(&all[1]).contains("fy"));
+    assert!(readable(&all[2]).contains("fx = -3"));
+    assert!(readable(&all[3]).contains("pitch"));
+    assert!(readable(&all[5]).contains("31 %"));
 }
 
 #[test]
@@ -381,14 +430,24 @@ fn config_observe_minco_and_planner_errors() {
         PlannerError::Observe(observe[0]),
         PlannerError::ArenaTooSmall { need: 8, have: 4 },
         PlannerError::Run(run),
+        PlannerError::Camera(CameraError::NotFinite {
+            field: CameraField::Cy,
+        }),
     ];
-    check_all::<_, 5>(&planner, |e| match e {
+    check_all::<_, 6>(&planner, |e| match e {
         PlannerError::Config(_) => 0,
         PlannerError::Preprocess(_) => 1,
         PlannerError::Observe(_) => 2,
         PlannerError::ArenaTooSmall { .. } => 3,
         PlannerError::Run(_) => 4,
+        PlannerError::Camera(_) => 5,
     });
+    nests(
+        &planner[5],
+        &CameraError::NotFinite {
+            field: CameraField::Cy,
+        },
+    );
     nests(&planner[0], &config);
     nests(&planner[1], &frame);
     nests(&planner[2], &observe[0]);

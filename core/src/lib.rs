@@ -60,6 +60,7 @@
 //! | [`arch::dsp`] | CMSIS-NN-style int8 convolution; its two `asm!` loops load from and store to checked slices |
 //! | `arch::tests` | (tests only) the DSP kernel against the reference kernel, byte for byte |
 //! | [`blob`] | the weights blob: validated zero-copy [`blob::Model`], blob writer, model builder |
+//! | [`camera`] | the depth camera (intrinsics, depth unit, pitch) and its [`camera::Reprojection`] into the network's camera |
 //! | [`config`] | [`config::PlannerConfig`]: upstream defaults, deploy-speed scaling, validation; contract sizes |
 //! | [`decode`] | 35 raw head channels per anchor -> [`decode::Candidate`] |
 //! | [`link`] | the flight-controller link: versions, sizes, [`link::LinkError`] |
@@ -119,6 +120,7 @@ pub mod anchor;
 #[allow(unsafe_code)]
 pub mod arch;
 pub mod blob;
+pub mod camera;
 pub mod config;
 pub mod decode;
 pub mod link;

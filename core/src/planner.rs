@@ -16,12 +16,13 @@
 //! admitted (see [`crate::plan`]).
 
 use crate::blob::Model;
+use crate::camera::{Camera, CameraError, Reprojection};
 use crate::config::{ConfigError, PlannerConfig, HEAD_CHANNELS, N_ANCHORS};
 use crate::nn::exec::RunError;
 use crate::observe::{observation_map, ObserveError, State};
 use crate::plan::{plan_from_head, Plan, PlanFlags};
 use crate::preprocess::{
-    preprocess, DepthFrame, DepthStats, PreprocessConfig, PreprocessError, INPUT_PIXELS,
+    preprocess_with, DepthFrame, DepthStats, PreprocessConfig, PreprocessError, INPUT_PIXELS,
 };
 
 /// Arena bytes reserved for the quantized depth image (96 x 160, 4-aligned).
@@ -60,6 +61,8 @@ pub enum PlannerError {
     },
     /// The network failed (cannot happen for a validated model and a large enough arena).
     Run(RunError),
+    /// The camera was rejected.
+    Camera(CameraError),
 }
 
 impl core::fmt::Display for PlannerError {
@@ -72,6 +75,7 @@ impl core::fmt::Display for PlannerError {
                 write!(f, "planner arena too small: need {need} bytes, have {have}")
             }
             PlannerError::Run(e) => write!(f, "the network failed: {e}"),
+            PlannerError::Camera(e) => write!(f, "cannot plan with this camera: {e}"),
         }
     }
 }
@@ -84,6 +88,7 @@ impl core::error::Error for PlannerError {
             PlannerError::Observe(e) => Some(e),
             PlannerError::ArenaTooSmall { .. } => None,
             PlannerError::Run(e) => Some(e),
+            PlannerError::Camera(e) => Some(e),
         }
     }
 }
@@ -100,12 +105,18 @@ pub struct PlanReport {
 }
 
 /// The int8 YOPO-MINCO planner over a validated model.
+///
+/// Frames are reprojected through the camera given to [`Planner::with_camera`]; without one,
+/// every frame must be one of [`crate::preprocess::SUPPORTED_SIZES`] and is resized as
+/// upstream does (the tables are rebuilt when the frame size changes).
 #[derive(Clone, Debug)]
 pub struct Planner<'a> {
     config: PlannerConfig,
     preprocess: PreprocessConfig,
     model: Model<'a>,
     previous: Option<Plan>,
+    reprojection: Option<Reprojection>,
+    camera_fixed: bool,
 }
 
 impl<'a> Planner<'a> {
@@ -117,7 +128,24 @@ impl<'a> Planner<'a> {
             config,
             model,
             previous: None,
+            reprojection: None,
+            camera_fixed: false,
         })
+    }
+
+    /// Plans on frames of `camera` (validated, tables built once); frames of another size are
+    /// rejected with [`PreprocessError::FrameSizeMismatch`].
+    pub fn with_camera(mut self, camera: &Camera) -> Result<Self, PlannerError> {
+        self.reprojection = Some(Reprojection::new(camera).map_err(PlannerError::Camera)?);
+        self.camera_fixed = true;
+        Ok(self)
+    }
+
+    /// The configured camera (`None`: frames are resized as upstream does).
+    pub fn camera(&self) -> Option<&Camera> {
+        self.camera_fixed
+            .then_some(self.reprojection.as_ref().map(Reprojection::camera))
+            .flatten()
     }
 
     /// Replaces the preprocessing parameters.
@@ -190,8 +218,26 @@ impl<'a> Planner<'a> {
             .ok_or(PlannerError::Preprocess(PreprocessError::OutputLength {
                 found: 0,
             }))?;
-        let stats = preprocess(frame, &self.preprocess, self.model.depth_quant(), depth)
-            .map_err(PlannerError::Preprocess)?;
+        let reproj = match &self.reprojection {
+            Some(r) if self.camera_fixed => r,
+            Some(r) if (r.camera().width, r.camera().height) == (frame.width, frame.height) => r,
+            _ => self.reprojection.insert(
+                Reprojection::upstream_resize(frame.width, frame.height).ok_or(
+                    PlannerError::Preprocess(PreprocessError::UnsupportedSize {
+                        width: frame.width,
+                        height: frame.height,
+                    }),
+                )?,
+            ),
+        };
+        let stats = preprocess_with(
+            frame,
+            reproj,
+            &self.preprocess,
+            self.model.depth_quant(),
+            depth,
+        )
+        .map_err(PlannerError::Preprocess)?;
         let flags = PlanFlags {
             degraded_input: stats.degraded,
             ..PlanFlags::default()
@@ -252,7 +298,7 @@ mod tests {
     use super::*;
     use crate::nn::synth::{tiny_model, TINY_WEIGHTS_BYTES};
     use crate::plan::NO_ANCHOR;
-    use crate::preprocess::DepthEncoding;
+    use crate::preprocess::{preprocess, DepthEncoding};
     use std::vec;
     use std::vec::Vec;
 

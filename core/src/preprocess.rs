@@ -5,11 +5,15 @@
 //! 1. **Decode** a `16UC1` frame (millimetres, 0 = invalid) or a `32FC1` frame (metres,
 //!    NaN/inf = invalid), little- or big-endian, with any row stride (`step`, bytes per row,
 //!    as in `sensor_msgs/Image`).
-//! 2. **Nearest resampling** to 160 x 96 with OpenCV's `INTER_NEAREST` index mapping:
-//!    `src = floor(dst * src_size / dst_size)`, in integers. Supported frame sizes are the
-//!    upstream simulator's 160 x 90, the network's 160 x 96, RealSense-style 480 x 270 and
-//!    640 x 480; others are rejected with [`PreprocessError::UnsupportedSize`] (their aspect
-//!    or scale is not one the model was trained on).
+//! 2. **Reprojection** into the network's camera ([`crate::camera`]): each of the 160 x 96
+//!    network pixels samples the camera pixel nearest to its centre ([`Resample::Nearest`],
+//!    the default) or the minimum valid depth over its footprint ([`Resample::MinDepth`]),
+//!    through the tables of a [`Reprojection`] built once from the camera's intrinsics, depth
+//!    unit and pitch ([`preprocess_with`]). Without a camera ([`preprocess`]) the frame size
+//!    picks upstream's resize: the sizes of [`SUPPORTED_SIZES`] are mapped exactly as OpenCV's
+//!    `INTER_NEAREST` (`src = floor(dst * src_size / dst_size)`) would; other sizes are
+//!    rejected with [`PreprocessError::UnsupportedSize`] (they need their intrinsics). Network
+//!    pixels outside the camera's view are holes, counted as invalid and filled in step 6.
 //! 3. **Validity**: a sample is invalid if it is non-finite, or nearer than
 //!    `min_valid_depth` (0.04 m upstream, which also covers 0 and negative values).
 //! 4. **Clip and normalise**: `d = min(depth, max_depth) / max_depth` in `[0, 1]`.
@@ -30,26 +34,30 @@
 //!    So the worst case is bounded (16 passes + 2 scans). Bookkeeping is two 1 920-byte
 //!    bitmasks and 320 bytes of row indices on the stack. A frame without any valid pixel is
 //!    filled with `empty_fill` (0 = obstacle at the camera: the conservative choice).
-//! 7. **Report** the invalid fraction (of the 15 360 resampled samples, before filling) and
-//!    the degraded flag (`invalid_fraction > degraded_fraction`, 0.5 by default).
+//! 7. **Report** the invalid fraction (of the 15 360 network pixels, before filling; pixels
+//!    out of the camera's view included) and the degraded flag
+//!    (`invalid_fraction > degraded_fraction`, 0.5 by default).
 //!
 //! Memory: only caller-owned output buffers (15 360 bytes for `i8`) and ~4 KiB of stack.
 
+pub use crate::camera::Resample;
+use crate::camera::{Reprojection, Span, UPSTREAM_SIZES};
 use crate::config::{PlannerConfig, INPUT_HEIGHT, INPUT_WIDTH};
 use crate::nn::exec::quantize_value;
 use crate::nn::graph::QuantParams;
 
 /// Pixels of the network input (96 x 160).
 pub const INPUT_PIXELS: usize = INPUT_HEIGHT * INPUT_WIDTH;
-/// Supported raw frame sizes `(width, height)`.
-pub const SUPPORTED_SIZES: [(u16, u16); 4] = [(160, 90), (160, 96), (480, 270), (640, 480)];
+/// Frame sizes [`preprocess`] accepts without a camera `(width, height)`: upstream's resize.
+pub const SUPPORTED_SIZES: [(u16, u16); 4] = UPSTREAM_SIZES;
 const MASK_WORDS: usize = INPUT_PIXELS.div_ceil(32);
 const MAX_PASSES: u16 = 256;
 
 /// Pixel encoding of a raw depth frame.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum DepthEncoding {
-    /// `16UC1`: unsigned 16-bit millimetres, 0 = no measurement.
+    /// `16UC1`: unsigned 16-bit depth, millimetres unless the camera says otherwise
+    /// ([`crate::camera::Camera::units_per_metre`]), 0 = no measurement.
     Mono16Mm,
     /// `32FC1`: 32-bit float metres, NaN or infinite = no measurement.
     Float32M,
@@ -107,6 +115,8 @@ pub struct PreprocessConfig {
     /// still open after them are closed by the row/column scan fill. Bounds the time on
     /// pathological frames.
     pub max_fill_passes: u16,
+    /// How a network pixel samples the camera image.
+    pub resample: Resample,
 }
 
 impl PreprocessConfig {
@@ -117,6 +127,7 @@ impl PreprocessConfig {
         degraded_fraction: 0.5,
         empty_fill: 0.0,
         max_fill_passes: 16,
+        resample: Resample::Nearest,
     };
 
     /// Upstream values with the range of a planner configuration.
@@ -152,8 +163,10 @@ impl Default for PreprocessConfig {
 /// What preprocessing found in a frame.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct DepthStats {
-    /// Invalid samples among the 15 360 resampled ones, before hole filling.
+    /// Invalid network pixels among the 15 360, before hole filling (out of view included).
     pub invalid_pixels: u32,
+    /// Network pixels outside the camera's view (a part of `invalid_pixels`).
+    pub out_of_view_pixels: u32,
     /// `invalid_pixels / 15 360`.
     pub invalid_fraction: f32,
     /// `invalid_fraction > degraded_fraction`.
@@ -167,12 +180,23 @@ pub struct DepthStats {
 /// Why a frame was rejected.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum PreprocessError {
-    /// The frame size is not one of [`SUPPORTED_SIZES`].
+    /// Without a camera, the frame size is not one of [`SUPPORTED_SIZES`].
     UnsupportedSize {
         /// Columns.
         width: u16,
         /// Rows.
         height: u16,
+    },
+    /// The frame's size is not the configured camera's.
+    FrameSizeMismatch {
+        /// Frame columns.
+        width: u16,
+        /// Frame rows.
+        height: u16,
+        /// Camera columns.
+        camera_width: u16,
+        /// Camera rows.
+        camera_height: u16,
     },
     /// `step` is smaller than a packed row.
     StrideTooSmall {
@@ -210,8 +234,18 @@ impl core::fmt::Display for PreprocessError {
                     };
                     write!(f, "{sep}{w}x{h}")?;
                 }
-                f.write_str(")")
+                f.write_str("); other cameras need their intrinsics")
             }
+            PreprocessError::FrameSizeMismatch {
+                width,
+                height,
+                camera_width,
+                camera_height,
+            } => write!(
+                f,
+                "depth frame {width}x{height} does not match the configured camera \
+                 ({camera_width}x{camera_height})"
+            ),
             PreprocessError::StrideTooSmall { step, min } => write!(
                 f,
                 "depth frame row step of {step} bytes is smaller than a packed row ({min} bytes)"
@@ -259,11 +293,14 @@ impl Sample for f32 {
     }
 }
 
-fn frame_geometry(frame: &DepthFrame<'_>) -> Result<usize, PreprocessError> {
-    if !SUPPORTED_SIZES.contains(&(frame.width, frame.height)) {
-        return Err(PreprocessError::UnsupportedSize {
+fn frame_geometry(frame: &DepthFrame<'_>, reproj: &Reprojection) -> Result<usize, PreprocessError> {
+    let camera = reproj.camera();
+    if (frame.width, frame.height) != (camera.width, camera.height) {
+        return Err(PreprocessError::FrameSizeMismatch {
             width: frame.width,
             height: frame.height,
+            camera_width: camera.width,
+            camera_height: camera.height,
         });
     }
     let row = frame.width as usize * frame.encoding.bytes_per_pixel();
@@ -287,32 +324,137 @@ fn frame_geometry(frame: &DepthFrame<'_>) -> Result<usize, PreprocessError> {
     Ok(step)
 }
 
-/// Depth in metres of pixel `(x, y)`, or `None` if invalid (non-finite or missing).
-fn read_depth(frame: &DepthFrame<'_>, step: usize, x: usize, y: usize) -> Option<f32> {
-    let bpp = frame.encoding.bytes_per_pixel();
-    let at = y * step + x * bpp;
-    let b = frame.data.get(at..at + bpp)?;
-    let d = match frame.encoding {
-        DepthEncoding::Mono16Mm => {
-            let raw = [*b.first()?, *b.get(1)?];
-            let mm = if frame.big_endian {
-                u16::from_be_bytes(raw)
-            } else {
-                u16::from_le_bytes(raw)
-            };
-            // Upstream divides (`depth / 1000.0`); `* 0.001` differs by 1 ULP for most values.
-            mm as f32 / 1000.0
+/// One row of a frame's pixels (`width * bytes_per_pixel` bytes).
+fn frame_row<'a>(frame: &DepthFrame<'a>, step: usize, y: u16) -> &'a [u8] {
+    let row = frame.width as usize * frame.encoding.bytes_per_pixel();
+    let at = usize::from(y) * step;
+    frame.data.get(at..at + row).unwrap_or(&[])
+}
+
+fn mono16_at(row: &[u8], x: usize, big_endian: bool) -> Option<u16> {
+    let b = row.get(2 * x..2 * x + 2)?;
+    let raw = [*b.first()?, *b.get(1)?];
+    Some(if big_endian {
+        u16::from_be_bytes(raw)
+    } else {
+        u16::from_le_bytes(raw)
+    })
+}
+
+fn float32_at(row: &[u8], x: usize, big_endian: bool) -> Option<f32> {
+    let b = row.get(4 * x..4 * x + 4)?;
+    let raw = [*b.first()?, *b.get(1)?, *b.get(2)?, *b.get(3)?];
+    Some(if big_endian {
+        f32::from_be_bytes(raw)
+    } else {
+        f32::from_le_bytes(raw)
+    })
+}
+
+/// Metres of a `16UC1` value. Upstream divides (`depth / 1000.0`); `* 0.001` differs by 1 ULP
+/// for most values.
+fn mono16_metres(raw: u16, units_per_metre: f32) -> f32 {
+    raw as f32 / units_per_metre
+}
+
+/// The smallest `16UC1` value that is valid (`raw / units >= min_valid`; division is
+/// monotonic, so every larger value is valid too); 65 536 when none is.
+fn mono16_min_valid(min_valid: f32, units_per_metre: f32) -> u32 {
+    let mut r = libm::ceilf(min_valid * units_per_metre).clamp(0.0, 65_536.0) as u32;
+    while r > 0 && mono16_metres((r - 1) as u16, units_per_metre) >= min_valid {
+        r -= 1;
+    }
+    while r <= u32::from(u16::MAX) && mono16_metres(r as u16, units_per_metre) < min_valid {
+        r += 1;
+    }
+    r
+}
+
+/// The valid depth (m) of one network pixel, or `None` (invalid or out of view), for every
+/// pixel of network row `v`, into `depth`. Returns the pixels out of view.
+fn sample_row(
+    frame: &DepthFrame<'_>,
+    step: usize,
+    reproj: &Reprojection,
+    config: &PreprocessConfig,
+    row: Span,
+    cols: &[Span; INPUT_WIDTH],
+    depth: &mut [Option<f32>; INPUT_WIDTH],
+) -> u32 {
+    let resample = config.resample;
+    let be = frame.big_endian;
+    let units = reproj.camera().units_per_metre;
+    let mut out_of_view = 0;
+    if !row.sampled(resample) {
+        depth.fill(None);
+        return INPUT_WIDTH as u32;
+    }
+    for (d, c) in depth.iter_mut().zip(cols) {
+        if !c.sampled(resample) {
+            *d = None;
+            out_of_view += 1;
         }
-        DepthEncoding::Float32M => {
-            let raw = [*b.first()?, *b.get(1)?, *b.get(2)?, *b.get(3)?];
-            if frame.big_endian {
-                f32::from_be_bytes(raw)
-            } else {
-                f32::from_le_bytes(raw)
+    }
+    match (resample, frame.encoding) {
+        (Resample::Nearest, enc) => {
+            let line = frame_row(frame, step, row.nearest);
+            for (d, c) in depth.iter_mut().zip(cols).filter(|(_, c)| c.in_view()) {
+                let x = usize::from(c.nearest);
+                let m = match enc {
+                    DepthEncoding::Mono16Mm => {
+                        mono16_at(line, x, be).map(|raw| mono16_metres(raw, units))
+                    }
+                    DepthEncoding::Float32M => float32_at(line, x, be),
+                };
+                *d = m.filter(|m| m.is_finite() && *m >= config.min_valid_depth);
             }
         }
-    };
-    d.is_finite().then_some(d)
+        (Resample::MinDepth, DepthEncoding::Mono16Mm) => {
+            // Minimum over the footprint in raw units, invalid values excluded by offsetting:
+            // `raw - min_raw` wraps every value below `min_raw` above every valid one.
+            let min_raw = mono16_min_valid(config.min_valid_depth, units);
+            let offset = min_raw.min(u32::from(u16::MAX)) as u16;
+            let none = u16::MAX - offset; // largest offset value of a valid sample
+            let mut acc = [u16::MAX; INPUT_WIDTH];
+            for y in row.lo..row.hi {
+                let line = frame_row(frame, step, y);
+                for (a, c) in acc.iter_mut().zip(cols) {
+                    for x in usize::from(c.lo)..usize::from(c.hi) {
+                        if let Some(raw) = mono16_at(line, x, be) {
+                            *a = (*a).min(raw.wrapping_sub(offset));
+                        }
+                    }
+                }
+            }
+            for ((d, a), c) in depth.iter_mut().zip(acc).zip(cols) {
+                if c.hi > c.lo {
+                    *d = (min_raw <= u32::from(u16::MAX) && a <= none)
+                        .then(|| mono16_metres(a.wrapping_add(offset), units));
+                }
+            }
+        }
+        (Resample::MinDepth, DepthEncoding::Float32M) => {
+            let mut acc = [f32::INFINITY; INPUT_WIDTH];
+            for y in row.lo..row.hi {
+                let line = frame_row(frame, step, y);
+                for (a, c) in acc.iter_mut().zip(cols) {
+                    for x in usize::from(c.lo)..usize::from(c.hi) {
+                        if let Some(m) = float32_at(line, x, be) {
+                            if m.is_finite() && m >= config.min_valid_depth && m < *a {
+                                *a = m;
+                            }
+                        }
+                    }
+                }
+            }
+            for ((d, a), c) in depth.iter_mut().zip(acc).zip(cols) {
+                if c.hi > c.lo {
+                    *d = a.is_finite().then_some(a);
+                }
+            }
+        }
+    }
+    out_of_view
 }
 
 fn bit(mask: &[u32; MASK_WORDS], i: usize) -> bool {
@@ -411,29 +553,35 @@ fn scan_fill<T: Sample>(out: &mut [T], valid: &[u32; MASK_WORDS]) {
 
 fn run<T: Sample>(
     frame: &DepthFrame<'_>,
+    reproj: &Reprojection,
     config: &PreprocessConfig,
     out: &mut [T],
     convert: impl Fn(f32) -> T,
 ) -> Result<DepthStats, PreprocessError> {
-    config.validate()?;
-    if out.len() != INPUT_PIXELS {
-        return Err(PreprocessError::OutputLength { found: out.len() });
-    }
-    let step = frame_geometry(frame)?;
-    let (sw, sh) = (frame.width as usize, frame.height as usize);
+    check_call(config, out.len())?;
+    let step = frame_geometry(frame, reproj)?;
     // `valid` is the set of pixels with a value (measured or filled).
     let mut valid = [0u32; MASK_WORDS];
     let mut invalid = 0u32;
-    for (dy, row) in out.chunks_exact_mut(INPUT_WIDTH).enumerate() {
-        let y = dy * sh / INPUT_HEIGHT;
-        for (dx, slot) in row.iter_mut().enumerate() {
-            let x = dx * sw / INPUT_WIDTH;
-            match read_depth(frame, step, x, y) {
-                Some(d) if d >= config.min_valid_depth => {
+    let mut out_of_view_pixels = 0u32;
+    let mut cols = [Span::default(); INPUT_WIDTH];
+    let mut cols_of: Option<usize> = None;
+    let mut depth = [None; INPUT_WIDTH];
+    for (v, row) in out.chunks_exact_mut(INPUT_WIDTH).enumerate() {
+        if !cols_of.is_some_and(|r| reproj.same_columns(r, v)) {
+            reproj.column_spans(v, &mut cols);
+            cols_of = Some(v);
+        }
+        let span = reproj.row(v).unwrap_or_default();
+        out_of_view_pixels += sample_row(frame, step, reproj, config, span, &cols, &mut depth);
+        let scale = reproj.depth_scale(v);
+        for (u, (slot, d)) in row.iter_mut().zip(&depth).enumerate() {
+            match d.map(|d| scale.map_or(d, |s| d * s)) {
+                Some(d) => {
                     *slot = convert(d.min(config.max_depth) / config.max_depth);
-                    set_bit(&mut valid, dy * INPUT_WIDTH + dx);
+                    set_bit(&mut valid, v * INPUT_WIDTH + u);
                 }
-                _ => {
+                None => {
                     *slot = convert(config.empty_fill);
                     invalid += 1;
                 }
@@ -491,6 +639,7 @@ fn run<T: Sample>(
     let invalid_fraction = invalid as f32 / INPUT_PIXELS as f32;
     Ok(DepthStats {
         invalid_pixels: invalid,
+        out_of_view_pixels,
         invalid_fraction,
         degraded: invalid_fraction > config.degraded_fraction,
         fill_passes: passes,
@@ -498,30 +647,81 @@ fn run<T: Sample>(
     })
 }
 
-/// Preprocesses `frame` into the quantized network input `out` (96 x 160, row-major) with
-/// the model's depth quantization (`Model::depth_quant`). See the module documentation.
+/// The reprojection [`preprocess`] uses for a frame without a camera.
+fn upstream_reprojection(frame: &DepthFrame<'_>) -> Result<Reprojection, PreprocessError> {
+    Reprojection::upstream_resize(frame.width, frame.height).ok_or(
+        PreprocessError::UnsupportedSize {
+            width: frame.width,
+            height: frame.height,
+        },
+    )
+}
+
+fn check_quant(quant: QuantParams) -> Result<(), PreprocessError> {
+    if quant.scale.is_finite() && quant.scale > 0.0 {
+        Ok(())
+    } else {
+        Err(PreprocessError::BadConfig)
+    }
+}
+
+/// Preprocesses `frame`, taken by the camera of `reproj`, into the quantized network input
+/// `out` (96 x 160, row-major) with the model's depth quantization (`Model::depth_quant`).
+/// See the module documentation.
+pub fn preprocess_with(
+    frame: &DepthFrame<'_>,
+    reproj: &Reprojection,
+    config: &PreprocessConfig,
+    quant: QuantParams,
+    out: &mut [i8],
+) -> Result<DepthStats, PreprocessError> {
+    check_quant(quant)?;
+    run(frame, reproj, config, out, |d| {
+        quantize_value(d, quant.scale, quant.zero_point)
+    })
+}
+
+/// [`preprocess_with`] into normalised depth in `[0, 1]` (96 x 160, row-major), for the float
+/// reference: the same sampling, validity and hole filling, in `f32`.
+pub fn preprocess_with_f32(
+    frame: &DepthFrame<'_>,
+    reproj: &Reprojection,
+    config: &PreprocessConfig,
+    out: &mut [f32],
+) -> Result<DepthStats, PreprocessError> {
+    run(frame, reproj, config, out, |d| d)
+}
+
+/// [`preprocess_with`] for a frame without a camera: one of [`SUPPORTED_SIZES`], resized as
+/// upstream does ([`crate::camera::Camera::upstream_resize`]; the tables are built per call).
 pub fn preprocess(
     frame: &DepthFrame<'_>,
     config: &PreprocessConfig,
     quant: QuantParams,
     out: &mut [i8],
 ) -> Result<DepthStats, PreprocessError> {
-    if !(quant.scale.is_finite() && quant.scale > 0.0) {
-        return Err(PreprocessError::BadConfig);
-    }
-    run(frame, config, out, |d| {
-        quantize_value(d, quant.scale, quant.zero_point)
-    })
+    check_quant(quant)?;
+    check_call(config, out.len())?;
+    preprocess_with(frame, &upstream_reprojection(frame)?, config, quant, out)
 }
 
-/// Preprocesses `frame` into normalised depth in `[0, 1]` (96 x 160, row-major), for the float
-/// reference. Same resampling, validity and hole filling as [`preprocess`], in `f32`.
+/// [`preprocess_with_f32`] for a frame without a camera (see [`preprocess`]).
 pub fn preprocess_f32(
     frame: &DepthFrame<'_>,
     config: &PreprocessConfig,
     out: &mut [f32],
 ) -> Result<DepthStats, PreprocessError> {
-    run(frame, config, out, |d| d)
+    check_call(config, out.len())?;
+    preprocess_with_f32(frame, &upstream_reprojection(frame)?, config, out)
+}
+
+/// The checks that come before the frame's: configuration, then the output's length.
+fn check_call(config: &PreprocessConfig, out_len: usize) -> Result<(), PreprocessError> {
+    config.validate()?;
+    if out_len != INPUT_PIXELS {
+        return Err(PreprocessError::OutputLength { found: out_len });
+    }
+    Ok(())
 }
 
 #[cfg(test)]
@@ -566,7 +766,8 @@ mod tests {
         let f = frame(w as u16, 256, DepthEncoding::Mono16Mm, &data);
         let mut ulp_off = 0;
         for mm in 0..=u16::MAX as usize {
-            let got = read_depth(&f, w * 2, mm % w, mm / w).unwrap();
+            let row = frame_row(&f, w * 2, (mm / w) as u16);
+            let got = mono16_metres(mono16_at(row, mm % w, false).unwrap(), 1000.0);
             assert_eq!(got.to_bits(), (mm as f32 / 1000.0).to_bits(), "{mm}");
             ulp_off += usize::from(got.to_bits() != (mm as f32 * 0.001).to_bits());
         }
@@ -817,6 +1018,238 @@ mod tests {
             // Truncated data is an error, not a panic.
             f.data = &data[..rng.usize(0..n)];
             assert!(preprocess(&f, &PreprocessConfig::UPSTREAM, Q, &mut out).is_err());
+        }
+    }
+
+    use crate::camera::{Camera, Intrinsics, Reprojection, NETWORK_CAMERA};
+
+    /// Common depth-camera profiles: (name, camera). Intrinsics from the datasheet fields of
+    /// view (D435/D455: 87 x 58 deg; L515: 70 x 55 deg, 0.25 mm units), principal points a
+    /// little off centre as on calibrated units.
+    fn profiles() -> Vec<(&'static str, Camera)> {
+        let cam = |w: u16, h: u16, hfov_deg: f32, dx: f32, dy: f32, units: f32| {
+            let fx = f32::from(w) / 2.0 / libm::tanf(hfov_deg.to_radians() / 2.0);
+            Camera {
+                units_per_metre: units,
+                ..Camera::new(
+                    w,
+                    h,
+                    Intrinsics {
+                        fx,
+                        fy: fx,
+                        cx: (f32::from(w) - 1.0) / 2.0 + dx,
+                        cy: (f32::from(h) - 1.0) / 2.0 + dy,
+                    },
+                )
+            }
+        };
+        vec![
+            ("d435-848x480", cam(848, 480, 87.0, 2.1, -1.3, 1000.0)),
+            ("d435-424x240", cam(424, 240, 87.0, 1.0, -0.6, 1000.0)),
+            ("d435-640x360", cam(640, 360, 87.0, -1.5, 0.8, 1000.0)),
+            ("d455-1280x720", cam(1280, 720, 87.0, 3.2, 2.0, 1000.0)),
+            ("l515-640x480", cam(640, 480, 70.0, 0.7, 1.1, 4000.0)),
+            ("tof-64x48", cam(64, 48, 90.0, 0.0, 0.0, 1000.0)),
+            ("wide-1920x1080", cam(1920, 1080, 100.0, 0.0, 0.0, 1000.0)),
+        ]
+    }
+
+    /// Body-frame ray of camera pixel `(x, y)` with unit forward component *in the camera*.
+    fn camera_ray(cam: &Camera, x: f32, y: f32) -> [f32; 3] {
+        let k = cam.intrinsics;
+        let (a, b) = ((k.cx - x) / k.fx, (k.cy - y) / k.fy);
+        let (s, c) = (libm::sinf(cam.pitch), libm::cosf(cam.pitch));
+        // forward = (c, 0, -s), up = (s, 0, c) in body FLU.
+        [c + b * s, a, -s + b * c]
+    }
+
+    /// A slanted wall `x = 4 + 0.3 y` (body FLU): distance along `ray` scaled so that it is
+    /// the depth along the ray's own forward axis.
+    fn wall(ray: [f32; 3]) -> f32 {
+        4.0 / (ray[0] - 0.3 * ray[1])
+    }
+
+    /// A `16UC1` frame of `scene` (camera depth of each pixel) for `cam`.
+    fn render(cam: &Camera, scene: impl Fn(usize, usize) -> f32) -> Vec<u8> {
+        let (w, h) = (cam.width as usize, cam.height as usize);
+        mono16(
+            w,
+            h,
+            |x, y| libm::roundf(scene(x, y) * cam.units_per_metre).clamp(0.0, 65535.0) as u16,
+            false,
+        )
+    }
+
+    #[test]
+    fn a_plane_comes_out_at_its_distance_through_every_camera() {
+        for (name, base) in profiles() {
+            for pitch in [0.0f32, 0.15, -0.1] {
+                let cam = Camera { pitch, ..base };
+                let r = Reprojection::new(&cam).unwrap();
+                let data = render(&cam, |x, y| wall(camera_ray(&cam, x as f32, y as f32)));
+                let f = frame(cam.width, cam.height, DepthEncoding::Mono16Mm, &data);
+                let cfg = PreprocessConfig::UPSTREAM;
+                let mut out = vec![0f32; INPUT_PIXELS];
+                let st = preprocess_with_f32(&f, &r, &cfg, &mut out).unwrap();
+                assert_eq!(st.invalid_pixels, st.out_of_view_pixels, "{name}");
+                let mut cols = [Span::default(); INPUT_WIDTH];
+                let mut checked = 0;
+                for v in 0..INPUT_HEIGHT {
+                    let row = r.row(v).unwrap();
+                    r.column_spans(v, &mut cols);
+                    for (u, c) in cols.iter().enumerate() {
+                        if !(row.in_view() && c.in_view()) {
+                            continue;
+                        }
+                        // The network's own ray: its depth is along body +x.
+                        let n = NETWORK_CAMERA;
+                        let ray = [1.0, (n.cx - u as f32) / n.fx, (n.cy - v as f32) / n.fy];
+                        let want = wall(ray);
+                        let got = out[v * INPUT_WIDTH + u] * 20.0;
+                        // One camera pixel of the wall's slope (d depth / d a = 0.3 d^2 / 4,
+                        // one pixel is 1 / fx in a; the nearest pixel is half a pixel away in
+                        // each axis), one row of the pitch's depth scale (taken at the network
+                        // ray), the depth unit's rounding, f32 noise.
+                        let tol = want * want * 0.3 / (4.0 * cam.intrinsics.fx)
+                            + want * libm::sinf(pitch.abs()) / cam.intrinsics.fy
+                            + 0.5 / cam.units_per_metre
+                            + 1e-4;
+                        assert!(
+                            (got - want).abs() <= tol,
+                            "{name} pitch {pitch} ({u},{v}): {got} vs {want} (tol {tol})"
+                        );
+                        checked += 1;
+                    }
+                }
+                assert!(checked as u32 + st.out_of_view_pixels == INPUT_PIXELS as u32);
+                assert!(checked > INPUT_PIXELS / 2, "{name}: {checked}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_thin_pole_survives_downscaling_with_min_depth() {
+        let cam = profiles()[0].1; // 848 x 480
+        let r = Reprojection::new(&cam).unwrap();
+        // Choose a camera column that no network column samples by nearest.
+        let mut cols = [Span::default(); INPUT_WIDTH];
+        r.column_spans(48, &mut cols);
+        let pole = (300..500u16)
+            .find(|x| cols.iter().all(|c| c.nearest != *x))
+            .unwrap();
+        let data = render(&cam, |x, _| if x == usize::from(pole) { 2.0 } else { 12.0 });
+        let f = frame(cam.width, cam.height, DepthEncoding::Mono16Mm, &data);
+        let u = cols
+            .iter()
+            .position(|c| (c.lo..c.hi).contains(&pole))
+            .unwrap();
+        let mut near = vec![0f32; INPUT_PIXELS];
+        preprocess_with_f32(&f, &r, &PreprocessConfig::UPSTREAM, &mut near).unwrap();
+        assert!(
+            near.iter().all(|&d| d == 0.6),
+            "nearest never sees the pole"
+        );
+        let min = PreprocessConfig {
+            resample: Resample::MinDepth,
+            ..PreprocessConfig::UPSTREAM
+        };
+        let mut pooled = vec![0f32; INPUT_PIXELS];
+        preprocess_with_f32(&f, &r, &min, &mut pooled).unwrap();
+        for v in 0..INPUT_HEIGHT {
+            if r.row(v).unwrap().hi > r.row(v).unwrap().lo {
+                assert_eq!(pooled[v * INPUT_WIDTH + u], 0.1, "row {v}");
+            }
+        }
+        // Every other pixel stays at the wall (hole filling only closes the out-of-view rim).
+        let pole_pixels = pooled.iter().filter(|&&d| d == 0.1).count();
+        assert!((80..=96).contains(&pole_pixels), "{pole_pixels}");
+    }
+
+    #[test]
+    fn min_depth_ignores_invalid_samples_and_is_never_farther_than_nearest() {
+        let cam = profiles()[4].1; // L515-like, 0.25 mm units
+        let r = Reprojection::new(&cam).unwrap();
+        let mut rng = fastrand::Rng::with_seed(7);
+        let mut data = render(&cam, |x, y| wall(camera_ray(&cam, x as f32, y as f32)));
+        // Dropouts (0) and too-near values (1 unit = 0.25 mm) must not win the minimum.
+        for px in data.chunks_exact_mut(2) {
+            match rng.u8(0..10) {
+                0 => px.copy_from_slice(&0u16.to_le_bytes()),
+                1 => px.copy_from_slice(&1u16.to_le_bytes()),
+                _ => {}
+            }
+        }
+        let f = frame(cam.width, cam.height, DepthEncoding::Mono16Mm, &data);
+        let mut near = vec![0f32; INPUT_PIXELS];
+        let sn = preprocess_with_f32(&f, &r, &PreprocessConfig::UPSTREAM, &mut near).unwrap();
+        let min = PreprocessConfig {
+            resample: Resample::MinDepth,
+            ..PreprocessConfig::UPSTREAM
+        };
+        let mut pooled = vec![0f32; INPUT_PIXELS];
+        let sp = preprocess_with_f32(&f, &r, &min, &mut pooled).unwrap();
+        assert!(sn.invalid_pixels > sp.invalid_pixels);
+        assert_eq!(sp.invalid_pixels, sp.out_of_view_pixels);
+        // Minimum of the wall over a footprint: within a footprint of the nearest, not below
+        // the nearest wall distance of 4 m, never the 0.25 mm junk.
+        for (p, n) in pooled.iter().zip(&near) {
+            assert!(*p * 20.0 > 3.0, "{p}");
+            assert!(*p <= *n + 0.01, "{p} {n}");
+        }
+        // The same in 32FC1 (metres, NaN dropouts) gives the same minima.
+        let mut fdata = Vec::new();
+        for px in data.chunks_exact(2) {
+            let raw = u16::from_le_bytes([px[0], px[1]]);
+            let m = if raw == 0 {
+                f32::NAN
+            } else {
+                raw as f32 / 4000.0
+            };
+            fdata.extend_from_slice(&m.to_le_bytes());
+        }
+        let ff = frame(cam.width, cam.height, DepthEncoding::Float32M, &fdata);
+        let mut pooled_f = vec![0f32; INPUT_PIXELS];
+        preprocess_with_f32(&ff, &r, &min, &mut pooled_f).unwrap();
+        assert_eq!(pooled_f, pooled);
+    }
+
+    #[test]
+    fn camera_frames_of_any_size_plan_and_wrong_sizes_are_refused() {
+        let mut rng = fastrand::Rng::with_seed(3);
+        let mut out = vec![0i8; INPUT_PIXELS];
+        for _ in 0..30 {
+            let w = rng.u16(64..=1920);
+            let h = rng.u16(48..=1080);
+            let fx = f32::from(w) / 2.0 * rng.f32().mul_add(0.6, 0.5);
+            let cam = Camera::new(
+                w,
+                h,
+                Intrinsics {
+                    fx,
+                    fy: fx * rng.f32().mul_add(0.2, 0.9),
+                    cx: f32::from(w) / 2.0,
+                    cy: f32::from(h) / 2.0,
+                },
+            );
+            let Ok(r) = Reprojection::new(&cam) else {
+                continue;
+            };
+            let data: Vec<u8> = (0..w as usize * h as usize * 2)
+                .map(|_| rng.u8(..))
+                .collect();
+            let f = frame(w, h, DepthEncoding::Mono16Mm, &data);
+            for resample in [Resample::Nearest, Resample::MinDepth] {
+                let cfg = PreprocessConfig {
+                    resample,
+                    ..PreprocessConfig::UPSTREAM
+                };
+                preprocess_with(&f, &r, &cfg, Q, &mut out).unwrap();
+            }
+            let other = frame(w - 1, h, DepthEncoding::Mono16Mm, &data);
+            assert!(matches!(
+                preprocess_with(&other, &r, &PreprocessConfig::UPSTREAM, Q, &mut out),
+                Err(PreprocessError::FrameSizeMismatch { .. })
+            ));
         }
     }
 }
