@@ -2,6 +2,7 @@
 # Runs every fuzz target for a bounded time and prints executions, executions/s and coverage.
 #
 #   fuzz/run.sh [SECONDS]     # default 60 s per target
+#   fuzz/run.sh --build       # only build the targets (what a later run would build)
 #
 # Environment: JOBS (targets run at once, default 2), TARGETS (default: all five),
 # KEEP=<dir> (keep the inputs each run adds in <dir>/<target>; default: a scratch directory,
@@ -18,6 +19,9 @@ targets=${TARGETS:-"blob link head preprocess planner"}
 # on the host (its only `unsafe`, the Arm DSP module, compiles for Arm alone), so ASan would
 # only slow the search; integer overflow and out-of-bounds indexing panic either way.
 FLAGS="--release --debug-assertions --sanitizer none"
+if [ "${1:-}" = "--build" ]; then
+  exec cargo +nightly fuzz build $FLAGS
+fi
 scratch=$(mktemp -d)
 trap 'rm -rf "$scratch"' EXIT
 

@@ -353,9 +353,16 @@ impl Span {
     /// [`Resample::MinDepth`]) and is out of view for [`Resample::Nearest`].
     fn from_edges(centre: i64, lo_edge: i64, hi_edge: i64, size: u16) -> Span {
         let size = i64::from(size);
-        let nearest = floor_q32(centre.saturating_add(HALF_Q32));
-        let lo = ceil_q32(lo_edge).clamp(0, size);
-        let hi = ceil_q32(hi_edge).clamp(0, size);
+        Span::from_bounds(
+            floor_q32(centre.saturating_add(HALF_Q32)),
+            ceil_q32(lo_edge).clamp(0, size),
+            ceil_q32(hi_edge).clamp(0, size),
+            size,
+        )
+    }
+
+    /// From the nearest pixel and the footprint `[lo, hi)` (clipped to `0..=size`).
+    fn from_bounds(nearest: i64, lo: i64, hi: i64, size: i64) -> Span {
         let near_in = (0..size).contains(&nearest);
         let (lo, hi) = if hi > lo {
             // An exactly half-integer centre at unit scale rounds onto the upper edge.
@@ -571,15 +578,20 @@ impl Reprojection {
     /// The camera columns sampled by each network column of network row `v`, into `out`.
     pub fn column_spans(&self, v: usize, out: &mut [Span; INPUT_WIDTH]) {
         let scale = self.col_scale.get(v).copied().unwrap_or(0);
-        // Network column u has its centre at u - cx_n and edges at +-0.5 from it; cx_n = 80,
-        // so the offsets are half-integers, exact in the products below.
-        let at = |twice_offset: i64| {
-            self.col_origin
-                .saturating_add(scale.saturating_mul(twice_offset) / 2)
-        };
-        for (u, span) in out.iter_mut().enumerate() {
-            let t2 = 2 * u as i64 - NETWORK_CX_TWICE;
-            *span = Span::from_edges(at(t2), at(t2 - 1), at(t2 + 1), self.camera.width);
+        // Network column u has its centre at u - cx_n and edges at +-0.5 from it (cx_n = 80):
+        // the camera column at half-pixel offset k from the principal point is
+        // origin + k * scale / 2, stepped by additions from the left edge of column 0.
+        let half = scale / 2;
+        let size = i64::from(self.camera.width);
+        let k0 = -NETWORK_CX_TWICE - 1;
+        let mut edge = self.col_origin.saturating_add(half.saturating_mul(k0));
+        let mut lo = ceil_q32(edge).clamp(0, size);
+        for span in out.iter_mut() {
+            let centre = edge.saturating_add(half);
+            edge = centre.saturating_add(half);
+            let hi = ceil_q32(edge).clamp(0, size);
+            *span = Span::from_bounds(floor_q32(centre.saturating_add(HALF_Q32)), lo, hi, size);
+            lo = hi;
         }
     }
 }

@@ -22,7 +22,7 @@ use crate::nn::exec::RunError;
 use crate::observe::{observation_map, ObserveError, State};
 use crate::plan::{plan_from_head, Plan, PlanFlags};
 use crate::preprocess::{
-    preprocess_with, DepthFrame, DepthStats, PreprocessConfig, PreprocessError, INPUT_PIXELS,
+    DepthFrame, DepthStats, PreprocessConfig, PreprocessError, Preprocessor, INPUT_PIXELS,
 };
 
 /// Arena bytes reserved for the quantized depth image (96 x 160, 4-aligned).
@@ -33,8 +33,11 @@ pub const DEPTH_BYTES: usize = INPUT_PIXELS.next_multiple_of(4);
 /// cycle or instruction counter per stage.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Stage {
-    /// Depth frame to the quantized 96 x 160 input ([`preprocess`]).
+    /// Depth frame to the quantized 96 x 160 input: sampling through the camera's tables,
+    /// validity, conversion ([`crate::preprocess`]).
     Preprocess,
+    /// Hole filling of the quantized input (the second half of [`crate::preprocess`]).
+    HoleFill,
     /// Observation map and the network ([`Model::run`]).
     Backbone,
     /// Decode, MINCO, scoring and selection ([`plan_from_head`]).
@@ -108,50 +111,91 @@ pub struct PlanReport {
 ///
 /// Frames are reprojected through the camera given to [`Planner::with_camera`]; without one,
 /// every frame must be one of [`crate::preprocess::SUPPORTED_SIZES`] and is resized as
-/// upstream does (the tables are rebuilt when the frame size changes).
+/// upstream does (the reprojection is rebuilt when the frame size changes). The
+/// [`Preprocessor`] with its tables is built at configuration and kept.
 #[derive(Clone, Debug)]
 pub struct Planner<'a> {
     config: PlannerConfig,
-    preprocess: PreprocessConfig,
     model: Model<'a>,
     previous: Option<Plan>,
-    reprojection: Option<Reprojection>,
-    camera_fixed: bool,
+    preprocess: PreprocessConfig,
+    /// The preprocessor of the last frame's camera; `Err` holds why the preprocessing
+    /// parameters were refused (reported at the next plan).
+    preprocessor: Result<Preprocessor, PreprocessError>,
+    camera: Option<Camera>,
 }
 
 impl<'a> Planner<'a> {
     /// A planner with `config` (validated) and the upstream preprocessing at its `max_depth`.
     pub fn new(config: PlannerConfig, model: Model<'a>) -> Result<Self, PlannerError> {
         config.validate().map_err(PlannerError::Config)?;
+        let preprocess = PreprocessConfig::from_planner(&config);
+        let first = Reprojection::upstream_resize(160, 90).ok_or(PlannerError::Preprocess(
+            PreprocessError::UnsupportedSize {
+                width: 160,
+                height: 90,
+            },
+        ))?;
         Ok(Planner {
-            preprocess: PreprocessConfig::from_planner(&config),
+            preprocessor: Preprocessor::new(first, preprocess, model.depth_quant()),
+            preprocess,
             config,
             model,
             previous: None,
-            reprojection: None,
-            camera_fixed: false,
+            camera: None,
         })
     }
 
     /// Plans on frames of `camera` (validated, tables built once); frames of another size are
     /// rejected with [`PreprocessError::FrameSizeMismatch`].
     pub fn with_camera(mut self, camera: &Camera) -> Result<Self, PlannerError> {
-        self.reprojection = Some(Reprojection::new(camera).map_err(PlannerError::Camera)?);
-        self.camera_fixed = true;
+        let reprojection = Reprojection::new(camera).map_err(PlannerError::Camera)?;
+        self.camera = Some(*camera);
+        self.preprocessor =
+            Preprocessor::new(reprojection, self.preprocess, self.model.depth_quant());
         Ok(self)
     }
 
     /// The configured camera (`None`: frames are resized as upstream does).
     pub fn camera(&self) -> Option<&Camera> {
-        self.camera_fixed
-            .then_some(self.reprojection.as_ref().map(Reprojection::camera))
-            .flatten()
+        self.camera.as_ref()
     }
 
-    /// Replaces the preprocessing parameters.
+    /// Replaces the preprocessing parameters (checked here; a refusal is reported by the
+    /// next plan).
     pub fn with_preprocess(mut self, preprocess: PreprocessConfig) -> Self {
         self.preprocess = preprocess;
+        let reprojection = match &self.preprocessor {
+            Ok(p) => Some(*p.reprojection()),
+            Err(_) => match &self.camera {
+                Some(c) => Reprojection::new(c).ok(),
+                None => Reprojection::upstream_resize(160, 90),
+            },
+        };
+        self.preprocessor = reprojection
+            .ok_or(PreprocessError::BadConfig)
+            .and_then(|r| Preprocessor::new(r, preprocess, self.model.depth_quant()));
         self
+    }
+
+    /// The preprocessor for `frame`: the configured camera's, or upstream's resize for the
+    /// frame's size (rebuilt when the size changes).
+    fn preprocessor_for(&mut self, frame: &DepthFrame<'_>) -> Result<&Preprocessor, PlannerError> {
+        let pre = self
+            .preprocessor
+            .as_mut()
+            .map_err(|e| PlannerError::Preprocess(*e))?;
+        let cam = pre.reprojection().camera();
+        if self.camera.is_none() && (cam.width, cam.height) != (frame.width, frame.height) {
+            let r = Reprojection::upstream_resize(frame.width, frame.height).ok_or(
+                PlannerError::Preprocess(PreprocessError::UnsupportedSize {
+                    width: frame.width,
+                    height: frame.height,
+                }),
+            )?;
+            *pre = pre.with_reprojection(r);
+        }
+        Ok(pre)
     }
 
     /// Arena bytes [`Planner::plan`] needs: [`DEPTH_BYTES`] plus the model's arena (at most
@@ -218,26 +262,10 @@ impl<'a> Planner<'a> {
             .ok_or(PlannerError::Preprocess(PreprocessError::OutputLength {
                 found: 0,
             }))?;
-        let reproj = match &self.reprojection {
-            Some(r) if self.camera_fixed => r,
-            Some(r) if (r.camera().width, r.camera().height) == (frame.width, frame.height) => r,
-            _ => self.reprojection.insert(
-                Reprojection::upstream_resize(frame.width, frame.height).ok_or(
-                    PlannerError::Preprocess(PreprocessError::UnsupportedSize {
-                        width: frame.width,
-                        height: frame.height,
-                    }),
-                )?,
-            ),
-        };
-        let stats = preprocess_with(
-            frame,
-            reproj,
-            &self.preprocess,
-            self.model.depth_quant(),
-            depth,
-        )
-        .map_err(PlannerError::Preprocess)?;
+        let stats = self
+            .preprocessor_for(frame)?
+            .run_staged(frame, depth, || on_stage(Stage::HoleFill))
+            .map_err(PlannerError::Preprocess)?;
         let flags = PlanFlags {
             degraded_input: stats.degraded,
             ..PlanFlags::default()
@@ -402,6 +430,7 @@ mod tests {
             stages,
             [
                 Stage::Preprocess,
+                Stage::HoleFill,
                 Stage::Backbone,
                 Stage::Decode,
                 Stage::Done

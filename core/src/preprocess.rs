@@ -272,6 +272,8 @@ impl core::error::Error for PreprocessError {}
 /// A sample type the pipeline can produce: `i8` (quantized) or `f32` (normalised).
 trait Sample: Copy {
     fn mean(values: &[Self; 4], n: usize) -> Self;
+    /// The value of a valid `16UC1` sample through the table, if this type uses it.
+    fn from_lut(lut: &DepthLut, raw: u16) -> Option<Self>;
 }
 
 impl Sample for i8 {
@@ -280,6 +282,10 @@ impl Sample for i8 {
         let n = n.max(1) as i32;
         // Round half up: floor((2 sum + n) / 2n).
         (2 * sum + n).div_euclid(2 * n).clamp(-128, 127) as i8
+    }
+
+    fn from_lut(lut: &DepthLut, raw: u16) -> Option<i8> {
+        Some(lut.convert(raw))
     }
 }
 
@@ -290,6 +296,10 @@ impl Sample for f32 {
             sum += v;
         }
         sum / n.max(1) as f32
+    }
+
+    fn from_lut(_: &DepthLut, _: u16) -> Option<f32> {
+        None
     }
 }
 
@@ -370,66 +380,83 @@ fn mono16_min_valid(min_valid: f32, units_per_metre: f32) -> u32 {
     r
 }
 
-/// The valid depth (m) of one network pixel, or `None` (invalid or out of view), for every
-/// pixel of network row `v`, into `depth`. Returns the pixels out of view.
+/// What one network pixel sampled.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Sampled {
+    /// Invalid or out of view.
+    None,
+    /// A valid `16UC1` value (at least [`mono16_min_valid`]).
+    Raw(u16),
+    /// A valid `32FC1` depth (m).
+    Metres(f32),
+}
+
+/// Samples every pixel of one network row (camera rows `row`, columns `cols`) into `out`.
+/// Returns the pixels out of view.
 fn sample_row(
     frame: &DepthFrame<'_>,
     step: usize,
-    reproj: &Reprojection,
     config: &PreprocessConfig,
+    min_raw: u32,
     row: Span,
     cols: &[Span; INPUT_WIDTH],
-    depth: &mut [Option<f32>; INPUT_WIDTH],
+    out: &mut [Sampled; INPUT_WIDTH],
 ) -> u32 {
     let resample = config.resample;
     let be = frame.big_endian;
-    let units = reproj.camera().units_per_metre;
-    let mut out_of_view = 0;
+    out.fill(Sampled::None);
     if !row.sampled(resample) {
-        depth.fill(None);
         return INPUT_WIDTH as u32;
     }
-    for (d, c) in depth.iter_mut().zip(cols) {
-        if !c.sampled(resample) {
-            *d = None;
-            out_of_view += 1;
-        }
-    }
+    let out_of_view = cols.iter().filter(|c| !c.sampled(resample)).count() as u32;
+    let valid_m = |m: f32| m.is_finite() && m >= config.min_valid_depth;
     match (resample, frame.encoding) {
-        (Resample::Nearest, enc) => {
+        (Resample::Nearest, DepthEncoding::Mono16Mm) => {
             let line = frame_row(frame, step, row.nearest);
-            for (d, c) in depth.iter_mut().zip(cols).filter(|(_, c)| c.in_view()) {
-                let x = usize::from(c.nearest);
-                let m = match enc {
-                    DepthEncoding::Mono16Mm => {
-                        mono16_at(line, x, be).map(|raw| mono16_metres(raw, units))
+            for (d, c) in out.iter_mut().zip(cols).filter(|(_, c)| c.in_view()) {
+                if let Some(raw) = mono16_at(line, usize::from(c.nearest), be) {
+                    if u32::from(raw) >= min_raw {
+                        *d = Sampled::Raw(raw);
                     }
-                    DepthEncoding::Float32M => float32_at(line, x, be),
-                };
-                *d = m.filter(|m| m.is_finite() && *m >= config.min_valid_depth);
+                }
+            }
+        }
+        (Resample::Nearest, DepthEncoding::Float32M) => {
+            let line = frame_row(frame, step, row.nearest);
+            for (d, c) in out.iter_mut().zip(cols).filter(|(_, c)| c.in_view()) {
+                if let Some(m) =
+                    float32_at(line, usize::from(c.nearest), be).filter(|&m| valid_m(m))
+                {
+                    *d = Sampled::Metres(m);
+                }
             }
         }
         (Resample::MinDepth, DepthEncoding::Mono16Mm) => {
             // Minimum over the footprint in raw units, invalid values excluded by offsetting:
             // `raw - min_raw` wraps every value below `min_raw` above every valid one.
-            let min_raw = mono16_min_valid(config.min_valid_depth, units);
-            let offset = min_raw.min(u32::from(u16::MAX)) as u16;
+            if min_raw > u32::from(u16::MAX) {
+                return out_of_view;
+            }
+            let offset = min_raw as u16;
             let none = u16::MAX - offset; // largest offset value of a valid sample
             let mut acc = [u16::MAX; INPUT_WIDTH];
             for y in row.lo..row.hi {
                 let line = frame_row(frame, step, y);
                 for (a, c) in acc.iter_mut().zip(cols) {
-                    for x in usize::from(c.lo)..usize::from(c.hi) {
-                        if let Some(raw) = mono16_at(line, x, be) {
-                            *a = (*a).min(raw.wrapping_sub(offset));
-                        }
-                    }
+                    let span = line
+                        .get(2 * usize::from(c.lo)..2 * usize::from(c.hi))
+                        .unwrap_or(&[]);
+                    let m = if be {
+                        min_offset(span, offset, u16::from_be_bytes)
+                    } else {
+                        min_offset(span, offset, u16::from_le_bytes)
+                    };
+                    *a = (*a).min(m);
                 }
             }
-            for ((d, a), c) in depth.iter_mut().zip(acc).zip(cols) {
-                if c.hi > c.lo {
-                    *d = (min_raw <= u32::from(u16::MAX) && a <= none)
-                        .then(|| mono16_metres(a.wrapping_add(offset), units));
+            for ((d, a), c) in out.iter_mut().zip(acc).zip(cols) {
+                if c.hi > c.lo && a <= none {
+                    *d = Sampled::Raw(a.wrapping_add(offset));
                 }
             }
         }
@@ -440,21 +467,227 @@ fn sample_row(
                 for (a, c) in acc.iter_mut().zip(cols) {
                     for x in usize::from(c.lo)..usize::from(c.hi) {
                         if let Some(m) = float32_at(line, x, be) {
-                            if m.is_finite() && m >= config.min_valid_depth && m < *a {
+                            if valid_m(m) && m < *a {
                                 *a = m;
                             }
                         }
                     }
                 }
             }
-            for ((d, a), c) in depth.iter_mut().zip(acc).zip(cols) {
-                if c.hi > c.lo {
-                    *d = a.is_finite().then_some(a);
+            for ((d, a), c) in out.iter_mut().zip(acc).zip(cols) {
+                if c.hi > c.lo && a.is_finite() {
+                    *d = Sampled::Metres(a);
                 }
             }
         }
     }
     out_of_view
+}
+
+/// 32 network pixels of a row through the one-loop path: the `16UC1` value at each byte offset
+/// of `at` in `line` (0 past its end), valid from `min_raw` (at least 1) on, converted by `lut`;
+/// invalid pixels get `empty`. Returns the validity mask word.
+#[inline(always)]
+fn nearest_word<T: Sample>(
+    line: &[u8],
+    at: &[u32],
+    px: &mut [T],
+    min_raw: u32,
+    lut: &DepthLut,
+    empty: T,
+    decode: fn([u8; 2]) -> u16,
+) -> u32 {
+    let mut word = 0u32;
+    for (b, (slot, &off)) in px.iter_mut().zip(at).enumerate() {
+        let off = off as usize;
+        let raw = line
+            .get(off..off + 2)
+            .and_then(|p| p.as_chunks::<2>().0.first().copied())
+            .map_or(0, decode);
+        let ok = u32::from(raw) >= min_raw;
+        *slot = match T::from_lut(lut, raw) {
+            Some(q) if ok => q,
+            _ => empty,
+        };
+        word |= u32::from(ok) << b;
+    }
+    word
+}
+
+/// The minimum of `raw - offset` (wrapping) over the `16UC1` values of `bytes`.
+#[inline(always)]
+fn min_offset(bytes: &[u8], offset: u16, decode: fn([u8; 2]) -> u16) -> u16 {
+    let (pairs, _) = bytes.as_chunks::<2>();
+    pairs
+        .iter()
+        .map(|&b| decode(b).wrapping_sub(offset))
+        .fold(u16::MAX, u16::min)
+}
+
+/// Buckets of a [`DepthLut`].
+const LUT_LEN: usize = 1024;
+
+/// The exact `16UC1` value -> int8 network input conversion of one depth unit, configuration
+/// and input quantization, as a table: `quantize(min(raw / units, max_depth) / max_depth)` is a
+/// non-decreasing step function of `raw` with at most 256 steps, so buckets of `2^shift` values,
+/// narrower than the narrowest step, hold at most one step each. Built by evaluating the
+/// conversion itself (binary search for every step), so a lookup equals the float path bit for
+/// bit; about 4 KiB, built once per [`Preprocessor`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DepthLut {
+    /// Values at or above it convert to `top_q`.
+    top: u16,
+    top_q: i8,
+    shift: u8,
+    base: [i8; LUT_LEN],
+    after: [i8; LUT_LEN],
+    /// The value in each bucket from which it converts to `after` (`u16::MAX`: none).
+    step_at: [u16; LUT_LEN],
+}
+
+impl DepthLut {
+    /// The table for `units_per_metre`, `config` and `quant`; `None` when the steps are too
+    /// narrow for [`LUT_LEN`] buckets (conversion then stays in `f32`).
+    pub fn new(
+        units_per_metre: f32,
+        config: &PreprocessConfig,
+        quant: QuantParams,
+    ) -> Option<Self> {
+        let q = |raw: u32| {
+            let m = mono16_metres(raw.min(u32::from(u16::MAX)) as u16, units_per_metre);
+            quantize_value(
+                m.min(config.max_depth) / config.max_depth,
+                quant.scale,
+                quant.zero_point,
+            )
+        };
+        let min_raw = mono16_min_valid(config.min_valid_depth, units_per_metre);
+        let max = u32::from(u16::MAX);
+        let mut lut = DepthLut {
+            top: 0,
+            top_q: q(max),
+            shift: 0,
+            base: [0; LUT_LEN],
+            after: [0; LUT_LEN],
+            step_at: [u16::MAX; LUT_LEN],
+        };
+        if min_raw > max {
+            return Some(lut);
+        }
+        // The first value of every step from `min_raw` on, by binary search.
+        let first_above = |from: u32, level: i8| {
+            let (mut lo, mut hi) = (from, max + 1); // q(lo) <= level < q(hi) (hi virtual)
+            while hi - lo > 1 {
+                let mid = lo + (hi - lo) / 2;
+                if q(mid) > level {
+                    hi = mid;
+                } else {
+                    lo = mid;
+                }
+            }
+            hi
+        };
+        let mut steps = [0u32; 257];
+        let mut n = 0;
+        let mut at = min_raw;
+        while at <= max && n < steps.len() {
+            let next = first_above(at, q(at));
+            if next > max {
+                break;
+            }
+            if let Some(s) = steps.get_mut(n) {
+                *s = next;
+            }
+            n += 1;
+            at = next;
+        }
+        let steps = steps.get(..n).unwrap_or(&[]);
+        let top = steps.last().copied().unwrap_or(min_raw);
+        let narrowest = steps
+            .windows(2)
+            .map(|w| w.get(1).copied().unwrap_or(0) - w.first().copied().unwrap_or(0))
+            .min()
+            .unwrap_or(max + 1);
+        let shift = (31 - narrowest.max(1).leading_zeros()).min(16) as u8;
+        let buckets = (top >> shift) as usize + 1;
+        if buckets > LUT_LEN {
+            return None;
+        }
+        lut.top = top.min(max) as u16;
+        lut.shift = shift;
+        let mut next_step = steps.iter().copied().peekable();
+        for b in 0..buckets {
+            let start = ((b as u32) << shift).max(min_raw);
+            let end = ((b as u32 + 1) << shift).min(top);
+            if let Some(slot) = lut.base.get_mut(b) {
+                *slot = q(start);
+            }
+            while next_step.next_if(|&s| s <= start).is_some() {}
+            if let Some(s) = next_step.next_if(|&s| s < end) {
+                if let (Some(at), Some(after)) = (lut.step_at.get_mut(b), lut.after.get_mut(b)) {
+                    *at = s as u16;
+                    *after = q(s);
+                }
+            }
+        }
+        Some(lut)
+    }
+
+    /// The int8 input of a valid `16UC1` value.
+    pub fn convert(&self, raw: u16) -> i8 {
+        if raw >= self.top {
+            return self.top_q;
+        }
+        let b = usize::from(raw >> self.shift);
+        match (self.base.get(b), self.after.get(b), self.step_at.get(b)) {
+            (Some(&base), Some(&after), Some(&at)) => {
+                if raw >= at {
+                    after
+                } else {
+                    base
+                }
+            }
+            _ => self.top_q,
+        }
+    }
+}
+
+/// Mask words per image row (160 pixels = 5 words: rows never share a word).
+const ROW_WORDS: usize = INPUT_WIDTH / 32;
+const _: () = assert!(INPUT_WIDTH.is_multiple_of(32));
+
+/// The invalid pixels with at least one valid 4-neighbour: `valid` dilated by one pixel,
+/// minus `valid`.
+fn frontier(valid: &[u32; MASK_WORDS]) -> [u32; MASK_WORDS] {
+    let mut out = [0u32; MASK_WORDS];
+    let zero = [0u32; ROW_WORDS];
+    let rows = valid.chunks_exact(ROW_WORDS);
+    for (y, (o, here)) in out.chunks_exact_mut(ROW_WORDS).zip(rows).enumerate() {
+        let up = y
+            .checked_sub(1)
+            .and_then(|r| valid.get(r * ROW_WORDS..(r + 1) * ROW_WORDS))
+            .unwrap_or(&zero);
+        let down = valid
+            .get((y + 1) * ROW_WORDS..(y + 2) * ROW_WORDS)
+            .unwrap_or(&zero);
+        // Bit b of word c is pixel x = 32 c + b: its left neighbour is bit b - 1 (bit 31 of
+        // the previous word), its right neighbour bit b + 1 (bit 0 of the next word).
+        let mut prev = 0u32;
+        for c in 0..ROW_WORDS {
+            let w = here.get(c).copied().unwrap_or(u32::MAX);
+            let next = here.get(c + 1).copied().unwrap_or(0);
+            if w != u32::MAX {
+                let left = (w << 1) | (prev >> 31);
+                let right = (w >> 1) | (next << 31);
+                let vertical = up.get(c).copied().unwrap_or(0) | down.get(c).copied().unwrap_or(0);
+                if let Some(slot) = o.get_mut(c) {
+                    *slot = (left | right | vertical) & !w;
+                }
+            }
+            prev = w;
+        }
+    }
+    out
 }
 
 fn bit(mask: &[u32; MASK_WORDS], i: usize) -> bool {
@@ -551,43 +784,111 @@ fn scan_fill<T: Sample>(out: &mut [T], valid: &[u32; MASK_WORDS]) {
     }
 }
 
+// The private driver of both sample types; the public entry points take few arguments.
+#[allow(clippy::too_many_arguments)]
 fn run<T: Sample>(
     frame: &DepthFrame<'_>,
     reproj: &Reprojection,
     config: &PreprocessConfig,
+    lut: Option<&DepthLut>,
+    fast: bool,
     out: &mut [T],
     convert: impl Fn(f32) -> T,
+    mut on_fill: impl FnMut(),
 ) -> Result<DepthStats, PreprocessError> {
     check_call(config, out.len())?;
     let step = frame_geometry(frame, reproj)?;
+    let units = reproj.camera().units_per_metre;
+    let min_raw = mono16_min_valid(config.min_valid_depth, units);
     // `valid` is the set of pixels with a value (measured or filled).
     let mut valid = [0u32; MASK_WORDS];
     let mut invalid = 0u32;
     let mut out_of_view_pixels = 0u32;
     let mut cols = [Span::default(); INPUT_WIDTH];
     let mut cols_of: Option<usize> = None;
-    let mut depth = [None; INPUT_WIDTH];
+    // Byte offsets of the nearest pixels in a row (out of view: past any row).
+    let mut offsets = [0u32; INPUT_WIDTH];
+    let mut cols_out_of_view = 0u32;
+    let mut sampled = [Sampled::None; INPUT_WIDTH];
+    let empty = convert(config.empty_fill);
+    // One loop per row for the common case (nearest, `16UC1`, the conversion table); the
+    // general path below is its reference (`fast_rows: false` in the tests).
+    let fast_rows = fast
+        && lut.is_some()
+        && min_raw > 0
+        && config.resample == Resample::Nearest
+        && frame.encoding == DepthEncoding::Mono16Mm;
+    let normalise = |d: f32| convert(d.min(config.max_depth) / config.max_depth);
     for (v, row) in out.chunks_exact_mut(INPUT_WIDTH).enumerate() {
         if !cols_of.is_some_and(|r| reproj.same_columns(r, v)) {
             reproj.column_spans(v, &mut cols);
             cols_of = Some(v);
+            for (o, c) in offsets.iter_mut().zip(&cols) {
+                *o = if c.in_view() {
+                    2 * u32::from(c.nearest)
+                } else {
+                    u32::MAX / 2
+                };
+            }
+            cols_out_of_view = cols.iter().filter(|c| !c.in_view()).count() as u32;
         }
         let span = reproj.row(v).unwrap_or_default();
-        out_of_view_pixels += sample_row(frame, step, reproj, config, span, &cols, &mut depth);
         let scale = reproj.depth_scale(v);
-        for (u, (slot, d)) in row.iter_mut().zip(&depth).enumerate() {
-            match d.map(|d| scale.map_or(d, |s| d * s)) {
-                Some(d) => {
-                    *slot = convert(d.min(config.max_depth) / config.max_depth);
-                    set_bit(&mut valid, v * INPUT_WIDTH + u);
+        let lut = lut.filter(|_| scale.is_none());
+        if let (Some(l), true, true) = (lut, fast_rows, span.in_view()) {
+            // The common case as one loop: nearest 16UC1 samples straight to int8, 32 pixels
+            // (one mask word) at a time; out-of-view columns read past the row, as 0.
+            let line = frame_row(frame, step, span.nearest);
+            let words = valid
+                .get_mut(v * ROW_WORDS..(v + 1) * ROW_WORDS)
+                .unwrap_or(&mut []);
+            for ((mask, px), at) in words
+                .iter_mut()
+                .zip(row.chunks_exact_mut(32))
+                .zip(offsets.chunks_exact(32))
+            {
+                let word = if frame.big_endian {
+                    nearest_word(line, at, px, min_raw, l, empty, u16::from_be_bytes)
+                } else {
+                    nearest_word(line, at, px, min_raw, l, empty, u16::from_le_bytes)
+                };
+                *mask = word;
+                invalid += 32 - word.count_ones();
+            }
+            out_of_view_pixels += cols_out_of_view;
+            continue;
+        }
+        out_of_view_pixels += sample_row(frame, step, config, min_raw, span, &cols, &mut sampled);
+        let mut word = 0u32;
+        for (u, (slot, s)) in row.iter_mut().zip(&sampled).enumerate() {
+            let value = match (*s, lut) {
+                (Sampled::None, _) => None,
+                (Sampled::Raw(raw), l) => l.and_then(|l| T::from_lut(l, raw)).or_else(|| {
+                    let m = mono16_metres(raw, units);
+                    Some(normalise(scale.map_or(m, |k| m * k)))
+                }),
+                (Sampled::Metres(m), _) => Some(normalise(scale.map_or(m, |k| m * k))),
+            };
+            let i = v * INPUT_WIDTH + u;
+            match value {
+                Some(x) => {
+                    *slot = x;
+                    word |= 1 << (i % 32);
                 }
                 None => {
-                    *slot = convert(config.empty_fill);
+                    *slot = empty;
                     invalid += 1;
                 }
             }
+            if i % 32 == 31 {
+                if let Some(w) = valid.get_mut(i / 32) {
+                    *w = word;
+                }
+                word = 0;
+            }
         }
     }
+    on_fill();
     let mut passes = 0u16;
     let mut remaining = invalid;
     if invalid > 0 && invalid < INPUT_PIXELS as u32 {
@@ -595,35 +896,44 @@ fn run<T: Sample>(
         while remaining > 0 && passes < cap {
             passes += 1;
             let mut filled = [0u32; MASK_WORDS];
-            for i in 0..INPUT_PIXELS {
-                // Whole words of valid pixels are skipped; a pass costs about one check per
-                // invalid pixel plus 480 word tests.
-                if valid.get(i / 32).is_some_and(|&w| w == u32::MAX) || bit(&valid, i) {
-                    continue;
-                }
-                let (y, x) = (i / INPUT_WIDTH, i % INPUT_WIDTH);
-                let mut vals = [convert(0.0); 4];
-                let mut n = 0;
-                let neighbours = [
-                    (y > 0).then(|| i - INPUT_WIDTH),
-                    (x > 0).then(|| i - 1),
-                    (x + 1 < INPUT_WIDTH).then_some(i + 1),
-                    (y + 1 < INPUT_HEIGHT).then_some(i + INPUT_WIDTH),
-                ];
-                for j in neighbours.into_iter().flatten() {
-                    if bit(&valid, j) {
+            // Only the holes with a valid 4-neighbour can be filled in this pass: the mask
+            // dilated by one pixel (rows are whole words), minus the valid pixels. They are
+            // visited lowest index first, as a scan of every pixel would.
+            let front = frontier(&valid);
+            for (w, &word) in front.iter().enumerate() {
+                let mut holes = word;
+                while holes != 0 {
+                    let i = w * 32 + holes.trailing_zeros() as usize;
+                    holes &= holes - 1;
+                    let (y, x) = (i / INPUT_WIDTH, i % INPUT_WIDTH);
+                    let mut vals = [empty; 4];
+                    let mut n = 0;
+                    let mut take = |j: usize| {
                         if let (Some(v), Some(slot)) = (out.get(j), vals.get_mut(n)) {
                             *slot = *v;
                             n += 1;
                         }
+                    };
+                    // Up, left, right, down (the documented order of the f32 mean).
+                    if y > 0 && bit(&valid, i - INPUT_WIDTH) {
+                        take(i - INPUT_WIDTH);
                     }
-                }
-                if n > 0 {
-                    if let Some(slot) = out.get_mut(i) {
-                        *slot = T::mean(&vals, n);
+                    if x > 0 && bit(&valid, i - 1) {
+                        take(i - 1);
                     }
-                    set_bit(&mut filled, i);
-                    remaining -= 1;
+                    if x + 1 < INPUT_WIDTH && bit(&valid, i + 1) {
+                        take(i + 1);
+                    }
+                    if y + 1 < INPUT_HEIGHT && bit(&valid, i + INPUT_WIDTH) {
+                        take(i + INPUT_WIDTH);
+                    }
+                    if n > 0 {
+                        if let Some(slot) = out.get_mut(i) {
+                            *slot = T::mean(&vals, n);
+                        }
+                        set_bit(&mut filled, i);
+                        remaining -= 1;
+                    }
                 }
             }
             for (v, f) in valid.iter_mut().zip(filled) {
@@ -647,6 +957,109 @@ fn run<T: Sample>(
     })
 }
 
+/// A camera's reprojection, the preprocessing parameters and the model's input quantization,
+/// checked once, with the conversion table of `16UC1` frames ([`DepthLut`]): what a
+/// [`crate::planner::Planner`] keeps to preprocess every frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Preprocessor {
+    reprojection: Reprojection,
+    config: PreprocessConfig,
+    quant: QuantParams,
+    lut: Option<DepthLut>,
+    /// The one-loop row of the common case (off: every row takes the general path, the
+    /// reference the tests compare it with).
+    fast: bool,
+}
+
+impl Preprocessor {
+    /// Checks `config` and `quant` and builds the conversion table.
+    pub fn new(
+        reprojection: Reprojection,
+        config: PreprocessConfig,
+        quant: QuantParams,
+    ) -> Result<Self, PreprocessError> {
+        check_quant(quant)?;
+        config.validate()?;
+        Ok(Preprocessor {
+            lut: DepthLut::new(reprojection.camera().units_per_metre, &config, quant),
+            reprojection,
+            config,
+            quant,
+            fast: true,
+        })
+    }
+
+    /// The same, every row through the general sampling path (the reference of the one-loop
+    /// row; for tests).
+    pub fn reference(self) -> Self {
+        Preprocessor {
+            fast: false,
+            ..self
+        }
+    }
+
+    /// The same parameters for another camera (the table is kept when the depth unit is the
+    /// same).
+    pub fn with_reprojection(self, reprojection: Reprojection) -> Self {
+        if reprojection.camera().units_per_metre == self.reprojection.camera().units_per_metre {
+            Preprocessor {
+                reprojection,
+                ..self
+            }
+        } else {
+            Preprocessor {
+                lut: DepthLut::new(
+                    reprojection.camera().units_per_metre,
+                    &self.config,
+                    self.quant,
+                ),
+                reprojection,
+                ..self
+            }
+        }
+    }
+
+    /// The camera's reprojection.
+    pub fn reprojection(&self) -> &Reprojection {
+        &self.reprojection
+    }
+
+    /// The parameters.
+    pub fn config(&self) -> &PreprocessConfig {
+        &self.config
+    }
+
+    /// Preprocesses `frame` into the quantized network input `out` (96 x 160, row-major).
+    pub fn run(
+        &self,
+        frame: &DepthFrame<'_>,
+        out: &mut [i8],
+    ) -> Result<DepthStats, PreprocessError> {
+        self.run_staged(frame, out, || {})
+    }
+
+    /// [`Preprocessor::run`], calling `on_fill` when sampling is done and hole filling starts
+    /// (not on errors).
+    pub fn run_staged(
+        &self,
+        frame: &DepthFrame<'_>,
+        out: &mut [i8],
+        on_fill: impl FnMut(),
+    ) -> Result<DepthStats, PreprocessError> {
+        let (scale, zp) = (self.quant.scale, self.quant.zero_point);
+        run(
+            frame,
+            &self.reprojection,
+            &self.config,
+            self.lut.as_ref(),
+            self.fast,
+            out,
+            |d| quantize_value(d, scale, zp),
+            on_fill,
+        )
+    }
+}
+
 /// The reprojection [`preprocess`] uses for a frame without a camera.
 fn upstream_reprojection(frame: &DepthFrame<'_>) -> Result<Reprojection, PreprocessError> {
     Reprojection::upstream_resize(frame.width, frame.height).ok_or(
@@ -667,7 +1080,8 @@ fn check_quant(quant: QuantParams) -> Result<(), PreprocessError> {
 
 /// Preprocesses `frame`, taken by the camera of `reproj`, into the quantized network input
 /// `out` (96 x 160, row-major) with the model's depth quantization (`Model::depth_quant`).
-/// See the module documentation.
+/// See the module documentation. Builds the [`Preprocessor`] per call; keep one to
+/// preprocess many frames.
 pub fn preprocess_with(
     frame: &DepthFrame<'_>,
     reproj: &Reprojection,
@@ -675,10 +1089,7 @@ pub fn preprocess_with(
     quant: QuantParams,
     out: &mut [i8],
 ) -> Result<DepthStats, PreprocessError> {
-    check_quant(quant)?;
-    run(frame, reproj, config, out, |d| {
-        quantize_value(d, quant.scale, quant.zero_point)
-    })
+    Preprocessor::new(*reproj, *config, quant)?.run(frame, out)
 }
 
 /// [`preprocess_with`] into normalised depth in `[0, 1]` (96 x 160, row-major), for the float
@@ -689,7 +1100,7 @@ pub fn preprocess_with_f32(
     config: &PreprocessConfig,
     out: &mut [f32],
 ) -> Result<DepthStats, PreprocessError> {
-    run(frame, reproj, config, out, |d| d)
+    run(frame, reproj, config, None, false, out, |d| d, || {})
 }
 
 /// [`preprocess_with`] for a frame without a camera: one of [`SUPPORTED_SIZES`], resized as
@@ -1081,6 +1492,47 @@ mod tests {
     }
 
     #[test]
+    fn the_conversion_table_equals_the_float_conversion_for_every_value() {
+        let configs = [
+            (1000.0, PreprocessConfig::UPSTREAM, Q),
+            (4000.0, PreprocessConfig::UPSTREAM, Q),
+            (
+                1000.0,
+                PreprocessConfig {
+                    max_depth: 7.5,
+                    min_valid_depth: 0.3,
+                    ..PreprocessConfig::UPSTREAM
+                },
+                QuantParams {
+                    scale: 0.0061,
+                    zero_point: -100,
+                },
+            ),
+            (10.0, PreprocessConfig::UPSTREAM, Q),
+            (1.0, PreprocessConfig::UPSTREAM, Q),
+        ];
+        for (units, cfg, quant) in configs {
+            let lut = DepthLut::new(units, &cfg, quant).unwrap();
+            let min_raw = mono16_min_valid(cfg.min_valid_depth, units);
+            for raw in min_raw..=u32::from(u16::MAX) {
+                let raw = raw as u16;
+                let m = mono16_metres(raw, units);
+                let want = quantize_value(
+                    m.min(cfg.max_depth) / cfg.max_depth,
+                    quant.scale,
+                    quant.zero_point,
+                );
+                assert_eq!(lut.convert(raw), want, "units {units} raw {raw}");
+            }
+            // The boundary of validity is the float comparison's.
+            assert!(
+                min_raw == 0 || mono16_metres((min_raw - 1) as u16, units) < cfg.min_valid_depth
+            );
+            assert!(mono16_metres(min_raw.min(65535) as u16, units) >= cfg.min_valid_depth);
+        }
+    }
+
+    #[test]
     fn a_plane_comes_out_at_its_distance_through_every_camera() {
         for (name, base) in profiles() {
             for pitch in [0.0f32, 0.15, -0.1] {
@@ -1123,6 +1575,47 @@ mod tests {
                 }
                 assert!(checked as u32 + st.out_of_view_pixels == INPUT_PIXELS as u32);
                 assert!(checked > INPUT_PIXELS / 2, "{name}: {checked}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_one_loop_row_equals_the_general_path() {
+        let mut rng = fastrand::Rng::with_seed(11);
+        let mut cams: Vec<Camera> = profiles().into_iter().map(|p| p.1).collect();
+        cams.extend(
+            SUPPORTED_SIZES
+                .iter()
+                .map(|&(w, h)| Camera::upstream_resize(w, h).unwrap()),
+        );
+        for (i, cam) in cams.iter().enumerate() {
+            let r = Reprojection::new(cam).unwrap();
+            let n = cam.width as usize * cam.height as usize;
+            for be in [false, true] {
+                // Depths with holes (0) and too-near values, in either byte order.
+                let data: Vec<u8> = (0..n)
+                    .flat_map(|_| {
+                        let v = match rng.u8(0..10) {
+                            0 => 0,
+                            1 => rng.u16(1..40),
+                            _ => rng.u16(40..30_000),
+                        };
+                        if be {
+                            v.to_be_bytes()
+                        } else {
+                            v.to_le_bytes()
+                        }
+                    })
+                    .collect();
+                let mut f = frame(cam.width, cam.height, DepthEncoding::Mono16Mm, &data);
+                f.big_endian = be;
+                let cfg = PreprocessConfig::UPSTREAM;
+                let fast = Preprocessor::new(r, cfg, Q).unwrap();
+                let (mut a, mut b) = (vec![0i8; INPUT_PIXELS], vec![0i8; INPUT_PIXELS]);
+                let sa = fast.run(&f, &mut a).unwrap();
+                let sb = fast.reference().run(&f, &mut b).unwrap();
+                assert_eq!(sa, sb, "camera {i} be {be}");
+                assert_eq!(a, b, "camera {i} be {be}");
             }
         }
     }

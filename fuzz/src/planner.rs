@@ -5,8 +5,9 @@
 //! frame as [`crate::preprocess`] reads it (geometry, flags, optional stride, pixel bytes).
 //!
 //! Invariants:
-//! - the planner answers `Ok` exactly when the configuration validates, preprocessing accepts
-//!   the frame ([`crate::preprocess::expected_error`]) and the state can be observed; otherwise
+//! - the planner answers `Ok` exactly when the configuration validates, the camera (if the
+//!   frame names one) is accepted as `Reprojection::new` accepts it, preprocessing accepts the
+//!   frame ([`crate::preprocess::expected_error_of`]) and the state can be observed; otherwise
 //!   the error names the stage that refused;
 //! - a plan is what decoding its own head output gives ([`crate::invariants`], all of them),
 //!   with `degraded_input` from the frame's statistics; the head is finite;
@@ -16,9 +17,10 @@
 use crate::bytes::{Reader, Writer};
 use crate::head::{read_config, read_state, write_state};
 use crate::invariants::{decode_select_plan, plan_bytes};
-use crate::preprocess::{expected_error, read_frame, write_frame};
+use crate::preprocess::{expected_error_of, read_frame, write_frame};
 use std::sync::OnceLock;
 use yopo_core::blob::Model;
+use yopo_core::camera::Reprojection;
 use yopo_core::observe::{observation_map, State};
 use yopo_core::plan::{PlanFlags, NO_ANCHOR};
 use yopo_core::planner::{Planner, PlannerError};
@@ -41,13 +43,31 @@ pub fn input(state: &State, size: u8, encoding: DepthEncoding, pixels: &[u8]) ->
     w.bytes
 }
 
+/// An input of this target with a bounded camera (`crate::preprocess::read_camera` fields)
+/// and a `16UC1` frame tiled from `pixels`.
+pub fn camera_input(
+    state: &State,
+    size: (u16, u16),
+    fields: [u8; 6],
+    min_depth: bool,
+    pixels: &[u8],
+) -> Vec<u8> {
+    let mut w = Writer::default();
+    w.u8(0);
+    write_state(&mut w, state);
+    w.u8(6);
+    crate::preprocess::write_camera(&mut w, size.0, size.1, fields, min_depth);
+    w.u8(4).raw(pixels);
+    w.bytes
+}
+
 /// Runs the target on `data`.
 pub fn check(data: &[u8]) {
     let mut r = Reader::new(data);
     let config = read_config(&mut r);
     let state = read_state(&mut r);
-    let frame = read_frame(&mut r);
-    let frame = frame.view();
+    let owned = read_frame(&mut r);
+    let frame = owned.view();
     let model = model().clone();
 
     let mut planner = match Planner::new(config, model) {
@@ -62,6 +82,18 @@ pub fn check(data: &[u8]) {
         }
     };
     assert!(config.validate().is_ok(), "invalid configuration accepted");
+    let mut pre = PreprocessConfig::from_planner(&config);
+    if let Some((camera, resample)) = owned.camera {
+        pre.resample = resample;
+        planner = match planner.with_camera(&camera) {
+            Ok(p) => p.with_preprocess(pre),
+            Err(e) => {
+                let want = Reprojection::new(&camera).err().map(PlannerError::Camera);
+                assert_eq!(Some(e), want, "camera refused by the planner only");
+                return;
+            }
+        };
+    }
     let need = planner.arena_bytes();
     let mut arena = vec![0u8; need];
     let short = planner.plan(&mut arena[..need - 1], &frame, &state);
@@ -73,8 +105,8 @@ pub fn check(data: &[u8]) {
         })
     );
 
-    let pre = PreprocessConfig::from_planner(&config);
-    let expected = match expected_error(&frame, &pre, planner.model().depth_quant()) {
+    let sized = owned.camera.is_none();
+    let expected = match expected_error_of(&frame, &pre, planner.model().depth_quant(), sized) {
         Some(e) => Some(PlannerError::Preprocess(e)),
         None => observation_map(&config, &state)
             .err()

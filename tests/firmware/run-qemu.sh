@@ -29,11 +29,14 @@ find_size() {
 SIZE=$(find_size)
 command -v "$QEMU" >/dev/null || { echo "run-qemu.sh: $QEMU missing (apt-get install qemu-system-arm)" >&2; exit 2; }
 
-cargo build --release --bins --quiet
-# The same golden image with the portable kernels only (core/build.rs honours YOPO_NO_DSP).
-YOPO_NO_DSP=1 cargo build --release --bin yopo-fw --quiet --target-dir target/portable
 OUT=target/thumbv7em-none-eabihf/release
-PORTABLE_ELF=target/portable/thumbv7em-none-eabihf/release/yopo-fw
+# The same golden image with the portable kernels only (core/build.rs honours YOPO_NO_DSP),
+# built first in the same target directory, so the dependencies are compiled once; only
+# yopo-core and the firmware are rebuilt for the DSP image after it.
+YOPO_NO_DSP=1 cargo build --release --bin yopo-fw --quiet
+PORTABLE_ELF=target/yopo-fw-portable.elf
+cp "$OUT/yopo-fw" "$PORTABLE_ELF"
+cargo build --release --bins --quiet
 BINS=(yopo-fw)
 for f in src/bin/*.rs; do [ -e "$f" ] && BINS+=("$(basename "$f" .rs)"); done
 

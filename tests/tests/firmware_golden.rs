@@ -22,7 +22,9 @@ use std::fmt::Write as _;
 use std::path::PathBuf;
 
 use glam::{Quat, Vec3};
-use golden::{Case, Expected, ExpectedHeader, InputsHeader, FORMAT_VERSION, MODEL_BLOB};
+use golden::{
+    Case, CaseCamera, Expected, ExpectedHeader, InputsHeader, FORMAT_VERSION, MODEL_BLOB,
+};
 use yopo_core::blob::Model;
 use yopo_core::config::PlannerConfig;
 use yopo_core::nn::exec::Kernels;
@@ -32,7 +34,7 @@ use yopo_core::preprocess::{DepthEncoding, DepthFrame};
 use yopo_host::model::arch::repo_path;
 use yopo_host::recording::tiff::read_depth_tiff;
 use yopo_host::recording::Depth;
-use yopo_host::world::camera::DepthCamera;
+use yopo_host::world::camera::{DepthCamera, Intrinsics, NoiseModel};
 use yopo_host::world::{MazeKind, World, WorldParams, START};
 
 const REGEN: &str = "UPDATE_GOLDEN=1 cargo test -p yopo-tests --test firmware_golden";
@@ -64,6 +66,7 @@ struct OwnedCase {
     acc: [f32; 3],
     goal: [f32; 3],
     data: Vec<u8>,
+    camera: Option<CaseCamera>,
 }
 
 impl OwnedCase {
@@ -80,6 +83,7 @@ impl OwnedCase {
             acc: self.acc,
             goal: self.goal,
             data: &self.data,
+            camera: self.camera,
         }
     }
 }
@@ -149,6 +153,68 @@ fn sim_case(
         acc: state.1,
         goal: state.2,
         data,
+        camera: None,
+    }
+}
+
+/// A frame of `intrinsics` (pitched down by `pitch`), with the simulator's default sensor
+/// noise, as `16UC1` in `units_per_metre`; the case's camera is `intrinsics` scaled by
+/// `upscale` (the firmware repeats each pixel `upscale` x `upscale` times).
+#[allow(clippy::too_many_arguments)]
+fn camera_case(
+    name: &str,
+    kind: MazeKind,
+    seed: u64,
+    intrinsics: Intrinsics,
+    pitch: f32,
+    units_per_metre: f32,
+    upscale: u8,
+    min_depth: bool,
+    reset: bool,
+    state: ([f32; 3], [f32; 3], [f32; 3]),
+) -> OwnedCase {
+    let world = World::generate(&WorldParams::new(kind, seed));
+    let mut cam = DepthCamera::new(intrinsics, 20.0, pitch);
+    cam.noise = Some(NoiseModel {
+        seed,
+        ..NoiseModel::default()
+    });
+    let raw = cam.render_frame(&world, START, Quat::IDENTITY, 0);
+    let data: Vec<u8> = raw
+        .metres
+        .iter()
+        .flat_map(|&m| {
+            let v = if m.is_finite() && m > 0.0 {
+                (m * units_per_metre).round().min(65535.0) as u16
+            } else {
+                0
+            };
+            v.to_le_bytes()
+        })
+        .collect();
+    let k = intrinsics.scaled(usize::from(upscale), 1);
+    OwnedCase {
+        name: name.to_string(),
+        reset,
+        width: raw.width as u16,
+        height: raw.height as u16,
+        encoding: 0,
+        big_endian: false,
+        step: 0,
+        vel: state.0,
+        acc: state.1,
+        goal: state.2,
+        data,
+        camera: Some(CaseCamera {
+            fx: k.fx,
+            fy: k.fy,
+            cx: k.cx,
+            cy: k.cy,
+            units_per_metre,
+            pitch,
+            min_depth,
+            upscale,
+        }),
     }
 }
 
@@ -252,8 +318,58 @@ fn build_cases() -> Vec<OwnedCase> {
             acc: [0.0; 3],
             goal: [5.0, 0.0, 0.0],
             data: pcl_decimated(file),
+            camera: None,
         });
     }
+    // Real camera profiles (last: the planner keeps a configured camera). A D435-like 848 x 480
+    // frame (rendered at 424 x 240, each pixel repeated 2 x 2), nearest and minimum depth, and
+    // an L515-like 0.25 mm camera pitched down 10 deg.
+    let d435 = Intrinsics::D435.scaled(1, 2);
+    let state = ([2.0, 0.0, 0.0], [0.0; 3], [20.0, 1.0, 0.0]);
+    cases.push(camera_case(
+        "d435/forest-4/848x480-nearest",
+        MazeKind::Forest,
+        4,
+        d435,
+        0.0,
+        1000.0,
+        2,
+        false,
+        true,
+        state,
+    ));
+    cases.push(camera_case(
+        "d435/forest-4/848x480-min-depth",
+        MazeKind::Forest,
+        4,
+        d435,
+        0.0,
+        1000.0,
+        2,
+        true,
+        true,
+        state,
+    ));
+    let l515 = Intrinsics {
+        width: 424,
+        height: 240,
+        fx: 302.8,
+        fy: 302.8,
+        cx: 210.9,
+        cy: 121.4,
+    };
+    cases.push(camera_case(
+        "l515-like/columns-5/424x240-pitch-10deg",
+        MazeKind::Columns,
+        5,
+        l515,
+        10f32.to_radians(),
+        4000.0,
+        1,
+        false,
+        true,
+        ([3.0, 0.0, 0.0], [0.0; 3], [25.0, -2.0, 0.0]),
+    ));
     cases
 }
 
@@ -270,7 +386,7 @@ fn encode_inputs(cases: &[OwnedCase]) -> Vec<u8> {
 }
 
 /// One case's result: (plan bytes, head hash, depth fields, report).
-type Outcome = (Vec<u8>, u64, [u32; 4], PlanReport);
+type Outcome = (Vec<u8>, u64, [u32; 5], PlanReport);
 
 /// Runs the planner over the cases in order, as the firmware does.
 fn run_cases(inputs: &[u8]) -> Vec<(String, Outcome)> {
@@ -279,12 +395,14 @@ fn run_cases(inputs: &[u8]) -> Vec<(String, Outcome)> {
     let mut arena = vec![0u8; planner.arena_bytes()];
     let (_, records) = golden::inputs(inputs).expect("inputs.bin parses");
     let mut out = Vec::new();
+    let mut buf = vec![0u8; golden::FRAME_BYTES_MAX];
     for case in records {
         let case = case.expect("case decodes");
+        planner = golden::configure(planner, &case).expect("the case's camera");
         if case.reset {
             planner.reset();
         }
-        let frame = case.frame().expect("known encoding");
+        let frame = case.frame_in(&mut buf).expect("known encoding");
         let report = planner
             .plan(&mut arena, &frame, &case.state())
             .unwrap_or_else(|e| panic!("{}: {e}", case.name));
@@ -319,7 +437,7 @@ fn encode_expected(inputs: &[u8], results: &[(String, Outcome)]) -> (Vec<u8>, St
     .unwrap();
     writeln!(
         txt,
-        "# name | anchor score duration_s | flags | head fnv | plan fnv (bytes) | invalid passes scan degraded"
+        "# name | anchor score duration_s | flags | head fnv | plan fnv (bytes) | invalid passes scan degraded out-of-view"
     )
     .unwrap();
     for (name, (plan, head, depth, report)) in results {
@@ -348,7 +466,7 @@ fn encode_expected(inputs: &[u8], results: &[(String, Outcome)]) -> (Vec<u8>, St
         .collect();
         writeln!(
             txt,
-            "{name} | {} {:.6} {:.4} | {} | {head:016x} | {:016x} ({} B) | {} {} {} {}",
+            "{name} | {} {:.6} {:.4} | {} | {head:016x} | {:016x} ({} B) | {} {} {} {} {}",
             report.plan.anchor,
             report.plan.score,
             report.plan.duration(),
@@ -362,7 +480,8 @@ fn encode_expected(inputs: &[u8], results: &[(String, Outcome)]) -> (Vec<u8>, St
             depth[0],
             depth[1],
             depth[2],
-            depth[3]
+            depth[3],
+            depth[4]
         )
         .unwrap();
     }
@@ -463,6 +582,7 @@ fn decimated_real_frames_plan_like_native() {
         acc: [0.0; 3],
         goal: [5.0, 0.0, 0.0],
         data: &[],
+        camera: None,
     }
     .state();
     for file in PCL_FRAMES {
@@ -506,6 +626,9 @@ fn golden_heads_are_the_reference_kernels_heads() {
     let (_, cases) = golden::inputs(&inputs).unwrap();
     let mut checked = 0;
     for (case, want) in cases.map(|c| c.unwrap()).zip(&expected) {
+        if case.camera.is_some() {
+            break; // the camera cases come last; the two checked ones are before them
+        }
         if case.reset {
             planner.reset();
         }

@@ -146,6 +146,27 @@ fn seeds() -> Vec<(&'static str, String, Vec<u8>)> {
         yopo_fuzz::preprocess::input(3, DepthEncoding::Mono16Mm, false, &frames[0].1 .0[..320]);
     tiled[3] |= 4;
     out.push(("preprocess", "tiled-640x480".into(), tiled));
+    // A D435-like camera (848 x 480, 87 deg, principal point off centre) and an L515-like one
+    // pitched down (0.25 mm units), frames tiled from simulator rows.
+    let d435 = [131, 128, 16, 246, 0, 0];
+    let l515 = [170, 128, 8, 8, 1, 20];
+    for (name, size, fields) in [("d435", (848, 480), d435), ("l515-pitch", (640, 480), l515)] {
+        for min_depth in [false, true] {
+            let mode = if min_depth { "min" } else { "nearest" };
+            out.push((
+                "preprocess",
+                format!("{name}-{mode}"),
+                yopo_fuzz::preprocess::camera_input(
+                    size,
+                    fields,
+                    min_depth,
+                    DepthEncoding::Mono16Mm,
+                    true,
+                    &frames[1].1 .0[320 * 40..320 * 41],
+                ),
+            ));
+        }
+    }
 
     // Planner inputs, and the shipped model's heads on them for the head target.
     let model = Model::from_bytes(yopo_fuzz::planner::BLOB).expect("shipped blob");
@@ -155,6 +176,11 @@ fn seeds() -> Vec<(&'static str, String, Vec<u8>)> {
             "planner",
             (*name).to_string(),
             yopo_fuzz::planner::input(&st, 0, DepthEncoding::Mono16Mm, mm),
+        ));
+        out.push((
+            "planner",
+            format!("{name}-d435-min"),
+            yopo_fuzz::planner::camera_input(&st, (848, 480), d435, true, &mm[320 * 30..320 * 31]),
         ));
         let mut planner = Planner::new(PlannerConfig::UPSTREAM, model.clone()).expect("planner");
         let mut arena = vec![0u8; planner.arena_bytes()];

@@ -113,6 +113,31 @@ pub fn parse_vec3(s: &str) -> Result<[f32; 3], String> {
     }
 }
 
+/// Parses `fx,fy,cx,cy` (pixels) for `--intrinsics`.
+pub fn parse_intrinsics(s: &str) -> Result<[f32; 4], String> {
+    let v: Vec<f32> = s
+        .split(',')
+        .map(|p| p.trim().parse::<f32>())
+        .collect::<Result<_, _>>()
+        .map_err(|e| format!("{s:?}: {e}"))?;
+    match v.as_slice() {
+        [fx, fy, cx, cy] if v.iter().all(|c| c.is_finite()) => Ok([*fx, *fy, *cx, *cy]),
+        _ => Err(format!(
+            "{s:?}: expected four finite numbers fx,fy,cx,cy (pixels)"
+        )),
+    }
+}
+
+/// Parses `nearest` or `min-depth` for `--resample`.
+pub fn parse_resample(s: &str) -> Result<yopo_core::preprocess::Resample, String> {
+    use yopo_core::preprocess::Resample;
+    match s {
+        "nearest" => Ok(Resample::Nearest),
+        "min-depth" => Ok(Resample::MinDepth),
+        _ => Err(format!("{s:?}: expected nearest or min-depth")),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

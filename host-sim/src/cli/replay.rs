@@ -8,8 +8,10 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::Args;
+use yopo_core::camera::{Camera, Intrinsics, Reprojection};
 use yopo_core::config::PlannerConfig;
 use yopo_core::plan::Plan;
+use yopo_core::preprocess::Resample;
 
 use super::parse_vec3;
 use crate::model::float_ref::FloatModel;
@@ -56,6 +58,81 @@ pub struct ReplayArgs {
     /// Deploy speed of the planner configuration, m/s.
     #[arg(long, default_value_t = 6.0)]
     pub speed: f32,
+    /// Camera intrinsics `fx,fy,cx,cy` (pixels) instead of the recording's `CameraInfo` (or
+    /// a PCL directory's `intrinsics.xml`).
+    #[arg(long, value_parser = super::parse_intrinsics, allow_hyphen_values = true)]
+    pub intrinsics: Option<[f32; 4]>,
+    /// `16UC1` depth units per metre (1000: millimetres; 4000 for a 0.25 mm depth scale).
+    /// Default: the PCL `z_multiplication_factor`, else millimetres.
+    #[arg(long)]
+    pub units_per_metre: Option<f32>,
+    /// Camera mounting pitch, degrees, positive looks down.
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    pub pitch: f32,
+    /// Ignore the recording's intrinsics: resize frames as upstream does (only 160x90,
+    /// 160x96, 480x270 and 640x480, all taken as 90 deg cameras).
+    #[arg(long, conflicts_with = "intrinsics")]
+    pub upstream_resize: bool,
+    /// How a network pixel samples the camera: `nearest` or `min-depth` (the minimum valid
+    /// depth over its footprint: thin obstacles survive downscaling).
+    #[arg(long, default_value = "nearest", value_parser = super::parse_resample)]
+    pub resample: Resample,
+}
+
+/// The camera the frames of `topic` come from, and where its intrinsics came from; `None`
+/// for upstream's resize (`--upstream-resize`, or nothing known about the camera).
+fn camera_for(
+    args: &ReplayArgs,
+    contents: &Contents,
+    frame: &RecordedFrame,
+) -> anyhow::Result<Option<(Camera, String)>> {
+    if args.upstream_resize {
+        return Ok(None);
+    }
+    let size = (
+        u16::try_from(frame.width).context("frame width")?,
+        u16::try_from(frame.height).context("frame height")?,
+    );
+    let pcl = tiff_intrinsics(&args.file)?;
+    let units = args
+        .units_per_metre
+        .or(pcl.as_ref().map(|p| (1.0 / p.z_factor) as f32))
+        .unwrap_or(1000.0);
+    let make = |[fx, fy, cx, cy]: [f32; 4], source: String| {
+        let camera = Camera {
+            units_per_metre: units,
+            pitch: args.pitch.to_radians(),
+            ..Camera::new(size.0, size.1, Intrinsics { fx, fy, cx, cy })
+        };
+        Some((camera, source))
+    };
+    if let Some(k) = args.intrinsics {
+        return Ok(make(k, "--intrinsics".into()));
+    }
+    // The first CameraInfo of the frame's size (the depth camera's; colour cameras differ).
+    let info = contents.camera_info.iter().find(|c| {
+        (c.info.width, c.info.height) == (frame.width, frame.height) && c.info.k[0] > 0.0
+    });
+    if let Some(c) = info {
+        let k = c.info.k;
+        let k = [k[0], k[4], k[2], k[5]].map(|v| v as f32);
+        return Ok(make(k, format!("CameraInfo on {}", c.topic)));
+    }
+    if let Some(p) = pcl {
+        let k = [p.fx, p.fy, p.cx, p.cy].map(|v| v as f32);
+        return Ok(make(k, "intrinsics.xml".into()));
+    }
+    Ok(None)
+}
+
+/// A PCL directory's `intrinsics.xml`, if `path` is such a directory with one.
+fn tiff_intrinsics(path: &std::path::Path) -> anyhow::Result<Option<tiff::PclIntrinsics>> {
+    let xml = path.join("intrinsics.xml");
+    if path.is_dir() && xml.is_file() {
+        Ok(Some(tiff::PclIntrinsics::read(&xml)?))
+    } else {
+        Ok(None)
+    }
 }
 
 fn load(args: &ReplayArgs) -> anyhow::Result<Contents> {
@@ -122,11 +199,60 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
         .validate()
         .map_err(|e| anyhow::anyhow!("--speed {}: {e}", args.speed))?;
     let (blob, float_model) = load_models(&args)?;
+    let first = contents
+        .frames
+        .iter()
+        .find(|f| f.topic == topic)
+        .context("no frame on the topic")?;
+    let camera = camera_for(&args, &contents, first)?;
+    match &camera {
+        Some((c, source)) => {
+            let r = Reprojection::new(c)
+                .with_context(|| format!("the camera from {source} cannot be planned with"))?;
+            let (rows, cols) = r.coverage();
+            let k = c.intrinsics;
+            eprintln!(
+                "camera {}x{} from {source}: fx {:.2} fy {:.2} cx {:.2} cy {:.2}, {:.1} x {:.1} \
+                 deg, {} units/m, pitch {:.1} deg; sees {rows} of the network's 96 rows and at \
+                 least {cols} of its 160 columns; {:?} sampling",
+                c.width,
+                c.height,
+                k.fx,
+                k.fy,
+                k.cx,
+                k.cy,
+                c.hfov().to_degrees(),
+                c.vfov().to_degrees(),
+                c.units_per_metre,
+                args.pitch,
+                args.resample
+            );
+        }
+        None => eprintln!(
+            "camera: none known, frames resized as upstream does (90 deg cameras of 160x90, \
+             160x96, 480x270 or 640x480; give --intrinsics for others)"
+        ),
+    }
     let mut int8 = blob
         .as_deref()
-        .map(|b| Int8Planner::new(b, config))
+        .map(|b| -> anyhow::Result<Int8Planner<'_>> {
+            let p = Int8Planner::new(b, config)?;
+            match &camera {
+                Some((c, _)) => p.with_camera(c, args.resample),
+                None => Ok(p),
+            }
+        })
         .transpose()?;
-    let mut float = float_model.as_ref().map(|m| FloatPlanner::new(m, config));
+    let mut float = float_model
+        .as_ref()
+        .map(|m| -> anyhow::Result<FloatPlanner<'_>> {
+            let p = FloatPlanner::new(m, config);
+            match &camera {
+                Some((c, _)) => p.with_camera(c, args.resample),
+                None => Ok(p),
+            }
+        })
+        .transpose()?;
     match (&int8, &float) {
         (None, None) => eprintln!(
             "planner: none given (--blob, --weights or --random-weights SEED); reporting the \

@@ -24,10 +24,12 @@ use crate::sim::sensing::Sensing;
 use crate::sim::split::{check_report_seeds, ModelSeeds};
 use crate::sim::suite::{run_suite, MapWorld, Route, Scenario, SuiteResult, SuiteSpec};
 use crate::sim::timing::{Coprocessor, FirmwareBudget, Timing};
+use crate::world::camera::Intrinsics;
 use crate::world::map::MapOptions;
 use crate::world::MazeKind;
 use clap::{Args, ValueEnum};
 use std::path::{Path, PathBuf};
+use yopo_core::preprocess::Resample;
 
 /// Which planner to fly.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -135,6 +137,16 @@ pub struct SimArgs {
     /// Drone radius (m).
     #[arg(long, default_value_t = 0.25)]
     pub radius: f32,
+    /// Depth camera the episodes render through: `upstream` (the simulator's 160 x 90, 90 deg,
+    /// resized as upstream does), `d435` (a RealSense D435-like 848 x 480, 87 deg: the planners
+    /// reproject it through the core's camera model) or `d435-424x240` (the same at half
+    /// resolution).
+    #[arg(long, default_value = "upstream", value_parser = ["upstream", "d435", "d435-424x240"])]
+    pub camera: String,
+    /// How the planners sample a `--camera` other than `upstream`: `nearest` or `min-depth`
+    /// (the minimum valid depth over each network pixel's footprint: thin obstacles survive).
+    #[arg(long, default_value = "nearest", value_parser = super::parse_resample)]
+    pub resample: Resample,
     /// Output directory (results.json, episodes.csv, pictures/).
     #[arg(long, default_value = "out/sim")]
     pub out: PathBuf,
@@ -417,6 +429,7 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
             .map(|p| map_world(&args, p))
             .transpose()?,
         sim,
+        camera: sim_camera(&args.camera),
         max_episodes: args.episodes,
         pictures: None,
         threads: args
@@ -437,6 +450,23 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
         describe_timing(&timing),
         args.sensing
     );
+    if args.camera != "upstream" {
+        let k = spec.camera;
+        println!(
+            "camera {}: {}x{}, fx {:.1} fy {:.1} cx {:.1} cy {:.1} ({:.1} x {:.1} deg), reprojected \
+             by the core's camera model, {:?} sampling",
+            args.camera,
+            k.width,
+            k.height,
+            k.fx,
+            k.fy,
+            k.cx,
+            k.cy,
+            k.hfov().to_degrees(),
+            k.vfov().to_degrees(),
+            args.resample
+        );
+    }
     if let Some(map) = &spec.map {
         println!(
             "map {} from {}: {} boxes of {} m voxels; start {}, goal {}; seeds {}..={} seed the sensor errors",
@@ -479,7 +509,7 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
             weights.map(|w| format!(" ({w})")).unwrap_or_default(),
             spec.threads
         );
-        let mut result = fly_suite(&spec, choice, &models, args.radius)?;
+        let mut result = fly_suite(&spec, choice, &models, args.radius, args.resample)?;
         if let Some(w) = weights {
             result.planner = format!("{} [{w}]", result.planner);
         }
@@ -549,25 +579,49 @@ fn describe_timing(t: &Timing) -> String {
     }
 }
 
+/// The render camera of a `--camera` name.
+fn sim_camera(name: &str) -> Intrinsics {
+    match name {
+        "d435" => Intrinsics::D435,
+        "d435-424x240" => Intrinsics::D435.scaled(1, 2),
+        _ => Intrinsics::UPSTREAM,
+    }
+}
+
 /// Flies the suite with one planner.
 fn fly_suite(
     spec: &SuiteSpec,
     choice: PlannerChoice,
     models: &Models,
     radius: f32,
+    resample: Resample,
 ) -> anyhow::Result<SuiteResult> {
     let blob = models.blob.as_ref().map(|b| b.0.as_slice());
     let float = models.float.as_ref().map(|f| &f.0);
+    // The upstream camera is resized as upstream does; any other is reprojected.
+    let camera = (spec.camera != Intrinsics::UPSTREAM).then(|| spec.camera.core_camera());
     let make = move |config| -> anyhow::Result<Box<dyn Planner + '_>> {
         Ok(match choice {
-            PlannerChoice::Int8 => Box::new(Int8Planner::new(
-                blob.ok_or_else(|| anyhow::anyhow!("int8 planner without a blob"))?,
-                config,
-            )?),
-            PlannerChoice::Float => Box::new(FloatPlanner::new(
-                float.ok_or_else(|| anyhow::anyhow!("float planner without weights"))?,
-                config,
-            )),
+            PlannerChoice::Int8 => {
+                let p = Int8Planner::new(
+                    blob.ok_or_else(|| anyhow::anyhow!("int8 planner without a blob"))?,
+                    config,
+                )?;
+                Box::new(match &camera {
+                    Some(c) => p.with_camera(c, resample)?,
+                    None => p,
+                })
+            }
+            PlannerChoice::Float => {
+                let p = FloatPlanner::new(
+                    float.ok_or_else(|| anyhow::anyhow!("float planner without weights"))?,
+                    config,
+                );
+                Box::new(match &camera {
+                    Some(c) => p.with_camera(c, resample)?,
+                    None => p,
+                })
+            }
             _ => {
                 let params = BaselineParams {
                     reject_clearance: radius + 0.15,

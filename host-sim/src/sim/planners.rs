@@ -1,8 +1,8 @@
 //! The two learned planners of the host, shared by `yopo replay` and `yopo sim`.
 //!
 //! * [`Int8Planner`]: the core planner ([`yopo_core::planner::Planner`]): the depth frame goes
-//!   through the core's preprocessing (nearest resampling to 160x96, clip, normalise,
-//!   quantize, hole filling), the int8 network and the decode/MINCO/selection half, in one
+//!   through the core's preprocessing (reprojection into the network's 160x96 camera, clip,
+//!   normalise, quantize, hole filling), the int8 network and the decode/MINCO/selection half, in one
 //!   caller-owned arena, exactly as on the flight computer.
 //! * [`FloatPlanner`]: the host float reference ([`crate::model::float_ref::FloatModel`]) on the same
 //!   preprocessing kept in `f32` ([`yopo_core::preprocess::preprocess_f32`]), decoded by the
@@ -20,11 +20,14 @@
 use anyhow::Context;
 use std::path::Path;
 use yopo_core::blob::Model;
+use yopo_core::camera::{Camera, Reprojection};
 use yopo_core::config::{PlannerConfig, HEAD_CHANNELS, INPUT_HEIGHT, INPUT_WIDTH, N_ANCHORS};
 use yopo_core::observe::{observation_map, State};
 use yopo_core::plan::{plan_from_head, Plan, PlanFlags};
 use yopo_core::planner::Planner;
-use yopo_core::preprocess::{preprocess_f32, DepthFrame, PreprocessConfig};
+use yopo_core::preprocess::{
+    preprocess_f32, preprocess_with_f32, DepthFrame, PreprocessConfig, Resample,
+};
 
 use crate::model::arch::Arch;
 use crate::model::float_ref::FloatModel;
@@ -36,6 +39,7 @@ pub struct FloatPlanner<'m> {
     model: &'m FloatModel,
     config: PlannerConfig,
     preprocess: PreprocessConfig,
+    reprojection: Option<Reprojection>,
     previous: Option<Plan>,
     depth: Vec<f32>,
     sim: SimAdapter,
@@ -46,6 +50,7 @@ impl<'m> FloatPlanner<'m> {
         FloatPlanner {
             model,
             preprocess: PreprocessConfig::from_planner(&config),
+            reprojection: None,
             config,
             previous: None,
             depth: vec![0.0; INPUT_HEIGHT * INPUT_WIDTH],
@@ -53,10 +58,20 @@ impl<'m> FloatPlanner<'m> {
         }
     }
 
+    /// Plans on frames of `camera`, sampled by `resample` (as [`Int8Planner::with_camera`]).
+    pub fn with_camera(mut self, camera: &Camera, resample: Resample) -> anyhow::Result<Self> {
+        self.reprojection = Some(Reprojection::new(camera).map_err(|e| anyhow::anyhow!("{e}"))?);
+        self.preprocess.resample = resample;
+        Ok(self)
+    }
+
     /// Plans from one frame.
     pub fn plan(&mut self, frame: &DepthFrame<'_>, state: &State) -> anyhow::Result<Plan> {
-        let stats = preprocess_f32(frame, &self.preprocess, &mut self.depth)
-            .map_err(|e| anyhow::anyhow!("preprocessing: {e}"))?;
+        let stats = match &self.reprojection {
+            Some(r) => preprocess_with_f32(frame, r, &self.preprocess, &mut self.depth),
+            None => preprocess_f32(frame, &self.preprocess, &mut self.depth),
+        }
+        .map_err(|e| anyhow::anyhow!("preprocessing: {e}"))?;
         let obs = observation_map(&self.config, state)
             .map_err(|e| anyhow::anyhow!("observation map: {e:?}"))?;
         let head: [f32; N_ANCHORS * HEAD_CHANNELS] = self.model.forward(&self.depth, &obs)?;
@@ -93,6 +108,21 @@ impl<'b> Int8Planner<'b> {
             arena,
             sim: SimAdapter::new("int8"),
         })
+    }
+
+    /// Plans on frames of `camera` (the core's [`Planner::with_camera`]), sampled by
+    /// `resample`.
+    pub fn with_camera(mut self, camera: &Camera, resample: Resample) -> anyhow::Result<Self> {
+        let pre = PreprocessConfig {
+            resample,
+            ..PreprocessConfig::from_planner(self.planner.config())
+        };
+        self.planner = self
+            .planner
+            .with_camera(camera)
+            .map_err(|e| anyhow::anyhow!("{e}"))?
+            .with_preprocess(pre);
+        Ok(self)
     }
 
     /// Arena bytes the planner uses.

@@ -12,7 +12,7 @@ use super::metrics::{aggregate, Aggregate, EpisodeMetrics};
 use super::planner::{Planner, Pose};
 use super::plot::{top_down_png, Picture};
 use super::sensing::{d435_noise, Sensing};
-use crate::world::camera::DepthCamera;
+use crate::world::camera::{DepthCamera, Intrinsics};
 use crate::world::{self, MazeKind, World, WorldParams};
 use glam::Vec3;
 use serde::Serialize;
@@ -136,6 +136,8 @@ pub struct SuiteSpec {
     pub map: Option<MapWorld>,
     /// Closed-loop parameters.
     pub sim: SimParams,
+    /// The depth camera the episodes render through (the planners must be configured for it).
+    pub camera: Intrinsics,
     /// Cap on the number of episodes (the first ones of the grid), if any.
     pub max_episodes: Option<usize>,
     /// Directory for one top-down PNG per episode, if any.
@@ -423,7 +425,7 @@ fn run_job<'p>(
     let mut ep = job.scenario.episode_on(job.speed, route);
     // The same episode has the same sensor errors whichever planner flies it (paired runs).
     ep.seed = episode_seed(job);
-    let mut camera = DepthCamera::upstream();
+    let mut camera = DepthCamera::new(spec.camera, 20.0, 0.0);
     if spec.sim.sensing == Sensing::Realistic {
         camera.noise = Some(d435_noise(ep.seed));
     }
@@ -596,6 +598,7 @@ mod tests {
             densities: vec![1.0],
             map: None,
             sim: SimParams::default(),
+            camera: Intrinsics::UPSTREAM,
             max_episodes: Some(1),
             pictures: Some(dir.join("pictures")),
             threads: 2,
@@ -654,6 +657,7 @@ mod tests {
                 route,
             }),
             sim: SimParams::default(),
+            camera: Intrinsics::UPSTREAM,
             max_episodes: None,
             pictures: None,
             threads: 2,

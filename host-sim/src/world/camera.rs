@@ -65,6 +65,46 @@ impl Intrinsics {
         cy: 45.0,
     };
 
+    /// A RealSense D435-like depth camera at its recommended 848 x 480 profile: the
+    /// datasheet's 87 deg horizontal field of view with square pixels (56.5 deg vertical), the
+    /// principal point a little off centre as on a calibrated unit.
+    pub const D435: Intrinsics = Intrinsics {
+        width: 848,
+        height: 480,
+        fx: 446.9,
+        fy: 446.9,
+        cx: 425.6,
+        cy: 238.2,
+    };
+
+    /// The same camera at `num / den` of its resolution (`width * num / den` columns):
+    /// focal lengths scale, principal points as pixel centres (`(c + 0.5) * s - 0.5`).
+    pub fn scaled(&self, num: usize, den: usize) -> Intrinsics {
+        let s = num as f32 / den as f32;
+        Intrinsics {
+            width: self.width * num / den,
+            height: self.height * num / den,
+            fx: self.fx * s,
+            fy: self.fy * s,
+            cx: (self.cx + 0.5) * s - 0.5,
+            cy: (self.cy + 0.5) * s - 0.5,
+        }
+    }
+
+    /// The core's camera of these intrinsics (millimetre depth, no pitch).
+    pub fn core_camera(&self) -> yopo_core::camera::Camera {
+        yopo_core::camera::Camera::new(
+            self.width.min(usize::from(u16::MAX)) as u16,
+            self.height.min(usize::from(u16::MAX)) as u16,
+            yopo_core::camera::Intrinsics {
+                fx: self.fx,
+                fy: self.fy,
+                cx: self.cx,
+                cy: self.cy,
+            },
+        )
+    }
+
     /// Horizontal field of view (rad), `2 atan(width / (2 fx))`.
     pub fn hfov(&self) -> f32 {
         2.0 * (self.width as f32 / (2.0 * self.fx)).atan()

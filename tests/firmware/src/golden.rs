@@ -17,17 +17,44 @@
 //! of the bit patterns of all 525 head outputs; the run's hash chains all of them.
 
 use serde::{Deserialize, Serialize};
+use yopo_core::camera::{Camera, Intrinsics};
 use yopo_core::observe::State;
 use yopo_core::plan::Plan;
-use yopo_core::planner::PlanReport;
-use yopo_core::preprocess::{DepthEncoding, DepthFrame, DepthStats};
+use yopo_core::planner::{PlanReport, Planner, PlannerError};
+use yopo_core::preprocess::{DepthEncoding, DepthFrame, DepthStats, PreprocessConfig, Resample};
 
 /// The model both sides run. Switching the firmware's model is this one line (then regenerate
 /// the expected files, see `docs/INTEGRATION.md`).
 pub const MODEL_BLOB: &[u8] = include_bytes!("../../../weights/compact-random.blob");
 
 /// Version of the two file formats.
-pub const FORMAT_VERSION: u32 = 1;
+pub const FORMAT_VERSION: u32 = 2;
+
+/// Largest frame a case may expand to (bytes): 848 x 480 `16UC1`.
+pub const FRAME_BYTES_MAX: usize = 848 * 480 * 2;
+
+/// The camera of a case: the planner is configured with it (`Planner::with_camera`) before the
+/// case runs and keeps it for the cases after.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CaseCamera {
+    /// Intrinsics of the frame the planner sees (after `upscale`), pixels.
+    pub fx: f32,
+    /// See `fx`.
+    pub fy: f32,
+    /// See `fx`.
+    pub cx: f32,
+    /// See `fx`.
+    pub cy: f32,
+    /// `16UC1` units per metre.
+    pub units_per_metre: f32,
+    /// Mounting pitch (rad, positive looks down).
+    pub pitch: f32,
+    /// Minimum-depth resampling instead of nearest.
+    pub min_depth: bool,
+    /// The stored pixels are repeated `upscale` x `upscale` times (1: as stored), so a large
+    /// camera profile is planned on without storing its full frame.
+    pub upscale: u8,
+}
 
 /// Most bytes one plan takes in postcard (the encoding is varint-free for `f32`; 256 is ample).
 pub const PLAN_BYTES_MAX: usize = 256;
@@ -66,10 +93,72 @@ pub struct Case<'a> {
     pub goal: [f32; 3],
     /// The pixels.
     pub data: &'a [u8],
+    /// The camera (`None`: the planner's current one, or upstream's resize).
+    pub camera: Option<CaseCamera>,
 }
 
 impl<'a> Case<'a> {
-    /// The frame as the planner takes it (`None` for an unknown encoding byte).
+    /// The camera and resampling the planner is configured with before this case.
+    pub fn camera(&self) -> Option<(Camera, Resample)> {
+        let c = self.camera?;
+        let up = u16::from(c.upscale.max(1));
+        let camera = Camera {
+            width: self.width.checked_mul(up)?,
+            height: self.height.checked_mul(up)?,
+            intrinsics: Intrinsics {
+                fx: c.fx,
+                fy: c.fy,
+                cx: c.cx,
+                cy: c.cy,
+            },
+            units_per_metre: c.units_per_metre,
+            pitch: c.pitch,
+        };
+        let resample = if c.min_depth {
+            Resample::MinDepth
+        } else {
+            Resample::Nearest
+        };
+        Some((camera, resample))
+    }
+
+    /// The frame, expanded into `buf` when the case has an `upscale` above 1 (`None` for an
+    /// unknown encoding, or a `buf` too small).
+    pub fn frame_in<'b>(&self, buf: &'b mut [u8]) -> Option<DepthFrame<'b>>
+    where
+        'a: 'b,
+    {
+        let up = usize::from(self.camera.map_or(1, |c| c.upscale.max(1)));
+        let frame = self.frame()?;
+        if up == 1 {
+            return Some(frame);
+        }
+        let bpp = frame.encoding.bytes_per_pixel();
+        let (w, h) = (usize::from(self.width), usize::from(self.height));
+        let step = if self.step == 0 {
+            w * bpp
+        } else {
+            self.step as usize
+        };
+        let out_row = w * up * bpp;
+        let out = buf.get_mut(..out_row * h * up)?;
+        for (y, row) in out.chunks_exact_mut(out_row).enumerate() {
+            let src = self.data.get((y / up) * step..)?;
+            for (x, px) in row.chunks_exact_mut(bpp).enumerate() {
+                px.copy_from_slice(src.get((x / up) * bpp..(x / up + 1) * bpp)?);
+            }
+        }
+        Some(DepthFrame {
+            width: self.width * up as u16,
+            height: self.height * up as u16,
+            encoding: frame.encoding,
+            step: 0,
+            big_endian: frame.big_endian,
+            data: out,
+        })
+    }
+
+    /// The frame as stored (`None` for an unknown encoding byte).
     pub fn frame(&self) -> Option<DepthFrame<'a>> {
         let encoding = match self.encoding {
             0 => DepthEncoding::Mono16Mm,
@@ -92,6 +181,20 @@ impl<'a> Case<'a> {
             vel: self.vel,
             acc: self.acc,
             goal: self.goal,
+        }
+    }
+}
+
+/// `planner`, configured with `case`'s camera and resampling when the case names one.
+pub fn configure<'m>(planner: Planner<'m>, case: &Case<'_>) -> Result<Planner<'m>, PlannerError> {
+    match case.camera() {
+        None => Ok(planner),
+        Some((camera, resample)) => {
+            let pre = PreprocessConfig {
+                resample,
+                ..PreprocessConfig::from_planner(planner.config())
+            };
+            Ok(planner.with_camera(&camera)?.with_preprocess(pre))
         }
     }
 }
@@ -122,8 +225,9 @@ pub struct Expected<'a> {
     pub plan: &'a [u8],
     /// [`head_hash`] of the raw head.
     pub head_fnv: u64,
-    /// Preprocessing statistics: invalid samples, fill passes, scan-filled pixels, degraded.
-    pub depth: [u32; 4],
+    /// Preprocessing statistics: invalid samples, fill passes, scan-filled pixels, degraded,
+    /// out-of-view pixels.
+    pub depth: [u32; 5],
 }
 
 /// 64-bit FNV-1a offset basis.
@@ -157,15 +261,16 @@ pub fn chain(run: u64, plan: &[u8], head_fnv: u64) -> u64 {
 }
 
 /// The depth statistics as stored in [`Expected::depth`] (all zero without preprocessing).
-pub fn depth_fields(stats: Option<&DepthStats>) -> [u32; 4] {
+pub fn depth_fields(stats: Option<&DepthStats>) -> [u32; 5] {
     match stats {
         Some(s) => [
             s.invalid_pixels,
             u32::from(s.fill_passes),
             s.scan_filled_pixels,
             u32::from(s.degraded),
+            s.out_of_view_pixels,
         ],
-        None => [0; 4],
+        None => [0; 5],
     }
 }
 
@@ -175,7 +280,7 @@ pub fn encode_plan<'b>(plan: &Plan, buf: &'b mut [u8]) -> Option<&'b mut [u8]> {
 }
 
 /// A case's result in the comparable form: `(plan bytes written into buf, head hash, depth)`.
-pub fn result<'b>(report: &PlanReport, buf: &'b mut [u8]) -> Option<(&'b [u8], u64, [u32; 4])> {
+pub fn result<'b>(report: &PlanReport, buf: &'b mut [u8]) -> Option<(&'b [u8], u64, [u32; 5])> {
     let plan = encode_plan(&report.plan, buf)?;
     Some((
         plan,

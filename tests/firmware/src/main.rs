@@ -29,6 +29,11 @@ static INPUTS: [u8; INPUTS_LEN] = *include_bytes!("../golden/inputs.bin");
 #[link_section = ".golden.expected"]
 static EXPECTED: [u8; EXPECTED_LEN] = *include_bytes!("../golden/expected.bin");
 
+/// The buffer a case's frame is expanded into when it names an `upscale` (848 x 480 from a
+/// stored 424 x 240), in the `FRAME` region (external memory, outside the RAM budget).
+#[link_section = ".frame"]
+static mut FRAME: [u8; golden::FRAME_BYTES_MAX] = [0; golden::FRAME_BYTES_MAX];
+
 /// Planner arena: the quantized depth image and the activation arena, in `.bss` so the
 /// linker counts it against the RAM budget. The compact architecture needs
 /// 15 360 + 99 976 = 115 336 bytes; `Planner::arena_bytes` is checked at run time.
@@ -65,11 +70,13 @@ fn main() -> ! {
     let counter = Counter::start(cp.SYST);
     // SAFETY: the only reference to ARENA, taken once, in `main`, which never returns.
     let arena: &mut [u8] = unsafe { &mut *core::ptr::addr_of_mut!(ARENA) };
-    let ok = run(&counter, arena);
+    // SAFETY: the only reference to FRAME, taken once, as above.
+    let frame_buf: &mut [u8] = unsafe { &mut *core::ptr::addr_of_mut!(FRAME) };
+    let ok = run(&counter, arena, frame_buf);
     board::exit(ok)
 }
 
-fn run(counter: &Counter, arena: &mut [u8]) -> bool {
+fn run(counter: &Counter, arena: &mut [u8], frame_buf: &mut [u8]) -> bool {
     let t0 = counter.instructions();
     let model = match Model::from_bytes(MODEL_BLOB) {
         Ok(m) => m,
@@ -139,20 +146,36 @@ fn run(counter: &Counter, arena: &mut [u8]) -> bool {
                 return false;
             }
         };
-        let Some(frame) = case.frame() else {
+        if case.camera.is_some() {
+            let t = counter.instructions();
+            planner = match golden::configure(planner, &case) {
+                Ok(p) => p,
+                Err(e) => {
+                    hprintln!("{}: camera refused: {:?}", case.name, e);
+                    return false;
+                }
+            };
+            hprintln!(
+                "FW camera_config_instructions {} {}",
+                case.name,
+                counter.instructions() - t
+            );
+        }
+        let Some(frame) = case.frame_in(frame_buf) else {
             hprintln!("{}: unknown encoding", case.name);
             return false;
         };
         if case.reset {
             planner.reset();
         }
-        let mut marks = [0u64; 4];
+        let mut marks = [0u64; 5];
         let result = planner.plan_staged(arena, &frame, &case.state(), |s| {
             let i = match s {
                 Stage::Preprocess => 0,
-                Stage::Backbone => 1,
-                Stage::Decode => 2,
-                Stage::Done => 3,
+                Stage::HoleFill => 1,
+                Stage::Backbone => 2,
+                Stage::Decode => 3,
+                Stage::Done => 4,
             };
             if let Some(m) = marks.get_mut(i) {
                 *m = counter.instructions();
@@ -174,10 +197,11 @@ fn run(counter: &Counter, arena: &mut [u8]) -> bool {
             ok = false;
         }
         let stages = Stages {
-            preprocess: marks[1].saturating_sub(marks[0]),
-            backbone: marks[2].saturating_sub(marks[1]),
-            decode: marks[3].saturating_sub(marks[2]),
+            preprocess: marks[2].saturating_sub(marks[0]),
+            backbone: marks[3].saturating_sub(marks[2]),
+            decode: marks[4].saturating_sub(marks[3]),
         };
+        let fill = marks[2].saturating_sub(marks[1]);
         worst = worst.max(stages);
         sum += stages.total();
         worst_total = worst_total.max(stages.total());
@@ -202,6 +226,12 @@ fn run(counter: &Counter, arena: &mut [u8]) -> bool {
             stages.preprocess,
             stages.backbone,
             stages.decode
+        );
+        hprintln!(
+            "FW preprocess_case {} {} fill {}",
+            case.name,
+            stages.preprocess,
+            fill
         );
         if !same {
             hprintln!(
