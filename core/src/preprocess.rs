@@ -525,14 +525,14 @@ fn min_offset(bytes: &[u8], offset: u16, decode: fn([u8; 2]) -> u16) -> u16 {
 }
 
 /// Buckets of a [`DepthLut`].
-const LUT_LEN: usize = 1024;
+const LUT_LEN: usize = 512;
 
 /// The exact `16UC1` value -> int8 network input conversion of one depth unit, configuration
 /// and input quantization, as a table: `quantize(min(raw / units, max_depth) / max_depth)` is a
 /// non-decreasing step function of `raw` with at most 256 steps, so buckets of `2^shift` values,
 /// narrower than the narrowest step, hold at most one step each. Built by evaluating the
 /// conversion itself (binary search for every step), so a lookup equals the float path bit for
-/// bit; about 4 KiB, built once per [`Preprocessor`].
+/// bit; 2 KiB, built once per [`Preprocessor`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct DepthLut {
     /// Values at or above it convert to `top_q`.
@@ -608,7 +608,7 @@ impl DepthLut {
             .map(|w| w.get(1).copied().unwrap_or(0) - w.first().copied().unwrap_or(0))
             .min()
             .unwrap_or(max + 1);
-        let shift = (31 - narrowest.max(1).leading_zeros()).min(16) as u8;
+        let shift = (31 - narrowest.max(1).leading_zeros()).min(15) as u8;
         let buckets = (top >> shift) as usize + 1;
         if buckets > LUT_LEN {
             return None;
@@ -638,7 +638,7 @@ impl DepthLut {
         if raw >= self.top {
             return self.top_q;
         }
-        let b = usize::from(raw >> self.shift);
+        let b = usize::from(raw.checked_shr(u32::from(self.shift)).unwrap_or(0));
         match (self.base.get(b), self.after.get(b), self.step_at.get(b)) {
             (Some(&base), Some(&after), Some(&at)) => {
                 if raw >= at {
@@ -1510,6 +1510,23 @@ mod tests {
             ),
             (10.0, PreprocessConfig::UPSTREAM, Q),
             (1.0, PreprocessConfig::UPSTREAM, Q),
+            // No step at all, and a single one: the widest buckets.
+            (
+                1000.0,
+                PreprocessConfig::UPSTREAM,
+                QuantParams {
+                    scale: 10.0,
+                    zero_point: 3,
+                },
+            ),
+            (
+                1000.0,
+                PreprocessConfig::UPSTREAM,
+                QuantParams {
+                    scale: 0.9,
+                    zero_point: 0,
+                },
+            ),
         ];
         for (units, cfg, quant) in configs {
             let lut = DepthLut::new(units, &cfg, quant).unwrap();

@@ -14,6 +14,9 @@ FLASH_BUDGET=${FLASH_BUDGET:-1048576}            # 1 MiB: code + rodata + model 
 RAM_BUDGET=${RAM_BUDGET:-524288}                 # 512 KiB: .data + .bss (arena) + .uninit + stack high-water
 INFERENCE_BUDGET=${INFERENCE_BUDGET:-86000000}   # instructions per inference, worst golden case (DSP kernel: 68.5 M)
 PORTABLE_BUDGET=${PORTABLE_BUDGET:-240000000}    # the same with the portable kernels (YOPO_NO_DSP: 212 M)
+# Preprocessing of a D435-like 848 x 480 16UC1 frame, nearest (the golden case of that name);
+# the target is 1 M (docs/INTEGRATION.md, "Cameras").
+CAMERA_PREPROCESS_BUDGET=${CAMERA_PREPROCESS_BUDGET:-1600000}
 CPI=${CYCLES_PER_INSTRUCTION:-1.0}               # M7 cycles per instruction for the latency estimate
 CLOCK_MHZ=${CLOCK_MHZ:-480}
 QEMU=${QEMU:-qemu-system-arm}
@@ -89,6 +92,13 @@ per_mac() { awk -v i="$1" -v m="$2" 'BEGIN { if (m > 0) printf "%.3f", i / m; el
 s_flash=$(status "$flash" "$FLASH_BUDGET")
 s_ram=$(status "$ram" "$RAM_BUDGET")
 s_inf=$(status "$infer" "$INFERENCE_BUDGET")
+# Per-case lines: `FW preprocess_case <name> <instructions> fill <instructions>`.
+case_pre() { awk -v n="$1" '$1 == "FW" && $2 == "preprocess_case" && $3 == n { print $4 }' "$log" | tail -n1; }
+case_fill() { awk -v n="$1" '$1 == "FW" && $2 == "preprocess_case" && $3 == n { print $6 }' "$log" | tail -n1; }
+cam_cfg() { awk -v n="$1" '$1 == "FW" && $2 == "camera_config_instructions" && $3 == n { print $4 }' "$log" | tail -n1; }
+cam_near=$(num "$(case_pre d435/forest-4/848x480-nearest)")
+s_cam=$(status "$cam_near" "$CAMERA_PREPROCESS_BUDGET")
+[ "$cam_near" -gt 0 ] || { echo "no preprocessing count of the D435-like case"; fail=1; }
 plog="$LOGDIR/yopo-fw-portable.log"
 p_infer=$(num "$(fw instructions_inference_max "$plog")")
 p_bb=$(num "$(fw instructions_backbone_max "$plog")")
@@ -107,6 +117,7 @@ printf '%-58s %14d\n' "RAM static: .data+.bss+.uninit (bytes)" "$static"
 printf '%-58s %14d\n' "  of which planner arena (bytes)" "$arena"
 printf '%-58s %14d\n' "RAM stack high-water, painted stack (bytes)" "$stack"
 printf '%-58s %14s\n' "  of which Planner::plan (stack repainted before) (bytes)" "$(fw stack_plan_high_water)"
+printf '%-58s %14s\n' "  camera configuration, Planner::with_camera (bytes)" "$(fw stack_camera_config_high_water)"
 printf '%-58s %14d %14d  %s\n' "RAM total (bytes)" "$ram" "$RAM_BUDGET" "$s_ram"
 printf '%-58s %14d %14d  %s\n' "instructions per inference, worst case" "$infer" "$INFERENCE_BUDGET" "$s_inf"
 printf '%-58s %14d\n' "  preprocess (worst case)" "$pre"
@@ -116,6 +127,13 @@ printf '%-58s %14d\n' "instructions per inference, mean over cases" "$mean"
 printf '%-58s %14s\n' "backbone instructions per MAC ($macs MACs)" "$(per_mac "$bb" "$macs")"
 printf '%-58s %14s\n' "est. latency @${CLOCK_MHZ} MHz, ${CPI} cycles/instruction (ms)" "$(ms "$infer")"
 printf '%-58s %14s\n' "model load (CRC + validation, once at boot), instructions" "$(fw model_load_instructions)"
+echo "cameras (golden cases with a camera; not in the worst case above):"
+printf '%-58s %14d %14d  %s\n' "  preprocess, D435-like 848x480 16UC1, nearest" "$cam_near" "$CAMERA_PREPROCESS_BUDGET" "$s_cam"
+printf '%-58s %14s\n' "    of which hole filling" "$(case_fill d435/forest-4/848x480-nearest)"
+printf '%-58s %14s\n' "  preprocess, the same frame, min depth" "$(case_pre d435/forest-4/848x480-min-depth)"
+printf '%-58s %14s\n' "  preprocess, 424x240 0.25 mm, pitched 10 deg (52 % out of view)" "$(case_pre l515-like/columns-5/424x240-pitch-10deg)"
+printf '%-58s %14s\n' "  camera configuration (tables, once), D435-like" "$(cam_cfg d435/forest-4/848x480-nearest)"
+printf '%-58s %14s\n' "  camera configuration (tables, once), pitched" "$(cam_cfg l515-like/columns-5/424x240-pitch-10deg)"
 echo "portable kernels (YOPO_NO_DSP=1, same golden cases, verdict $(fw verdict "$plog")):"
 printf '%-58s %14d %14d  %s\n' "  instructions per inference, worst case" "$p_infer" "$PORTABLE_BUDGET" "$s_pinf"
 printf '%-58s %14s\n' "  backbone instructions per MAC" "$(per_mac "$p_bb" "$macs")"
@@ -167,7 +185,7 @@ else
     fail=1
   fi
 fi
-for s in "$s_flash" "$s_ram" "$s_inf" "$s_pinf"; do
+for s in "$s_flash" "$s_ram" "$s_inf" "$s_pinf" "$s_cam"; do
   [ "$s" = ok ] || { echo "FAIL: over budget"; fail=1; break; }
 done
 [ "$(fw verdict)" = PASS ] && [ "$(fw verdict "$plog")" = PASS ] || fail=1

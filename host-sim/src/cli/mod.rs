@@ -128,6 +128,18 @@ pub fn parse_intrinsics(s: &str) -> Result<[f32; 4], String> {
     }
 }
 
+/// Parses a `--camera` name: `upstream` (the simulator's 160 x 90, 90 deg), `d435` (a
+/// RealSense D435-like 848 x 480, 87 deg) or `d435-424x240` (the same at half resolution).
+pub fn parse_camera(s: &str) -> Result<crate::world::camera::Intrinsics, String> {
+    use crate::world::camera::Intrinsics;
+    match s {
+        "upstream" => Ok(Intrinsics::UPSTREAM),
+        "d435" => Ok(Intrinsics::D435),
+        "d435-424x240" => Ok(Intrinsics::D435.scaled(1, 2)),
+        _ => Err(format!("{s:?}: expected upstream, d435 or d435-424x240")),
+    }
+}
+
 /// Parses `nearest` or `min-depth` for `--resample`.
 pub fn parse_resample(s: &str) -> Result<yopo_core::preprocess::Resample, String> {
     use yopo_core::preprocess::Resample;

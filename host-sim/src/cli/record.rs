@@ -8,6 +8,7 @@ use clap::Parser;
 use super::choice;
 use crate::recording::record::{record, RecordOptions};
 use crate::recording::write::Encodings;
+use crate::world::camera::Intrinsics;
 use crate::world::MazeKind;
 
 /// `yopo record` options.
@@ -42,6 +43,10 @@ pub struct RecordArgs {
     /// Longest flight, s.
     #[arg(long, default_value_t = 30.0)]
     pub timeout: f32,
+    /// Depth camera of the simulated flight: `upstream` (160 x 90, 90 deg), `d435`
+    /// (848 x 480, 87 deg) or `d435-424x240`; its intrinsics go into `CameraInfo`.
+    #[arg(long, default_value = "upstream", value_parser = super::parse_camera)]
+    pub camera: Intrinsics,
     /// Depth encodings to write.
     #[arg(long, default_value_t = Encodings::Both, value_parser = choice::<Encodings>(&Encodings::NAMES))]
     pub encoding: Encodings,
@@ -61,6 +66,7 @@ impl RecordArgs {
             rate: self.rate,
             timeout: self.timeout,
             encoding: self.encoding,
+            camera: self.camera,
             progress: true,
         }
     }

@@ -141,8 +141,8 @@ pub struct SimArgs {
     /// resized as upstream does), `d435` (a RealSense D435-like 848 x 480, 87 deg: the planners
     /// reproject it through the core's camera model) or `d435-424x240` (the same at half
     /// resolution).
-    #[arg(long, default_value = "upstream", value_parser = ["upstream", "d435", "d435-424x240"])]
-    pub camera: String,
+    #[arg(long, default_value = "upstream", value_parser = super::parse_camera)]
+    pub camera: Intrinsics,
     /// How the planners sample a `--camera` other than `upstream`: `nearest` or `min-depth`
     /// (the minimum valid depth over each network pixel's footprint: thin obstacles survive).
     #[arg(long, default_value = "nearest", value_parser = super::parse_resample)]
@@ -429,7 +429,7 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
             .map(|p| map_world(&args, p))
             .transpose()?,
         sim,
-        camera: sim_camera(&args.camera),
+        camera: args.camera,
         max_episodes: args.episodes,
         pictures: None,
         threads: args
@@ -450,12 +450,11 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
         describe_timing(&timing),
         args.sensing
     );
-    if args.camera != "upstream" {
+    if spec.camera != Intrinsics::UPSTREAM {
         let k = spec.camera;
         println!(
-            "camera {}: {}x{}, fx {:.1} fy {:.1} cx {:.1} cy {:.1} ({:.1} x {:.1} deg), reprojected \
+            "camera {}x{}, fx {:.1} fy {:.1} cx {:.1} cy {:.1} ({:.1} x {:.1} deg), reprojected \
              by the core's camera model, {:?} sampling",
-            args.camera,
             k.width,
             k.height,
             k.fx,
@@ -576,15 +575,6 @@ fn describe_timing(t: &Timing) -> String {
             c.state_age_s * 1e3,
             c.baud
         ),
-    }
-}
-
-/// The render camera of a `--camera` name.
-fn sim_camera(name: &str) -> Intrinsics {
-    match name {
-        "d435" => Intrinsics::D435,
-        "d435-424x240" => Intrinsics::D435.scaled(1, 2),
-        _ => Intrinsics::UPSTREAM,
     }
 }
 

@@ -28,7 +28,7 @@ use super::write::{create, write_frame, Encodings, TOPIC_CAMERA_INFO};
 use crate::sim::baseline::{Baseline, BaselineParams};
 use crate::sim::episode::{fly, EpisodeSpec, GoalSchedule, RenderFn, SimParams};
 use crate::sim::planner::Pose;
-use crate::world::camera::DepthCamera;
+use crate::world::camera::{DepthCamera, Intrinsics};
 use crate::world::{MazeKind, World, WorldParams, START};
 
 /// What to record: the source (a flight in a seeded world, or a TIFF directory), the
@@ -52,6 +52,8 @@ pub struct RecordOptions {
     /// Longest flight, s.
     pub timeout: f32,
     pub encoding: Encodings,
+    /// Depth camera of a simulated flight.
+    pub camera: Intrinsics,
     /// Progress on stderr.
     pub progress: bool,
 }
@@ -143,7 +145,7 @@ pub struct Flown {
 
 fn record_flight(args: &RecordOptions) -> anyhow::Result<String> {
     let world = World::generate(&WorldParams::new(args.world, args.seed));
-    let cam = DepthCamera::upstream();
+    let cam = DepthCamera::new(args.camera, 20.0, 0.0);
     let spinner = crate::progress::spinner("flying", args.progress);
     spinner.set_message(format!(
         "flying {} seed {} ({})",
@@ -266,6 +268,7 @@ mod tests {
                 scripted,
                 rate: 10.0,
                 timeout: 1.5,
+                camera: Intrinsics::UPSTREAM,
             };
             let (a, b) = (
                 dir.join(format!("a{scripted}.mcap")),

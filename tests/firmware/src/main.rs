@@ -138,6 +138,9 @@ fn run(counter: &Counter, arena: &mut [u8], frame_buf: &mut [u8]) -> bool {
     let mut sum = 0u64;
     let mut worst_total = 0u64;
     let mut n = 0u64;
+    let mut camera_set = false;
+    let (mut plan_stack, mut config_stack) = (0usize, 0usize);
+    let mut cases_run = 0u32;
     for (case, want) in cases.zip(expected) {
         let (case, want) = match (case, want) {
             (Ok(c), Ok(w)) => (c, w),
@@ -147,6 +150,10 @@ fn run(counter: &Counter, arena: &mut [u8], frame_buf: &mut [u8]) -> bool {
             }
         };
         if case.camera.is_some() {
+            // Configuration is measured apart from planning: its stack (the tables are built
+            // on it once) and its instructions.
+            plan_stack = plan_stack.max(board::stack_high_water().0);
+            board::repaint_stack();
             let t = counter.instructions();
             planner = match golden::configure(planner, &case) {
                 Ok(p) => p,
@@ -160,6 +167,8 @@ fn run(counter: &Counter, arena: &mut [u8], frame_buf: &mut [u8]) -> bool {
                 case.name,
                 counter.instructions() - t
             );
+            config_stack = config_stack.max(board::stack_high_water().0);
+            board::repaint_stack();
         }
         let Some(frame) = case.frame_in(frame_buf) else {
             hprintln!("{}: unknown encoding", case.name);
@@ -202,10 +211,16 @@ fn run(counter: &Counter, arena: &mut [u8], frame_buf: &mut [u8]) -> bool {
             decode: marks[4].saturating_sub(marks[3]),
         };
         let fill = marks[2].saturating_sub(marks[1]);
-        worst = worst.max(stages);
-        sum += stages.total();
-        worst_total = worst_total.max(stages.total());
-        n += 1;
+        // The worst case and the mean are over the upstream-camera cases (the simulator's
+        // camera, what `yopo sim --timing m7-480` flies); the camera cases report their own.
+        camera_set |= case.camera.is_some();
+        if !camera_set {
+            worst = worst.max(stages);
+            sum += stages.total();
+            worst_total = worst_total.max(stages.total());
+            n += 1;
+        }
+        cases_run += 1;
         let mut buf = [0u8; PLAN_BYTES_MAX];
         let Some((plan, head_fnv, depth)) = golden::result(&report, &mut buf) else {
             hprintln!("{}: plan does not encode", case.name);
@@ -242,8 +257,8 @@ fn run(counter: &Counter, arena: &mut [u8], frame_buf: &mut [u8]) -> bool {
             hprintln!("  got plan {:?}", plan);
         }
     }
-    if n != u64::from(header.count) {
-        hprintln!("ran {} cases, expected {}", n, header.count);
+    if cases_run != header.count {
+        hprintln!("ran {} cases, expected {}", cases_run, header.count);
         ok = false;
     }
     ok &= run_fnv == header.run_fnv;
@@ -263,8 +278,9 @@ fn run(counter: &Counter, arena: &mut [u8], frame_buf: &mut [u8]) -> bool {
         "FW backbone_milli_instructions_per_mac {}",
         worst.backbone * 1000 / macs.max(1) as u64
     );
-    let (plan_stack, _) = board::stack_high_water();
+    let plan_stack = plan_stack.max(board::stack_high_water().0);
     hprintln!("FW stack_plan_high_water {}", plan_stack);
+    hprintln!("FW stack_camera_config_high_water {}", config_stack);
 
     // Per-layer profile of one more inference on the last case's quantized depth image (still
     // in the first DEPTH_BYTES of the arena).
@@ -276,6 +292,7 @@ fn run(counter: &Counter, arena: &mut [u8], frame_buf: &mut [u8]) -> bool {
     ok &= profile_layers(counter, &planner, arena, &state);
 
     let (used, area) = board::stack_high_water();
+    let used = used.max(plan_stack).max(config_stack);
     hprintln!("FW stack_high_water {}", used);
     hprintln!("FW stack_area {}", area);
     if used >= area {
