@@ -456,6 +456,8 @@ pub struct Reprojection {
 impl Reprojection {
     /// Validates `camera` and builds its tables; rejects a camera that sees less than
     /// [`MIN_COVERAGE`] of the network's rows or columns.
+    // Out of line: its tables are built in its own stack frame, not in the planner's.
+    #[inline(never)]
     pub fn new(camera: &Camera) -> Result<Reprojection, CameraError> {
         camera.validate()?;
         let n = NETWORK_CAMERA;

@@ -149,11 +149,18 @@ impl<'a> Planner<'a> {
     /// Plans on frames of `camera` (validated, tables built once); frames of another size are
     /// rejected with [`PreprocessError::FrameSizeMismatch`].
     pub fn with_camera(mut self, camera: &Camera) -> Result<Self, PlannerError> {
+        self.set_camera(camera)?;
+        Ok(self)
+    }
+
+    /// [`Planner::with_camera`] in place (the planner is not moved: it is several KiB); on an
+    /// error the planner keeps its camera.
+    pub fn set_camera(&mut self, camera: &Camera) -> Result<(), PlannerError> {
         let reprojection = Reprojection::new(camera).map_err(PlannerError::Camera)?;
         self.camera = Some(*camera);
         self.preprocessor =
             Preprocessor::new(reprojection, self.preprocess, self.model.depth_quant());
-        Ok(self)
+        Ok(())
     }
 
     /// The configured camera (`None`: frames are resized as upstream does).
@@ -164,6 +171,12 @@ impl<'a> Planner<'a> {
     /// Replaces the preprocessing parameters (checked here; a refusal is reported by the
     /// next plan).
     pub fn with_preprocess(mut self, preprocess: PreprocessConfig) -> Self {
+        self.set_preprocess(preprocess);
+        self
+    }
+
+    /// [`Planner::with_preprocess`] in place.
+    pub fn set_preprocess(&mut self, preprocess: PreprocessConfig) {
         self.preprocess = preprocess;
         let reprojection = match &self.preprocessor {
             Ok(p) => Some(*p.reprojection()),
@@ -175,11 +188,12 @@ impl<'a> Planner<'a> {
         self.preprocessor = reprojection
             .ok_or(PreprocessError::BadConfig)
             .and_then(|r| Preprocessor::new(r, preprocess, self.model.depth_quant()));
-        self
     }
 
     /// The preprocessor for `frame`: the configured camera's, or upstream's resize for the
-    /// frame's size (rebuilt when the size changes).
+    /// frame's size (rebuilt when the size changes; out of line, so that rebuilding's stack is
+    /// not part of every plan's frame).
+    #[inline(never)]
     fn preprocessor_for(&mut self, frame: &DepthFrame<'_>) -> Result<&Preprocessor, PlannerError> {
         let pre = self
             .preprocessor
@@ -464,6 +478,60 @@ mod tests {
         let report = planner.plan(&mut arena, &frame(&data), &STATE).unwrap();
         assert!(report.depth.unwrap().degraded);
         assert!(report.plan.flags.degraded_input);
+    }
+
+    #[test]
+    fn a_configured_camera_plans_its_frames_and_refuses_others() {
+        use crate::camera::{CameraError, CameraField, Intrinsics};
+        let blob = blob();
+        let model = Model::from_bytes(&blob).unwrap();
+        let camera = Camera::new(
+            424,
+            240,
+            Intrinsics {
+                fx: 223.0,
+                fy: 223.0,
+                cx: 212.3,
+                cy: 118.9,
+            },
+        );
+        let mut planner = Planner::new(PlannerConfig::UPSTREAM, model.clone())
+            .unwrap()
+            .with_camera(&camera)
+            .unwrap();
+        assert_eq!(planner.camera(), Some(&camera));
+        let mut arena = vec![0u8; planner.arena_bytes()];
+        let data: Vec<u8> = (0..424 * 240)
+            .flat_map(|i| (3000u16 + (i % 424) as u16).to_le_bytes())
+            .collect();
+        let big = DepthFrame {
+            width: 424,
+            height: 240,
+            data: &data,
+            ..frame(&data)
+        };
+        let report = planner.plan(&mut arena, &big, &STATE).unwrap();
+        let stats = report.depth.unwrap();
+        // 87 deg of the network's 90: a few columns and rows out of view, filled, not degraded.
+        assert!(stats.out_of_view_pixels > 0 && !stats.degraded, "{stats:?}");
+        let small = frame_data(0.0);
+        assert!(matches!(
+            planner.plan(&mut arena, &frame(&small), &STATE),
+            Err(PlannerError::Preprocess(
+                PreprocessError::FrameSizeMismatch { .. }
+            ))
+        ));
+        // A refused camera is a typed error naming the field; the planner keeps its camera.
+        let mut bad = camera;
+        bad.intrinsics.fy = f32::NAN;
+        assert_eq!(
+            planner.set_camera(&bad),
+            Err(PlannerError::Camera(CameraError::NotFinite {
+                field: CameraField::Fy
+            }))
+        );
+        assert_eq!(planner.camera(), Some(&camera));
+        assert!(planner.plan(&mut arena, &big, &STATE).is_ok());
     }
 
     #[test]

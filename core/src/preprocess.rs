@@ -547,7 +547,9 @@ pub struct DepthLut {
 
 impl DepthLut {
     /// The table for `units_per_metre`, `config` and `quant`; `None` when the steps are too
-    /// narrow for [`LUT_LEN`] buckets (conversion then stays in `f32`).
+    /// narrow for [`LUT_LEN`] buckets (conversion then stays in `f32`). Out of line, as
+    /// `Reprojection::new`: built in its own stack frame.
+    #[inline(never)]
     pub fn new(
         units_per_metre: f32,
         config: &PreprocessConfig,
@@ -784,8 +786,10 @@ fn scan_fill<T: Sample>(out: &mut [T], valid: &[u32; MASK_WORDS]) {
     }
 }
 
-// The private driver of both sample types; the public entry points take few arguments.
+// The private driver of both sample types; the public entry points take few arguments. Out of
+// line: its masks and row tables live in its own stack frame, not beside the network's.
 #[allow(clippy::too_many_arguments)]
+#[inline(never)]
 fn run<T: Sample>(
     frame: &DepthFrame<'_>,
     reproj: &Reprojection,
@@ -973,6 +977,7 @@ pub struct Preprocessor {
 
 impl Preprocessor {
     /// Checks `config` and `quant` and builds the conversion table.
+    #[inline(never)]
     pub fn new(
         reprojection: Reprojection,
         config: PreprocessConfig,
@@ -1000,6 +1005,7 @@ impl Preprocessor {
 
     /// The same parameters for another camera (the table is kept when the depth unit is the
     /// same).
+    #[inline(never)]
     pub fn with_reprojection(self, reprojection: Reprojection) -> Self {
         if reprojection.camera().units_per_metre == self.reprojection.camera().units_per_metre {
             Preprocessor {

@@ -398,7 +398,7 @@ fn run_cases(inputs: &[u8]) -> Vec<(String, Outcome)> {
     let mut buf = vec![0u8; golden::FRAME_BYTES_MAX];
     for case in records {
         let case = case.expect("case decodes");
-        planner = golden::configure(planner, &case).expect("the case's camera");
+        golden::configure(&mut planner, &case).expect("the case's camera");
         if case.reset {
             planner.reset();
         }

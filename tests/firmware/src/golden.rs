@@ -185,18 +185,16 @@ impl<'a> Case<'a> {
     }
 }
 
-/// `planner`, configured with `case`'s camera and resampling when the case names one.
-pub fn configure<'m>(planner: Planner<'m>, case: &Case<'_>) -> Result<Planner<'m>, PlannerError> {
-    match case.camera() {
-        None => Ok(planner),
-        Some((camera, resample)) => {
-            let pre = PreprocessConfig {
-                resample,
-                ..PreprocessConfig::from_planner(planner.config())
-            };
-            Ok(planner.with_camera(&camera)?.with_preprocess(pre))
-        }
+/// Configures `planner` in place with `case`'s camera and resampling when the case names one.
+pub fn configure(planner: &mut Planner<'_>, case: &Case<'_>) -> Result<(), PlannerError> {
+    if let Some((camera, resample)) = case.camera() {
+        planner.set_camera(&camera)?;
+        planner.set_preprocess(PreprocessConfig {
+            resample,
+            ..PreprocessConfig::from_planner(planner.config())
+        });
     }
+    Ok(())
 }
 
 /// Head of `expected.bin`: which model and inputs the expectations belong to.

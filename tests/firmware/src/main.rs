@@ -155,13 +155,10 @@ fn run(counter: &Counter, arena: &mut [u8], frame_buf: &mut [u8]) -> bool {
             plan_stack = plan_stack.max(board::stack_high_water().0);
             board::repaint_stack();
             let t = counter.instructions();
-            planner = match golden::configure(planner, &case) {
-                Ok(p) => p,
-                Err(e) => {
-                    hprintln!("{}: camera refused: {:?}", case.name, e);
-                    return false;
-                }
-            };
+            if let Err(e) = golden::configure(&mut planner, &case) {
+                hprintln!("{}: camera refused: {:?}", case.name, e);
+                return false;
+            }
             hprintln!(
                 "FW camera_config_instructions {} {}",
                 case.name,
