@@ -100,32 +100,27 @@ where
     PossibleValuesParser::new(names).try_map(|s| s.parse::<T>())
 }
 
-/// Parses `x,y,z` (metres) for the goal and vector options.
-pub fn parse_vec3(s: &str) -> Result<[f32; 3], String> {
+/// Parses `N` comma-separated finite numbers; `names` says which, for the error.
+fn parse_finite<const N: usize>(s: &str, names: &str) -> Result<[f32; N], String> {
     let v: Vec<f32> = s
         .split(',')
         .map(|p| p.trim().parse::<f32>())
         .collect::<Result<_, _>>()
         .map_err(|e| format!("{s:?}: {e}"))?;
-    match v.as_slice() {
-        [x, y, z] if v.iter().all(|c| c.is_finite()) => Ok([*x, *y, *z]),
-        _ => Err(format!("{s:?}: expected three finite numbers x,y,z")),
+    match <[f32; N]>::try_from(v.as_slice()) {
+        Ok(a) if a.iter().all(|c| c.is_finite()) => Ok(a),
+        _ => Err(format!("{s:?}: expected {N} finite numbers {names}")),
     }
+}
+
+/// Parses `x,y,z` (metres) for the goal and vector options.
+pub fn parse_vec3(s: &str) -> Result<[f32; 3], String> {
+    parse_finite(s, "x,y,z")
 }
 
 /// Parses `fx,fy,cx,cy` (pixels) for `--intrinsics`.
 pub fn parse_intrinsics(s: &str) -> Result<[f32; 4], String> {
-    let v: Vec<f32> = s
-        .split(',')
-        .map(|p| p.trim().parse::<f32>())
-        .collect::<Result<_, _>>()
-        .map_err(|e| format!("{s:?}: {e}"))?;
-    match v.as_slice() {
-        [fx, fy, cx, cy] if v.iter().all(|c| c.is_finite()) => Ok([*fx, *fy, *cx, *cy]),
-        _ => Err(format!(
-            "{s:?}: expected four finite numbers fx,fy,cx,cy (pixels)"
-        )),
-    }
+    parse_finite(s, "fx,fy,cx,cy (pixels)")
 }
 
 /// Parses a `--camera` name: `upstream` (the simulator's 160 x 90, 90 deg), `d435` (a
