@@ -221,6 +221,28 @@ impl core::fmt::Display for CameraError {
 
 impl core::error::Error for CameraError {}
 
+impl core::fmt::Display for Camera {
+    /// `848x480, fx 421.50 fy 421.50 cx 424.20 cy 238.90 (89.9 x 59.3 deg), 1000 units/m,
+    /// pitch 0.0 deg`.
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        let k = &self.intrinsics;
+        write!(
+            f,
+            "{}x{}, fx {:.2} fy {:.2} cx {:.2} cy {:.2} ({:.1} x {:.1} deg), {} units/m, pitch {:.1} deg",
+            self.width,
+            self.height,
+            k.fx,
+            k.fy,
+            k.cx,
+            k.cy,
+            self.hfov().to_degrees(),
+            self.vfov().to_degrees(),
+            self.units_per_metre,
+            self.pitch.to_degrees()
+        )
+    }
+}
+
 impl Camera {
     /// A camera with `intrinsics`, millimetre depth and no pitch.
     pub const fn new(width: u16, height: u16, intrinsics: Intrinsics) -> Camera {
@@ -473,12 +495,16 @@ impl Reprojection {
             f64::from(k.cy),
         );
         let (fxn, fyn, cyn) = (f64::from(n.fx), f64::from(n.fy), f64::from(n.cy));
-        // Camera row of the body ray at network row coordinate `v` (pixel-centre units); the
-        // forward component stays positive: |b| < 0.6 and |pitch| <= 45 deg.
-        let row_at = |v: f64| {
+        // The body ray of network row coordinate `v` (pixel-centre units) in the camera: its
+        // forward and up components per unit body +x. Forward stays positive: |b| < 0.6 and
+        // |pitch| <= 45 deg.
+        let ray = |v: f64| {
             let b = (cyn - v) / fyn;
-            let forward = cos_p - b * sin_p;
-            cy - fy * (sin_p + b * cos_p) / forward
+            (cos_p - b * sin_p, sin_p + b * cos_p)
+        };
+        let row_at = |v: f64| {
+            let (forward, up) = ray(v);
+            cy - fy * up / forward
         };
         let mut rows = [Span::NONE; INPUT_HEIGHT];
         let mut col_scale = [0i64; INPUT_HEIGHT];
@@ -496,8 +522,7 @@ impl Reprojection {
                 to_q32(row_at(vf + 0.5)),
                 camera.height,
             );
-            let b = (cyn - vf) / fyn;
-            let forward = cos_p - b * sin_p;
+            let (forward, _) = ray(vf);
             *scale = to_q32(fx / (fxn * forward));
             *ds = (1.0 / forward) as f32;
         }
@@ -711,6 +736,10 @@ mod tests {
     fn every_field_is_validated() {
         let good = Camera::upstream_resize(640, 480).unwrap();
         assert!(good.validate().is_ok());
+        assert_eq!(
+            std::format!("{}", Camera::upstream_resize(160, 90).unwrap()),
+            "160x90, fx 80.00 fy 80.00 cx 80.00 cy 45.00 (90.0 x 58.7 deg), 1000 units/m, pitch 0.0 deg"
+        );
         let mut c = good;
         c.width = 63;
         assert!(matches!(

@@ -271,12 +271,16 @@ impl core::error::Error for PreprocessError {}
 
 /// A sample type the pipeline can produce: `i8` (quantized) or `f32` (normalised).
 trait Sample: Copy {
+    /// The type takes the [`DepthLut`] (`from_lut` is `Some` for every value).
+    const TABLE: bool;
     fn mean(values: &[Self; 4], n: usize) -> Self;
     /// The value of a valid `16UC1` sample through the table, if this type uses it.
     fn from_lut(lut: &DepthLut, raw: u16) -> Option<Self>;
 }
 
 impl Sample for i8 {
+    const TABLE: bool = true;
+
     fn mean(values: &[i8; 4], n: usize) -> i8 {
         let sum: i32 = values.iter().take(n).map(|&v| v as i32).sum();
         let n = n.max(1) as i32;
@@ -290,6 +294,8 @@ impl Sample for i8 {
 }
 
 impl Sample for f32 {
+    const TABLE: bool = false;
+
     fn mean(values: &[f32; 4], n: usize) -> f32 {
         let mut sum = 0.0f32;
         for &v in values.iter().take(n) {
@@ -485,8 +491,8 @@ fn sample_row(
 }
 
 /// 32 network pixels of a row through the one-loop path: the `16UC1` value at each byte offset
-/// of `at` in `line` (0 past its end), valid from `min_raw` (at least 1) on, converted by `lut`;
-/// invalid pixels get `empty`. Returns the validity mask word.
+/// of `at` in `line` (0 past its end), valid from `min_raw` (at least 1) on, converted by `lut`
+/// (only for types with `T::TABLE`); invalid pixels get `empty`. Returns the validity mask word.
 #[inline(always)]
 fn nearest_word<T: Sample>(
     line: &[u8],
@@ -818,6 +824,7 @@ fn run<T: Sample>(
     // One loop per row for the common case (nearest, `16UC1`, the conversion table); the
     // general path below is its reference (`fast_rows: false` in the tests).
     let fast_rows = fast
+        && T::TABLE
         && lut.is_some()
         && min_raw > 0
         && config.resample == Resample::Nearest

@@ -210,21 +210,9 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
             let r = Reprojection::new(c)
                 .with_context(|| format!("the camera from {source} cannot be planned with"))?;
             let (rows, cols) = r.coverage();
-            let k = c.intrinsics;
             eprintln!(
-                "camera {}x{} from {source}: fx {:.2} fy {:.2} cx {:.2} cy {:.2}, {:.1} x {:.1} \
-                 deg, {} units/m, pitch {:.1} deg; sees {rows} of the network's 96 rows and at \
-                 least {cols} of its 160 columns; {:?} sampling",
-                c.width,
-                c.height,
-                k.fx,
-                k.fy,
-                k.cx,
-                k.cy,
-                c.hfov().to_degrees(),
-                c.vfov().to_degrees(),
-                c.units_per_metre,
-                args.pitch,
+                "camera from {source}: {c}; sees {rows} of the network's 96 rows and at least \
+                 {cols} of its 160 columns; {:?} sampling",
                 args.resample
             );
         }
@@ -233,25 +221,14 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
              160x96, 480x270 or 640x480; give --intrinsics for others)"
         ),
     }
+    let camera = camera.map(|(c, _)| c);
     let mut int8 = blob
         .as_deref()
-        .map(|b| -> anyhow::Result<Int8Planner<'_>> {
-            let p = Int8Planner::new(b, config)?;
-            match &camera {
-                Some((c, _)) => p.with_camera(c, args.resample),
-                None => Ok(p),
-            }
-        })
+        .map(|b| Int8Planner::new(b, config)?.with_camera(camera.as_ref(), args.resample))
         .transpose()?;
     let mut float = float_model
         .as_ref()
-        .map(|m| -> anyhow::Result<FloatPlanner<'_>> {
-            let p = FloatPlanner::new(m, config);
-            match &camera {
-                Some((c, _)) => p.with_camera(c, args.resample),
-                None => Ok(p),
-            }
-        })
+        .map(|m| FloatPlanner::new(m, config).with_camera(camera.as_ref(), args.resample))
         .transpose()?;
     match (&int8, &float) {
         (None, None) => eprintln!(

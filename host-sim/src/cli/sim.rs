@@ -451,18 +451,9 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
         args.sensing
     );
     if spec.camera != Intrinsics::UPSTREAM {
-        let k = spec.camera;
         println!(
-            "camera {}x{}, fx {:.1} fy {:.1} cx {:.1} cy {:.1} ({:.1} x {:.1} deg), reprojected \
-             by the core's camera model, {:?} sampling",
-            k.width,
-            k.height,
-            k.fx,
-            k.fy,
-            k.cx,
-            k.cy,
-            k.hfov().to_degrees(),
-            k.vfov().to_degrees(),
+            "camera {}, reprojected by the core's camera model, {:?} sampling",
+            spec.camera.core_camera(),
             args.resample
         );
     }
@@ -592,26 +583,20 @@ fn fly_suite(
     let camera = (spec.camera != Intrinsics::UPSTREAM).then(|| spec.camera.core_camera());
     let make = move |config| -> anyhow::Result<Box<dyn Planner + '_>> {
         Ok(match choice {
-            PlannerChoice::Int8 => {
-                let p = Int8Planner::new(
+            PlannerChoice::Int8 => Box::new(
+                Int8Planner::new(
                     blob.ok_or_else(|| anyhow::anyhow!("int8 planner without a blob"))?,
                     config,
-                )?;
-                Box::new(match &camera {
-                    Some(c) => p.with_camera(c, resample)?,
-                    None => p,
-                })
-            }
-            PlannerChoice::Float => {
-                let p = FloatPlanner::new(
+                )?
+                .with_camera(camera.as_ref(), resample)?,
+            ),
+            PlannerChoice::Float => Box::new(
+                FloatPlanner::new(
                     float.ok_or_else(|| anyhow::anyhow!("float planner without weights"))?,
                     config,
-                );
-                Box::new(match &camera {
-                    Some(c) => p.with_camera(c, resample)?,
-                    None => p,
-                })
-            }
+                )
+                .with_camera(camera.as_ref(), resample)?,
+            ),
             _ => {
                 let params = BaselineParams {
                     reject_clearance: radius + 0.15,

@@ -58,10 +58,18 @@ impl<'m> FloatPlanner<'m> {
         }
     }
 
-    /// Plans on frames of `camera`, sampled by `resample` (as [`Int8Planner::with_camera`]).
-    pub fn with_camera(mut self, camera: &Camera, resample: Resample) -> anyhow::Result<Self> {
-        self.reprojection = Some(Reprojection::new(camera).map_err(|e| anyhow::anyhow!("{e}"))?);
-        self.preprocess.resample = resample;
+    /// Plans on frames of `camera`, sampled by `resample` (as [`Int8Planner::with_camera`]);
+    /// `None` keeps upstream's resize.
+    pub fn with_camera(
+        mut self,
+        camera: Option<&Camera>,
+        resample: Resample,
+    ) -> anyhow::Result<Self> {
+        if let Some(camera) = camera {
+            let r = Reprojection::new(camera).map_err(|e| anyhow::anyhow!("{e}"))?;
+            self.reprojection = Some(r);
+            self.preprocess.resample = resample;
+        }
         Ok(self)
     }
 
@@ -110,18 +118,22 @@ impl<'b> Int8Planner<'b> {
         })
     }
 
-    /// Plans on frames of `camera` (the core's [`Planner::with_camera`]), sampled by
-    /// `resample`.
-    pub fn with_camera(mut self, camera: &Camera, resample: Resample) -> anyhow::Result<Self> {
-        let pre = PreprocessConfig {
-            resample,
-            ..PreprocessConfig::from_planner(self.planner.config())
-        };
-        self.planner = self
-            .planner
-            .with_camera(camera)
-            .map_err(|e| anyhow::anyhow!("{e}"))?
-            .with_preprocess(pre);
+    /// Plans on frames of `camera` (the core's [`Planner::set_camera`]), sampled by
+    /// `resample`; `None` keeps upstream's resize.
+    pub fn with_camera(
+        mut self,
+        camera: Option<&Camera>,
+        resample: Resample,
+    ) -> anyhow::Result<Self> {
+        if let Some(camera) = camera {
+            self.planner
+                .set_camera(camera)
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+            self.planner.set_preprocess(PreprocessConfig {
+                resample,
+                ..PreprocessConfig::from_planner(self.planner.config())
+            });
+        }
         Ok(self)
     }
 
