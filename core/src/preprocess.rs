@@ -27,13 +27,15 @@
 //!    down); the filled pixels become valid for the next pass. A hole of radius `r` closes
 //!    in `r` passes; since every pass only reads the previous pass's pixels, the result does
 //!    not depend on scan order. At most `max_fill_passes` passes (16 by default); a pass
-//!    skips whole 32-pixel words that are valid and costs about one neighbour check per
-//!    invalid pixel. Holes still open after them (wider than 32 pixels) are closed by a
-//!    **scan fill**: each invalid pixel takes the nearest valid pixel of its row (tie: mean),
-//!    then rows without any valid pixel copy the nearest such row (tie: mean); O(pixels).
-//!    So the worst case is bounded (16 passes + 2 scans). Bookkeeping is two 1 920-byte
-//!    bitmasks and 320 bytes of row indices on the stack. A frame without any valid pixel is
-//!    filled with `empty_fill` (0 = obstacle at the camera: the conservative choice).
+//!    finds its holes 32 at a time (the valid mask dilated by one pixel, minus itself) and
+//!    visits only the rows that changed in the pass before or border one that did, so it
+//!    costs one neighbour visit per hole it fills. Holes still open after them (wider than 32
+//!    pixels) are closed by a **scan fill**: each invalid pixel takes the nearest valid pixel
+//!    of its row (tie: mean), then rows without any valid pixel copy the nearest such row
+//!    (tie: mean); O(pixels). So the worst case is bounded (16 passes + 2 scans). Bookkeeping
+//!    is a 1 920-byte bitmask, 192 bytes of row flags and 320 bytes of row indices on the
+//!    stack. A frame without any valid pixel is filled with `empty_fill` (0 = obstacle at the
+//!    camera: the conservative choice).
 //! 7. **Report** the invalid fraction (of the 15 360 network pixels, before filling; pixels
 //!    out of the camera's view included) and the degraded flag
 //!    (`invalid_fraction > degraded_fraction`, 0.5 by default).
@@ -273,17 +275,30 @@ impl core::error::Error for PreprocessError {}
 trait Sample: Copy {
     /// The type takes the [`DepthLut`] (`from_lut` is `Some` for every value).
     const TABLE: bool;
-    fn mean(values: &[Self; 4], n: usize) -> Self;
+    /// A running sum of at most four samples.
+    type Sum: Copy;
+    const ZERO: Self::Sum;
+    fn add(sum: Self::Sum, v: Self) -> Self::Sum;
+    /// The mean of `n` (1 to 4) samples of `sum`.
+    fn mean_of(sum: Self::Sum, n: usize) -> Self;
     /// The value of a valid `16UC1` sample through the table, if this type uses it.
     fn from_lut(lut: &DepthLut, raw: u16) -> Option<Self>;
+    /// The samples as the table's type (`Some` exactly when `TABLE`).
+    fn as_i8(px: &mut [Self]) -> Option<&mut [i8]>;
 }
 
 impl Sample for i8 {
     const TABLE: bool = true;
 
-    fn mean(values: &[i8; 4], n: usize) -> i8 {
-        let sum: i32 = values.iter().take(n).map(|&v| v as i32).sum();
-        let n = n.max(1) as i32;
+    type Sum = i32;
+    const ZERO: i32 = 0;
+
+    fn add(sum: i32, v: i8) -> i32 {
+        sum + i32::from(v)
+    }
+
+    fn mean_of(sum: i32, n: usize) -> i8 {
+        let n = n.clamp(1, 4) as i32;
         // Round half up: floor((2 sum + n) / 2n).
         (2 * sum + n).div_euclid(2 * n).clamp(-128, 127) as i8
     }
@@ -291,20 +306,31 @@ impl Sample for i8 {
     fn from_lut(lut: &DepthLut, raw: u16) -> Option<i8> {
         Some(lut.convert(raw))
     }
+
+    fn as_i8(px: &mut [i8]) -> Option<&mut [i8]> {
+        Some(px)
+    }
 }
 
 impl Sample for f32 {
     const TABLE: bool = false;
 
-    fn mean(values: &[f32; 4], n: usize) -> f32 {
-        let mut sum = 0.0f32;
-        for &v in values.iter().take(n) {
-            sum += v;
-        }
-        sum / n.max(1) as f32
+    type Sum = f32;
+    const ZERO: f32 = 0.0;
+
+    fn add(sum: f32, v: f32) -> f32 {
+        sum + v
+    }
+
+    fn mean_of(sum: f32, n: usize) -> f32 {
+        sum / n.clamp(1, 4) as f32
     }
 
     fn from_lut(_: &DepthLut, _: u16) -> Option<f32> {
+        None
+    }
+
+    fn as_i8(_: &mut [f32]) -> Option<&mut [i8]> {
         None
     }
 }
@@ -490,32 +516,26 @@ fn sample_row(
     out_of_view
 }
 
-/// 32 network pixels of a row through the one-loop path: the `16UC1` value at each byte offset
-/// of `at` in `line` (0 past its end), valid from `min_raw` (at least 1) on, converted by `lut`
-/// (only for types with `T::TABLE`); invalid pixels get `empty`. Returns the validity mask word.
+/// 32 network pixels of a row through the one-loop path: the `16UC1` value of each camera
+/// column of `at` in `line` (none past its end: out of view), valid from `min_raw` (at least 1)
+/// on, converted by `lut`. Invalid pixels get an unspecified value (hole filling overwrites
+/// every one). Returns the validity mask word.
 #[inline(always)]
-fn nearest_word<T: Sample>(
-    line: &[u8],
-    at: &[u32],
-    px: &mut [T],
+fn nearest_word(
+    line: &[[u8; 2]],
+    at: &[u16],
+    px: &mut [i8],
     min_raw: u32,
     lut: &DepthLut,
-    empty: T,
     decode: fn([u8; 2]) -> u16,
 ) -> u32 {
+    // Each pixel's bit enters at the top and moves down: after 32 pixels, pixel b is bit b.
     let mut word = 0u32;
-    for (b, (slot, &off)) in px.iter_mut().zip(at).enumerate() {
-        let off = off as usize;
-        let raw = line
-            .get(off..off + 2)
-            .and_then(|p| p.as_chunks::<2>().0.first().copied())
-            .map_or(0, decode);
-        let ok = u32::from(raw) >= min_raw;
-        *slot = match T::from_lut(lut, raw) {
-            Some(q) if ok => q,
-            _ => empty,
-        };
-        word |= u32::from(ok) << b;
+    let last_invalid = min_raw as i32 - 1;
+    for (slot, &x) in px.iter_mut().zip(at) {
+        let raw = line.get(usize::from(x)).copied().map_or(0, decode);
+        word = (word >> 1) | ((last_invalid - i32::from(raw)) as u32 & 0x8000_0000);
+        *slot = lut.convert(raw);
     }
     word
 }
@@ -535,20 +555,19 @@ const LUT_LEN: usize = 512;
 
 /// The exact `16UC1` value -> int8 network input conversion of one depth unit, configuration
 /// and input quantization, as a table: `quantize(min(raw / units, max_depth) / max_depth)` is a
-/// non-decreasing step function of `raw` with at most 256 steps, so buckets of `2^shift` values,
-/// narrower than the narrowest step, hold at most one step each. Built by evaluating the
-/// conversion itself (binary search for every step), so a lookup equals the float path bit for
-/// bit; 2 KiB, built once per [`Preprocessor`].
+/// non-decreasing step function of `raw` with at most 256 steps, constant from the last step
+/// (`top`) on, so buckets of `2^shift` values, narrower than the narrowest step, hold at most
+/// one step each. One word per bucket: the last value before its step (bits 0-15; 65 535:
+/// no step), the value before the step (bits 16-23) and its exclusive or with the value from
+/// the step on (bits 24-31). Built by evaluating the conversion itself (binary search for
+/// every step), so a lookup equals the float path bit for bit; 2 KiB, built once per
+/// [`Preprocessor`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct DepthLut {
-    /// Values at or above it convert to `top_q`.
+    /// Values above it convert as it does (its bucket holds the last step).
     top: u16,
-    top_q: i8,
     shift: u8,
-    base: [i8; LUT_LEN],
-    after: [i8; LUT_LEN],
-    /// The value in each bucket from which it converts to `after` (`u16::MAX`: none).
-    step_at: [u16; LUT_LEN],
+    bucket: [u32; LUT_LEN],
 }
 
 impl DepthLut {
@@ -571,18 +590,12 @@ impl DepthLut {
         };
         let min_raw = mono16_min_valid(config.min_valid_depth, units_per_metre);
         let max = u32::from(u16::MAX);
-        let mut lut = DepthLut {
-            top: 0,
-            top_q: q(max),
-            shift: 0,
-            base: [0; LUT_LEN],
-            after: [0; LUT_LEN],
-            step_at: [u16::MAX; LUT_LEN],
+        let word = |before: i8, step: Option<(u32, i8)>| {
+            let (last_before, after) = step.map_or((max, before), |(at, q)| (at - 1, q));
+            last_before | u32::from(before as u8) << 16 | u32::from((before ^ after) as u8) << 24
         };
-        if min_raw > max {
-            return Some(lut);
-        }
-        // The first value of every step from `min_raw` on, by binary search.
+        // The first value of every step from `min_raw` on, by binary search (none when no
+        // value is valid: the table is then never read).
         let first_above = |from: u32, level: i8| {
             let (mut lo, mut hi) = (from, max + 1); // q(lo) <= level < q(hi) (hi virtual)
             while hi - lo > 1 {
@@ -621,42 +634,32 @@ impl DepthLut {
         if buckets > LUT_LEN {
             return None;
         }
-        lut.top = top.min(max) as u16;
-        lut.shift = shift;
+        let mut lut = DepthLut {
+            top: top.min(max) as u16,
+            shift,
+            bucket: [word(q(max), None); LUT_LEN],
+        };
         let mut next_step = steps.iter().copied().peekable();
-        for b in 0..buckets {
+        for (b, slot) in lut.bucket.iter_mut().enumerate().take(buckets) {
             let start = ((b as u32) << shift).max(min_raw);
-            let end = ((b as u32 + 1) << shift).min(top);
-            if let Some(slot) = lut.base.get_mut(b) {
-                *slot = q(start);
-            }
+            let end = (b as u32 + 1) << shift;
             while next_step.next_if(|&s| s <= start).is_some() {}
-            if let Some(s) = next_step.next_if(|&s| s < end) {
-                if let (Some(at), Some(after)) = (lut.step_at.get_mut(b), lut.after.get_mut(b)) {
-                    *at = s as u16;
-                    *after = q(s);
-                }
-            }
+            let step = next_step.next_if(|&s| s < end).map(|s| (s, q(s)));
+            *slot = word(q(start), step);
         }
         Some(lut)
     }
 
-    /// The int8 input of a valid `16UC1` value.
+    /// The int8 input of a valid `16UC1` value (one at least the configuration's minimum).
+    #[inline(always)]
     pub fn convert(&self, raw: u16) -> i8 {
-        if raw >= self.top {
-            return self.top_q;
-        }
-        let b = usize::from(raw.checked_shr(u32::from(self.shift)).unwrap_or(0));
-        match (self.base.get(b), self.after.get(b), self.step_at.get(b)) {
-            (Some(&base), Some(&after), Some(&at)) => {
-                if raw >= at {
-                    after
-                } else {
-                    base
-                }
-            }
-            _ => self.top_q,
-        }
+        let r = raw.min(self.top);
+        // `top >> shift` is a bucket (checked at construction): the mask never changes it.
+        let b = usize::from(r.wrapping_shr(u32::from(self.shift))) & (LUT_LEN - 1);
+        let w = self.bucket.get(b).copied().unwrap_or(0);
+        // All ones from the step on, else zero: the sign of `last_before - r`.
+        let from_step = ((w & 0xffff) as i32 - i32::from(r)) >> 31;
+        ((w >> 16) ^ ((w >> 24) & from_step as u32)) as u8 as i8
     }
 }
 
@@ -664,38 +667,138 @@ impl DepthLut {
 const ROW_WORDS: usize = INPUT_WIDTH / 32;
 const _: () = assert!(INPUT_WIDTH.is_multiple_of(32));
 
-/// The invalid pixels with at least one valid 4-neighbour: `valid` dilated by one pixel,
-/// minus `valid`.
-fn frontier(valid: &[u32; MASK_WORDS]) -> [u32; MASK_WORDS] {
-    let mut out = [0u32; MASK_WORDS];
-    let zero = [0u32; ROW_WORDS];
-    let rows = valid.chunks_exact(ROW_WORDS);
-    for (y, (o, here)) in out.chunks_exact_mut(ROW_WORDS).zip(rows).enumerate() {
-        let up = y
-            .checked_sub(1)
-            .and_then(|r| valid.get(r * ROW_WORDS..(r + 1) * ROW_WORDS))
-            .unwrap_or(&zero);
-        let down = valid
+/// One hole of a fill pass at pixel `i`: the mean of the neighbours whose bits are set, summed
+/// in the documented order up, left, right, down (the order of the `f32` sum).
+#[inline(always)]
+fn fill_hole<T: Sample>(out: &mut [T], i: usize, [up, left, right, down]: [bool; 4]) {
+    let mut sum = T::ZERO;
+    let mut n = 0;
+    let neighbours = [
+        (up, i.wrapping_sub(INPUT_WIDTH)),
+        (left, i.wrapping_sub(1)),
+        (right, i + 1),
+        (down, i + INPUT_WIDTH),
+    ];
+    for (has, j) in neighbours {
+        if let (true, Some(&v)) = (has, out.get(j)) {
+            sum = T::add(sum, v);
+            n += 1;
+        }
+    }
+    if let (Some(slot), true) = (out.get_mut(i), n > 0) {
+        *slot = T::mean_of(sum, n);
+    }
+}
+
+/// One pass of hole filling, the reference: every invalid pixel with a valid 4-neighbour takes
+/// the mean of its valid neighbours, all read from the pixels valid before the pass. Returns the
+/// pixels filled, which are valid from then on.
+fn fill_pass_reference<T: Sample>(out: &mut [T], valid: &mut [u32; MASK_WORDS]) -> u32 {
+    let mut filled = [0u32; MASK_WORDS];
+    let mut count = 0;
+    for i in 0..INPUT_PIXELS {
+        let (y, x) = (i / INPUT_WIDTH, i % INPUT_WIDTH);
+        if bit(valid, i) {
+            continue;
+        }
+        let has = [
+            y > 0 && bit(valid, i - INPUT_WIDTH),
+            x > 0 && bit(valid, i - 1),
+            x + 1 < INPUT_WIDTH && bit(valid, i + 1),
+            y + 1 < INPUT_HEIGHT && bit(valid, i + INPUT_WIDTH),
+        ];
+        if has.contains(&true) {
+            fill_hole(out, i, has);
+            set_bit(&mut filled, i);
+            count += 1;
+        }
+    }
+    for (v, f) in valid.iter_mut().zip(filled) {
+        *v |= f;
+    }
+    count
+}
+
+/// The rows whose pixels changed in the last fill pass: only their holes and their
+/// neighbour rows' holes can become fillable in the next one.
+struct ChangedRows([bool; INPUT_HEIGHT]);
+
+impl ChangedRows {
+    /// Before the first pass: every row may have holes to fill.
+    fn all() -> Self {
+        ChangedRows([true; INPUT_HEIGHT])
+    }
+
+    fn near(&self, y: usize) -> bool {
+        let at = |r: Option<usize>| r.and_then(|r| self.0.get(r)).copied().unwrap_or(false);
+        at(y.checked_sub(1)) || at(Some(y)) || at(Some(y + 1))
+    }
+}
+
+/// [`fill_pass_reference`] a row and a mask word at a time: the holes a pass can fill are the
+/// valid mask dilated by one pixel minus itself, found 32 at a time with the neighbours' bits.
+/// Rows without holes, and rows of which neither they nor a neighbour row changed in the
+/// last pass (`changed`, updated for the next one), are skipped. Each row keeps its mask from
+/// before the pass for the row below it, so the mask is updated in place.
+fn fill_pass<T: Sample>(
+    out: &mut [T],
+    valid: &mut [u32; MASK_WORDS],
+    changed: &mut ChangedRows,
+) -> u32 {
+    let mut count = 0;
+    let mut now = ChangedRows([false; INPUT_HEIGHT]);
+    let mut above = [0u32; ROW_WORDS];
+    for (y, row_changed) in now.0.iter_mut().enumerate() {
+        let here: [u32; ROW_WORDS] = valid
+            .get(y * ROW_WORDS..(y + 1) * ROW_WORDS)
+            .and_then(|r| r.try_into().ok())
+            .unwrap_or([u32::MAX; ROW_WORDS]);
+        if !changed.near(y) || here.iter().all(|&w| w == u32::MAX) {
+            above = here;
+            continue;
+        }
+        let below: [u32; ROW_WORDS] = valid
             .get((y + 1) * ROW_WORDS..(y + 2) * ROW_WORDS)
-            .unwrap_or(&zero);
+            .and_then(|r| r.try_into().ok())
+            .unwrap_or([0; ROW_WORDS]);
         // Bit b of word c is pixel x = 32 c + b: its left neighbour is bit b - 1 (bit 31 of
         // the previous word), its right neighbour bit b + 1 (bit 0 of the next word).
         let mut prev = 0u32;
+        let mut row_count = 0;
         for c in 0..ROW_WORDS {
             let w = here.get(c).copied().unwrap_or(u32::MAX);
             let next = here.get(c + 1).copied().unwrap_or(0);
-            if w != u32::MAX {
-                let left = (w << 1) | (prev >> 31);
-                let right = (w >> 1) | (next << 31);
-                let vertical = up.get(c).copied().unwrap_or(0) | down.get(c).copied().unwrap_or(0);
-                if let Some(slot) = o.get_mut(c) {
-                    *slot = (left | right | vertical) & !w;
-                }
-            }
+            let last = prev;
             prev = w;
+            if w == u32::MAX {
+                continue;
+            }
+            let left = (w << 1) | (last >> 31);
+            let right = (w >> 1) | (next << 31);
+            let up = above.get(c).copied().unwrap_or(0);
+            let down = below.get(c).copied().unwrap_or(0);
+            let front = (left | right | up | down) & !w;
+            if front == 0 {
+                continue;
+            }
+            let mut holes = front;
+            while holes != 0 {
+                let b = holes.trailing_zeros() as usize;
+                holes &= holes - 1;
+                let has = [up, left, right, down].map(|m| (m >> b) & 1 != 0);
+                fill_hole(out, y * INPUT_WIDTH + 32 * c + b, has);
+                row_count += 1;
+            }
+            if let Some(slot) = valid.get_mut(y * ROW_WORDS + c) {
+                *slot = w | front;
+            }
         }
+        *row_changed = row_count > 0;
+        count += row_count;
+        above = here;
     }
-    out
+    *changed = now;
+    count
 }
 
 fn bit(mask: &[u32; MASK_WORDS], i: usize) -> bool {
@@ -717,7 +820,7 @@ fn nearest<T: Sample>(a: Option<(usize, T)>, b: Option<(usize, T)>) -> Option<T>
         } else if db < da {
             vb
         } else {
-            T::mean(&[va, vb, va, vb], 2)
+            T::mean_of(T::add(T::add(T::ZERO, va), vb), 2)
         }),
         (Some((_, v)), None) | (None, Some((_, v))) => Some(v),
         (None, None) => None,
@@ -816,8 +919,8 @@ fn run<T: Sample>(
     let mut out_of_view_pixels = 0u32;
     let mut cols = [Span::default(); INPUT_WIDTH];
     let mut cols_of: Option<usize> = None;
-    // Byte offsets of the nearest pixels in a row (out of view: past any row).
-    let mut offsets = [0u32; INPUT_WIDTH];
+    // The nearest camera column of every network column (out of view: past any row).
+    let mut columns = [u16::MAX; INPUT_WIDTH];
     let mut cols_out_of_view = 0u32;
     let mut sampled = [Sampled::None; INPUT_WIDTH];
     let empty = convert(config.empty_fill);
@@ -834,12 +937,8 @@ fn run<T: Sample>(
         if !cols_of.is_some_and(|r| reproj.same_columns(r, v)) {
             reproj.column_spans(v, &mut cols);
             cols_of = Some(v);
-            for (o, c) in offsets.iter_mut().zip(&cols) {
-                *o = if c.in_view() {
-                    2 * u32::from(c.nearest)
-                } else {
-                    u32::MAX / 2
-                };
+            for (x, c) in columns.iter_mut().zip(&cols) {
+                *x = if c.in_view() { c.nearest } else { u16::MAX };
             }
             cols_out_of_view = cols.iter().filter(|c| !c.in_view()).count() as u32;
         }
@@ -848,20 +947,22 @@ fn run<T: Sample>(
         let lut = lut.filter(|_| scale.is_none());
         if let (Some(l), true, true) = (lut, fast_rows, span.in_view()) {
             // The common case as one loop: nearest 16UC1 samples straight to int8, 32 pixels
-            // (one mask word) at a time; out-of-view columns read past the row, as 0.
-            let line = frame_row(frame, step, span.nearest);
+            // (one mask word) at a time.
+            let (line, _) = frame_row(frame, step, span.nearest).as_chunks::<2>();
             let words = valid
                 .get_mut(v * ROW_WORDS..(v + 1) * ROW_WORDS)
                 .unwrap_or(&mut []);
             for ((mask, px), at) in words
                 .iter_mut()
                 .zip(row.chunks_exact_mut(32))
-                .zip(offsets.chunks_exact(32))
+                .zip(columns.chunks_exact(32))
             {
-                let word = if frame.big_endian {
-                    nearest_word(line, at, px, min_raw, l, empty, u16::from_be_bytes)
-                } else {
-                    nearest_word(line, at, px, min_raw, l, empty, u16::from_le_bytes)
+                let word = match T::as_i8(px) {
+                    Some(px) if frame.big_endian => {
+                        nearest_word(line, at, px, min_raw, l, u16::from_be_bytes)
+                    }
+                    Some(px) => nearest_word(line, at, px, min_raw, l, u16::from_le_bytes),
+                    None => 0,
                 };
                 *mask = word;
                 invalid += 32 - word.count_ones();
@@ -900,56 +1001,23 @@ fn run<T: Sample>(
         }
     }
     on_fill();
+    if invalid == INPUT_PIXELS as u32 {
+        // Nothing to fill from (the one-loop rows leave holes unspecified).
+        out.fill(empty);
+    }
     let mut passes = 0u16;
     let mut remaining = invalid;
     if invalid > 0 && invalid < INPUT_PIXELS as u32 {
         let cap = config.max_fill_passes.min(MAX_PASSES);
+        let mut changed = ChangedRows::all();
         while remaining > 0 && passes < cap {
             passes += 1;
-            let mut filled = [0u32; MASK_WORDS];
-            // Only the holes with a valid 4-neighbour can be filled in this pass: the mask
-            // dilated by one pixel (rows are whole words), minus the valid pixels. They are
-            // visited lowest index first, as a scan of every pixel would.
-            let front = frontier(&valid);
-            for (w, &word) in front.iter().enumerate() {
-                let mut holes = word;
-                while holes != 0 {
-                    let i = w * 32 + holes.trailing_zeros() as usize;
-                    holes &= holes - 1;
-                    let (y, x) = (i / INPUT_WIDTH, i % INPUT_WIDTH);
-                    let mut vals = [empty; 4];
-                    let mut n = 0;
-                    let mut take = |j: usize| {
-                        if let (Some(v), Some(slot)) = (out.get(j), vals.get_mut(n)) {
-                            *slot = *v;
-                            n += 1;
-                        }
-                    };
-                    // Up, left, right, down (the documented order of the f32 mean).
-                    if y > 0 && bit(&valid, i - INPUT_WIDTH) {
-                        take(i - INPUT_WIDTH);
-                    }
-                    if x > 0 && bit(&valid, i - 1) {
-                        take(i - 1);
-                    }
-                    if x + 1 < INPUT_WIDTH && bit(&valid, i + 1) {
-                        take(i + 1);
-                    }
-                    if y + 1 < INPUT_HEIGHT && bit(&valid, i + INPUT_WIDTH) {
-                        take(i + INPUT_WIDTH);
-                    }
-                    if n > 0 {
-                        if let Some(slot) = out.get_mut(i) {
-                            *slot = T::mean(&vals, n);
-                        }
-                        set_bit(&mut filled, i);
-                        remaining -= 1;
-                    }
-                }
-            }
-            for (v, f) in valid.iter_mut().zip(filled) {
-                *v |= f;
-            }
+            let filled = if fast {
+                fill_pass(out, &mut valid, &mut changed)
+            } else {
+                fill_pass_reference(out, &mut valid)
+            };
+            remaining -= filled.min(remaining);
         }
     }
     let mut scan_filled_pixels = 0;
@@ -1648,6 +1716,67 @@ mod tests {
                 assert_eq!(a, b, "camera {i} be {be}");
             }
         }
+    }
+
+    /// Random masks from sparse holes to one large hole and almost none valid, in both sample
+    /// types: the word-at-a-time pass equals the per-pixel reference, pass after pass until
+    /// every hole is filled.
+    #[test]
+    fn the_row_fill_pass_equals_the_reference() {
+        fn check<T: Sample + PartialEq + core::fmt::Debug>(
+            rng: &mut fastrand::Rng,
+            value: impl Fn(&mut fastrand::Rng) -> T,
+        ) {
+            for case in 0..60 {
+                let mut valid = [0u32; MASK_WORDS];
+                let p_valid = [0.9, 0.5, 0.1, 0.01][case % 4];
+                let (y0, x0) = (rng.usize(0..INPUT_HEIGHT), rng.usize(0..INPUT_WIDTH));
+                let (h, w) = (rng.usize(0..60), rng.usize(0..120));
+                for i in 0..INPUT_PIXELS {
+                    let (y, x) = (i / INPUT_WIDTH, i % INPUT_WIDTH);
+                    let in_hole = (y0..y0 + h).contains(&y) && (x0..x0 + w).contains(&x);
+                    if !in_hole && rng.f32() < p_valid {
+                        set_bit(&mut valid, i);
+                    }
+                }
+                let out: Vec<T> = (0..INPUT_PIXELS).map(|_| value(rng)).collect();
+                let (mut a, mut b) = (out.clone(), out);
+                let (mut va, mut vb) = (valid, valid);
+                // Until nothing is left to fill (or nothing can be: no valid pixel at all).
+                let mut changed = ChangedRows::all();
+                for pass in 0..MAX_PASSES {
+                    let fa = fill_pass(&mut a, &mut va, &mut changed);
+                    let fb = fill_pass_reference(&mut b, &mut vb);
+                    assert_eq!((fa, va), (fb, vb), "case {case} pass {pass}");
+                    assert_eq!(a, b, "case {case} pass {pass}");
+                    if fb == 0 {
+                        break;
+                    }
+                }
+            }
+        }
+        let mut rng = fastrand::Rng::with_seed(5);
+        check(&mut rng, |r| r.i8(..));
+        check(&mut rng, |r| r.f32());
+    }
+
+    /// The one-loop rows leave holes unspecified: a frame without one valid pixel still comes
+    /// out as the configured empty value everywhere, as through the general path.
+    #[test]
+    fn a_frame_without_valid_pixels_is_empty_through_the_one_loop_rows() {
+        let cam = profiles()[0].1;
+        let r = Reprojection::new(&cam).unwrap();
+        let n = cam.width as usize * cam.height as usize;
+        let data: Vec<u8> = (0..n).flat_map(|i| [(i % 3) as u8, 0]).collect(); // 0-2 mm
+        let f = frame(cam.width, cam.height, DepthEncoding::Mono16Mm, &data);
+        let fast = Preprocessor::new(r, PreprocessConfig::UPSTREAM, Q).unwrap();
+        let (mut a, mut b) = (vec![7i8; INPUT_PIXELS], vec![7i8; INPUT_PIXELS]);
+        let sa = fast.run(&f, &mut a).unwrap();
+        let sb = fast.reference().run(&f, &mut b).unwrap();
+        assert_eq!((sa, &a), (sb, &b));
+        assert_eq!(sa.invalid_pixels, INPUT_PIXELS as u32);
+        let empty = quantize_value(PreprocessConfig::UPSTREAM.empty_fill, Q.scale, Q.zero_point);
+        assert!(a.iter().all(|&v| v == empty));
     }
 
     #[test]

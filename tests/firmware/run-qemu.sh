@@ -14,9 +14,8 @@ FLASH_BUDGET=${FLASH_BUDGET:-1048576}            # 1 MiB: code + rodata + model 
 RAM_BUDGET=${RAM_BUDGET:-524288}                 # 512 KiB: .data + .bss (arena) + .uninit + stack high-water
 INFERENCE_BUDGET=${INFERENCE_BUDGET:-86000000}   # instructions per inference, worst golden case (DSP kernel: 68.5 M)
 PORTABLE_BUDGET=${PORTABLE_BUDGET:-240000000}    # the same with the portable kernels (YOPO_NO_DSP: 212 M)
-# Preprocessing of a D435-like 848 x 480 16UC1 frame, nearest (the golden case of that name);
-# the target is 1 M (docs/INTEGRATION.md, "Cameras").
-CAMERA_PREPROCESS_BUDGET=${CAMERA_PREPROCESS_BUDGET:-1600000}
+# Preprocessing of a D435-like 848 x 480 16UC1 frame, nearest (the golden case of that name).
+CAMERA_PREPROCESS_BUDGET=${CAMERA_PREPROCESS_BUDGET:-1000000}
 CPI=${CYCLES_PER_INSTRUCTION:-1.0}               # M7 cycles per instruction for the latency estimate
 CLOCK_MHZ=${CLOCK_MHZ:-480}
 QEMU=${QEMU:-qemu-system-arm}
