@@ -134,8 +134,11 @@ fn model(c: &mut Criterion) {
 }
 
 fn depth(c: &mut Criterion) {
+    use yopo_core::camera::{Reprojection, Resample};
     use yopo_core::nn::synth::DEPTH_QUANT;
-    use yopo_core::preprocess::{preprocess, DepthEncoding, DepthFrame, PreprocessConfig};
+    use yopo_core::preprocess::{
+        preprocess, DepthEncoding, DepthFrame, PreprocessConfig, Preprocessor,
+    };
     let mut group = c.benchmark_group("preprocess");
     group.sample_size(10);
     let mut rng = SplitMix64(3);
@@ -171,6 +174,38 @@ fn depth(c: &mut Criterion) {
                     preprocess(&frame, &PreprocessConfig::UPSTREAM, DEPTH_QUANT, &mut out).unwrap(),
                 );
             })
+        });
+    }
+    // A D435-like 848x480 16UC1 frame through its intrinsics (the QEMU budget's profile), a
+    // sloped floor with 25 % noise dropouts, nearest and minimum depth.
+    let camera = yopo_host::world::camera::Intrinsics::D435.core_camera();
+    let d435: Vec<u8> = (0..848 * 480)
+        .flat_map(|i: usize| {
+            let mm: u16 = if rng.next_u64().is_multiple_of(4) {
+                0
+            } else {
+                1500 + (i / 848) as u16 * 20
+            };
+            mm.to_le_bytes()
+        })
+        .collect();
+    let frame = DepthFrame {
+        width: 848,
+        height: 480,
+        encoding: DepthEncoding::Mono16Mm,
+        step: 0,
+        big_endian: false,
+        data: &d435,
+    };
+    let reprojection = Reprojection::new(&camera).unwrap();
+    for resample in [Resample::Nearest, Resample::MinDepth] {
+        let config = PreprocessConfig {
+            resample,
+            ..PreprocessConfig::UPSTREAM
+        };
+        let pre = Preprocessor::new(reprojection, config, DEPTH_QUANT).unwrap();
+        group.bench_function(format!("848x480_d435_25pct_holes_{resample:?}"), |b| {
+            b.iter(|| black_box(pre.run(&frame, &mut out).unwrap()))
         });
     }
     group.finish();
