@@ -50,19 +50,27 @@ else
   trap 'rm -rf "$LOGDIR"' EXIT
 fi
 fail=0
-run_image() { # name elf
-  echo "=== $1 (qemu-system-arm -machine mps2-an500 -cpu cortex-m7 -icount shift=0)"
-  set +e
+# The images run at once (each emulates on one core; -icount makes every count independent of
+# the host's load), then their logs are printed in order.
+start_image() { # name elf
   timeout 600 "$QEMU" -cpu cortex-m7 -machine mps2-an500 -nographic \
     -semihosting-config enable=on,target=native -icount shift=0 -kernel "$2" \
-    >"$LOGDIR/$1.log" 2>&1
-  local rc=$?
-  set -e
-  cat "$LOGDIR/$1.log"
-  if [ $rc -ne 0 ]; then echo "FAIL: $1 exited with $rc"; fail=1; else echo "ok: $1"; fi
+    >"$LOGDIR/$1.log" 2>&1 &
+  pids+=($!) names+=("$1")
 }
-for b in "${BINS[@]}"; do run_image "$b" "$OUT/$b"; done
-run_image yopo-fw-portable "$PORTABLE_ELF"
+pids=() names=()
+for b in "${BINS[@]}"; do start_image "$b" "$OUT/$b"; done
+start_image yopo-fw-portable "$PORTABLE_ELF"
+for i in "${!pids[@]}"; do
+  name=${names[$i]}
+  echo "=== $name (qemu-system-arm -machine mps2-an500 -cpu cortex-m7 -icount shift=0)"
+  set +e
+  wait "${pids[$i]}"
+  rc=$?
+  set -e
+  cat "$LOGDIR/$name.log"
+  if [ $rc -ne 0 ]; then echo "FAIL: $name exited with $rc"; fail=1; else echo "ok: $name"; fi
+done
 
 # --- budget table of yopo-fw -------------------------------------------------------------
 log="$LOGDIR/yopo-fw.log"

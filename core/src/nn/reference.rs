@@ -318,11 +318,24 @@ pub struct AddQuant {
 /// ```
 #[inline(always)]
 pub fn add_element(a: i8, b: i8, q: &AddQuant) -> i8 {
-    // |a - zp_a| <= 255 for valid zero points, so the shifted value is below 2^28.
-    let sa = (a as i32).wrapping_sub(q.a_zp) << ADD_LEFT_SHIFT;
-    let sb = (b as i32).wrapping_sub(q.b_zp) << ADD_LEFT_SHIFT;
-    let ra = requantize(sa, q.a.0, q.a.1);
-    let rb = requantize(sb, q.b.0, q.b.1);
+    add_sum(add_operand(a, q.a_zp, q.a), add_operand(b, q.b_zp, q.b), q)
+}
+
+/// One input of a residual add at the common scale: `rq((x - zp) << 20, m, s)`. A function of
+/// `x` alone, so a kernel may tabulate it ([`crate::nn::fast::add`]).
+#[inline(always)]
+pub fn add_operand(x: i8, zp: i32, (multiplier, shift): (i32, i32)) -> i32 {
+    // |x - zp| <= 255 for valid zero points, so the shifted value is below 2^28.
+    requantize(
+        (x as i32).wrapping_sub(zp) << ADD_LEFT_SHIFT,
+        multiplier,
+        shift,
+    )
+}
+
+/// The output of a residual add from its two [`add_operand`]s.
+#[inline(always)]
+pub fn add_sum(ra: i32, rb: i32, q: &AddQuant) -> i8 {
     // Total for any `q` (see `conv_output`); `AddQuant::check` rejects bad parameters.
     requantize(ra.saturating_add(rb), q.out.0, q.out.1)
         .saturating_add(q.out_zp)

@@ -386,6 +386,67 @@ fn add_rejects_bad_quantization() {
     let _ = reference::add_element(1, 2, &bad[3]);
 }
 
+/// The tabulated add equals the reference on every pair of input values, for random scales
+/// and zero points and for the extreme shifts.
+#[test]
+fn add_fast_equals_reference_on_every_input_pair() {
+    let mut rng = fastrand::Rng::with_seed(0xADD2);
+    let all: Vec<i8> = (0..=255u8).map(|v| v as i8).collect();
+    let a: Vec<i8> = all
+        .iter()
+        .flat_map(|&x| std::iter::repeat_n(x, 256))
+        .collect();
+    let b: Vec<i8> = (0..256).flat_map(|_| all.iter().copied()).collect();
+    for case in 0..12 {
+        let (sa, sb, so) = match case {
+            0 => (1e-6, 1e-6, 1e3), // tiny factors: shifts near SHIFT_MIN
+            1 => (1.0, 1e-5, 1e-4), // one input almost vanishes
+            2 => (1.0, 1.0, 1e-6),  // output multiplier above 0.5: the 64-bit shift path
+            3 => (1.0, 1.0, 1e-9),  // ... and large enough to saturate the i32 result
+            _ => (
+                0.001 + rng.f32(),
+                0.001 + rng.f32(),
+                0.001 + 2.0 * rng.f32(),
+            ),
+        };
+        let Some([ma, mb, mo]) = crate::blob::add_multipliers(sa, sb, so) else {
+            continue;
+        };
+        // The fixed cases keep the whole output range; the random ones also clamp (ReLU, a
+        // narrower range) with extreme zero points.
+        let out_zp = if case < 4 { 0 } else { extreme_zp(&mut rng) };
+        let act_min = if case >= 4 && rng.bool() && out_zp < 67 {
+            out_zp
+        } else {
+            -128
+        };
+        let act_max = if case >= 4 && rng.bool() && act_min < 67 {
+            act_min + 60
+        } else {
+            127
+        };
+        let q = AddQuant {
+            a_zp: extreme_zp(&mut rng),
+            b_zp: extreme_zp(&mut rng),
+            out_zp,
+            a: ma,
+            b: mb,
+            out: mo,
+            act_min,
+            act_max,
+        };
+        let mut x = vec![0i8; a.len()];
+        let mut y = vec![0i8; a.len()];
+        reference::add(&q, &a, &b, &mut x).unwrap();
+        fast::add(&q, &a, &b, &mut y).unwrap();
+        assert_eq!(x, y, "case {case}: {q:?}");
+        // The fixed cases 1-3 are not constant (case 0's output factor rounds to 0: it is).
+        if (1..4).contains(&case) {
+            assert!(x.iter().min() < x.iter().max(), "case {case}");
+        }
+    }
+}
+
 #[test]
 fn add_fast_equals_reference() {
     let mut rng = fastrand::Rng::with_seed(0xADD);
