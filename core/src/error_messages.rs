@@ -12,6 +12,7 @@ use crate::config::ConfigError;
 use crate::link::convert::ConvertError;
 use crate::link::spi::SpiError;
 use crate::link::uart::UartError;
+use crate::link::watch::StateRefusal;
 use crate::link::LinkError;
 use crate::minco::MincoError;
 use crate::nn::arena::ArenaError;
@@ -379,6 +380,27 @@ fn link_errors() {
             ConvertError::NonFinite => 0,
             ConvertError::DegenerateQuaternion => 1,
         },
+    );
+
+    let refusals = [
+        StateRefusal::NotFinite,
+        StateRefusal::Backwards {
+            last_us: 5,
+            got_us: 5,
+        },
+        StateRefusal::Jump {
+            latest_us: 60,
+            got_us: 90,
+        },
+    ];
+    check_all::<_, 3>(&refusals, |e| match e {
+        StateRefusal::NotFinite => 0,
+        StateRefusal::Backwards { .. } => 1,
+        StateRefusal::Jump { .. } => 2,
+    });
+    assert_eq!(
+        readable(&refusals[2]).as_str(),
+        "the state's timestamp 90 us jumps past the latest expected, 60 us"
     );
 }
 

@@ -70,6 +70,7 @@
 //! | [`link::uart`] | the link over an `embedded-io` byte stream (UART, USB CDC, TCP) |
 //! | [`link::spi`] | the link over SPI: controller (flight controller) and peripheral (co-processor) ends |
 //! | [`link::convert`] | NED/ENU world estimates and attitude to the FLU body [`link::StateMsg`] |
+//! | [`link::watch`] | watchdogs: stale, backwards or jumping states ([`link::watch::StateWatch`]), a peer's lost heartbeats |
 //! | `link::tests` | (tests only) round trips, corruption, resynchronisation, random streams |
 //! | [`minco`] | two-piece minimum-jerk MINCO trajectories: solve, sample, bounds, re-timing |
 //! | [`nn`] | the int8 inference engine |

@@ -207,8 +207,9 @@ impl Plan {
         })
     }
 
-    /// A plan that stops from `head` (obstacle-blind), flagged `braking`.
-    fn stop(config: &PlannerConfig, head: &Pva, mut flags: PlanFlags) -> Plan {
+    /// A plan that stops from `head` (obstacle-blind), flagged `braking` in addition to
+    /// `flags`: at rest after `max(2 |v| / acc_max, 2 x the shortest piece)`.
+    pub fn stop(config: &PlannerConfig, head: &Pva, mut flags: PlanFlags) -> Plan {
         flags.braking = true;
         let t_min = 2.0 * config.min_piece_duration_deployed();
         let trajectory = Trajectory::braking(head, config.acc_max(), t_min)

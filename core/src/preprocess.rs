@@ -572,7 +572,7 @@ pub struct DepthLut {
 
 impl DepthLut {
     /// The table for `units_per_metre`, `config` and `quant`; `None` when the steps are too
-    /// narrow for [`LUT_LEN`] buckets (conversion then stays in `f32`). Out of line, as
+    /// narrow for 512 buckets (conversion then stays in `f32`). Out of line, as
     /// `Reprojection::new`: built in its own stack frame.
     #[inline(never)]
     pub fn new(

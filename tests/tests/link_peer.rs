@@ -1,9 +1,10 @@
 //! Both ends of `yopo link-peer` over loopback TCP: the fake flight controller's states reach
-//! the int8 planner, every plan comes back bit for bit, heartbeats flow both ways, and noise
-//! injected on the socket costs only the noise.
+//! the int8 planner, every plan comes back bit for bit, heartbeats flow both ways, noise
+//! injected on the socket costs only the noise, and states that stop bring the timeout fault
+//! and a braking plan.
 use clap::Parser;
 use std::net::{TcpListener, TcpStream};
-use yopo_core::link::{encode, Message, MAX_ENCODED_FRAME};
+use yopo_core::link::{encode, FaultCode, Message, MAX_ENCODED_FRAME};
 use yopo_host::cli::link_peer::{fly, serve, LinkPeerArgs};
 
 #[derive(Parser)]
@@ -28,7 +29,15 @@ fn wire(m: &Message) -> Vec<u8> {
 fn planner_and_flight_controller_over_loopback_tcp() {
     let listener = TcpListener::bind("127.0.0.1:0").unwrap();
     let addr = listener.local_addr().unwrap().to_string();
-    let planner_args = args(&["--role", "planner", "--states-per-frame", "10"]);
+    // States time out only after a minute: every plan here is made from a state.
+    let planner_args = args(&[
+        "--role",
+        "planner",
+        "--states-per-frame",
+        "10",
+        "--state-timeout-ms",
+        "60000",
+    ]);
     let planner = std::thread::spawn(move || serve(&listener, &planner_args));
 
     // 40 states at 200 Hz, noise before every 7th: 4 plans expected.
@@ -83,4 +92,53 @@ fn planner_and_flight_controller_over_loopback_tcp() {
     assert_eq!(fc.latencies_us.len(), 4);
     assert!(!fc.heartbeats.is_empty() && planner.heartbeats >= 4);
     assert_eq!(fc.stats.rx_errors, 0);
+}
+
+/// A flight controller that stops sending states: after the 50 ms timeout the planner reports
+/// `StateTimeout` and sends a braking plan from the last state, repeated every 500 ms.
+#[test]
+fn a_planner_without_states_reports_the_timeout_and_sends_a_stop() {
+    let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = listener.local_addr().unwrap().to_string();
+    let planner_args = args(&["--role", "planner", "--states-per-frame", "1000"]);
+    let planner = std::thread::spawn(move || serve(&listener, &planner_args));
+    // 5 states at 100 Hz, then silence for 1.2 s (heartbeats only).
+    let fc_args = args(&[
+        "--role",
+        "fc",
+        "--addr",
+        &addr,
+        "--states",
+        "5",
+        "--rate-hz",
+        "100",
+        "--linger-ms",
+        "1200",
+    ]);
+    let fc = fly(TcpStream::connect(&addr).unwrap(), &fc_args).unwrap();
+    let planner = planner.join().unwrap().unwrap();
+
+    assert_eq!((planner.states, planner.plans.len()), (5, 0));
+    let timeouts: Vec<_> = fc
+        .faults
+        .iter()
+        .filter(|f| f.code == FaultCode::StateTimeout)
+        .collect();
+    assert!(
+        (2..=4).contains(&timeouts.len()),
+        "one alarm, repeated every 500 ms: {timeouts:?}"
+    );
+    assert!(timeouts.iter().all(|f| f.detail >= 50), "{timeouts:?}");
+    assert_eq!(fc.plans.len() as u32, planner.braking_plans);
+    assert_eq!(fc.plans.len(), timeouts.len(), "a stop with every alarm");
+    for p in &fc.plans {
+        let plan = p.plan();
+        assert!(plan.flags.braking);
+        assert_eq!(p.state_seq, 4, "from the last state");
+        let (start, _) = plan.sample(0.0);
+        assert!((start.v[0] - 2.0).abs() < 1e-4, "{:?}", start.v);
+        let (end, _) = plan.sample(plan.duration());
+        assert!(end.v.iter().all(|v| v.abs() < 1e-3), "rests: {:?}", end.v);
+    }
+    assert_eq!(fc.planner_lost, 0, "the planner kept heartbeating");
 }

@@ -20,6 +20,10 @@
 //! ([`spi::SpiController`] over `embedded-hal` `SpiDevice`) talking to the co-processor as SPI
 //! peripheral ([`spi::SpiPeripheral`], raising a data-ready `OutputPin` when it has a frame).
 //!
+//! Watchdogs ([`watch`]): the planner refuses states that are not finite or whose timestamps go
+//! backwards or jump, and raises a timeout (with a braking plan to send) when states stop; the
+//! flight controller declares the planner lost when its heartbeats stop.
+//!
 //! Frames: every vector on the link is in the FLU body frame (x forward, y left, z up; m,
 //! m/s, m/s^2) at the state's timestamp; [`convert`] builds a [`StateMsg`] from NED or ENU world
 //! estimates and an attitude quaternion.
@@ -42,6 +46,7 @@ pub mod frame;
 pub mod message;
 pub mod spi;
 pub mod uart;
+pub mod watch;
 
 pub use frame::{decode, encode, Decoder};
 pub use message::{

@@ -240,7 +240,7 @@ pub fn conv2d_portable(
 /// tabulated once per call for all 256 values (2 KiB of stack, 512 requantizations): per
 /// element there remain two table loads and the output requantization of
 /// [`crate::nn::reference::add_sum`],
-/// prepared once ([`AddOutput`]), instead of three requantizations.
+/// prepared once (`AddOutput`), instead of three requantizations.
 pub fn add(q: &AddQuant, a: &[i8], b: &[i8], output: &mut [i8]) -> Result<(), KernelError> {
     q.check()?;
     if a.len() != output.len() || b.len() != output.len() {

@@ -9,8 +9,10 @@
 //!   the simulator camera in a generated world, at the position it dead-reckons from the
 //!   received body velocities (level flight, yaw 0: body and world axes agree), runs the int8
 //!   core planner (`--blob`) and sends the plan. It sends a heartbeat every 100 ms, and a
-//!   [`FaultCode::StateTimeout`] when no state came for `--state-timeout-ms` (repeated every
-//!   500 ms while it lasts). It ends when the flight controller disconnects.
+//!   [`FaultCode::StateTimeout`] and a braking plan when no state came for `--state-timeout-ms`
+//!   (repeated every 500 ms while it lasts); states whose timestamps go backwards or jump are
+//!   refused (the core's `link::watch::StateWatch` decides both). It ends when the flight
+//!   controller disconnects.
 //! * `--role fc` (a fake flight controller): connects to `--addr`, sends `--states` states at
 //!   `--rate-hz` (level flight along world x at `--vel` m/s, goal 20 m ahead, built with
 //!   [`StateMsg::from_world`] from an ENU estimate), a heartbeat every 10 states, prints each
@@ -37,6 +39,7 @@ use glam::{Quat, Vec3};
 use yopo_core::config::PlannerConfig;
 use yopo_core::link::convert::{F32x3, Quaternion, WorldFrame, WorldState};
 use yopo_core::link::uart::{UartError, UartLink};
+use yopo_core::link::watch::{PeerWatch, StateRefusal, StateWatch, WatchConfig};
 use yopo_core::link::{
     Fault, FaultCode, Health, Heartbeat, LinkStats, Message, PlanMsg, Role, StateMsg,
     DECODER_BUFFER_LEN,
@@ -110,10 +113,14 @@ pub struct LinkPeerArgs {
 /// What the planner end did.
 #[derive(Clone, Debug, Default)]
 pub struct PlannerReport {
-    /// States received.
+    /// States received and accepted.
     pub states: u32,
-    /// Plans sent, in order.
+    /// States refused (not finite, timestamp backwards or jumping: `link::watch`).
+    pub states_refused: u32,
+    /// Plans made from states, in order.
     pub plans: Vec<PlanMsg>,
+    /// Braking plans sent because the state went stale.
+    pub braking_plans: u32,
     /// Heartbeats received.
     pub heartbeats: u32,
     /// Faults sent.
@@ -137,6 +144,9 @@ pub struct FcReport {
     pub faults: Vec<Fault>,
     /// Noise bursts written.
     pub garbage_bursts: u32,
+    /// Times the planner was declared lost (its heartbeats stopped for 3 periods:
+    /// `link::watch::PeerWatch`), counted when it happens after a heartbeat had come.
+    pub planner_lost: u32,
     /// Frames accepted and refused.
     pub stats: LinkStats,
 }
@@ -150,9 +160,11 @@ pub fn run(args: LinkPeerArgs) -> anyhow::Result<()> {
             eprintln!("planner: listening on {}", listener.local_addr()?);
             let r = serve(&listener, &args)?;
             println!(
-                "planner: {} states, {} plans sent, {} heartbeats in, {} faults sent, {} frames refused",
+                "planner: {} states ({} refused), {} plans sent (and {} braking for stale states), {} heartbeats in, {} faults sent, {} frames refused",
                 r.states,
+                r.states_refused,
                 r.plans.len(),
+                r.braking_plans,
                 r.heartbeats,
                 r.faults_sent,
                 r.stats.rx_errors
@@ -166,12 +178,13 @@ pub fn run(args: LinkPeerArgs) -> anyhow::Result<()> {
             lat.sort_unstable();
             let med = lat.get(lat.len() / 2).map_or(f64::NAN, |&l| l as f64 / 1e3);
             println!(
-                "fc: {} states sent, {} plans (median latency {med:.1} ms), {} heartbeats, {} faults, {} frames refused",
+                "fc: {} states sent, {} plans (median latency {med:.1} ms), {} heartbeats, {} faults, {} frames refused, planner lost {} times",
                 r.states,
                 r.plans.len(),
                 r.heartbeats.len(),
                 r.faults.len(),
-                r.stats.rx_errors
+                r.stats.rx_errors,
+                r.planner_lost
             );
         }
     }
@@ -206,9 +219,12 @@ pub fn serve(listener: &TcpListener, args: &LinkPeerArgs) -> anyhow::Result<Plan
     let mut report = PlannerReport::default();
     let mut position = START;
     let mut last: Option<StateMsg> = None;
-    let mut last_state_at = Instant::now();
+    let mut watch = StateWatch::new(WatchConfig {
+        state_timeout_us: args.state_timeout_ms.max(1) * 1000,
+        ..WatchConfig::DEFAULT
+    });
+    let config = PlannerConfig::at_speed(args.speed);
     let mut last_hb: Option<Instant> = None;
-    let mut last_timeout_fault: Option<Instant> = None;
     let (mut hb_seq, mut fault_seq, mut plan_seq) = (0u32, 0u32, 0u32);
     let now_us = |t0: Instant| t0.elapsed().as_micros() as u64;
 
@@ -216,39 +232,54 @@ pub fn serve(listener: &TcpListener, args: &LinkPeerArgs) -> anyhow::Result<Plan
         let received = link.recv();
         let mut send: Vec<Message> = Vec::new();
         match received {
-            Ok(Message::State(s)) => {
-                report.states += 1;
-                last_state_at = Instant::now();
-                last_timeout_fault = None;
-                // Dead-reckon the camera position (level, yaw 0: body = world axes).
-                if let Some(p) = last {
-                    let dt = s.timestamp_us.saturating_sub(p.timestamp_us) as f32 * 1e-6;
-                    position += Vec3::from(p.vel) * dt;
+            Ok(Message::State(s)) => match watch.accept(&s, now_us(t0)) {
+                Err(refusal) => {
+                    report.states_refused += 1;
+                    if !args.quiet {
+                        eprintln!("planner: refused state {}: {refusal}", s.seq);
+                    }
+                    if refusal == StateRefusal::NotFinite {
+                        send.push(Message::Fault(Fault {
+                            seq: fault_seq,
+                            code: FaultCode::StateInvalid,
+                            detail: s.seq,
+                            timestamp_us: now_us(t0),
+                        }));
+                        fault_seq = fault_seq.wrapping_add(1);
+                    }
                 }
-                last = Some(s);
-                if report.states % per_frame == 0 {
-                    let depth = camera.render(&world, position, Quat::IDENTITY);
-                    let frame = CoreFrame::from_raw(&depth, SIM_ENCODING)?;
-                    match planner.plan(&frame.frame(), &s.state()) {
-                        Ok(plan) => {
-                            let msg = PlanMsg::from_plan(plan_seq, &s, &plan);
-                            plan_seq = plan_seq.wrapping_add(1);
-                            report.plans.push(msg);
-                            send.push(Message::Plan(msg));
-                        }
-                        Err(e) => {
-                            eprintln!("planner: state {}: {e:#}", s.seq);
-                            send.push(Message::Fault(Fault {
-                                seq: fault_seq,
-                                code: FaultCode::PlannerError,
-                                detail: s.seq,
-                                timestamp_us: now_us(t0),
-                            }));
-                            fault_seq = fault_seq.wrapping_add(1);
+                Ok(()) => {
+                    report.states += 1;
+                    // Dead-reckon the camera position (level, yaw 0: body = world axes).
+                    if let Some(p) = last {
+                        let dt = s.timestamp_us.saturating_sub(p.timestamp_us) as f32 * 1e-6;
+                        position += Vec3::from(p.vel) * dt;
+                    }
+                    last = Some(s);
+                    if report.states % per_frame == 0 {
+                        let depth = camera.render(&world, position, Quat::IDENTITY);
+                        let frame = CoreFrame::from_raw(&depth, SIM_ENCODING)?;
+                        match planner.plan(&frame.frame(), &s.state()) {
+                            Ok(plan) => {
+                                let msg = PlanMsg::from_plan(plan_seq, &s, &plan);
+                                plan_seq = plan_seq.wrapping_add(1);
+                                report.plans.push(msg);
+                                send.push(Message::Plan(msg));
+                            }
+                            Err(e) => {
+                                eprintln!("planner: state {}: {e:#}", s.seq);
+                                send.push(Message::Fault(Fault {
+                                    seq: fault_seq,
+                                    code: FaultCode::PlannerError,
+                                    detail: s.seq,
+                                    timestamp_us: now_us(t0),
+                                }));
+                                fault_seq = fault_seq.wrapping_add(1);
+                            }
                         }
                     }
                 }
-            }
+            },
             Ok(Message::Heartbeat(_)) => report.heartbeats += 1,
             Ok(Message::Fault(f)) => {
                 if !args.quiet {
@@ -263,28 +294,32 @@ pub fn serve(listener: &TcpListener, args: &LinkPeerArgs) -> anyhow::Result<Plan
                     eprintln!("planner: refused a frame: {e}");
                 }
             }
-            Err(UartError::Io(e)) if is_timeout(&e) => {
-                let due =
-                    last_timeout_fault.is_none_or(|t| t.elapsed() >= Duration::from_millis(500));
-                if due {
-                    last_timeout_fault = Some(Instant::now());
-                    send.push(Message::Fault(Fault {
-                        seq: fault_seq,
-                        code: FaultCode::StateTimeout,
-                        detail: last_state_at.elapsed().as_millis().min(u32::MAX as u128) as u32,
-                        timestamp_us: now_us(t0),
-                    }));
-                    fault_seq = fault_seq.wrapping_add(1);
-                }
-            }
+            // Timeouts are the watch's to judge (below).
+            Err(UartError::Io(e)) if is_timeout(&e) => {}
             Err(UartError::Eof) => break,
             Err(UartError::Io(e)) if e.kind() == ErrorKind::ConnectionReset => break,
             Err(UartError::Io(e)) => return Err(e).context("reading from the flight controller"),
         }
+        // No state for the timeout: the fault (repeated every 500 ms) and a stop from the last
+        // state, so the flight controller is never left with a plan that runs out.
+        if let Some(alarm) = watch.poll(now_us(t0)) {
+            send.push(Message::Fault(Fault {
+                seq: fault_seq,
+                code: alarm.code,
+                detail: alarm.detail,
+                timestamp_us: now_us(t0),
+            }));
+            fault_seq = fault_seq.wrapping_add(1);
+            if let Some(stop) = watch.braking_plan(plan_seq, &config, now_us(t0)) {
+                plan_seq = plan_seq.wrapping_add(1);
+                report.braking_plans += 1;
+                send.push(Message::Plan(stop));
+            }
+        }
         if last_hb.is_none_or(|t| t.elapsed() >= Duration::from_millis(100)) {
             last_hb = Some(Instant::now());
             let stats = link.stats();
-            let health = if last_state_at.elapsed() > timeout {
+            let health = if watch.stale(now_us(t0)) {
                 Health::Degraded
             } else {
                 Health::Ok
@@ -334,6 +369,7 @@ struct FcInbox {
     latencies_us: Vec<u64>,
     heartbeats: Vec<Heartbeat>,
     faults: Vec<Fault>,
+    peer: PeerWatch,
     stats: LinkStats,
 }
 
@@ -342,7 +378,10 @@ pub fn fly(stream: TcpStream, args: &LinkPeerArgs) -> anyhow::Result<FcReport> {
     stream.set_nodelay(true)?;
     let reader = stream.try_clone()?;
     let t0 = Instant::now();
-    let inbox = Arc::new(Mutex::new(FcInbox::default()));
+    let inbox = Arc::new(Mutex::new(FcInbox {
+        peer: PeerWatch::new(WatchConfig::DEFAULT),
+        ..FcInbox::default()
+    }));
     let quiet = args.quiet;
     let rx_thread = {
         let inbox = Arc::clone(&inbox);
@@ -365,7 +404,10 @@ pub fn fly(stream: TcpStream, args: &LinkPeerArgs) -> anyhow::Result<FcReport> {
                         inbox.plans.push(p);
                         inbox.latencies_us.push(latency);
                     }
-                    Ok(Message::Heartbeat(h)) => inbox.heartbeats.push(h),
+                    Ok(Message::Heartbeat(h)) => {
+                        inbox.peer.heartbeat(now);
+                        inbox.heartbeats.push(h);
+                    }
                     Ok(Message::Fault(f)) => {
                         if !quiet {
                             println!(
@@ -400,6 +442,7 @@ pub fn fly(stream: TcpStream, args: &LinkPeerArgs) -> anyhow::Result<FcReport> {
     let velocity = Vec3::new(args.vel, 0.0, 0.0);
     let level = Quaternion::new(1.0, 0.0, 0.0, 0.0);
     let mut hb_seq = 0u32;
+    let mut planner_lost = false;
     let mut noise_state = 0x2545_F491u32;
     let heartbeat = |seq: u32, link: &UartLink<'_, FromStd<TcpStream>>| {
         let s = link.stats();
@@ -449,6 +492,17 @@ pub fn fly(stream: TcpStream, args: &LinkPeerArgs) -> anyhow::Result<FcReport> {
         link.send(&Message::State(state))
             .map_err(|e| anyhow::anyhow!("sending state {seq}: {e}"))?;
         report.states += 1;
+        let lost = inbox
+            .lock()
+            .map(|i| !i.heartbeats.is_empty() && i.peer.lost(t.as_micros() as u64))
+            .unwrap_or(false);
+        if lost && !planner_lost {
+            report.planner_lost += 1;
+            if !args.quiet {
+                eprintln!("fc: planner lost (no heartbeat for 3 periods)");
+            }
+        }
+        planner_lost = lost;
         if seq % 10 == 0 {
             link.send(&heartbeat(hb_seq, &link))
                 .map_err(|e| anyhow::anyhow!("sending a heartbeat: {e}"))?;
