@@ -95,6 +95,12 @@ mean=$(num "$(fw instructions_inference_mean)")
 status() { if [ "$1" -le "$2" ]; then echo ok; else echo OVER; fi; }
 ms() { awk -v i="$1" -v c="$CPI" -v f="$CLOCK_MHZ" 'BEGIN { printf "%.1f", i * c / (f * 1000) }'; }
 per_mac() { awk -v i="$1" -v m="$2" 'BEGIN { if (m > 0) printf "%.3f", i / m; else print "-" }'; }
+# A plan every n-th frame of a 30 Hz camera, n = ceil(latency / 33.3 ms): "every n: f Hz".
+replan() {
+  awk -v i="$1" -v c="$CPI" -v f="$CLOCK_MHZ" 'BEGIN {
+    ms = i * c / (f * 1000); n = int(ms / (1000 / 30)); if (n * 1000 / 30 < ms) n++; if (n < 1) n = 1
+    printf "every %d: %.1f Hz", n, 30 / n }'
+}
 
 s_flash=$(status "$flash" "$FLASH_BUDGET")
 s_ram=$(status "$ram" "$RAM_BUDGET")
@@ -133,6 +139,7 @@ printf '%-58s %14d\n' "  decode + MINCO + select (worst case)" "$dec"
 printf '%-58s %14d\n' "instructions per inference, mean over cases" "$mean"
 printf '%-58s %14s\n' "backbone instructions per MAC ($macs MACs)" "$(per_mac "$bb" "$macs")"
 printf '%-58s %14s\n' "est. latency @${CLOCK_MHZ} MHz, ${CPI} cycles/instruction (ms)" "$(ms "$infer")"
+printf '%-58s %14s\n' "  replanning with a 30 Hz depth camera" "$(replan "$infer")"
 printf '%-58s %14s\n' "model load (CRC + validation, once at boot), instructions" "$(fw model_load_instructions)"
 echo "cameras (golden cases with a camera; not in the worst case above):"
 printf '%-58s %14d %14d  %s\n' "  preprocess, D435-like 848x480 16UC1, nearest" "$cam_near" "$CAMERA_PREPROCESS_BUDGET" "$s_cam"
@@ -146,6 +153,12 @@ printf '%-58s %14d %14d  %s\n' "  instructions per inference, worst case" "$p_in
 printf '%-58s %14s\n' "  backbone instructions per MAC" "$(per_mac "$p_bb" "$macs")"
 printf '%-58s %14s\n' "  est. latency @${CLOCK_MHZ} MHz, ${CPI} cycles/instruction (ms)" "$(ms "$p_infer")"
 printf '%-58s %14d\n' "  stack high-water (bytes)" "$p_stack"
+# Per layer: the `FW-layer` lines of both golden images (one inference each, in op order).
+layers() { awk '$1 == "FW-layer" && $2 == "op" { print $3, $4, $5, $7, $9, $11 }' "$1"; }
+echo "per layer (instructions, and per MAC), DSP image | portable image:"
+paste -d' ' <(layers "$log") <(layers "$plog" | awk '{ print $6 }') | awk '{
+  d = ($5 > 0) ? sprintf("%.2f", $6 / $5) : "-"; p = ($5 > 0) ? sprintf("%.2f", $7 / $5) : "-"
+  printf "  op %2d %-4s %-6s -> %-10s %9d MACs %11d (%5s) | %11d (%5s)\n", $1, $2, $3, $4, $5, $6, d, $7, p }'
 extra=$(for f in "$LOGDIR"/*.log; do case "$f" in */yopo-fw.log|*/yopo-fw-portable.log) ;; *) grep -h '^FW ' "$f" || true ;; esac; done)
 if [ -n "$extra" ]; then echo "other binaries:"; echo "$extra" | sed 's/^FW /  /'; fi
 # --- the firmware budget the simulator's m7-480 timing flies ----------------------------------
