@@ -227,6 +227,17 @@ pub fn serve(listener: &TcpListener, args: &LinkPeerArgs) -> anyhow::Result<Plan
     let mut last_hb: Option<Instant> = None;
     let (mut hb_seq, mut fault_seq, mut plan_seq) = (0u32, 0u32, 0u32);
     let now_us = |t0: Instant| t0.elapsed().as_micros() as u64;
+    // The next fault message, numbered in order and stamped with the planner's clock.
+    let mut fault = |code: FaultCode, detail: u32| {
+        let f = Fault {
+            seq: fault_seq,
+            code,
+            detail,
+            timestamp_us: now_us(t0),
+        };
+        fault_seq = fault_seq.wrapping_add(1);
+        Message::Fault(f)
+    };
 
     loop {
         let received = link.recv();
@@ -239,13 +250,7 @@ pub fn serve(listener: &TcpListener, args: &LinkPeerArgs) -> anyhow::Result<Plan
                         eprintln!("planner: refused state {}: {refusal}", s.seq);
                     }
                     if refusal == StateRefusal::NotFinite {
-                        send.push(Message::Fault(Fault {
-                            seq: fault_seq,
-                            code: FaultCode::StateInvalid,
-                            detail: s.seq,
-                            timestamp_us: now_us(t0),
-                        }));
-                        fault_seq = fault_seq.wrapping_add(1);
+                        send.push(fault(FaultCode::StateInvalid, s.seq));
                     }
                 }
                 Ok(()) => {
@@ -268,13 +273,7 @@ pub fn serve(listener: &TcpListener, args: &LinkPeerArgs) -> anyhow::Result<Plan
                             }
                             Err(e) => {
                                 eprintln!("planner: state {}: {e:#}", s.seq);
-                                send.push(Message::Fault(Fault {
-                                    seq: fault_seq,
-                                    code: FaultCode::PlannerError,
-                                    detail: s.seq,
-                                    timestamp_us: now_us(t0),
-                                }));
-                                fault_seq = fault_seq.wrapping_add(1);
+                                send.push(fault(FaultCode::PlannerError, s.seq));
                             }
                         }
                     }
@@ -303,13 +302,7 @@ pub fn serve(listener: &TcpListener, args: &LinkPeerArgs) -> anyhow::Result<Plan
         // No state for the timeout: the fault (repeated every 500 ms) and a stop from the last
         // state, so the flight controller is never left with a plan that runs out.
         if let Some(alarm) = watch.poll(now_us(t0)) {
-            send.push(Message::Fault(Fault {
-                seq: fault_seq,
-                code: alarm.code,
-                detail: alarm.detail,
-                timestamp_us: now_us(t0),
-            }));
-            fault_seq = fault_seq.wrapping_add(1);
+            send.push(fault(alarm.code, alarm.detail));
             if let Some(stop) = watch.braking_plan(plan_seq, &config, now_us(t0)) {
                 plan_seq = plan_seq.wrapping_add(1);
                 report.braking_plans += 1;
