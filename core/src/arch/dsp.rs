@@ -59,7 +59,7 @@ use super::insn::{smlad, sxtb16, sxtb16_ror8};
 use crate::nn::fast::clip;
 use crate::nn::graph::{ChannelParams, I32Table, ParamTable};
 use crate::nn::reference::{conv_output, ConvGeometry, ConvQuant, KernelError, SideOperand};
-use crate::nn::requantize::{SHIFT_MAX, SHIFT_MIN};
+use crate::nn::requantize::Requant;
 
 /// Largest im2col depth per output pixel this kernel accepts: main plus side depth
 /// (`kernel_h * kernel_w * in_c`), each rounded up to a multiple of 8. 4608 = 3 x 3 x 512,
@@ -313,58 +313,17 @@ fn mac<const L: usize>(x: &Prepared<'_>, w: &[i8]) -> [i32; L] {
     }
 }
 
-/// One output channel's requantization, prepared once per channel and run of pixels.
-///
-/// Bit-identical to [`conv_output`] without a side input (`conv_output(bias + acc, None,
-/// p, quant)`) for every `acc`, multiplier and shift, and cheaper: with `total_shift =
-/// 31 - clamp(shift) >= 32` (every `shift <= -1`, i.e. real multipliers below 0.5) the
-/// rounded product's high word shifted right by `total_shift - 32` is already the
-/// `i32` result (`floor(floor(v / 2^32) / 2^e) = floor(v / 2^(32 + e))`, and it cannot
-/// leave the `i32` range), so the 64-bit shift and saturation drop out.
-struct Requant {
-    bias: i32,
-    multiplier: i32,
-    /// `31 - clamp(shift, -31, 30)`, in `[1, 62]`.
-    total_shift: u32,
-    /// `2^(total_shift - 1)`.
-    round: i64,
-    out_zp: i32,
-    /// `clamp(act_min, -128, 127)`, `clamp(act_max, -128, 127)`.
-    lo: i32,
-    hi: i32,
-}
-
-impl Requant {
-    #[inline(always)]
-    fn new(p: &ChannelParams, quant: &ConvQuant) -> Self {
-        let total_shift = (31 - p.shift.clamp(SHIFT_MIN, SHIFT_MAX)) as u32;
-        let i8r = |v: i32| v.clamp(i8::MIN as i32, i8::MAX as i32);
-        Requant {
-            bias: p.bias,
-            multiplier: p.multiplier,
-            total_shift,
-            round: 1i64 << (total_shift - 1),
-            out_zp: quant.out_zp,
-            lo: i8r(quant.act_min),
-            hi: i8r(quant.act_max),
-        }
-    }
-
-    /// `acc` is the window sum without the bias.
-    #[inline(always)]
-    fn output(&self, acc: i32) -> i8 {
-        // |acc * M| <= 2^62 and round <= 2^61: the sum never leaves `i64`, so this plain add
-        // equals the reference's saturating one.
-        let v = (self.bias.wrapping_add(acc) as i64 * self.multiplier as i64) + self.round;
-        let y = if self.total_shift >= 32 {
-            ((v >> 32) as i32) >> (self.total_shift - 32)
-        } else {
-            (v >> self.total_shift).clamp(i32::MIN as i64, i32::MAX as i64) as i32
-        };
-        // `max(act_min).min(act_max).clamp(-128, 127)` == clamp to the clamped bounds, for
-        // `act_min <= act_max` (checked by `ConvGeometry::check`).
-        y.saturating_add(self.out_zp).clamp(self.lo, self.hi) as i8
-    }
+/// One output channel's requantization, prepared once per channel and run of pixels
+/// (bit-identical to [`conv_output`] without a side input; see [`Requant`]).
+#[inline(always)]
+fn requant(p: &ChannelParams, quant: &ConvQuant) -> Requant {
+    Requant::new(
+        p.bias,
+        p.multiplier,
+        p.shift,
+        quant.out_zp,
+        (quant.act_min, quant.act_max),
+    )
 }
 
 /// Channel `c`'s parameters from the 12-byte table entry.
@@ -409,7 +368,7 @@ fn channels<const L: usize>(
     let (entries, _) = params.0.as_chunks::<12>();
     let x = Prepared::new(main_buf, depth);
     for (co, (wc, entry)) in weights.chunks_exact(depth).zip(entries).enumerate() {
-        let rq = Requant::new(&channel_params(entry), quant);
+        let rq = requant(&channel_params(entry), quant);
         let acc = mac::<L>(&x, wc);
         // Channel `co` of the `L` pixels: `out[co]`, `out[co + out_c]`, ...
         for (lane, a) in acc.into_iter().enumerate() {
@@ -675,6 +634,7 @@ pub fn conv2d(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::nn::requantize::{SHIFT_MAX, SHIFT_MIN};
 
     /// `Requant` against the reference's `conv_output` on random and extreme operands: every
     /// shift, any multiplier sign, accumulators at the `i32` ends, bounds inside and outside
@@ -713,7 +673,7 @@ mod tests {
             };
             let acc = pick(&mut rng);
             assert_eq!(
-                Requant::new(&p, &q).output(acc),
+                requant(&p, &q).output(acc),
                 conv_output(p.bias.wrapping_add(acc), None, p, &q),
                 "{p:?} {q:?} acc {acc}"
             );

@@ -20,7 +20,7 @@ use crate::nn::graph::ParamTable;
 use crate::nn::reference::{
     add_operand, conv_output, AddQuant, ConvGeometry, ConvQuant, KernelError, SideOperand,
 };
-use crate::nn::requantize::{SHIFT_MAX, SHIFT_MIN};
+use crate::nn::requantize::Requant;
 
 #[inline(always)]
 fn dot1(xs: &[i8], w: &[i8], zp: i16) -> i32 {
@@ -240,7 +240,7 @@ pub fn conv2d_portable(
 /// tabulated once per call for all 256 values (2 KiB of stack, 512 requantizations): per
 /// element there remain two table loads and the output requantization of
 /// [`crate::nn::reference::add_sum`],
-/// prepared once (`AddOutput`), instead of three requantizations.
+/// prepared once ([`Requant`]), instead of three requantizations.
 pub fn add(q: &AddQuant, a: &[i8], b: &[i8], output: &mut [i8]) -> Result<(), KernelError> {
     q.check()?;
     if a.len() != output.len() || b.len() != output.len() {
@@ -251,53 +251,10 @@ pub fn add(q: &AddQuant, a: &[i8], b: &[i8], output: &mut [i8]) -> Result<(), Ke
     };
     let (ta, tb) = (table(q.a_zp, q.a), table(q.b_zp, q.b));
     let at = |t: &[i32; 256], x: i8| t.get(usize::from(x as u8)).copied().unwrap_or(0);
-    let out = AddOutput::new(q);
+    // `add_sum` with its requantization prepared once: the sum is the accumulator, no bias.
+    let out = Requant::new(0, q.out.0, q.out.1, q.out_zp, (q.act_min, q.act_max));
     for ((o, &x), &y) in output.iter_mut().zip(a).zip(b) {
-        *o = out.output(at(&ta, x), at(&tb, y));
+        *o = out.output(at(&ta, x).saturating_add(at(&tb, y)));
     }
     Ok(())
-}
-
-/// [`crate::nn::reference::add_sum`] with the output requantization prepared once per call, bit-identical for every
-/// operand pair: `|sum * M| <= 2^62` and the rounding term `<= 2^61`, so the reference's
-/// saturating `i64` add never saturates; with `total_shift >= 32` (output multipliers below
-/// 0.5, the usual case) the rounded product's high word shifted by `total_shift - 32` is the
-/// result (arithmetic shifts compose, and it is already inside `i32`); and clamping to the
-/// clamped activation bounds equals the reference's `max`, `min`, `clamp` chain for
-/// `act_min <= act_max` (checked by [`AddQuant::check`]).
-struct AddOutput {
-    multiplier: i64,
-    /// `31 - clamp(shift, SHIFT_MIN, SHIFT_MAX)`, in `[1, 62]`.
-    total_shift: u32,
-    round: i64,
-    out_zp: i32,
-    lo: i32,
-    hi: i32,
-}
-
-impl AddOutput {
-    #[inline(always)]
-    fn new(q: &AddQuant) -> Self {
-        let total_shift = (31 - q.out.1.clamp(SHIFT_MIN, SHIFT_MAX)) as u32;
-        let i8r = |v: i32| v.clamp(i8::MIN as i32, i8::MAX as i32);
-        AddOutput {
-            multiplier: i64::from(q.out.0),
-            total_shift,
-            round: 1i64 << (total_shift - 1),
-            out_zp: q.out_zp,
-            lo: i8r(q.act_min),
-            hi: i8r(q.act_max),
-        }
-    }
-
-    #[inline(always)]
-    fn output(&self, ra: i32, rb: i32) -> i8 {
-        let v = i64::from(ra.saturating_add(rb)) * self.multiplier + self.round;
-        let y = if self.total_shift >= 32 {
-            ((v >> 32) as i32) >> (self.total_shift - 32)
-        } else {
-            (v >> self.total_shift).clamp(i32::MIN as i64, i32::MAX as i64) as i32
-        };
-        y.saturating_add(self.out_zp).clamp(self.lo, self.hi) as i8
-    }
 }

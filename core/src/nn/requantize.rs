@@ -61,6 +61,68 @@ pub fn requantize_pair(acc_a: i32, m_a: i32, acc_b: i32, m_b: i32, shift: i32) -
     round_shift_saturate(sum, ts)
 }
 
+/// [`requantize`] of `bias + acc`, plus the output zero point and the clamp to the activation
+/// range within int8, prepared once (per output channel, per residual add) for a hot loop.
+///
+/// Bit-identical to `clamp(requantize(bias + acc, M, shift) + zp, act_min, act_max)` clamped to
+/// int8 for every `acc` (with wrapping `bias + acc`, as the kernels sum), and cheaper:
+/// `|acc * M| <= 2^62` and the rounding term `<= 2^61`, so the saturating `i64` add never
+/// saturates; with `total_shift = 31 - clamp(shift) >= 32` (every `shift <= -1`, real
+/// multipliers below 0.5) the rounded product's high word shifted right by
+/// `total_shift - 32` is already the `i32` result (`floor(floor(v / 2^32) / 2^e) =
+/// floor(v / 2^(32 + e))`, and it cannot leave the `i32` range), so the 64-bit shift and
+/// saturation drop out; and clamping to the clamped bounds equals `max(act_min)
+/// .min(act_max).clamp(-128, 127)` for `act_min <= act_max` (which the kernels check).
+pub struct Requant {
+    bias: i32,
+    multiplier: i32,
+    /// `31 - clamp(shift, SHIFT_MIN, SHIFT_MAX)`, in `[1, 62]`.
+    total_shift: u32,
+    /// `2^(total_shift - 1)`.
+    round: i64,
+    out_zp: i32,
+    /// `clamp(act_min, -128, 127)`, `clamp(act_max, -128, 127)`.
+    lo: i32,
+    hi: i32,
+}
+
+impl Requant {
+    /// Prepares the output of `bias + acc` for `(multiplier, shift)`, the output zero point
+    /// and the activation range `(act_min, act_max)`.
+    #[inline(always)]
+    pub fn new(
+        bias: i32,
+        multiplier: i32,
+        shift: i32,
+        out_zp: i32,
+        (act_min, act_max): (i32, i32),
+    ) -> Self {
+        let total_shift = total_shift(shift);
+        let i8r = |v: i32| v.clamp(i8::MIN as i32, i8::MAX as i32);
+        Requant {
+            bias,
+            multiplier,
+            total_shift,
+            round: 1i64 << (total_shift - 1),
+            out_zp,
+            lo: i8r(act_min),
+            hi: i8r(act_max),
+        }
+    }
+
+    /// The int8 output of accumulator `acc` (without the bias).
+    #[inline(always)]
+    pub fn output(&self, acc: i32) -> i8 {
+        let v = (self.bias.wrapping_add(acc) as i64 * self.multiplier as i64) + self.round;
+        let y = if self.total_shift >= 32 {
+            ((v >> 32) as i32) >> (self.total_shift - 32)
+        } else {
+            (v >> self.total_shift).clamp(i32::MIN as i64, i32::MAX as i64) as i32
+        };
+        y.saturating_add(self.out_zp).clamp(self.lo, self.hi) as i8
+    }
+}
+
 /// Converts a real rescale factor `r >= 0` into `(M, shift)` with `r ~= M * 2^(shift - 31)`
 /// and `M` in `[2^30, 2^31)` (TFLite `QuantizeMultiplier`: `frexp`, round the mantissa to
 /// Q31, renormalise if it rounds up to `2^31`).

@@ -198,7 +198,8 @@ fn is_timeout(e: &std::io::Error) -> bool {
 /// The planner end: accepts one connection on `listener` and serves it until it closes.
 pub fn serve(listener: &TcpListener, args: &LinkPeerArgs) -> anyhow::Result<PlannerReport> {
     let blob = load_blob(&resolve(&args.blob))?;
-    let mut planner = Int8Planner::new(&blob, PlannerConfig::at_speed(args.speed))?;
+    let config = PlannerConfig::at_speed(args.speed);
+    let mut planner = Int8Planner::new(&blob, config)?;
     let world = World::generate(&WorldParams::new(args.maze, args.seed));
     let camera = DepthCamera::upstream();
     let per_frame = args.states_per_frame.max(1);
@@ -223,7 +224,6 @@ pub fn serve(listener: &TcpListener, args: &LinkPeerArgs) -> anyhow::Result<Plan
         state_timeout_us: args.state_timeout_ms.max(1) * 1000,
         ..WatchConfig::DEFAULT
     });
-    let config = PlannerConfig::at_speed(args.speed);
     let mut last_hb: Option<Instant> = None;
     let (mut hb_seq, mut fault_seq, mut plan_seq) = (0u32, 0u32, 0u32);
     let now_us = |t0: Instant| t0.elapsed().as_micros() as u64;
