@@ -13,8 +13,13 @@
 //! | `20..20+H` | header: the [`Graph`] in postcard |
 //! | up to the next multiple of 4 | zero padding |
 //! | `W` bytes | weight section: int8 weights, `i32` bias/multiplier/shift tables |
+//! | with flag [`FLAG_KNOWN_ANSWER`]: `8 + align4(N)` bytes | the known answer: seed `u32`, head length `N` `u32`, the `N` int8 head bytes, zero padding |
 //!
-//! The blob length must be exactly `align4(20 + H) + W`. The weight section starts 4-aligned
+//! The only flag is [`FLAG_KNOWN_ANSWER`]: the blob ends with the int8 head output the network
+//! gave, when it was written, for the input [`crate::self_test::input`] makes from the seed
+//! (the boot self-test, [`Model::self_test`]). `N` must be the head output's length.
+//!
+//! The blob length must be exactly `align4(20 + H) + W`, plus the known answer's bytes. The weight section starts 4-aligned
 //! relative to the blob, and every `i32` table in it is 4-aligned relative to the section, so a
 //! 4-aligned blob has naturally aligned tables (the loader still reads them with
 //! `from_le_bytes`, so alignment of the blob itself is not required).
@@ -39,6 +44,9 @@ pub const MAGIC: [u8; 4] = *b"YOPB";
 pub const FORMAT_VERSION: u16 = 1;
 /// Bytes of the fixed prefix before the postcard header.
 pub const PREFIX_BYTES: usize = 20;
+
+/// Flags bit: the blob ends with a known answer for the boot self-test.
+pub const FLAG_KNOWN_ANSWER: u16 = 1;
 
 const CRC32: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
 
@@ -76,8 +84,15 @@ pub enum BlobError {
         /// CRC of the bytes.
         computed: u32,
     },
-    /// Padding between header and weights is not zero.
+    /// Padding between header and weights, or after the known answer, is not zero.
     NonZeroPadding,
+    /// The known answer's length is not the head output's.
+    KnownAnswerLength {
+        /// Bytes of the head output.
+        expected: usize,
+        /// Bytes the blob states.
+        found: usize,
+    },
     /// The postcard header does not decode (or exceeds the op/tensor capacity).
     HeaderDecode,
     /// The postcard header is shorter than its declared length.
@@ -129,9 +144,13 @@ impl core::fmt::Display for BlobError {
                 f,
                 "weights blob CRC-32 mismatch: stored {stored:#010x}, computed {computed:#010x}"
             ),
-            BlobError::NonZeroPadding => {
-                f.write_str("weights blob padding between header and weights is not zero")
-            }
+            BlobError::NonZeroPadding => f.write_str(
+                "weights blob padding (after the header or after the known answer) is not zero",
+            ),
+            BlobError::KnownAnswerLength { expected, found } => write!(
+                f,
+                "weights blob known answer is {found} bytes, the head output is {expected}"
+            ),
             BlobError::HeaderDecode => f.write_str(
                 "weights blob header does not decode, or has more ops or tensors than the core \
                  holds",
@@ -189,6 +208,7 @@ fn u32_at(b: &[u8], at: usize) -> Option<u32> {
 pub struct Model<'a> {
     graph: Graph,
     weights: &'a [u8],
+    known_answer: Option<KnownAnswer<'a>>,
     offsets: [u32; MAX_TENSORS],
     arena_bytes: usize,
 }
@@ -208,7 +228,7 @@ impl<'a> Model<'a> {
             return Err(BlobError::UnsupportedVersion { found: version });
         }
         let flags = u16_at(bytes, 6).ok_or(short)?;
-        if flags != 0 {
+        if flags & !FLAG_KNOWN_ANSWER != 0 {
             return Err(BlobError::BadFlags { found: flags });
         }
         let header_len = u32_at(bytes, 8).ok_or(short)? as usize;
@@ -216,9 +236,21 @@ impl<'a> Model<'a> {
         let stored = u32_at(bytes, 16).ok_or(short)?;
         let header_end = PREFIX_BYTES.checked_add(header_len);
         let weights_start = header_end.and_then(align4);
-        let expected = weights_start.and_then(|s| s.checked_add(weights_len));
-        let (Some(header_end), Some(weights_start), Some(expected)) =
-            (header_end, weights_start, expected)
+        let weights_end = weights_start.and_then(|s| s.checked_add(weights_len));
+        // The known answer's length field, where the blob is long enough to hold it (a blob too
+        // short for it fails the length check below).
+        let answer_len = match weights_end {
+            Some(end) if flags & FLAG_KNOWN_ANSWER != 0 => {
+                let n = end.checked_add(4).and_then(|at| u32_at(bytes, at));
+                n.and_then(|n| align4(n as usize)?.checked_add(KNOWN_ANSWER_PREFIX))
+            }
+            _ => Some(0),
+        };
+        let expected = weights_end
+            .zip(answer_len)
+            .and_then(|(e, a)| e.checked_add(a));
+        let (Some(header_end), Some(weights_start), Some(weights_end), Some(expected)) =
+            (header_end, weights_start, weights_end, expected)
         else {
             return Err(BlobError::LengthMismatch {
                 expected: usize::MAX,
@@ -241,13 +273,18 @@ impl<'a> Model<'a> {
             return Err(BlobError::NonZeroPadding);
         }
         let header = bytes.get(PREFIX_BYTES..header_end).ok_or(short)?;
-        let weights = bytes.get(weights_start..).ok_or(short)?;
+        let weights = bytes.get(weights_start..weights_end).ok_or(short)?;
         let (graph, rest) =
             postcard::take_from_bytes::<Graph>(header).map_err(|_| BlobError::HeaderDecode)?;
         if !rest.is_empty() {
             return Err(BlobError::TrailingHeaderBytes);
         }
-        Self::from_graph(graph, weights)
+        let mut model = Self::from_graph(graph, weights)?;
+        if flags & FLAG_KNOWN_ANSWER != 0 {
+            let answer = bytes.get(weights_end..).ok_or(short)?;
+            model.known_answer = Some(KnownAnswer::parse(answer, model.head_len())?);
+        }
+        Ok(model)
     }
 
     /// Validates a graph and its weight section directly (no container), e.g. on the host
@@ -258,9 +295,22 @@ impl<'a> Model<'a> {
         Ok(Model {
             graph,
             weights,
+            known_answer: None,
             offsets,
             arena_bytes,
         })
+    }
+
+    /// The known answer of the boot self-test, where the blob has one ([`FLAG_KNOWN_ANSWER`]).
+    pub fn known_answer(&self) -> Option<&KnownAnswer<'a>> {
+        self.known_answer.as_ref()
+    }
+
+    /// Bytes of the int8 head output tensor.
+    pub fn head_len(&self) -> usize {
+        self.graph
+            .tensor(self.graph.output_id())
+            .map_or(0, |t| t.len())
     }
 
     /// Arena bytes [`Model::run`] needs: the greedy lifetime plan of all activation tensors
@@ -374,6 +424,13 @@ impl<'a> Model<'a> {
         )
     }
 
+    /// The int8 head output of the last inference in `arena` (the bytes the known answer
+    /// holds), or `None` for an arena shorter than the model's.
+    pub fn head_output<'b>(&self, arena: &'b [u8]) -> Option<&'b [u8]> {
+        let start = self.tensor_offset(self.graph.output_id())?;
+        arena.get(start..start.checked_add(self.head_len())?)
+    }
+
     fn plan(&self) -> exec::Plan<'_> {
         exec::Plan {
             graph: &self.graph,
@@ -381,6 +438,47 @@ impl<'a> Model<'a> {
             offsets: &self.offsets,
             arena_bytes: self.arena_bytes,
         }
+    }
+}
+
+/// The CRC-32 a blob stores at bytes `16..20`: of `blob[20..]` (`None` for a blob shorter than
+/// its prefix). For tools that patch a blob and must reseal it.
+pub fn checksum(blob: &[u8]) -> Option<u32> {
+    blob.get(PREFIX_BYTES..).map(|body| CRC32.checksum(body))
+}
+
+/// Bytes of the known answer before its head bytes: seed and length.
+pub const KNOWN_ANSWER_PREFIX: usize = 8;
+
+/// The boot self-test's known answer, borrowed from the blob ([`FLAG_KNOWN_ANSWER`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct KnownAnswer<'a> {
+    /// Seed of the input ([`crate::self_test::input`]).
+    pub seed: u32,
+    /// The int8 head output (HWC, as [`Model::head_output`]) the network gave for that input
+    /// when the blob was written.
+    pub head: &'a [u8],
+}
+
+impl<'a> KnownAnswer<'a> {
+    /// Parses the known answer at the end of a blob whose length has been checked.
+    fn parse(bytes: &'a [u8], head_len: usize) -> Result<KnownAnswer<'a>, BlobError> {
+        let short = BlobError::TooShort { len: bytes.len() };
+        let seed = u32_at(bytes, 0).ok_or(short)?;
+        let n = u32_at(bytes, 4).ok_or(short)? as usize;
+        if n != head_len {
+            return Err(BlobError::KnownAnswerLength {
+                expected: head_len,
+                found: n,
+            });
+        }
+        let end = KNOWN_ANSWER_PREFIX.checked_add(n).ok_or(short)?;
+        let head = bytes.get(KNOWN_ANSWER_PREFIX..end).ok_or(short)?;
+        let pad = bytes.get(end..).ok_or(short)?;
+        if pad.iter().any(|&b| b != 0) {
+            return Err(BlobError::NonZeroPadding);
+        }
+        Ok(KnownAnswer { seed, head })
     }
 }
 

@@ -22,6 +22,7 @@ use crate::nn::reference::KernelError;
 use crate::observe::ObserveError;
 use crate::planner::PlannerError;
 use crate::preprocess::PreprocessError;
+use crate::self_test::SelfTestError;
 use core::error::Error;
 use core::fmt::{Debug, Display, Write};
 use heapless::String;
@@ -195,6 +196,10 @@ fn blob_error() {
         BlobError::BadMagic,
         BlobError::UnsupportedVersion { found: 2 },
         BlobError::BadFlags { found: 0x10 },
+        BlobError::KnownAnswerLength {
+            expected: 525,
+            found: 4,
+        },
         BlobError::LengthMismatch {
             expected: 100,
             found: 99,
@@ -212,7 +217,8 @@ fn blob_error() {
         BlobError::TooManyOps,
         BlobError::BadArgument,
     ];
-    check_all::<_, 14>(&all, |e| match e {
+    check_all::<_, 15>(&all, |e| match e {
+        BlobError::KnownAnswerLength { .. } => 14,
         BlobError::TooShort { .. } => 0,
         BlobError::BadMagic => 1,
         BlobError::UnsupportedVersion { .. } => 2,
@@ -228,12 +234,38 @@ fn blob_error() {
         BlobError::TooManyOps => 12,
         BlobError::BadArgument => 13,
     });
-    assert!(readable(&all[5]).contains("0xdeadbeef"));
+    assert!(readable(&all[6]).contains("0xdeadbeef"));
     nests(&BlobError::Graph(graph), &graph);
     nests(
         &BlobError::Arena(ArenaError::Overflow),
         &ArenaError::Overflow,
     );
+}
+
+#[test]
+fn self_test_error() {
+    let run = RunError::ArenaTooSmall { need: 10, have: 4 };
+    let blob = BlobError::BadMagic;
+    let all = [
+        SelfTestError::NoKnownAnswer,
+        SelfTestError::Run(run),
+        SelfTestError::Mismatch {
+            index: 17,
+            expected: -3,
+            found: 5,
+            differing: 40,
+        },
+        SelfTestError::Blob(blob),
+    ];
+    check_all::<_, 4>(&all, |e| match e {
+        SelfTestError::NoKnownAnswer => 0,
+        SelfTestError::Run(_) => 1,
+        SelfTestError::Mismatch { .. } => 2,
+        SelfTestError::Blob(_) => 3,
+    });
+    assert!(readable(&all[2]).contains("40 of 525"));
+    nests(&SelfTestError::Run(run), &run);
+    nests(&SelfTestError::Blob(blob), &blob);
 }
 
 #[test]

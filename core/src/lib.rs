@@ -87,6 +87,7 @@
 //! | [`planner`] | [`planner::Planner`]: frame and state in, plan out, in one caller-owned arena |
 //! | [`preprocess`] | a raw depth frame to the network's 96x160 input |
 //! | [`select`] | corridor admission, argmax score, braking fallback, top-k continuity |
+//! | [`self_test`] | the boot self-test: a known input through the network against the blob's known answer |
 //! | `error_messages` | (tests only) every error variant prints a readable sentence |
 //!
 //! Most modules also have an inline `#[cfg(test)] mod tests` with their unit tests.
@@ -132,6 +133,7 @@ pub mod plan;
 pub mod planner;
 pub mod preprocess;
 pub mod select;
+pub mod self_test;
 
 #[cfg(test)]
 mod error_messages;

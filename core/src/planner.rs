@@ -18,12 +18,13 @@
 use crate::blob::Model;
 use crate::camera::{Camera, CameraError, Reprojection};
 use crate::config::{ConfigError, PlannerConfig, HEAD_CHANNELS, N_ANCHORS};
-use crate::nn::exec::RunError;
+use crate::nn::exec::{Kernels, RunError};
 use crate::observe::{observation_map, ObserveError, State};
 use crate::plan::{plan_from_head, Plan, PlanFlags};
 use crate::preprocess::{
     DepthFrame, DepthStats, PreprocessConfig, PreprocessError, Preprocessor, INPUT_PIXELS,
 };
+use crate::self_test::SelfTestError;
 
 /// Arena bytes reserved for the quantized depth image (96 x 160, 4-aligned).
 pub const DEPTH_BYTES: usize = INPUT_PIXELS.next_multiple_of(4);
@@ -248,6 +249,28 @@ impl<'a> Planner<'a> {
         arena
             .split_at_mut_checked(DEPTH_BYTES)
             .ok_or(PlannerError::ArenaTooSmall { need, have })
+    }
+
+    /// Runs the model's boot self-test ([`Model::self_test`], fast kernels) in the planner's
+    /// arena (at least [`Planner::arena_bytes`]; its depth part is the scratch). Costs one
+    /// inference; does not change the previous plan.
+    pub fn self_test(&self, arena: &mut [u8]) -> Result<(), SelfTestError> {
+        let have = arena.len();
+        let (depth_bytes, model_arena) = self.split(arena).map_err(|_| {
+            SelfTestError::Run(RunError::ArenaTooSmall {
+                need: self.arena_bytes(),
+                have,
+            })
+        })?;
+        let depth: &mut [i8] = bytemuck::must_cast_slice_mut(depth_bytes);
+        let depth =
+            depth
+                .get_mut(..INPUT_PIXELS)
+                .ok_or(SelfTestError::Run(RunError::DepthLength {
+                    expected: INPUT_PIXELS,
+                    found: 0,
+                }))?;
+        self.model.self_test(Kernels::Fast, model_arena, depth)
     }
 
     /// Preprocesses `frame`, runs the network and decodes the plan for `state`.

@@ -9,6 +9,7 @@
 //! - its stated arena is at most [`MAX_ARENA_BYTES`]; a model small enough to run here
 //!   (arena <= 4 MiB, <= 20 M MACs) runs with exactly that arena under the reference and the
 //!   fast kernels, which agree bit for bit, and every head output is finite;
+//! - a blob with a known answer gets the same self-test verdict from both kernel sets;
 //! - one byte less of arena is [`RunError::ArenaTooSmall`], never an out-of-bounds access.
 use yopo_core::blob::{encoded_len, write_into, Model, PREFIX_BYTES};
 use yopo_core::config::{HEAD_CHANNELS, N_ANCHORS, OBS_CHANNELS};
@@ -93,6 +94,16 @@ fn check_blob(bytes: &[u8]) {
         bits(&heads[1]),
         "fast kernels differ from reference"
     );
+    // A known answer, right or wrong, gets the same verdict from both kernel sets.
+    if model.known_answer().is_some() {
+        let mut scratch = vec![0i8; INPUT_PIXELS];
+        let verdicts = [Kernels::Reference, Kernels::Fast]
+            .map(|k| model.self_test(k, &mut arena, &mut scratch));
+        assert_eq!(
+            verdicts[0], verdicts[1],
+            "self-test differs between kernel sets"
+        );
+    }
     if need > 0 {
         let mut out = [0f32; N_ANCHORS * HEAD_CHANNELS];
         let r = model.run(&mut arena[..need - 1], &depth, &obs, &mut out);

@@ -141,6 +141,7 @@ printf '%-58s %14s\n' "backbone instructions per MAC ($macs MACs)" "$(per_mac "$
 printf '%-58s %14s\n' "est. latency @${CLOCK_MHZ} MHz, ${CPI} cycles/instruction (ms)" "$(ms "$infer")"
 printf '%-58s %14s\n' "  replanning with a 30 Hz depth camera" "$(replan "$infer")"
 printf '%-58s %14s\n' "model load (CRC + validation, once at boot), instructions" "$(fw model_load_instructions)"
+printf '%-58s %14s\n' "boot self-test (one known-answer inference), instructions" "$(fw self_test_instructions)"
 echo "cameras (golden cases with a camera; not in the worst case above):"
 printf '%-58s %14d %14d  %s\n' "  preprocess, D435-like 848x480 16UC1, nearest" "$cam_near" "$CAMERA_PREPROCESS_BUDGET" "$s_cam"
 printf '%-58s %14s\n' "    of which hole filling" "$(case_fill d435/forest-4/848x480-nearest)"

@@ -20,7 +20,8 @@ use yopo_core::nn::synth::{tiny_model, TINY_WEIGHTS_BYTES};
 use yopo_core::observe::State;
 use yopo_core::plan::{plan_from_head, PlanFlags};
 use yopo_core::planner::Planner;
-use yopo_core::preprocess::{DepthEncoding, DepthFrame};
+use yopo_core::preprocess::{DepthEncoding, DepthFrame, INPUT_PIXELS};
+use yopo_core::self_test::{seal, sealed_len, DEFAULT_SEED};
 use yopo_host::model::arch::repo_path;
 use yopo_host::world::camera::DepthCamera;
 use yopo_host::world::{MazeKind, World, WorldParams, START};
@@ -111,6 +112,15 @@ fn seeds() -> Vec<(&'static str, String, Vec<u8>)> {
             tiny_blob(seed, width),
         ));
     }
+    // One with the boot self-test's known answer (the flag, the trailer, its length checks).
+    let mut sealed = tiny_blob(3, 1);
+    let model = Model::from_bytes(&sealed).expect("tiny model");
+    let (len, need) = (sealed.len(), sealed_len(&model).expect("sealed length"));
+    let mut arena = vec![0u8; model.arena_bytes()];
+    let mut depth = vec![0i8; INPUT_PIXELS];
+    sealed.resize(need, 0);
+    seal(&mut sealed, len, DEFAULT_SEED, &mut arena, &mut depth).expect("seal");
+    out.push(("blob", "tiny-3-w1-sealed".into(), sealed));
 
     let mut stream = vec![0u8];
     for (name, msg) in messages() {

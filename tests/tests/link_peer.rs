@@ -1,11 +1,15 @@
 //! Both ends of `yopo link-peer` over loopback TCP: the fake flight controller's states reach
 //! the int8 planner, every plan comes back bit for bit, heartbeats flow both ways, noise
-//! injected on the socket costs only the noise, and states that stop bring the timeout fault
-//! and a braking plan.
+//! injected on the socket costs only the noise, states that stop bring the timeout fault
+//! and a braking plan, an inference over its budget is reported, and a model that fails its
+//! boot self-test never plans.
 use clap::Parser;
 use std::net::{TcpListener, TcpStream};
-use yopo_core::link::{encode, FaultCode, Message, MAX_ENCODED_FRAME};
+use yopo_core::blob::{checksum, Model};
+use yopo_core::link::{encode, FaultCode, Health, Message, MAX_ENCODED_FRAME};
+use yopo_core::self_test::HEAD_BYTES;
 use yopo_host::cli::link_peer::{fly, serve, LinkPeerArgs};
+use yopo_host::model::arch::repo_path;
 
 #[derive(Parser)]
 struct Cli {
@@ -141,4 +145,117 @@ fn a_planner_without_states_reports_the_timeout_and_sends_a_stop() {
         assert!(end.v.iter().all(|v| v.abs() < 1e-3), "rests: {:?}", end.v);
     }
     assert_eq!(fc.planner_lost, 0, "the planner kept heartbeating");
+}
+
+/// With an inference budget of 0 ms every inference overruns: each plan comes with an
+/// `InferenceOverrun` fault carrying its length, and the planner's heartbeats say `Degraded`.
+#[test]
+fn an_inference_over_its_budget_is_reported_with_its_plan() {
+    let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = listener.local_addr().unwrap().to_string();
+    let planner_args = args(&[
+        "--role",
+        "planner",
+        "--states-per-frame",
+        "10",
+        "--state-timeout-ms",
+        "60000",
+        "--inference-budget-ms",
+        "0",
+    ]);
+    let planner = std::thread::spawn(move || serve(&listener, &planner_args));
+    let fc_args = args(&[
+        "--role",
+        "fc",
+        "--addr",
+        &addr,
+        "--states",
+        "30",
+        "--rate-hz",
+        "100",
+        "--expect-plans",
+        "3",
+        "--linger-ms",
+        "20000",
+    ]);
+    let fc = fly(TcpStream::connect(&addr).unwrap(), &fc_args).unwrap();
+    let planner = planner.join().unwrap().unwrap();
+
+    assert!(planner.self_test_passed);
+    assert_eq!((planner.plans.len(), planner.overruns), (3, 3));
+    let overruns: Vec<_> = fc
+        .faults
+        .iter()
+        .filter(|f| f.code == FaultCode::InferenceOverrun)
+        .collect();
+    assert_eq!(overruns.len(), 3, "{:?}", fc.faults);
+    assert!(overruns.iter().all(|f| f.detail > 0), "{overruns:?}");
+    assert_eq!(fc.plans.len(), 3, "the plans are still sent");
+    assert!(
+        fc.heartbeats.iter().any(|h| h.health == Health::Degraded),
+        "{:?}",
+        fc.heartbeats
+    );
+}
+
+/// A blob whose known answer does not match its weights (weights rewritten with a valid CRC):
+/// the planner refuses to plan, and says so with `ModelInvalid` (detail 1) and `Failed`.
+#[test]
+fn a_model_that_fails_its_self_test_never_plans() {
+    let mut blob = std::fs::read(repo_path("weights/compact-random.blob")).unwrap();
+    let model = Model::from_bytes(&blob).unwrap();
+    let weights_start = blob.len() - model.weights().len() - 8 - HEAD_BYTES.next_multiple_of(4);
+    let at = (weights_start..blob.len())
+        .find(|&i| blob[i] ^ 0x40 != 0x80)
+        .unwrap();
+    blob[at] ^= 0x40;
+    let crc = checksum(&blob).unwrap();
+    blob[16..20].copy_from_slice(&crc.to_le_bytes());
+    let dir = std::env::temp_dir().join(format!("yopo-link-peer-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("flipped.blob");
+    std::fs::write(&path, &blob).unwrap();
+
+    let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = listener.local_addr().unwrap().to_string();
+    let blob_arg = path.to_str().unwrap().to_string();
+    let planner_args = args(&[
+        "--role",
+        "planner",
+        "--blob",
+        &blob_arg,
+        "--states-per-frame",
+        "5",
+        "--state-timeout-ms",
+        "60000",
+    ]);
+    let planner = std::thread::spawn(move || serve(&listener, &planner_args));
+    let fc_args = args(&[
+        "--role",
+        "fc",
+        "--addr",
+        &addr,
+        "--states",
+        "20",
+        "--rate-hz",
+        "100",
+        "--linger-ms",
+        "300",
+    ]);
+    let fc = fly(TcpStream::connect(&addr).unwrap(), &fc_args).unwrap();
+    let planner = planner.join().unwrap().unwrap();
+    std::fs::remove_dir_all(&dir).unwrap();
+
+    assert!(!planner.self_test_passed);
+    assert_eq!((planner.states, planner.plans.len()), (20, 0));
+    assert!(fc.plans.is_empty());
+    assert!(!fc.faults.is_empty());
+    assert!(
+        fc.faults
+            .iter()
+            .all(|f| f.code == FaultCode::ModelInvalid && f.detail == 1),
+        "{:?}",
+        fc.faults
+    );
+    assert!(fc.heartbeats.iter().all(|h| h.health == Health::Failed));
 }

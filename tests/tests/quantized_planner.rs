@@ -4,11 +4,13 @@
 //! frame.
 
 use glam::Quat;
-use yopo_core::blob::Model;
+use yopo_core::blob::{checksum, Model};
 use yopo_core::config::PlannerConfig;
+use yopo_core::nn::exec::Kernels;
 use yopo_core::observe::{observation_map, State};
 use yopo_core::planner::Planner;
 use yopo_core::preprocess::{preprocess_f32, DepthEncoding, DepthFrame, PreprocessConfig};
+use yopo_core::self_test::{SelfTestError, HEAD_BYTES};
 use yopo_host::model::arch::builder;
 use yopo_host::model::calib::synthetic_samples;
 use yopo_host::model::float_ref::FloatModel;
@@ -16,6 +18,39 @@ use yopo_host::world::camera::DepthCamera;
 use yopo_host::world::{MazeKind, World, WorldParams, START};
 
 static BLOB: &[u8] = include_bytes!("../../weights/compact-random.blob");
+
+/// Both shipped blobs carry the boot self-test's known answer, and the host's kernels
+/// reproduce it bit for bit; a known answer of another blob (same architecture, other weights)
+/// is a mismatch. (On the Cortex-M7: `tests/firmware/src/bin/selftest.rs`.)
+#[test]
+fn the_shipped_blobs_pass_their_boot_self_test_and_not_each_others() {
+    static TRAINED: &[u8] = include_bytes!("../../weights/compact.blob");
+    let mut depth = vec![0i8; yopo_core::preprocess::INPUT_PIXELS];
+    for blob in [BLOB, TRAINED] {
+        let model = Model::from_bytes(blob).unwrap();
+        let mut arena = vec![0u8; model.arena_bytes()];
+        for kernels in [Kernels::Reference, Kernels::Fast] {
+            model.self_test(kernels, &mut arena, &mut depth).unwrap();
+        }
+        let planner = Planner::new(PlannerConfig::UPSTREAM, model).unwrap();
+        let mut arena = vec![0u8; planner.arena_bytes()];
+        planner.self_test(&mut arena).unwrap();
+    }
+    // The random blob's weights under the trained blob's known answer.
+    let answer_len = 8 + HEAD_BYTES.next_multiple_of(4);
+    let mut swapped = BLOB.to_vec();
+    let at = swapped.len() - answer_len;
+    swapped[at..].copy_from_slice(&TRAINED[TRAINED.len() - answer_len..]);
+    let crc = checksum(&swapped).unwrap();
+    swapped[16..20].copy_from_slice(&crc.to_le_bytes());
+    let model = Model::from_bytes(&swapped).unwrap();
+    let mut arena = vec![0u8; model.arena_bytes()];
+    let r = model.self_test(Kernels::Fast, &mut arena, &mut depth);
+    assert!(
+        matches!(r, Err(SelfTestError::Mismatch { differing, .. }) if differing > 100),
+        "{r:?}"
+    );
+}
 
 #[test]
 fn compact_blob_plans_and_matches_float_reference_on_a_sim_frame() {

@@ -103,7 +103,7 @@ pub mod flag_bits {
     pub const CONTINUITY: u8 = 1 << 5;
     /// `invalid_config`.
     pub const INVALID_CONFIG: u8 = 1 << 6;
-    /// Bits a version-1 sender never sets; a frame with any of them is refused.
+    /// Bits a sender of this version never sets; a frame with any of them is refused.
     pub const RESERVED: u8 = 1 << 7;
 }
 
@@ -259,12 +259,15 @@ pub enum FaultCode {
     DepthTimeout,
     /// A depth frame was refused by preprocessing; `detail`: frame counter.
     DepthRejected,
-    /// The model blob did not validate; `detail`: 0.
+    /// The model is not fit to fly; `detail`: 0 the blob did not validate, 1 the boot
+    /// self-test failed ([`crate::self_test`]).
     ModelInvalid,
     /// The planner returned an error; `detail`: the state's `seq`.
     PlannerError,
     /// Received frames are being rejected; `detail`: rejected frames since the last report.
     LinkErrors,
+    /// An inference took longer than the planner's budget; `detail`: its length (µs).
+    InferenceOverrun,
 }
 
 /// A fault event: both ways, on each occurrence (a sender may rate-limit repeats to its

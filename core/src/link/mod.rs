@@ -54,8 +54,8 @@ pub use message::{
 };
 
 /// Protocol version: the first byte of every raw frame. A receiver refuses other versions
-/// ([`LinkError::BadVersion`]).
-pub const PROTOCOL_VERSION: u8 = 1;
+/// ([`LinkError::BadVersion`]). Version 2 added [`FaultCode::InferenceOverrun`].
+pub const PROTOCOL_VERSION: u8 = 2;
 
 /// Version and id bytes.
 pub const HEADER_LEN: usize = 2;

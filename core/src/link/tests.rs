@@ -182,8 +182,21 @@ fn truncated_frames_are_typed_errors() {
 
 #[test]
 fn well_formed_frames_with_bad_contents_get_their_own_errors() {
-    let (f, n) = forge(2, 0x01, &[0; 10]);
-    assert_eq!(decode(&f[..n]), Err(LinkError::BadVersion(2)));
+    // A peer of the previous version (1: no `InferenceOverrun`) or of a later one is refused,
+    // whatever its payload, before the payload is read.
+    for v in [0, 1, PROTOCOL_VERSION + 1, 0xFF] {
+        let (f, n) = forge(v, 0x01, &[0; 10]);
+        assert_eq!(decode(&f[..n]), Err(LinkError::BadVersion(v)));
+    }
+    let overrun = Message::Fault(Fault {
+        seq: 1,
+        code: FaultCode::InferenceOverrun,
+        detail: 151_000,
+        timestamp_us: 9,
+    });
+    let mut wire = [0u8; MAX_ENCODED_FRAME];
+    let n = encode(&overrun, &mut wire).unwrap();
+    assert_eq!(decode(&wire[..n - 1]), Ok(overrun));
     let (f, n) = forge(PROTOCOL_VERSION, 0x7F, &[1, 2, 3]);
     assert_eq!(decode(&f[..n]), Err(LinkError::UnknownMessage(0x7F)));
     // Payload too short for a state.

@@ -16,6 +16,9 @@
 //! | no accepted state for `state_timeout_us` | [`StateWatch::poll`] raises an [`Alarm`] (`StateTimeout`, age in ms), repeated every `alarm_repeat_us` | the fault, and [`StateWatch::braking_plan`]: a stop from the last state, flagged `braking` |
 //! | the first state after a timeout | accepts it whatever its stamp (the flight controller may have restarted its clock) | plans again |
 //!
+//! The planner's own inference time, [`InferenceWatch`]: an inference longer than
+//! `inference_budget_us` raises [`FaultCode::InferenceOverrun`] with its length.
+//!
 //! Flight-controller side, [`PeerWatch`]: the planner is lost when its last heartbeat is more
 //! than `missed_heartbeats` periods old (3 x 100 ms by default, as `Heartbeat` documents); and
 //! a plan is flown only while [`crate::link::PlanMsg::is_current`].
@@ -39,6 +42,10 @@ pub struct WatchConfig {
     pub heartbeat_period_us: u64,
     /// Missed heartbeats after which the peer is lost.
     pub missed_heartbeats: u32,
+    /// Longest inference the planner accepts of itself (µs); a longer one is reported
+    /// ([`InferenceWatch`]). 150 ms: the compact model's worst case on a 480 MHz Cortex-M7 is
+    /// 122 ms, a plan every fourth frame of a 30 Hz camera (133 ms) plus margin.
+    pub inference_budget_us: u64,
 }
 
 impl WatchConfig {
@@ -50,6 +57,7 @@ impl WatchConfig {
         alarm_repeat_us: 500_000,
         heartbeat_period_us: 100_000,
         missed_heartbeats: 3,
+        inference_budget_us: 150_000,
     };
 }
 
@@ -109,7 +117,8 @@ impl Default for PeerWatch {
 pub struct Alarm {
     /// What happened.
     pub code: FaultCode,
-    /// Code-specific detail ([`FaultCode::StateTimeout`]: age of the last state, ms).
+    /// Code-specific detail ([`FaultCode::StateTimeout`]: age of the last state, ms;
+    /// [`FaultCode::InferenceOverrun`]: the inference's length, µs).
     pub detail: u32,
 }
 
@@ -250,6 +259,67 @@ impl StateWatch {
             ..last.state
         };
         Some(PlanMsg::from_plan(seq, &stamped, &plan))
+    }
+}
+
+/// The planner's watch over its own inference time: [`InferenceWatch::start`] when the
+/// inference begins, [`InferenceWatch::finish`] when the plan is ready. An inference longer than
+/// `inference_budget_us` raises [`FaultCode::InferenceOverrun`] (detail: its length, µs); the
+/// plan is still sent (its `t = 0` is its state's stamp, so the flight controller samples it
+/// where it is now and drops it once it is no longer current), and the planner's heartbeat
+/// says `Degraded` while the last inference overran.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct InferenceWatch {
+    budget_us: u64,
+    started_us: Option<u64>,
+    last_us: Option<u64>,
+    overruns: u32,
+}
+
+impl InferenceWatch {
+    /// A watch with `config.inference_budget_us`.
+    pub const fn new(config: WatchConfig) -> Self {
+        InferenceWatch {
+            budget_us: config.inference_budget_us,
+            started_us: None,
+            last_us: None,
+            overruns: 0,
+        }
+    }
+
+    /// An inference begins at `now_us`.
+    pub fn start(&mut self, now_us: u64) {
+        self.started_us = Some(now_us);
+    }
+
+    /// The inference started last ends at `now_us`: the alarm when it overran (`None` also
+    /// when no inference was started).
+    pub fn finish(&mut self, now_us: u64) -> Option<Alarm> {
+        let took = now_us.saturating_sub(self.started_us.take()?);
+        self.last_us = Some(took);
+        if took <= self.budget_us {
+            return None;
+        }
+        self.overruns = self.overruns.wrapping_add(1);
+        Some(Alarm {
+            code: FaultCode::InferenceOverrun,
+            detail: took.min(u64::from(u32::MAX)) as u32,
+        })
+    }
+
+    /// Length of the last finished inference (µs).
+    pub fn last_us(&self) -> Option<u64> {
+        self.last_us
+    }
+
+    /// Whether the last finished inference overran.
+    pub fn overran(&self) -> bool {
+        self.last_us.is_some_and(|t| t > self.budget_us)
+    }
+
+    /// Inferences that overran since the watch was made (wrapping).
+    pub fn overruns(&self) -> u32 {
+        self.overruns
     }
 }
 
@@ -417,6 +487,29 @@ mod tests {
             "rests at the end: {:?}",
             end.v
         );
+    }
+
+    #[test]
+    fn an_inference_over_its_budget_is_reported_once_and_clears_with_the_next() {
+        let mut w = InferenceWatch::new(WatchConfig::DEFAULT);
+        assert_eq!(w.finish(10), None, "nothing started");
+        w.start(1_000);
+        assert_eq!(w.finish(151_000), None, "exactly the budget is in time");
+        assert_eq!((w.last_us(), w.overran()), (Some(150_000), false));
+        w.start(200_000);
+        let alarm = w.finish(350_001).unwrap();
+        assert_eq!(
+            alarm,
+            Alarm {
+                code: FaultCode::InferenceOverrun,
+                detail: 150_001
+            }
+        );
+        assert!(w.overran());
+        assert_eq!(w.finish(400_000), None, "one alarm per inference");
+        w.start(400_000);
+        assert_eq!(w.finish(480_000), None);
+        assert_eq!((w.overran(), w.overruns()), (false, 1));
     }
 
     #[test]

@@ -634,11 +634,18 @@ fn container_errors_are_typed() {
         BlobError::UnsupportedVersion { found: 9 }
     );
     let mut b = blob.clone();
-    b[6] = 1;
+    b[6] = 2;
     assert_eq!(
         Model::from_bytes(&b).unwrap_err(),
-        BlobError::BadFlags { found: 1 }
+        BlobError::BadFlags { found: 2 }
     );
+    // The known-answer flag on a blob without one: its length field is missing.
+    let mut b = blob.clone();
+    b[6] = 1;
+    assert!(matches!(
+        Model::from_bytes(&b),
+        Err(BlobError::LengthMismatch { .. })
+    ));
     let mut b = blob.clone();
     let last = b.len() - 1;
     b[last] ^= 1;

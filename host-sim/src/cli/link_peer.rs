@@ -39,7 +39,7 @@ use glam::{Quat, Vec3};
 use yopo_core::config::PlannerConfig;
 use yopo_core::link::convert::{F32x3, Quaternion, WorldFrame, WorldState};
 use yopo_core::link::uart::{UartError, UartLink};
-use yopo_core::link::watch::{PeerWatch, StateRefusal, StateWatch, WatchConfig};
+use yopo_core::link::watch::{InferenceWatch, PeerWatch, StateRefusal, StateWatch, WatchConfig};
 use yopo_core::link::{
     Fault, FaultCode, Health, Heartbeat, LinkStats, Message, PlanMsg, Role, StateMsg,
     DECODER_BUFFER_LEN,
@@ -87,6 +87,9 @@ pub struct LinkPeerArgs {
     /// Planner: report a state timeout after this long without a state (ms).
     #[arg(long, default_value_t = 50)]
     pub state_timeout_ms: u64,
+    /// Planner: report an inference (preprocessing, network, decoding) longer than this (ms).
+    #[arg(long, default_value_t = WatchConfig::DEFAULT.inference_budget_us / 1000)]
+    pub inference_budget_ms: u64,
     /// FC: states to send.
     #[arg(long, default_value_t = 100)]
     pub states: u32,
@@ -125,6 +128,10 @@ pub struct PlannerReport {
     pub heartbeats: u32,
     /// Faults sent.
     pub faults_sent: u32,
+    /// Inferences over the budget (`InferenceOverrun` faults sent).
+    pub overruns: u32,
+    /// The boot self-test's verdict: `false` when it failed and the planner refused to plan.
+    pub self_test_passed: bool,
     /// Frames accepted and refused.
     pub stats: LinkStats,
 }
@@ -200,6 +207,12 @@ pub fn serve(listener: &TcpListener, args: &LinkPeerArgs) -> anyhow::Result<Plan
     let blob = load_blob(&resolve(&args.blob))?;
     let config = PlannerConfig::at_speed(args.speed);
     let mut planner = Int8Planner::new(&blob, config)?;
+    // The boot self-test: a planner whose model fails it answers with `ModelInvalid` faults and
+    // `Failed` heartbeats and never plans.
+    let self_test = planner.self_test();
+    if let Err(e) = &self_test {
+        eprintln!("planner: {e}; refusing to plan");
+    }
     let world = World::generate(&WorldParams::new(args.maze, args.seed));
     let camera = DepthCamera::upstream();
     let per_frame = args.states_per_frame.max(1);
@@ -220,10 +233,14 @@ pub fn serve(listener: &TcpListener, args: &LinkPeerArgs) -> anyhow::Result<Plan
     let mut report = PlannerReport::default();
     let mut position = START;
     let mut last: Option<StateMsg> = None;
-    let mut watch = StateWatch::new(WatchConfig {
+    let watch_config = WatchConfig {
         state_timeout_us: args.state_timeout_ms.max(1) * 1000,
+        inference_budget_us: args.inference_budget_ms.saturating_mul(1000),
         ..WatchConfig::DEFAULT
-    });
+    };
+    let mut watch = StateWatch::new(watch_config);
+    let mut inference = InferenceWatch::new(watch_config);
+    report.self_test_passed = self_test.is_ok();
     let mut last_hb: Option<Instant> = None;
     let (mut hb_seq, mut fault_seq, mut plan_seq) = (0u32, 0u32, 0u32);
     let now_us = |t0: Instant| t0.elapsed().as_micros() as u64;
@@ -261,10 +278,16 @@ pub fn serve(listener: &TcpListener, args: &LinkPeerArgs) -> anyhow::Result<Plan
                         position += Vec3::from(p.vel) * dt;
                     }
                     last = Some(s);
-                    if report.states % per_frame == 0 {
+                    if report.states % per_frame == 0 && report.self_test_passed {
                         let depth = camera.render(&world, position, Quat::IDENTITY);
                         let frame = CoreFrame::from_raw(&depth, SIM_ENCODING)?;
-                        match planner.plan(&frame.frame(), &s.state()) {
+                        inference.start(now_us(t0));
+                        let planned = planner.plan(&frame.frame(), &s.state());
+                        if let Some(alarm) = inference.finish(now_us(t0)) {
+                            report.overruns += 1;
+                            send.push(fault(alarm.code, alarm.detail));
+                        }
+                        match planned {
                             Ok(plan) => {
                                 let msg = PlanMsg::from_plan(plan_seq, &s, &plan);
                                 plan_seq = plan_seq.wrapping_add(1);
@@ -312,11 +335,17 @@ pub fn serve(listener: &TcpListener, args: &LinkPeerArgs) -> anyhow::Result<Plan
         if last_hb.is_none_or(|t| t.elapsed() >= Duration::from_millis(100)) {
             last_hb = Some(Instant::now());
             let stats = link.stats();
-            let health = if watch.stale(now_us(t0)) {
+            let health = if !report.self_test_passed {
+                Health::Failed
+            } else if watch.stale(now_us(t0)) || inference.overran() {
                 Health::Degraded
             } else {
                 Health::Ok
             };
+            if !report.self_test_passed {
+                // Detail 1: the boot self-test failed (repeated with every heartbeat).
+                send.push(fault(FaultCode::ModelInvalid, 1));
+            }
             send.push(Message::Heartbeat(Heartbeat {
                 seq: hb_seq,
                 role: Role::Planner,

@@ -20,6 +20,7 @@ pub mod quantize;
 pub mod random_weights;
 pub mod record;
 pub mod replay;
+pub mod self_test;
 pub mod sim;
 pub mod train;
 pub mod world;
@@ -51,6 +52,8 @@ pub enum Command {
     RandomWeights(random_weights::RandomWeightsArgs),
     /// Post-training quantization: calibrate, write the int8 blob, report SQNR and agreement.
     Quantize(quantize::QuantizeArgs),
+    /// Check a blob's boot self-test (known answer) with both kernel sets; --seal writes it.
+    SelfTest(self_test::SelfTestArgs),
     /// Benchmark float reference and int8 engine: frames/s and MAC/s per architecture.
     BenchNn(bench_nn::BenchArgs),
     /// Draw a generated world from above and the depth frame seen from the start (PNG).
@@ -79,6 +82,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Arch(a) => arch::run(a),
         Command::RandomWeights(a) => random_weights::run(a),
         Command::Quantize(a) => quantize::run(a),
+        Command::SelfTest(a) => self_test::run(a),
         Command::BenchNn(a) => bench_nn::run(a),
         Command::World(a) => world::run(a),
         Command::BenchRender(a) => bench_render::run(a),

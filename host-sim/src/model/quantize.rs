@@ -27,6 +27,8 @@ use yopo_core::blob::{
 use yopo_core::config::{HEAD_CHANNELS, N_ANCHORS};
 use yopo_core::nn::exec::{dequantize_value, quantize_value, Kernels};
 use yopo_core::nn::graph::{ChannelParams, QuantParams, TensorDesc, DEPTH_INPUT, OBS_INPUT};
+use yopo_core::preprocess::INPUT_PIXELS;
+use yopo_core::self_test::{self, sealed_len, DEFAULT_SEED};
 
 use crate::model::arch::{Arch, Layer, DEPTH, OBS};
 use crate::model::calib::{Method, RangeObserver, Sample};
@@ -272,11 +274,26 @@ pub fn quantize(model: &FloatModel, cal: &Calibration) -> Result<Quantized> {
         .finish(&mut blob)
         .map_err(|e| anyhow::anyhow!("writing blob: {e:?}"))?;
     blob.truncate(n);
-    Model::from_bytes(&blob).map_err(|e| anyhow::anyhow!("blob does not validate: {e:?}"))?;
+    let blob = seal(blob)?;
     Ok(Quantized {
         blob,
         tensor_of_layer: ids,
     })
+}
+
+/// `blob` with the boot self-test's known answer ([`yopo_core::self_test`], the default seed),
+/// checked against the fast kernels.
+pub fn seal(mut blob: Vec<u8>) -> Result<Vec<u8>> {
+    let model =
+        Model::from_bytes(&blob).map_err(|e| anyhow::anyhow!("blob does not validate: {e}"))?;
+    let (len, need) = (blob.len(), sealed_len(&model)?);
+    let mut arena = vec![0u8; model.arena_bytes()];
+    let mut depth = vec![0i8; INPUT_PIXELS];
+    blob.resize(len.max(need), 0);
+    let n = self_test::seal(&mut blob, len, DEFAULT_SEED, &mut arena, &mut depth)
+        .map_err(|e| anyhow::anyhow!("sealing the blob: {e}"))?;
+    blob.truncate(n);
+    Ok(blob)
 }
 
 /// Quantizes a normalised depth frame to the model's input.
@@ -535,6 +552,14 @@ mod tests {
         )
         .unwrap();
         let q = quantize(&float, &cal).unwrap();
+        // Every blob the quantizer writes carries the boot self-test's known answer.
+        let model = Model::from_bytes(&q.blob).unwrap();
+        assert_eq!(model.known_answer().unwrap().seed, DEFAULT_SEED);
+        let mut arena = vec![0u8; model.arena_bytes()];
+        let mut depth = vec![0i8; INPUT_PIXELS];
+        model
+            .self_test(Kernels::Fast, &mut arena, &mut depth)
+            .unwrap();
         let report = evaluate(&float, &q, &synthetic_samples(HELD_OUT, 3), false).unwrap();
         // One engine tensor per conv/add layer; the concat is folded into the split head conv.
         assert_eq!(report.layers.len(), arch.layers.len() - 1);

@@ -142,6 +142,11 @@ impl<'b> Int8Planner<'b> {
         self.arena.len()
     }
 
+    /// The model's boot self-test ([`Planner::self_test`]) in the planner's arena.
+    pub fn self_test(&mut self) -> Result<(), yopo_core::self_test::SelfTestError> {
+        self.planner.self_test(&mut self.arena)
+    }
+
     /// Plans from one frame.
     pub fn plan(&mut self, frame: &DepthFrame<'_>, state: &State) -> anyhow::Result<Plan> {
         self.planner

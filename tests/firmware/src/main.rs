@@ -1,5 +1,5 @@
-//! The yopo firmware image: runs the full int8 planner (`yopo_core::planner`) on the embedded
-//! model over the golden cases, compares every plan byte and head hash with the expected
+//! The yopo firmware image: checks the embedded model (CRC, validation, the boot self-test),
+//! then runs the full int8 planner (`yopo_core::planner`) on it over the golden cases, compares every plan byte and head hash with the expected
 //! files, measures instructions per stage, the stack and the arena, and exits through
 //! semihosting with the verdict as the exit code (0 = every case matches the host).
 //!
@@ -103,6 +103,17 @@ fn run(counter: &Counter, arena: &mut [u8], frame_buf: &mut [u8]) -> bool {
         hprintln!("arena too small");
         return false;
     }
+    // Boot self-test: the blob's known input through the fast (DSP) kernels, compared bit for
+    // bit with the answer the host's reference kernels stored in the blob. A firmware refuses to
+    // plan when it fails (FaultCode::ModelInvalid, detail 1).
+    let t = counter.instructions();
+    let self_test = planner.self_test(arena);
+    hprintln!("FW self_test_instructions {}", counter.instructions() - t);
+    if let Err(e) = self_test {
+        hprintln!("boot self-test failed: {}", e);
+        return false;
+    }
+    hprintln!("boot self-test passed");
 
     let (inputs_header, cases) = match golden::inputs(&INPUTS) {
         Ok(x) => x,
