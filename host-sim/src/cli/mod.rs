@@ -22,6 +22,7 @@ pub mod record;
 pub mod replay;
 pub mod self_test;
 pub mod sim;
+pub mod soak;
 pub mod train;
 pub mod world;
 
@@ -62,6 +63,8 @@ pub enum Command {
     BenchRender(bench_render::BenchRenderArgs),
     /// Decode a raw head output (file or generated) and print the candidates and the plan.
     Decode(decode::DecodeArgs),
+    /// Fly the loop through the link over faulty serial lines; check what is acted on.
+    Soak(soak::SoakArgs),
     /// Either end of the flight-controller link over loopback TCP (planner or fake FC).
     LinkPeer(link_peer::LinkPeerArgs),
     /// Generate (or load from the cache) the training dataset and print its generation speed.
@@ -83,6 +86,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::RandomWeights(a) => random_weights::run(a),
         Command::Quantize(a) => quantize::run(a),
         Command::SelfTest(a) => self_test::run(a),
+        Command::Soak(a) => soak::run(a),
         Command::BenchNn(a) => bench_nn::run(a),
         Command::World(a) => world::run(a),
         Command::BenchRender(a) => bench_render::run(a),

@@ -19,10 +19,12 @@
 //! * [`baseline`]: the privileged sampling planner (true SDF, the paper's costs): our ceiling.
 //! * [`suite`]: the benchmark grid (maze type x seed x goal scenario x speed), in parallel.
 //! * [`metrics`], [`plot`]: per-episode metrics, aggregation, top-down pictures.
+//! * [`soak`]: the loop flown through the link over faulty serial lines ([`channel`]).
 //!
 //! World frame: right-handed, z up, metres, seconds. Body frame FLU.
 
 pub mod baseline;
+pub mod channel;
 pub mod control;
 pub mod episode;
 pub mod metrics;
@@ -32,6 +34,7 @@ pub mod plot;
 pub mod quad;
 pub mod report;
 pub mod sensing;
+pub mod soak;
 pub mod split;
 pub mod suite;
 pub mod timing;
