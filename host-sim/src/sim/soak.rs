@@ -172,10 +172,14 @@ pub struct SoakReport {
     pub stale_control_steps: u64,
     /// Control steps in the failsafe (hold).
     pub failsafe_steps: u64,
-    /// Times the failsafe began.
+    /// Times the failsafe began (every episode starts in it, hovering until its first plan).
     pub failsafe_entries: u64,
-    /// From each failsafe entry to a speed below 0.3 m/s (ms).
+    /// Of those, entries while moving (faster than 0.3 m/s): a lost planner or plan in flight.
+    pub failsafe_in_flight: u64,
+    /// From each in-flight entry to a speed below 0.3 m/s, when it got there (ms).
     pub failsafe_to_hover: Durations,
+    /// In-flight entries that a new plan ended before the drone had come to a hover.
+    pub failsafe_resumed_before_hover: u64,
     /// Times the flight controller declared the planner lost.
     pub planner_lost: u64,
     /// Faults the flight controller received, by code.
@@ -724,6 +728,9 @@ pub fn run(params: &SoakParams, blob: &[u8], mut on_frames: impl FnMut(u64)) -> 
                 .filter(|a| !lost && fc_online && a.msg.is_current(fc_now));
             let r = match flying {
                 Some(a) => {
+                    if let Some((_, _, false)) = failsafe {
+                        report.failsafe_resumed_before_hover += 1;
+                    }
                     failsafe = None;
                     let age = fc_now.saturating_sub(a.msg.state_timestamp_us) as f64 * 1e-6;
                     let duration = f64::from(a.msg.durations[0]) + f64::from(a.msg.durations[1]);
@@ -736,7 +743,10 @@ pub fn run(params: &SoakParams, blob: &[u8], mut on_frames: impl FnMut(u64)) -> 
                     report.failsafe_steps += 1;
                     let (hold, _, _) = *failsafe.get_or_insert_with(|| {
                         report.failsafe_entries += 1;
-                        (quad.pos, t, false)
+                        // Already hovering (an episode's start): nothing to measure.
+                        let hovering = quad.vel.length() < HOVER_SPEED;
+                        report.failsafe_in_flight += u64::from(!hovering);
+                        (quad.pos, t, hovering)
                     });
                     RefPoint {
                         pos: hold,
@@ -942,12 +952,19 @@ pub fn markdown(params: &SoakParams, r: &SoakReport) -> String {
         format!("**{}**", r.stale_control_steps),
     );
     kv(
-        "failsafe entries / control steps in failsafe",
-        format!("{} / {}", r.failsafe_entries, r.failsafe_steps),
+        "failsafe entries (of them in flight) / control steps in failsafe",
+        format!(
+            "{} ({}) / {}",
+            r.failsafe_entries, r.failsafe_in_flight, r.failsafe_steps
+        ),
     );
     kv(
-        "failsafe entry to hover (< 0.3 m/s)",
+        "in-flight failsafe entry to hover (< 0.3 m/s)",
         d(&r.failsafe_to_hover),
+    );
+    kv(
+        "in-flight failsafes ended by a new plan before the hover",
+        r.failsafe_resumed_before_hover.to_string(),
     );
     kv("planner declared lost", r.planner_lost.to_string());
     kv("faults received by the FC", format!("{:?}", r.faults));
@@ -1050,8 +1067,13 @@ mod tests {
         assert!(fs.max_ms < 500.0, "{fs:?}");
         assert!(r.recovery_burst_up.n > 0, "{r:?}");
         assert!(
-            r.failsafe_entries >= 2,
+            r.failsafe_in_flight >= 1,
             "restarts put the FC in its failsafe: {r:?}"
+        );
+        assert_eq!(
+            r.failsafe_in_flight,
+            r.failsafe_to_hover.n + r.failsafe_resumed_before_hover,
+            "{r:?}"
         );
         let md = markdown(&p, &r);
         assert!(md.contains("corrupted frames accepted"), "{md}");
