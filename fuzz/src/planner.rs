@@ -1,5 +1,8 @@
-//! Target `planner`: the whole planner, frame and state in, plan out, with the shipped model
-//! (`weights/compact.blob`).
+//! Target `planner`: the whole planner, frame and state in, plan out. It plans with a lean
+//! seeded network of the full contract (`nn::synth::lean_model`, 3.3 M MACs): the planner's
+//! paths do not depend on the weights, and the shipped network (38.6 M MACs, covered bit for
+//! bit by the golden tests) would spend ten times as long per execution in its convolutions.
+//! `YOPO_FUZZ_SHIPPED_MODEL=1` plans with the shipped `weights/compact.blob` instead.
 //!
 //! Input layout: the configuration selector of [`crate::head`], the state (`9 x f32`), then a
 //! frame as [`crate::preprocess`] reads it (geometry, flags, optional stride, pixel bytes).
@@ -21,6 +24,7 @@ use crate::preprocess::{expected_error_of, read_frame, write_frame};
 use std::sync::OnceLock;
 use yopo_core::blob::Model;
 use yopo_core::camera::Reprojection;
+use yopo_core::nn::synth::{lean_model, TINY_WEIGHTS_BYTES};
 use yopo_core::observe::{observation_map, State};
 use yopo_core::plan::{PlanFlags, NO_ANCHOR};
 use yopo_core::planner::{Planner, PlannerError};
@@ -29,9 +33,23 @@ use yopo_core::preprocess::{DepthEncoding, PreprocessConfig};
 /// The shipped int8 model.
 pub static BLOB: &[u8] = include_bytes!("../../weights/compact.blob");
 
-fn model() -> &'static Model<'static> {
+/// The model the target plans with (see the module documentation).
+pub fn model() -> &'static Model<'static> {
+    static LEAN: OnceLock<Vec<u8>> = OnceLock::new();
     static MODEL: OnceLock<Model<'static>> = OnceLock::new();
-    MODEL.get_or_init(|| Model::from_bytes(BLOB).expect("the shipped blob validates"))
+    MODEL.get_or_init(|| {
+        if std::env::var_os("YOPO_FUZZ_SHIPPED_MODEL").is_some_and(|v| v != "0") {
+            return Model::from_bytes(BLOB).expect("the shipped blob validates");
+        }
+        let bytes = LEAN.get_or_init(|| {
+            let mut weights = vec![0u8; TINY_WEIGHTS_BYTES];
+            let mut blob = vec![0u8; TINY_WEIGHTS_BYTES + 16 * 1024];
+            let n = lean_model(1, &mut weights, &mut blob).expect("the lean model builds");
+            blob.truncate(n);
+            blob
+        });
+        Model::from_bytes(bytes).expect("the lean model validates")
+    })
 }
 
 /// An input of this target: upstream configuration, `state`, a frame of a supported size.

@@ -112,6 +112,27 @@ pub fn tiny_model(
     weights_buf: &mut [u8],
     blob_buf: &mut [u8],
 ) -> Result<usize, BlobError> {
+    build(seed, width, true, weights_buf, blob_buf)
+}
+
+/// [`tiny_model`] at width 1 without the residual block: 3.3 M MACs (the compact network has
+/// 38.6 M), the whole contract and every op kind but the add. For fuzzing the planner, where
+/// the network's cost, not its shape, bounds the executions per second.
+pub fn lean_model(
+    seed: u64,
+    weights_buf: &mut [u8],
+    blob_buf: &mut [u8],
+) -> Result<usize, BlobError> {
+    build(seed, 1, false, weights_buf, blob_buf)
+}
+
+fn build(
+    seed: u64,
+    width: usize,
+    residual: bool,
+    weights_buf: &mut [u8],
+    blob_buf: &mut [u8],
+) -> Result<usize, BlobError> {
     if !(1..=4).contains(&width) {
         return Err(BlobError::BadArgument);
     }
@@ -170,27 +191,31 @@ pub fn tiny_model(
         ConvSpec::square(3, 2, 1, true),
         RELU_QUANT,
     )?;
-    let r = conv(
-        &mut b,
-        &mut rng,
-        &mut layer,
-        t,
-        2 * c,
-        2 * c,
-        ConvSpec::square(3, 1, 1, true),
-        RELU_QUANT,
-    )?;
-    let r = conv(
-        &mut b,
-        &mut rng,
-        &mut layer,
-        r,
-        2 * c,
-        2 * c,
-        ConvSpec::square(3, 1, 1, false),
-        LINEAR_QUANT,
-    )?;
-    let t = b.add(t, r, RELU_QUANT, true)?;
+    let t = if residual {
+        let r = conv(
+            &mut b,
+            &mut rng,
+            &mut layer,
+            t,
+            2 * c,
+            2 * c,
+            ConvSpec::square(3, 1, 1, true),
+            RELU_QUANT,
+        )?;
+        let r = conv(
+            &mut b,
+            &mut rng,
+            &mut layer,
+            r,
+            2 * c,
+            2 * c,
+            ConvSpec::square(3, 1, 1, false),
+            LINEAR_QUANT,
+        )?;
+        b.add(t, r, RELU_QUANT, true)?
+    } else {
+        t
+    };
     let t = conv(
         &mut b,
         &mut rng,
@@ -305,7 +330,26 @@ pub fn tiny_model(
 
 #[cfg(test)]
 mod tests {
-    use super::SplitMix64;
+    use super::*;
+    use crate::blob::Model;
+    extern crate std;
+
+    #[test]
+    fn the_lean_model_is_the_tiny_one_without_its_residual_block() {
+        let mut w = std::vec![0u8; TINY_WEIGHTS_BYTES];
+        let mut blob = std::vec![0u8; TINY_WEIGHTS_BYTES + 16 * 1024];
+        let n = tiny_model(5, 1, &mut w, &mut blob).unwrap();
+        let tiny = Model::from_bytes(&blob[..n]).unwrap();
+        let (tiny_ops, tiny_macs) = (tiny.graph().ops.len(), tiny.macs());
+        let n = lean_model(5, &mut w, &mut blob).unwrap();
+        let lean = Model::from_bytes(&blob[..n]).unwrap();
+        assert_eq!(lean.graph().ops.len(), tiny_ops - 3);
+        assert!(
+            lean.macs() < 4_000_000 && lean.macs() + 4_000_000 < tiny_macs,
+            "{}",
+            lean.macs()
+        );
+    }
 
     #[test]
     fn range_i32_is_total() {
