@@ -828,7 +828,7 @@ pub fn markdown(params: &SoakParams, r: &SoakReport) -> String {
     );
     let _ = writeln!(
         s,
-        "Lines: {} baud, bit error rate {:e}, byte drop {:e}, duplicate {:e}, burst rate {:e} per byte ({}-{} bytes), truncation {:e} per frame, stalls {}/s of {} ms.\n",
+        "Lines: {} baud, bit error rate {:e}, byte drop {:e}, duplicate {:e}, burst rate {:.3e} per byte ({}-{} bytes), truncation {:e} per frame, stalls {}/s of {} ms.\n",
         params.up.baud,
         params.up.ber,
         params.up.drop,
