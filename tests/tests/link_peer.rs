@@ -8,7 +8,7 @@ use std::net::{TcpListener, TcpStream};
 use yopo_core::blob::{checksum, Model};
 use yopo_core::link::{encode, FaultCode, Health, Message, MAX_ENCODED_FRAME};
 use yopo_core::self_test::HEAD_BYTES;
-use yopo_host::cli::link_peer::{fly, serve, LinkPeerArgs};
+use yopo_host::cli::link_peer::{fly, serve, FcReport, LinkPeerArgs, PlannerReport};
 use yopo_host::model::arch::repo_path;
 
 #[derive(Parser)]
@@ -23,6 +23,21 @@ fn args(argv: &[&str]) -> LinkPeerArgs {
     Cli::parse_from(full).args
 }
 
+/// Runs the planner end with `planner` arguments and the flight-controller end with `fc`
+/// arguments (roles and the address added here) over a fresh loopback socket.
+fn pair(planner: &[&str], fc: &[&str]) -> (PlannerReport, FcReport) {
+    let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = listener.local_addr().unwrap().to_string();
+    let mut p = vec!["--role", "planner"];
+    p.extend_from_slice(planner);
+    let planner_args = args(&p);
+    let planner = std::thread::spawn(move || serve(&listener, &planner_args));
+    let mut f = vec!["--role", "fc", "--addr", &addr];
+    f.extend_from_slice(fc);
+    let fc = fly(TcpStream::connect(&addr).unwrap(), &args(&f)).unwrap();
+    (planner.join().unwrap().unwrap(), fc)
+}
+
 fn wire(m: &Message) -> Vec<u8> {
     let mut out = [0u8; MAX_ENCODED_FRAME];
     let n = encode(m, &mut out).unwrap();
@@ -31,38 +46,23 @@ fn wire(m: &Message) -> Vec<u8> {
 
 #[test]
 fn planner_and_flight_controller_over_loopback_tcp() {
-    let listener = TcpListener::bind("127.0.0.1:0").unwrap();
-    let addr = listener.local_addr().unwrap().to_string();
-    // States time out only after a minute: every plan here is made from a state.
-    let planner_args = args(&[
-        "--role",
-        "planner",
-        "--states-per-frame",
-        "10",
-        "--state-timeout-ms",
-        "60000",
-    ]);
-    let planner = std::thread::spawn(move || serve(&listener, &planner_args));
-
-    // 40 states at 200 Hz, noise before every 7th: 4 plans expected.
-    let fc_args = args(&[
-        "--role",
-        "fc",
-        "--addr",
-        &addr,
-        "--states",
-        "40",
-        "--rate-hz",
-        "200",
-        "--expect-plans",
-        "4",
-        "--linger-ms",
-        "20000",
-        "--inject-garbage",
-        "7",
-    ]);
-    let fc = fly(TcpStream::connect(&addr).unwrap(), &fc_args).unwrap();
-    let planner = planner.join().unwrap().unwrap();
+    // States time out only after a minute: every plan here is made from a state. 40 states at
+    // 200 Hz, noise before every 7th: 4 plans expected.
+    let (planner, fc) = pair(
+        &["--states-per-frame", "10", "--state-timeout-ms", "60000"],
+        &[
+            "--states",
+            "40",
+            "--rate-hz",
+            "200",
+            "--expect-plans",
+            "4",
+            "--linger-ms",
+            "20000",
+            "--inject-garbage",
+            "7",
+        ],
+    );
 
     assert_eq!(fc.states, 40);
     assert_eq!(planner.states, 40, "every state survived the noise");
@@ -102,25 +102,11 @@ fn planner_and_flight_controller_over_loopback_tcp() {
 /// `StateTimeout` and sends a braking plan from the last state, repeated every 500 ms.
 #[test]
 fn a_planner_without_states_reports_the_timeout_and_sends_a_stop() {
-    let listener = TcpListener::bind("127.0.0.1:0").unwrap();
-    let addr = listener.local_addr().unwrap().to_string();
-    let planner_args = args(&["--role", "planner", "--states-per-frame", "1000"]);
-    let planner = std::thread::spawn(move || serve(&listener, &planner_args));
     // 5 states at 100 Hz, then silence for 1.2 s (heartbeats only).
-    let fc_args = args(&[
-        "--role",
-        "fc",
-        "--addr",
-        &addr,
-        "--states",
-        "5",
-        "--rate-hz",
-        "100",
-        "--linger-ms",
-        "1200",
-    ]);
-    let fc = fly(TcpStream::connect(&addr).unwrap(), &fc_args).unwrap();
-    let planner = planner.join().unwrap().unwrap();
+    let (planner, fc) = pair(
+        &["--states-per-frame", "1000"],
+        &["--states", "5", "--rate-hz", "100", "--linger-ms", "1200"],
+    );
 
     assert_eq!((planner.states, planner.plans.len()), (5, 0));
     let timeouts: Vec<_> = fc
@@ -151,35 +137,26 @@ fn a_planner_without_states_reports_the_timeout_and_sends_a_stop() {
 /// `InferenceOverrun` fault carrying its length, and the planner's heartbeats say `Degraded`.
 #[test]
 fn an_inference_over_its_budget_is_reported_with_its_plan() {
-    let listener = TcpListener::bind("127.0.0.1:0").unwrap();
-    let addr = listener.local_addr().unwrap().to_string();
-    let planner_args = args(&[
-        "--role",
-        "planner",
-        "--states-per-frame",
-        "10",
-        "--state-timeout-ms",
-        "60000",
-        "--inference-budget-ms",
-        "0",
-    ]);
-    let planner = std::thread::spawn(move || serve(&listener, &planner_args));
-    let fc_args = args(&[
-        "--role",
-        "fc",
-        "--addr",
-        &addr,
-        "--states",
-        "30",
-        "--rate-hz",
-        "100",
-        "--expect-plans",
-        "3",
-        "--linger-ms",
-        "20000",
-    ]);
-    let fc = fly(TcpStream::connect(&addr).unwrap(), &fc_args).unwrap();
-    let planner = planner.join().unwrap().unwrap();
+    let (planner, fc) = pair(
+        &[
+            "--states-per-frame",
+            "10",
+            "--state-timeout-ms",
+            "60000",
+            "--inference-budget-ms",
+            "0",
+        ],
+        &[
+            "--states",
+            "30",
+            "--rate-hz",
+            "100",
+            "--expect-plans",
+            "3",
+            "--linger-ms",
+            "20000",
+        ],
+    );
 
     assert!(planner.self_test_passed);
     assert_eq!((planner.plans.len(), planner.overruns), (3, 3));
@@ -216,34 +193,18 @@ fn a_model_that_fails_its_self_test_never_plans() {
     let path = dir.join("flipped.blob");
     std::fs::write(&path, &blob).unwrap();
 
-    let listener = TcpListener::bind("127.0.0.1:0").unwrap();
-    let addr = listener.local_addr().unwrap().to_string();
     let blob_arg = path.to_str().unwrap().to_string();
-    let planner_args = args(&[
-        "--role",
-        "planner",
-        "--blob",
-        &blob_arg,
-        "--states-per-frame",
-        "5",
-        "--state-timeout-ms",
-        "60000",
-    ]);
-    let planner = std::thread::spawn(move || serve(&listener, &planner_args));
-    let fc_args = args(&[
-        "--role",
-        "fc",
-        "--addr",
-        &addr,
-        "--states",
-        "20",
-        "--rate-hz",
-        "100",
-        "--linger-ms",
-        "300",
-    ]);
-    let fc = fly(TcpStream::connect(&addr).unwrap(), &fc_args).unwrap();
-    let planner = planner.join().unwrap().unwrap();
+    let (planner, fc) = pair(
+        &[
+            "--blob",
+            &blob_arg,
+            "--states-per-frame",
+            "5",
+            "--state-timeout-ms",
+            "60000",
+        ],
+        &["--states", "20", "--rate-hz", "100", "--linger-ms", "300"],
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 
     assert!(!planner.self_test_passed);
