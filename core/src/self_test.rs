@@ -35,7 +35,7 @@
 //! assert_eq!(sealed.self_test(Kernels::Fast, &mut arena, &mut depth), Ok(()));
 //! ```
 use crate::blob::{
-    checksum, BlobError, Model, FLAG_KNOWN_ANSWER, KNOWN_ANSWER_PREFIX, PREFIX_BYTES,
+    checksum, encoded_len, BlobError, Model, FLAG_KNOWN_ANSWER, KNOWN_ANSWER_PREFIX,
 };
 use crate::config::{HEAD_CHANNELS, N_ANCHORS, OBS_CHANNELS};
 use crate::nn::exec::{Kernels, RunError};
@@ -203,32 +203,26 @@ impl Model<'_> {
     }
 }
 
-fn align4(n: usize) -> Option<usize> {
-    n.checked_add(3).map(|v| v & !3)
-}
+/// Bytes of a known answer in a blob: seed, length, the head bytes padded to 4 (the head's
+/// length is fixed by the contract, so every blob's answer has this size).
+pub const KNOWN_ANSWER_BYTES: usize = KNOWN_ANSWER_PREFIX + HEAD_BYTES.next_multiple_of(4);
 
 /// Bytes of the blob before its known answer (prefix, header, padding, weights).
 fn unsealed_len(model: &Model<'_>, blob_len: usize) -> Option<usize> {
-    let answer = match model.known_answer() {
-        Some(a) => KNOWN_ANSWER_PREFIX.checked_add(align4(a.head.len())?)?,
-        None => 0,
+    let answer = if model.known_answer().is_some() {
+        KNOWN_ANSWER_BYTES
+    } else {
+        0
     };
     blob_len.checked_sub(answer)
 }
 
 /// Length of `model`'s blob with a known answer: what [`seal`] needs of its buffer.
 pub fn sealed_len(model: &Model<'_>) -> Result<usize, SelfTestError> {
-    let bad = SelfTestError::Blob(BlobError::BadArgument);
-    let header =
-        postcard::serialize_with_flavor(model.graph(), postcard::ser_flavors::Size::default())
-            .map_err(|_| bad)?;
-    PREFIX_BYTES
-        .checked_add(header)
-        .and_then(align4)
-        .and_then(|s| s.checked_add(model.weights().len()))
-        .and_then(|s| s.checked_add(KNOWN_ANSWER_PREFIX))
-        .and_then(|s| s.checked_add(align4(model.head_len())?))
-        .ok_or(bad)
+    encoded_len(model.graph(), model.weights().len())
+        .map_err(SelfTestError::Blob)?
+        .checked_add(KNOWN_ANSWER_BYTES)
+        .ok_or(SelfTestError::Blob(BlobError::BadArgument))
 }
 
 /// Writes the known answer of `seed` into the blob held in `buf[..len]` (replacing one it
@@ -259,8 +253,7 @@ pub fn seal(
         .filter(|_| computed.len() == HEAD_BYTES)
         .ok_or(bad)?
         .copy_from_slice(computed);
-    let padded = align4(HEAD_BYTES).ok_or(bad)?;
-    let total = base.checked_add(KNOWN_ANSWER_PREFIX + padded).ok_or(bad)?;
+    let total = base.checked_add(KNOWN_ANSWER_BYTES).ok_or(bad)?;
     let out = buf
         .get_mut(..total)
         .ok_or(SelfTestError::Blob(BlobError::BufferTooSmall {
@@ -423,7 +416,7 @@ mod tests {
     #[test]
     fn a_changed_answer_or_seed_is_a_mismatch_and_bad_trailers_are_refused() {
         let (blob, arena) = sealed(6);
-        let base = blob.len() - KNOWN_ANSWER_PREFIX - align4(HEAD_BYTES).unwrap();
+        let base = blob.len() - KNOWN_ANSWER_BYTES;
         let mut b = blob.clone();
         b[base + KNOWN_ANSWER_PREFIX + 100] ^= 0x10;
         recrc(&mut b);

@@ -7,7 +7,7 @@ use clap::Parser;
 use std::net::{TcpListener, TcpStream};
 use yopo_core::blob::{checksum, Model};
 use yopo_core::link::{encode, FaultCode, Health, Message, MAX_ENCODED_FRAME};
-use yopo_core::self_test::HEAD_BYTES;
+use yopo_core::self_test::KNOWN_ANSWER_BYTES;
 use yopo_host::cli::link_peer::{fly, serve, FcReport, LinkPeerArgs, PlannerReport};
 use yopo_host::model::arch::repo_path;
 
@@ -181,7 +181,7 @@ fn an_inference_over_its_budget_is_reported_with_its_plan() {
 fn a_model_that_fails_its_self_test_never_plans() {
     let mut blob = std::fs::read(repo_path("weights/compact-random.blob")).unwrap();
     let model = Model::from_bytes(&blob).unwrap();
-    let weights_start = blob.len() - model.weights().len() - 8 - HEAD_BYTES.next_multiple_of(4);
+    let weights_start = blob.len() - model.weights().len() - KNOWN_ANSWER_BYTES;
     let at = (weights_start..blob.len())
         .find(|&i| blob[i] ^ 0x40 != 0x80)
         .unwrap();

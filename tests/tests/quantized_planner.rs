@@ -10,7 +10,7 @@ use yopo_core::nn::exec::Kernels;
 use yopo_core::observe::{observation_map, State};
 use yopo_core::planner::Planner;
 use yopo_core::preprocess::{preprocess_f32, DepthEncoding, DepthFrame, PreprocessConfig};
-use yopo_core::self_test::{SelfTestError, HEAD_BYTES};
+use yopo_core::self_test::{SelfTestError, KNOWN_ANSWER_BYTES};
 use yopo_host::model::arch::builder;
 use yopo_host::model::calib::synthetic_samples;
 use yopo_host::model::float_ref::FloatModel;
@@ -37,7 +37,7 @@ fn the_shipped_blobs_pass_their_boot_self_test_and_not_each_others() {
         planner.self_test(&mut arena).unwrap();
     }
     // The random blob's weights under the trained blob's known answer.
-    let answer_len = 8 + HEAD_BYTES.next_multiple_of(4);
+    let answer_len = KNOWN_ANSWER_BYTES;
     let mut swapped = BLOB.to_vec();
     let at = swapped.len() - answer_len;
     swapped[at..].copy_from_slice(&TRAINED[TRAINED.len() - answer_len..]);

@@ -321,21 +321,21 @@ fn send(
     line.send(now, &bytes);
 }
 
-/// Receives every frame `link` can close now; accepted messages are checked against `sent`.
+/// Receives every frame `link` can close now, each with whether it is bit for bit a frame in
+/// `sent` (a frame that is not counts as a corrupted frame accepted).
 fn receive(
     link: &mut UartLink<'_, Port>,
     sent: &HashSet<u64>,
     report: &mut DirectionReport,
-) -> Vec<Message> {
+) -> Vec<(Message, bool)> {
     let mut got = Vec::new();
     loop {
         match link.poll() {
             Ok(Some(m)) => {
                 report.accepted += 1;
-                if !sent.contains(&frame_hash(&wire(&m))) {
-                    report.corrupted_accepted += 1;
-                }
-                got.push(m);
+                let was_sent = sent.contains(&frame_hash(&wire(&m)));
+                report.corrupted_accepted += u64::from(!was_sent);
+                got.push((m, was_sent));
             }
             Ok(None) => break,
             Err(UartError::Frame(e)) => {
@@ -543,7 +543,7 @@ pub fn run(params: &SoakParams, blob: &[u8], mut on_frames: impl FnMut(u64)) -> 
         // --- the flight controller ---------------------------------------------------------
         if fc_online {
             let fc_now = t - fc.epoch;
-            for m in receive(&mut fc_link, &sent_down, &mut report.down) {
+            for (m, was_sent) in receive(&mut fc_link, &sent_down, &mut report.down) {
                 match m {
                     Message::Heartbeat(h) => {
                         fc.peer.heartbeat(fc_now);
@@ -562,9 +562,7 @@ pub fn run(params: &SoakParams, blob: &[u8], mut on_frames: impl FnMut(u64)) -> 
                         {
                             report.plans_refused_older += 1;
                         } else if let Some((origin, rot)) = fc.pose_at(p.state_timestamp_us) {
-                            if !sent_down.contains(&frame_hash(&wire(&Message::Plan(p)))) {
-                                report.plans_acted_not_sent += 1;
-                            }
+                            report.plans_acted_not_sent += u64::from(!was_sent);
                             fc.active = Some(Active {
                                 msg: p,
                                 origin,
@@ -619,7 +617,7 @@ pub fn run(params: &SoakParams, blob: &[u8], mut on_frames: impl FnMut(u64)) -> 
         if planner_online {
             let p_now = t - co.epoch;
             let mut out: Vec<Message> = Vec::new();
-            for m in receive(&mut p_link, &sent_up, &mut report.up) {
+            for (m, _) in receive(&mut p_link, &sent_up, &mut report.up) {
                 if let Message::State(s) = m {
                     match co.watch.accept(&s, p_now) {
                         Ok(()) => {

@@ -19,7 +19,7 @@ use yopo_core::blob::{checksum, BlobError, Model};
 use yopo_core::nn::exec::Kernels;
 use yopo_core::nn::graph::Op;
 use yopo_core::preprocess::INPUT_PIXELS;
-use yopo_core::self_test::SelfTestError;
+use yopo_core::self_test::{SelfTestError, KNOWN_ANSWER_BYTES};
 use yopo_fw::board::{self, Counter};
 
 /// The model under test: the golden image's.
@@ -75,7 +75,12 @@ fn run(counter: &Counter, copy: &mut [u8], arena: &mut [u8], depth: &mut [i8]) -
     }
 
     // Offsets (in the blob) of the first weight of three convolutions.
-    let weights_start = BLOB.len() - model.weights().len() - known_answer_bytes(&model);
+    let answer = if model.known_answer().is_some() {
+        KNOWN_ANSWER_BYTES
+    } else {
+        0
+    };
+    let weights_start = BLOB.len() - model.weights().len() - answer;
     let convs: [usize; 3] = {
         let ops = &model.graph().ops;
         let conv_at = |i: usize| match ops.get(i) {
@@ -148,11 +153,4 @@ fn run(counter: &Counter, copy: &mut [u8], arena: &mut [u8], depth: &mut [i8]) -
         ok &= crc_refused && caught;
     }
     ok
-}
-
-/// Bytes of the blob after its weight section (the known answer).
-fn known_answer_bytes(model: &Model<'_>) -> usize {
-    model
-        .known_answer()
-        .map_or(0, |a| 8 + a.head.len().next_multiple_of(4))
 }
