@@ -19,20 +19,39 @@ targets=${TARGETS:-"blob link head preprocess planner"}
 # on the host (its only `unsafe`, the Arm DSP module, compiles for Arm alone), so ASan would
 # only slow the search; integer overflow and out-of-bounds indexing panic either way.
 FLAGS="--release --debug-assertions --sanitizer none"
+# `preprocess` and `planner` spend their time in per-pixel and per-MAC loops, where
+# `-sanitizer-coverage-trace-compares` calls into libFuzzer on every compare (about two thirds
+# of their time). They are built without it, in a target directory of their own, and reach
+# more coverage in the same time (docs/FUZZING.md). The decoders of parsed structures (`blob`,
+# `link`, `head`) keep it: their branches compare against header fields and bounds.
+LOOP_TARGETS=" preprocess planner "
+flags_of() {
+  case "$LOOP_TARGETS" in
+    *" $1 "*) echo "$FLAGS --no-trace-compares --target-dir target/no-trace-compares" ;;
+    *) echo "$FLAGS" ;;
+  esac
+}
+build_all() {
+  local t
+  for t in $targets; do
+    cargo +nightly fuzz build $(flags_of "$t") "$t"
+  done
+}
 if [ "${1:-}" = "--build" ]; then
-  exec cargo +nightly fuzz build $FLAGS
+  build_all
+  exit 0
 fi
 scratch=$(mktemp -d)
 trap 'rm -rf "$scratch"' EXIT
 
-cargo +nightly fuzz build $FLAGS
+build_all
 
 run_one() {
   local t=$1 new=${KEEP:+$KEEP/$1}
   new=${new:-$scratch/new-$t}
   mkdir -p "$new" "artifacts/$t" "regressions/$t"
   # The first corpus directory receives what the run adds; the committed ones are only read.
-  cargo +nightly fuzz run $FLAGS "$t" "$new" "corpus/$t" "regressions/$t" -- \
+  cargo +nightly fuzz run $(flags_of "$t") "$t" "$new" "corpus/$t" "regressions/$t" -- \
     -max_total_time="$secs" -print_final_stats=1 -timeout=10 -rss_limit_mb=4096 \
     -artifact_prefix="artifacts/$t/" >"$scratch/$t.log" 2>&1
 }

@@ -63,7 +63,11 @@ pub const MAX_PITCH: f32 = core::f32::consts::FRAC_PI_4;
 /// the camera must see; narrower cameras are rejected ([`CameraError::FieldOfViewTooNarrow`]).
 pub const MIN_COVERAGE: f32 = 0.5;
 /// Largest accepted focal length (pixels); longer lenses cannot cover the network's view.
+/// Also the largest accepted depth unit count ([`Camera::units_per_metre`]).
 pub const MAX_FOCAL: f32 = 100_000.0;
+/// Smallest accepted [`Camera::units_per_metre`]: one raw unit per kilometre. Below about
+/// `2e-34` the largest `16UC1` value would convert to infinite metres.
+pub const MIN_UNITS_PER_METRE: f32 = 0.001;
 
 /// Frame sizes the core plans on without a configured camera (see
 /// [`Camera::upstream_resize`]).
@@ -92,7 +96,8 @@ pub struct Camera {
     /// Pinhole intrinsics (pixels), e.g. from `sensor_msgs/CameraInfo.k`.
     pub intrinsics: Intrinsics,
     /// `16UC1` raw units per metre: 1000 for millimetres (ROS REP 118), 4000 for a 0.25 mm
-    /// depth scale. `32FC1` frames are metres and ignore it.
+    /// depth scale; within [`MIN_UNITS_PER_METRE`]`..=`[`MAX_FOCAL`]. `32FC1` frames are
+    /// metres and ignore it.
     pub units_per_metre: f32,
     /// Mounting pitch about body +y (rad), positive looks down; at most [`MAX_PITCH`].
     pub pitch: f32,
@@ -153,7 +158,8 @@ pub enum CameraError {
         /// Which.
         field: CameraField,
     },
-    /// A focal length or the depth unit is zero, negative or larger than [`MAX_FOCAL`].
+    /// A focal length is zero, negative or larger than [`MAX_FOCAL`], the depth unit is
+    /// outside [`MIN_UNITS_PER_METRE`]`..=`[`MAX_FOCAL`], or the pitch exceeds [`MAX_PITCH`].
     OutOfRange {
         /// Which.
         field: CameraField,
@@ -192,6 +198,11 @@ impl core::fmt::Display for CameraError {
                 CameraField::Pitch => write!(
                     f,
                     "camera pitch {value} rad is beyond +-{MAX_PITCH} rad (45 deg)"
+                ),
+                CameraField::UnitsPerMetre => write!(
+                    f,
+                    "camera units_per_metre = {value} must be between {MIN_UNITS_PER_METRE} \
+                     and {MAX_FOCAL}"
                 ),
                 _ => write!(
                     f,
@@ -318,12 +329,17 @@ impl Camera {
                 return Err(CameraError::NotFinite { field });
             }
         }
-        for (field, value) in [
-            (CameraField::Fx, k.fx),
-            (CameraField::Fy, k.fy),
-            (CameraField::UnitsPerMetre, self.units_per_metre),
+        for (field, value, min) in [
+            (CameraField::Fx, k.fx, 0.0),
+            (CameraField::Fy, k.fy, 0.0),
+            (
+                CameraField::UnitsPerMetre,
+                self.units_per_metre,
+                MIN_UNITS_PER_METRE,
+            ),
         ] {
-            if !(value > 0.0 && value <= MAX_FOCAL) {
+            let at_least = if min > 0.0 { value >= min } else { value > 0.0 };
+            if !(at_least && value <= MAX_FOCAL) {
                 return Err(CameraError::OutOfRange { field, value });
             }
         }
@@ -773,6 +789,12 @@ mod tests {
                 | CameraError::PrincipalPointOutside { field: f, .. } => assert_eq!(f, field),
                 other => panic!("{other:?}"),
             }
+        }
+        // A depth unit so coarse that large 16UC1 values would be infinite metres.
+        for (units, ok) in [(1.55e-36, false), (0.000_999, false), (0.001, true)] {
+            let mut c = good;
+            c.units_per_metre = units;
+            assert_eq!(c.validate().is_ok(), ok, "{units}");
         }
         // A narrow lens: 640 px at fx = 1200 sees 30 deg of the network's 90.
         let mut narrow = good;

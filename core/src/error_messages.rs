@@ -322,6 +322,10 @@ fn camera_error() {
             field: CameraField::Pitch,
             value: 1.2,
         },
+        CameraError::OutOfRange {
+            field: CameraField::UnitsPerMetre,
+            value: 1e-36,
+        },
         CameraError::PrincipalPointOutside {
             field: CameraField::Cx,
             value: 900.0,
@@ -341,7 +345,9 @@ fn camera_error() {
     assert!(readable(&all[1]).contains("fy"));
     assert!(readable(&all[2]).contains("fx = -3"));
     assert!(readable(&all[3]).contains("pitch"));
-    assert!(readable(&all[5]).contains("31 %"));
+    assert!(readable(&all[4]).contains("units_per_metre = 0.000000"));
+    assert!(readable(&all[4]).contains("between 0.001 and 100000"));
+    assert!(readable(&all[6]).contains("31 %"));
 }
 
 #[test]

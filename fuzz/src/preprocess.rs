@@ -35,7 +35,7 @@
 use crate::bytes::{Reader, Writer};
 use yopo_core::camera::{
     Axis, Camera, CameraError, CameraField, Intrinsics, Reprojection, Span, MAX_FOCAL, MAX_PITCH,
-    MAX_SIZE, MIN_COVERAGE, MIN_SIZE, NETWORK_CAMERA,
+    MAX_SIZE, MIN_COVERAGE, MIN_SIZE, MIN_UNITS_PER_METRE, NETWORK_CAMERA,
 };
 use yopo_core::config::{INPUT_HEIGHT, INPUT_WIDTH};
 use yopo_core::nn::exec::quantize_value;
@@ -136,13 +136,11 @@ pub fn read_frame(r: &mut Reader<'_>) -> Frame {
     *r = Reader::new(&[]);
     if flags & 4 != 0 && !data.is_empty() {
         if let Some(need) = needed(width, height, bpp, step).filter(|&n| n <= MAX_TILED) {
-            let tile = data.clone();
-            data = tile
-                .iter()
-                .copied()
-                .cycle()
-                .take(need.max(tile.len()))
-                .collect();
+            // `repeat` copies by doubling, a few `memcpy`s instead of a loop over bytes
+            // that coverage instrumentation would trace compare by compare.
+            let len = data.len();
+            data = data.repeat(need.div_ceil(len));
+            data.truncate(need.max(len));
         }
     }
     Frame {
@@ -382,8 +380,9 @@ pub fn expected_camera_error(c: &Camera) -> Option<CameraError> {
     if let Some(&(field, _)) = all.iter().find(|(_, v)| !v.is_finite()) {
         return Some(CameraError::NotFinite { field });
     }
-    for (field, value) in [all[0], all[1], all[4]] {
-        if !(value > 0.0 && value <= MAX_FOCAL) {
+    for ((field, value), min) in [(all[0], 0.0), (all[1], 0.0), (all[4], MIN_UNITS_PER_METRE)] {
+        let at_least = if min > 0.0 { value >= min } else { value > 0.0 };
+        if !(at_least && value <= MAX_FOCAL) {
             return Some(CameraError::OutOfRange { field, value });
         }
     }
