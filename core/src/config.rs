@@ -28,7 +28,15 @@ pub const INPUT_WIDTH: usize = 160;
 
 /// Planner configuration. All angles in degrees, distances in metres, times in seconds,
 /// speeds in m/s, accelerations in m/s^2.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    PartialEq,
+    serde::Serialize,
+    serde::Deserialize,
+    postcard::experimental::max_size::MaxSize,
+)]
 pub struct PlannerConfig {
     /// Horizontal camera field of view covered by the anchor grid (deg). Also the range of the
     /// tail yaw (`+-hfov/2`).

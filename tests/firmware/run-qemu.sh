@@ -40,7 +40,12 @@ PORTABLE_ELF=target/yopo-fw-portable.elf
 cp "$OUT/yopo-fw" "$PORTABLE_ELF"
 cargo build --release --bins --quiet
 BINS=(yopo-fw)
-for f in src/bin/*.rs; do [ -e "$f" ] && BINS+=("$(basename "$f" .rs)"); done
+# `coprocessor` serves a test bench (`yopo sim --planner firmware`) instead of exiting: it is
+# built here and flown by the simulator's tests.
+for f in src/bin/*.rs; do
+  b=$(basename "$f" .rs)
+  [ -e "$f" ] && [ "$b" != coprocessor ] && BINS+=("$b")
+done
 
 if [ -n "${KEEP_LOGS:-}" ]; then
   LOGDIR=$KEEP_LOGS

@@ -24,6 +24,9 @@
 //! backwards or jump, and raises a timeout (with a braking plan to send) when states stop; the
 //! flight controller declares the planner lost when its heartbeats stop.
 //!
+//! Test benches ([`bench`]): a second byte stream, not part of this protocol, that carries depth
+//! frames and the planner's configuration into a firmware image and its instruction counts back.
+//!
 //! Frames: every vector on the link is in the FLU body frame (x forward, y left, z up; m,
 //! m/s, m/s^2) at the state's timestamp; [`convert`] builds a [`StateMsg`] from NED or ENU world
 //! estimates and an attitude quaternion.
@@ -41,6 +44,7 @@
 //! assert_eq!(got, Some(Ok(hb)));
 //! assert!(rest.is_empty());
 //! ```
+pub mod bench;
 pub mod convert;
 pub mod frame;
 pub mod message;

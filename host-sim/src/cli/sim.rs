@@ -17,6 +17,9 @@ use crate::model::arch::{resolve, Arch};
 use crate::model::float_ref::FloatModel;
 use crate::sim::baseline::{Baseline, BaselineParams};
 use crate::sim::episode::SimParams;
+use crate::sim::firmware::{
+    self, FirmwareOptions, FirmwarePlanner, FirmwareSummary, FirmwareTally,
+};
 use crate::sim::planner::Planner;
 use crate::sim::planners::{load_blob, random_models, FloatPlanner, Int8Planner};
 use crate::sim::report::{Report, Run};
@@ -29,6 +32,7 @@ use crate::world::map::MapOptions;
 use crate::world::MazeKind;
 use clap::{Args, ValueEnum};
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
 use yopo_core::preprocess::Resample;
 
 /// Which planner to fly.
@@ -42,6 +46,11 @@ pub enum PlannerChoice {
     Int8,
     /// The host float reference (`--weights`, `--random-weights` or the shipped safetensors).
     Float,
+    /// The Cortex-M7 co-processor image (`tests/firmware`, `coprocessor`) in QEMU, over its
+    /// UART link, with the int8 model of `--planner int8`; the host core plans beside it and
+    /// every plan must agree bit for bit. Needs `qemu-system-arm` and the
+    /// `thumbv7em-none-eabihf` target.
+    Firmware,
 }
 
 impl PlannerChoice {
@@ -51,6 +60,7 @@ impl PlannerChoice {
             PlannerChoice::Baseline => "baseline",
             PlannerChoice::Int8 => "int8",
             PlannerChoice::Float => "float",
+            PlannerChoice::Firmware => "firmware",
         }
     }
 }
@@ -61,9 +71,16 @@ pub struct SimArgs {
     /// Planner(s) to fly (comma-separated: the same episodes are flown by each in turn).
     #[arg(long, value_enum, value_delimiter = ',', default_values_t = vec![PlannerChoice::Auto])]
     pub planner: Vec<PlannerChoice>,
-    /// int8 model blob (from `yopo quantize`) for `--planner int8`.
+    /// int8 model blob (from `yopo quantize`) for `--planner int8` and `firmware`.
     #[arg(long)]
     pub blob: Option<PathBuf>,
+    /// `--planner firmware`: a built `coprocessor` image (ELF) to run; default: build
+    /// `tests/firmware`'s with the flown blob embedded.
+    #[arg(long, value_name = "ELF")]
+    pub firmware: Option<PathBuf>,
+    /// `--planner firmware`: the QEMU binary.
+    #[arg(long, default_value = "qemu-system-arm")]
+    pub qemu: String,
     /// Float weights (safetensors) of `--arch` for `--planner float`.
     #[arg(long)]
     pub weights: Option<PathBuf>,
@@ -102,6 +119,10 @@ pub struct SimArgs {
     /// Run only the first N episodes of the grid.
     #[arg(long)]
     pub episodes: Option<usize>,
+    /// End every episode after this many seconds of flight at the latest (counted as a
+    /// timeout unless it arrived): for smoke runs; reported figures fly the full route timeout.
+    #[arg(long, value_name = "S")]
+    pub max_flight_s: Option<f32>,
     /// Obstacle density multipliers of the worlds (comma-separated; 1 = nominal).
     #[arg(long, value_delimiter = ',')]
     pub densities: Option<Vec<f32>>,
@@ -248,6 +269,8 @@ fn shipped(dir: &Path, ext: &str) -> Vec<PathBuf> {
 #[derive(Default)]
 struct Models {
     blob: Option<(Vec<u8>, String)>,
+    /// The file of `blob`, when it came from one.
+    blob_path: Option<PathBuf>,
     float: Option<(FloatModel, String)>,
     /// The model cards (seen world seeds) of the loaded files, where they have one.
     cards: Vec<ModelSeeds>,
@@ -258,7 +281,7 @@ impl Models {
     /// shipped trained models in `--weights-dir`.
     fn load(args: &SimArgs, choices: &[PlannerChoice]) -> anyhow::Result<Models> {
         let (need_int8, need_float) = (
-            choices.contains(&PlannerChoice::Int8),
+            choices.contains(&PlannerChoice::Int8) || choices.contains(&PlannerChoice::Firmware),
             choices.contains(&PlannerChoice::Float),
         );
         let mut m = Models::default();
@@ -288,9 +311,17 @@ impl Models {
                 None => shipped(&args.weights_dir, "blob")
                     .into_iter()
                     .next()
-                    .ok_or_else(|| no_weights("int8", "--blob"))?,
+                    .ok_or_else(|| {
+                        let p = if choices.contains(&PlannerChoice::Int8) {
+                            "int8"
+                        } else {
+                            "firmware"
+                        };
+                        no_weights(p, "--blob")
+                    })?,
             };
             m.blob = Some((load_blob(&path)?, path.display().to_string()));
+            m.blob_path = Some(path.clone());
             m.card(&path)?;
         }
         if need_float {
@@ -416,6 +447,8 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
         drone_radius: args.radius,
         ..SimParams::default()
     };
+    let firmware = firmware_options(&args, &choices, &models)?;
+    let tally = Arc::new(Mutex::new(FirmwareTally::default()));
     let several = choices.len() > 1;
     let mut spec = SuiteSpec {
         mazes: args.mazes.clone(),
@@ -431,6 +464,7 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
         sim,
         camera: args.camera,
         max_episodes: args.episodes,
+        max_flight_s: args.max_flight_s,
         pictures: None,
         threads: args
             .threads
@@ -482,7 +516,9 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
         let out = args.out.join(choice.name());
         spec.pictures = (!args.no_pictures).then(|| out.join("pictures"));
         let weights = match choice {
-            PlannerChoice::Int8 => models.blob.as_ref().map(|b| b.1.as_str()),
+            PlannerChoice::Int8 | PlannerChoice::Firmware => {
+                models.blob.as_ref().map(|b| b.1.as_str())
+            }
             PlannerChoice::Float => models.float.as_ref().map(|f| f.1.as_str()),
             _ => None,
         };
@@ -499,7 +535,15 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
             weights.map(|w| format!(" ({w})")).unwrap_or_default(),
             spec.threads
         );
-        let mut result = fly_suite(&spec, choice, &models, args.radius, args.resample)?;
+        let mut result = fly_suite(
+            &spec,
+            choice,
+            &models,
+            args.radius,
+            args.resample,
+            firmware.as_ref(),
+            &tally,
+        )?;
         if let Some(w) = weights {
             result.planner = format!("{} [{w}]", result.planner);
         }
@@ -518,6 +562,24 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
             println!(
                 "pictures: {}/ (one top-down PNG per episode: path blue = arrived, orange = timeout, red = collided)",
                 dir.display()
+            );
+        }
+        if choice == PlannerChoice::Firmware {
+            let t = tally
+                .lock()
+                .map_err(|_| anyhow::anyhow!("firmware tally poisoned"))?
+                .clone();
+            let summary = FirmwareSummary::new(&t, &timing, &result);
+            print!("{}", summary.text());
+            let path = out.join("firmware.json");
+            std::fs::write(&path, serde_json::to_string_pretty(&summary)?)
+                .map_err(|e| anyhow::anyhow!("writing {}: {e}", path.display()))?;
+            println!("firmware figures: {}", path.display());
+            anyhow::ensure!(
+                t.mismatches == 0,
+                "the firmware image disagreed with the host core on {} frames:\n  {}",
+                t.mismatches,
+                t.mismatch_notes.join("\n  ")
             );
         }
         results.push((choice, result));
@@ -569,13 +631,57 @@ fn describe_timing(t: &Timing) -> String {
     }
 }
 
+/// The firmware image and QEMU of `--planner firmware` (building the image when `--firmware`
+/// names none).
+fn firmware_options(
+    args: &SimArgs,
+    choices: &[PlannerChoice],
+    models: &Models,
+) -> anyhow::Result<Option<FirmwareOptions>> {
+    if !choices.contains(&PlannerChoice::Firmware) {
+        return Ok(None);
+    }
+    anyhow::ensure!(
+        args.camera == Intrinsics::UPSTREAM && args.world_file.is_none(),
+        "--planner firmware flies the upstream camera over the generated mazes (the image plans \
+         without a camera model)"
+    );
+    let image = match &args.firmware {
+        Some(p) => resolve(p),
+        None => {
+            let blob = match (&models.blob_path, &models.blob) {
+                (Some(p), _) => p.clone(),
+                (None, Some((bytes, _))) => {
+                    // Random weights: the image embeds them from a file.
+                    let dir = args.out.join("firmware");
+                    std::fs::create_dir_all(&dir)?;
+                    let p = dir.join("model.blob");
+                    if std::fs::read(&p).ok().as_ref() != Some(bytes) {
+                        std::fs::write(&p, bytes)?;
+                    }
+                    p
+                }
+                (None, None) => anyhow::bail!("--planner firmware: no int8 model"),
+            };
+            firmware::build_image(&crate::model::arch::repo_path(""), &blob)?
+        }
+    };
+    Ok(Some(FirmwareOptions {
+        qemu: args.qemu.clone(),
+        ..FirmwareOptions::new(image)
+    }))
+}
+
 /// Flies the suite with one planner.
+#[allow(clippy::too_many_arguments)]
 fn fly_suite(
     spec: &SuiteSpec,
     choice: PlannerChoice,
     models: &Models,
     radius: f32,
     resample: Resample,
+    firmware: Option<&FirmwareOptions>,
+    tally: &Arc<Mutex<FirmwareTally>>,
 ) -> anyhow::Result<SuiteResult> {
     let blob = models.blob.as_ref().map(|b| b.0.as_slice());
     let float = models.float.as_ref().map(|f| &f.0);
@@ -590,6 +696,12 @@ fn fly_suite(
                 )?
                 .with_camera(camera.as_ref(), resample)?,
             ),
+            PlannerChoice::Firmware => Box::new(FirmwarePlanner::start(
+                firmware.ok_or_else(|| anyhow::anyhow!("firmware planner without an image"))?,
+                blob.ok_or_else(|| anyhow::anyhow!("firmware planner without a blob"))?,
+                config,
+                tally.clone(),
+            )?),
             PlannerChoice::Float => Box::new(
                 FloatPlanner::new(
                     float.ok_or_else(|| anyhow::anyhow!("float planner without weights"))?,
@@ -713,5 +825,34 @@ mod tests {
             assert!(e.contains("no trained weights yet"), "{e}");
             assert!(e.contains(p), "{e}");
         }
+    }
+
+    #[test]
+    fn the_firmware_planner_needs_weights_and_the_upstream_camera() {
+        let a = Cli::parse_from([
+            "yopo",
+            "--planner",
+            "firmware",
+            "--weights-dir",
+            "/nonexistent",
+        ]);
+        let e = run(a.sim).unwrap_err().to_string();
+        assert!(
+            e.contains("--planner firmware: no trained weights yet"),
+            "{e}"
+        );
+        let blob = crate::model::arch::repo_path("weights/compact.blob");
+        let blob = blob.to_str().unwrap();
+        let a = Cli::parse_from([
+            "yopo",
+            "--planner",
+            "firmware",
+            "--blob",
+            blob,
+            "--camera",
+            "d435",
+        ]);
+        let e = run(a.sim).unwrap_err().to_string();
+        assert!(e.contains("upstream camera"), "{e}");
     }
 }

@@ -324,7 +324,10 @@ pub fn fly(
                 plan_us_max = plan_us_max.max(us);
                 frames += 1;
                 braking_frames += plan.flags.braking as u32;
-                let d = params.timing.delays(PHYSICS_HZ, plan_wire_bytes(&plan));
+                let d = params
+                    .timing
+                    .with_instructions(planner.instructions())
+                    .delays(PHYSICS_HZ, plan_wire_bytes(&plan));
                 free_at = tick + d.busy;
                 timing.planned(tick, d.active_after + (tick - b.tick));
                 let f = plan.flags;
@@ -584,6 +587,54 @@ mod tests {
                 "{i}: {t}"
             );
         }
+    }
+
+    /// A planner that says each plan cost it `instructions`.
+    struct Counting {
+        inner: Baseline,
+        instructions: u64,
+    }
+
+    impl Planner for Counting {
+        fn name(&self) -> &str {
+            "counting"
+        }
+        fn needs_depth(&self) -> bool {
+            false
+        }
+        fn plan(&mut self, input: &PlannerInput<'_>) -> Plan {
+            self.inner.plan(input)
+        }
+        fn instructions(&self) -> Option<u64> {
+            Some(self.instructions)
+        }
+    }
+
+    #[test]
+    fn a_planner_that_counts_its_instructions_is_timed_by_them() {
+        let world = world_with(Vec::new());
+        // The model says 20 M instructions (a plan every second frame); the planner counts
+        // 68.5 M for each of its plans, and the flight follows the planner.
+        let params = SimParams {
+            timing: m7(20_000_000),
+            ..SimParams::default()
+        };
+        let mut p = Counting {
+            inner: baseline(3.0),
+            instructions: 68_500_000,
+        };
+        let m = fly(&world, &mut p, &straight(3.0), &params, None).metrics;
+        assert_eq!((m.camera_frames, m.frames, m.dropped_frames), (90, 18, 72));
+        let mut model = baseline(3.0);
+        let m = fly(&world, &mut model, &straight(3.0), &params, None).metrics;
+        assert_eq!((m.frames, m.dropped_frames), (45, 45));
+        // The host timing ignores the count.
+        let mut p = Counting {
+            inner: baseline(3.0),
+            instructions: 68_500_000,
+        };
+        let m = fly(&world, &mut p, &straight(1.0), &SimParams::default(), None).metrics;
+        assert_eq!(m.dropped_frames, 0);
     }
 
     #[test]

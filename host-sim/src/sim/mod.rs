@@ -20,6 +20,7 @@
 //! * [`suite`]: the benchmark grid (maze type x seed x goal scenario x speed), in parallel.
 //! * [`metrics`], [`plot`]: per-episode metrics, aggregation, top-down pictures.
 //! * [`soak`]: the loop flown through the link over faulty serial lines ([`channel`]).
+//! * [`firmware`]: the real Cortex-M7 image in QEMU as a planner (firmware in the loop).
 //!
 //! World frame: right-handed, z up, metres, seconds. Body frame FLU.
 
@@ -27,6 +28,7 @@ pub mod baseline;
 pub mod channel;
 pub mod control;
 pub mod episode;
+pub mod firmware;
 pub mod metrics;
 pub mod planner;
 pub mod planners;

@@ -62,4 +62,10 @@ pub trait Planner: Send {
     fn reset(&mut self) {}
     /// Plans from one frame.
     fn plan(&mut self, input: &PlannerInput<'_>) -> Plan;
+    /// Instructions the last plan cost on the planner's own processor, when it counts them
+    /// (the firmware image in QEMU): a co-processor timing model then makes that plan active
+    /// after them instead of its fixed budget.
+    fn instructions(&self) -> Option<u64> {
+        None
+    }
 }

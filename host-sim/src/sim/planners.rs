@@ -176,20 +176,30 @@ impl SimAdapter {
     /// state cannot be observed): every candidate invalid, so a stop from the current state
     /// (flagged `braking` + `all_invalid`, or `state_invalid`).
     fn failed(&mut self, config: &PlannerConfig, state: &State, e: &anyhow::Error) -> Plan {
-        if self.errors == 0 {
-            eprintln!(
-                "{} planner: {e:#} (braking; further errors not shown)",
-                self.name
-            );
-        }
-        self.errors += 1;
-        let head = [f32::NAN; N_ANCHORS * HEAD_CHANNELS];
-        plan_from_head(config, state, &head, None, PlanFlags::default())
+        failed_plan(self.name, &mut self.errors, config, state, e)
     }
 }
 
+/// The plan of a frame that could not be planned: every candidate invalid, so a stop from
+/// the current state (flagged `braking` + `all_invalid`, or `state_invalid`). The first error
+/// of `name`'s planner is printed; `errors` counts them.
+pub(crate) fn failed_plan(
+    name: &str,
+    errors: &mut u32,
+    config: &PlannerConfig,
+    state: &State,
+    e: &anyhow::Error,
+) -> Plan {
+    if *errors == 0 {
+        eprintln!("{name} planner: {e:#} (braking; further errors not shown)");
+    }
+    *errors += 1;
+    let head = [f32::NAN; N_ANCHORS * HEAD_CHANNELS];
+    plan_from_head(config, state, &head, None, PlanFlags::default())
+}
+
 /// The core's state of a simulator input (body frame at frame time).
-fn sim_state(input: &PlannerInput<'_>) -> State {
+pub(crate) fn sim_state(input: &PlannerInput<'_>) -> State {
     State {
         vel: input.vel,
         acc: input.acc,
@@ -198,7 +208,7 @@ fn sim_state(input: &PlannerInput<'_>) -> State {
 }
 
 /// The camera frame of a simulator input, packed for the core.
-fn sim_frame(input: &PlannerInput<'_>) -> anyhow::Result<CoreFrame> {
+pub(crate) fn sim_frame(input: &PlannerInput<'_>) -> anyhow::Result<CoreFrame> {
     let depth = input
         .depth
         .context("the simulator gave no depth frame (needs_depth is true)")?;

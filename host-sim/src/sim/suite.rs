@@ -140,6 +140,9 @@ pub struct SuiteSpec {
     pub camera: Intrinsics,
     /// Cap on the number of episodes (the first ones of the grid), if any.
     pub max_episodes: Option<usize>,
+    /// End every episode after this much flight (s) at the latest, instead of its route's
+    /// timeout (smoke runs).
+    pub max_flight_s: Option<f32>,
     /// Directory for one top-down PNG per episode, if any.
     pub pictures: Option<PathBuf>,
     /// Worker threads.
@@ -423,6 +426,9 @@ fn run_job<'p>(
         .map_err(|e| anyhow::anyhow!("speed {} m/s: {e}", job.speed))?;
     let mut planner = make_planner(config)?;
     let mut ep = job.scenario.episode_on(job.speed, route);
+    if let Some(t) = spec.max_flight_s {
+        ep.timeout = ep.timeout.min(t);
+    }
     // The same episode has the same sensor errors whichever planner flies it (paired runs).
     ep.seed = episode_seed(job);
     let mut camera = DepthCamera::new(spec.camera, 20.0, 0.0);
@@ -600,6 +606,7 @@ mod tests {
             sim: SimParams::default(),
             camera: Intrinsics::UPSTREAM,
             max_episodes: Some(1),
+            max_flight_s: None,
             pictures: Some(dir.join("pictures")),
             threads: 2,
             progress: false,
@@ -659,6 +666,7 @@ mod tests {
             sim: SimParams::default(),
             camera: Intrinsics::UPSTREAM,
             max_episodes: None,
+            max_flight_s: None,
             pictures: None,
             threads: 2,
             progress: false,

@@ -173,6 +173,18 @@ impl Timing {
         }
     }
 
+    /// The same model with a plan of `instructions` (a count the planner measured itself);
+    /// the host timing does not depend on it.
+    pub fn with_instructions(self, instructions: Option<u64>) -> Timing {
+        match (self, instructions) {
+            (Timing::Coprocessor(c), Some(n)) if n > 0 => Timing::Coprocessor(Coprocessor {
+                instructions: n,
+                ..c
+            }),
+            (t, _) => t,
+        }
+    }
+
     /// Whether a frame arriving at `tick` is planned, when the planner is free from `free_at`
     /// on (the host plans every frame).
     pub fn accepts(&self, tick: u32, free_at: u32) -> bool {
@@ -244,6 +256,17 @@ mod tests {
             assert!(!t.accepts(tick, d.busy));
         }
         assert!(t.accepts(100, d.busy));
+    }
+
+    #[test]
+    fn a_measured_count_replaces_the_budget_of_a_coprocessor_only() {
+        let t = Timing::Coprocessor(Coprocessor::m7_480(&budget()));
+        let measured = t.with_instructions(Some(48_000_000));
+        // 100 ms at 480 MHz: 60 ticks at 600 Hz.
+        assert_eq!(measured.delays(600, 0).busy, 60);
+        assert_eq!(t.with_instructions(None), t);
+        assert_eq!(t.with_instructions(Some(0)), t);
+        assert_eq!(Timing::HOST.with_instructions(Some(1)), Timing::HOST);
     }
 
     #[test]

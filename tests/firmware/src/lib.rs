@@ -8,6 +8,8 @@
 
 pub mod board;
 pub mod golden;
+pub mod host_file;
+pub mod uart;
 
 use cortex_m_semihosting::{debug, hprintln};
 
