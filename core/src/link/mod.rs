@@ -24,6 +24,10 @@
 //! backwards or jump, and raises a timeout (with a braking plan to send) when states stop; the
 //! flight controller declares the planner lost when its heartbeats stop.
 //!
+//! Autopilots as they are (`mavlink`, cargo feature `mavlink`): a MAVLink 2
+//! endpoint that reads PX4's or ArduPilot's estimate and streams setpoints sampled from the
+//! plan, over the same byte streams.
+//!
 //! Test benches ([`bench`]): a second byte stream, not part of this protocol, that carries depth
 //! frames and the planner's configuration into a firmware image and its instruction counts back.
 //!
@@ -47,6 +51,8 @@
 pub mod bench;
 pub mod convert;
 pub mod frame;
+#[cfg(feature = "mavlink")]
+pub mod mavlink;
 pub mod message;
 pub mod spi;
 pub mod uart;

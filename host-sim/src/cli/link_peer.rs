@@ -60,12 +60,35 @@ pub enum PeerRole {
     Fc,
 }
 
+/// Which protocol the link speaks.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Protocol {
+    /// The native link (postcard + CRC-32C + COBS) over TCP.
+    Native,
+    /// MAVLink 2 over UDP, as a companion of a stock PX4 or ArduPilot (planner role only).
+    Mavlink,
+}
+
 /// `yopo link-peer` arguments.
 #[derive(clap::Args, Clone, Debug)]
 pub struct LinkPeerArgs {
     /// Which end to play.
     #[arg(long, value_enum)]
     pub role: PeerRole,
+    /// `native` (TCP) or `mavlink` (UDP: the planner reads the autopilot's `ODOMETRY` or
+    /// `LOCAL_POSITION_NED` + `ATTITUDE_QUATERNION`, `HEARTBEAT` and a goal, and streams
+    /// `SET_POSITION_TARGET_LOCAL_NED` setpoints; see docs/INTEGRATION.md).
+    #[arg(long, value_enum, default_value_t = Protocol::Native)]
+    pub protocol: Protocol,
+    /// MAVLink planner: stop after this long (s), or 3 s after the autopilot's heartbeats stop.
+    #[arg(long, default_value_t = 600.0)]
+    pub duration_s: f64,
+    /// MAVLink planner: plan a depth frame this often (ms).
+    #[arg(long, default_value_t = 100)]
+    pub frame_ms: u64,
+    /// MAVLink planner: write one JSON line per setpoint sent (the plan's sample and pose).
+    #[arg(long)]
+    pub log: Option<PathBuf>,
     /// Planner: address to listen on. FC: address to connect to.
     #[arg(long, default_value = "127.0.0.1:5760")]
     pub addr: SocketAddr,
@@ -160,6 +183,13 @@ pub struct FcReport {
 
 /// Runs `yopo link-peer`.
 pub fn run(args: LinkPeerArgs) -> anyhow::Result<()> {
+    if args.protocol == Protocol::Mavlink {
+        anyhow::ensure!(
+            args.role == PeerRole::Planner,
+            "--protocol mavlink: only --role planner (the autopilot is PX4, ArduPilot or pymavlink)"
+        );
+        return serve_mavlink(&args);
+    }
     match args.role {
         PeerRole::Planner => {
             let listener = TcpListener::bind(args.addr)
@@ -195,6 +225,38 @@ pub fn run(args: LinkPeerArgs) -> anyhow::Result<()> {
             );
         }
     }
+    Ok(())
+}
+
+/// The planner as a MAVLink companion on `--addr` (UDP).
+fn serve_mavlink(args: &LinkPeerArgs) -> anyhow::Result<()> {
+    use crate::sim::companion::{serve, CompanionOptions};
+    use yopo_core::link::mavlink::MavlinkConfig;
+    let blob = load_blob(&resolve(&args.blob))?;
+    let config = PlannerConfig::at_speed(args.speed);
+    let mut planner = Int8Planner::new(&blob, config)?;
+    planner
+        .self_test()
+        .map_err(|e| anyhow::anyhow!("planner: {e}; refusing to serve"))?;
+    let world = World::generate(&WorldParams::new(args.maze, args.seed));
+    let socket = std::net::UdpSocket::bind(args.addr)
+        .with_context(|| format!("binding UDP {}", args.addr))?;
+    eprintln!(
+        "planner: MAVLink 2 companion (system 1, component 191) on udp {}",
+        socket.local_addr()?
+    );
+    let options = CompanionOptions {
+        mavlink: MavlinkConfig::DEFAULT,
+        frame_period: Duration::from_millis(args.frame_ms.max(1)),
+        duration: Duration::from_secs_f64(args.duration_s.max(0.0)),
+        autopilot_timeout: Duration::from_secs(3),
+        log: args.log.clone(),
+    };
+    let r = serve(&socket, &mut planner, &world, &options)?;
+    println!(
+        "planner: {} frames in ({} refused): {} estimates, {} goals, {} autopilot heartbeats; {} plans, {} setpoints and {} heartbeats sent",
+        r.rx_frames, r.rx_errors, r.estimates, r.goals, r.heartbeats_in, r.plans, r.setpoints, r.heartbeats_out
+    );
     Ok(())
 }
 

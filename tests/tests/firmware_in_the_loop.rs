@@ -1,0 +1,51 @@
+//! Firmware in the loop: the Cortex-M7 co-processor image (`tests/firmware`, `coprocessor`)
+//! flies 3 s of one benchmark episode in QEMU through `yopo sim --planner firmware`; every plan
+//! equals the host core's and the image's own instruction counts agree with the timing model.
+//!
+//! Needs `qemu-system-arm` and the `thumbv7em-none-eabihf` target, so it is ignored by
+//! `cargo test --workspace`; `.ci/run` runs it (`cargo test --workspace --test
+//! firmware_in_the_loop -- --ignored`).
+use clap::Parser;
+use yopo_host::cli::Cli;
+use yopo_host::model::arch::repo_path;
+
+#[test]
+#[ignore = "needs qemu-system-arm and the thumbv7em-none-eabihf target (run by .ci/run)"]
+fn the_image_flies_an_episode_and_every_plan_is_the_host_cores() {
+    let out = std::env::temp_dir().join(format!("yopo-fil-{}", std::process::id()));
+    let out_s = out.display().to_string();
+    let weights = repo_path("weights");
+    let weights = weights.display().to_string();
+    let cli = Cli::parse_from([
+        "yopo",
+        "sim",
+        "--planner",
+        "firmware",
+        "--weights-dir",
+        &weights,
+        "--episodes",
+        "1",
+        "--max-flight-s",
+        "3",
+        "--threads",
+        "1",
+        "--no-pictures",
+        "--out",
+        &out_s,
+    ]);
+    // The run itself fails on any plan mismatch, bench failure or QEMU error.
+    yopo_host::cli::run(cli).expect("the firmware run");
+    let text = std::fs::read_to_string(out.join("firmware/firmware.json")).unwrap();
+    let s: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let plans = s["plans"].as_u64().unwrap();
+    // 3 s at one plan every 4th 30 Hz frame: about 22 plans.
+    assert!((15..=30).contains(&plans), "{plans} plans");
+    assert_eq!(s["mismatches"].as_u64(), Some(0));
+    assert_eq!(s["images"].as_u64(), Some(1));
+    assert!(s["heartbeats"].as_u64().unwrap() >= plans);
+    for key in ["mean_vs_model_pct", "max_vs_model_pct"] {
+        let pct = s[key].as_f64().unwrap();
+        assert!(pct.abs() < 5.0, "{key} = {pct} %");
+    }
+    let _ = std::fs::remove_dir_all(&out);
+}
