@@ -24,7 +24,9 @@ FLAGS="--release --debug-assertions --sanitizer none"
 # of their time). They are built without it, in a target directory of their own, and reach
 # more coverage in the same time (docs/FUZZING.md). The decoders of parsed structures (`blob`,
 # `link`, `head`) keep it: their branches compare against header fields and bounds.
-LOOP_TARGETS=" preprocess planner "
+# LOOP_TARGETS (environment) overrides the list; `LOOP_TARGETS=" "` builds every target alike, in
+# one target directory (CI's 20-second smoke runs, where one build is worth more than the speed).
+LOOP_TARGETS=${LOOP_TARGETS-" preprocess planner "}
 flags_of() {
   case "$LOOP_TARGETS" in
     *" $1 "*) echo "$FLAGS --no-trace-compares --target-dir target/no-trace-compares" ;;

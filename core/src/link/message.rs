@@ -245,6 +245,27 @@ pub struct Heartbeat {
     pub rx_errors: u32,
 }
 
+impl Heartbeat {
+    /// The heartbeat numbered `seq` of `role`, saying `health`, its uptime (ms) and what its
+    /// receiver has accepted and refused.
+    pub const fn new(
+        seq: u32,
+        role: Role,
+        health: Health,
+        uptime_ms: u32,
+        stats: super::LinkStats,
+    ) -> Heartbeat {
+        Heartbeat {
+            seq,
+            role,
+            health,
+            uptime_ms,
+            rx_frames: stats.rx_frames,
+            rx_errors: stats.rx_errors,
+        }
+    }
+}
+
 /// Why a [`Fault`] was sent.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, MaxSize)]
 pub enum FaultCode {

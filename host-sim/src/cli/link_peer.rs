@@ -408,14 +408,13 @@ pub fn serve(listener: &TcpListener, args: &LinkPeerArgs) -> anyhow::Result<Plan
                 // Detail 1: the boot self-test failed (repeated with every heartbeat).
                 send.push(fault(FaultCode::ModelInvalid, 1));
             }
-            send.push(Message::Heartbeat(Heartbeat {
-                seq: hb_seq,
-                role: Role::Planner,
+            send.push(Message::Heartbeat(Heartbeat::new(
+                hb_seq,
+                Role::Planner,
                 health,
-                uptime_ms: t0.elapsed().as_millis() as u32,
-                rx_frames: stats.rx_frames,
-                rx_errors: stats.rx_errors,
-            }));
+                t0.elapsed().as_millis() as u32,
+                stats,
+            )));
             hb_seq = hb_seq.wrapping_add(1);
         }
         for m in &send {
@@ -530,14 +529,13 @@ pub fn fly(stream: TcpStream, args: &LinkPeerArgs) -> anyhow::Result<FcReport> {
     let mut noise_state = 0x2545_F491u32;
     let heartbeat = |seq: u32, link: &UartLink<'_, FromStd<TcpStream>>| {
         let s = link.stats();
-        Message::Heartbeat(Heartbeat {
+        Message::Heartbeat(Heartbeat::new(
             seq,
-            role: Role::FlightController,
-            health: Health::Ok,
-            uptime_ms: t0.elapsed().as_millis() as u32,
-            rx_frames: s.rx_frames,
-            rx_errors: s.rx_errors,
-        })
+            Role::FlightController,
+            Health::Ok,
+            t0.elapsed().as_millis() as u32,
+            s,
+        ))
     };
     for seq in 0..args.states {
         let tick = t0 + period * seq;

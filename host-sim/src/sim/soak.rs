@@ -600,14 +600,13 @@ pub fn run(params: &SoakParams, blob: &[u8], mut on_frames: impl FnMut(u64)) -> 
             if t >= fc.last_hb + HEARTBEAT_EVERY_US || fc.hb_seq == 0 {
                 fc.last_hb = t;
                 let stats = fc_link.stats();
-                let hb = Message::Heartbeat(Heartbeat {
-                    seq: fc.hb_seq,
-                    role: Role::FlightController,
-                    health: Health::Ok,
-                    uptime_ms: (fc_now / 1000) as u32,
-                    rx_frames: stats.rx_frames,
-                    rx_errors: stats.rx_errors,
-                });
+                let hb = Message::Heartbeat(Heartbeat::new(
+                    fc.hb_seq,
+                    Role::FlightController,
+                    Health::Ok,
+                    (fc_now / 1000) as u32,
+                    stats,
+                ));
                 fc.hb_seq = fc.hb_seq.wrapping_add(1);
                 send(&mut fc_link, &mut up, t, &hb, &mut sent_up, &mut report.up);
             }
@@ -691,14 +690,13 @@ pub fn run(params: &SoakParams, blob: &[u8], mut on_frames: impl FnMut(u64)) -> 
                 } else {
                     Health::Ok
                 };
-                out.push(Message::Heartbeat(Heartbeat {
-                    seq: co.hb_seq,
-                    role: Role::Planner,
+                out.push(Message::Heartbeat(Heartbeat::new(
+                    co.hb_seq,
+                    Role::Planner,
                     health,
-                    uptime_ms: (p_now / 1000) as u32,
-                    rx_frames: stats.rx_frames,
-                    rx_errors: stats.rx_errors,
-                }));
+                    (p_now / 1000) as u32,
+                    stats,
+                )));
                 co.hb_seq = co.hb_seq.wrapping_add(1);
             }
             for m in &out {

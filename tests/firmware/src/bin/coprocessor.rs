@@ -284,14 +284,13 @@ impl<'c> Image<'c> {
                 Health::Ok
             };
             let stats = link.stats();
-            let _ = link.send(&Message::Heartbeat(Heartbeat {
-                seq: self.hb_seq,
-                role: Role::Planner,
+            let _ = link.send(&Message::Heartbeat(Heartbeat::new(
+                self.hb_seq,
+                Role::Planner,
                 health,
-                uptime_ms: (now / 1000) as u32,
-                rx_frames: stats.rx_frames,
-                rx_errors: stats.rx_errors,
-            }));
+                (now / 1000) as u32,
+                stats,
+            )));
             self.hb_seq = self.hb_seq.wrapping_add(1);
         }
     }
