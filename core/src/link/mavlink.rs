@@ -506,14 +506,14 @@ impl MavlinkEndpoint {
             goal.y - pose.position.y,
             goal.z - pose.position.z,
         );
+        let body = |v| body_from_world(WorldFrame::Ned, q, v).map(|b| b.to_array());
         let state = (|| {
-            let arr = |v: F32x3| [v.x, v.y, v.z];
             Ok(StateMsg {
                 seq: self.state_seq,
                 timestamp_us: pose.time_us,
-                vel: arr(body_from_world(WorldFrame::Ned, q, pose.velocity)?),
-                acc: arr(body_from_world(WorldFrame::Ned, q, self.commanded_acc)?),
-                goal: arr(body_from_world(WorldFrame::Ned, q, rel)?),
+                vel: body(pose.velocity)?,
+                acc: body(self.commanded_acc)?,
+                goal: body(rel)?,
             })
         })();
         if let Ok(s) = &state {

@@ -89,7 +89,11 @@ pub fn serve(
             let camera = DepthCamera::upstream();
             let mut seq = 0u32;
             for (state, pose) in jobs {
-                let depth = camera.render(world, world_of(arr(pose.position)), attitude_of(&pose));
+                let depth = camera.render(
+                    world,
+                    world_of(pose.position.to_array()),
+                    attitude_of(&pose),
+                );
                 // A refused frame or state: no plan, so the setpoint stream stops and the
                 // autopilot's offboard-loss failsafe takes over.
                 let plan = CoreFrame::from_raw(&depth, SIM_ENCODING)
@@ -202,7 +206,7 @@ fn run_loop(
                             "hold": sp.hold,
                             "t": t,
                             "body_p": pva.p, "body_v": pva.v, "body_a": pva.a,
-                            "origin_p": origin.map(|o| arr(o.position)),
+                            "origin_p": origin.map(|o| o.position.to_array()),
                             "origin_q": origin.map(|o| o.attitude.to_array()),
                             "position": sp.position, "velocity": sp.velocity,
                             "acceleration": sp.acceleration, "yaw": sp.yaw,
@@ -227,10 +231,6 @@ fn run_loop(
     report.rx_frames = s.rx_frames;
     report.rx_errors = s.rx_errors;
     Ok(report)
-}
-
-fn arr(v: yopo_core::link::convert::F32x3) -> [f32; 3] {
-    [v.x, v.y, v.z]
 }
 
 #[cfg(test)]

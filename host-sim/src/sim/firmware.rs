@@ -59,10 +59,8 @@ pub struct FirmwareTally {
     pub heartbeats: u64,
     /// See [`FirmwareTally::heartbeats`].
     pub faults: u64,
-    /// QEMU processes started, and the wall time spent waiting on the images (s).
+    /// QEMU processes started.
     pub images: u64,
-    /// See [`FirmwareTally::images`].
-    pub wall_s: f64,
     /// The first few mismatches, described.
     pub mismatch_notes: Vec<String>,
 }
@@ -168,15 +166,103 @@ enum LinkEvent {
     Closed(String),
 }
 
-/// One running image.
-struct Session {
-    qemu: Child,
-    answer_timeout: Duration,
+/// A running QEMU and its scratch directory. Dropping it waits up to 2 s for QEMU to exit,
+/// then kills it, and removes the directory.
+struct Qemu {
+    child: Child,
     scratch: Scratch,
+}
+
+impl Qemu {
+    /// The end of QEMU's output (the image's semihosting console).
+    fn log(&self) -> String {
+        let text = std::fs::read_to_string(self.scratch.0.join("qemu.log")).unwrap_or_default();
+        let lines: Vec<&str> = text.lines().collect();
+        lines[lines.len().saturating_sub(20)..].join("\n")
+    }
+
+    /// An error when QEMU has exited while this end waits for `what`.
+    fn exited(&mut self, what: &str) -> Result<()> {
+        match self.child.try_wait()? {
+            Some(status) => bail!("QEMU exited ({status}) before {what}:\n{}", self.log()),
+            None => Ok(()),
+        }
+    }
+
+    /// The next item from a reader thread, waiting at most `timeout` while QEMU runs.
+    fn next<T>(&mut self, rx: &Receiver<T>, timeout: Duration, what: &str) -> Result<T> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            match rx.recv_timeout(Duration::from_millis(200)) {
+                Ok(x) => return Ok(x),
+                Err(RecvTimeoutError::Disconnected) => {
+                    bail!("the image's channel closed before {what}\n{}", self.log())
+                }
+                Err(RecvTimeoutError::Timeout) => {}
+            }
+            self.exited(what)?;
+            if Instant::now() > deadline {
+                bail!("no {what} within {timeout:?}:\n{}", self.log());
+            }
+        }
+    }
+
+    /// The image's connection to UART0.
+    fn accept(&mut self, listener: &UnixListener, timeout: Duration) -> Result<UnixStream> {
+        listener.set_nonblocking(true)?;
+        let deadline = Instant::now() + timeout;
+        loop {
+            match listener.accept() {
+                Ok((s, _)) => {
+                    s.set_nonblocking(false)?;
+                    return Ok(s);
+                }
+                Err(e) if e.kind() == ErrorKind::WouldBlock => {}
+                Err(e) => return Err(e).context("accepting QEMU's UART0 connection"),
+            }
+            self.exited("connecting UART0")?;
+            if Instant::now() > deadline {
+                bail!(
+                    "QEMU did not connect UART0 within {timeout:?}:\n{}",
+                    self.log()
+                );
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+}
+
+impl Drop for Qemu {
+    fn drop(&mut self) {
+        let deadline = Instant::now() + Duration::from_secs(2);
+        while Instant::now() < deadline {
+            if matches!(self.child.try_wait(), Ok(Some(_))) {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+        // A bench.out reader still blocked in its open (the image never opened the FIFO) is
+        // released by a writer that opens and closes at once; `O_NONBLOCK` (Linux's value)
+        // makes that open fail instead of wait when no reader is there.
+        use std::os::unix::fs::OpenOptionsExt;
+        let _ = OpenOptions::new()
+            .write(true)
+            .custom_flags(0o4000)
+            .open(self.scratch.0.join("bench.out"));
+    }
+}
+
+/// One running image. Fields drop in order: closing `bench_in` ends the image, then `qemu`
+/// waits for it (or kills it).
+struct Session {
     link_tx: UnixStream,
     link_rx: Receiver<LinkEvent>,
-    bench_in: Option<File>,
+    bench_in: File,
     bench_rx: Receiver<Result<(Kind, Vec<u8>), String>>,
+    answer_timeout: Duration,
+    qemu: Qemu,
 }
 
 impl Session {
@@ -203,7 +289,7 @@ impl Session {
             .open(scratch.0.join("bench.in"))
             .context("opening bench.in")?;
         let log = File::create(scratch.0.join("qemu.log")).context("creating qemu.log")?;
-        let qemu = Command::new(&options.qemu)
+        let child = Command::new(&options.qemu)
             .args(["-cpu", "cortex-m7", "-machine", "mps2-an500", "-nographic"])
             .args(["-monitor", "none", "-icount", "shift=0"])
             .args(["-semihosting-config", "enable=on,target=native"])
@@ -223,18 +309,10 @@ impl Session {
                     options.qemu
                 )
             })?;
-        let mut session = Session {
-            qemu,
-            answer_timeout: options.answer_timeout,
-            link_tx: UnixStream::pair()?.0,
-            link_rx: mpsc::channel().1,
-            bench_in: Some(bench_in),
-            bench_rx: mpsc::channel().1,
-            scratch,
-        };
-        let stream = session.accept(&listener, options.connect_timeout)?;
-        session.link_tx = stream.try_clone()?;
-        let (tx, rx) = mpsc::channel();
+        let mut qemu = Qemu { child, scratch };
+        let stream = qemu.accept(&listener, options.connect_timeout)?;
+        let link_tx = stream.try_clone()?;
+        let (tx, link_rx) = mpsc::channel();
         std::thread::spawn(move || {
             let mut buf = [0u8; DECODER_BUFFER_LEN];
             let mut link = UartLink::new(FromStd::new(stream), &mut buf);
@@ -252,11 +330,10 @@ impl Session {
                 }
             }
         });
-        session.link_rx = rx;
         // bench.out: the open returns once the image has opened it for writing; it reads the end
         // of the file when QEMU exits.
-        let out_path = session.scratch.0.join("bench.out");
-        let (tx, rx) = mpsc::channel();
+        let out_path = qemu.scratch.0.join("bench.out");
+        let (tx, bench_rx) = mpsc::channel();
         std::thread::spawn(move || {
             let file = match File::open(&out_path) {
                 Ok(f) => f,
@@ -277,44 +354,14 @@ impl Session {
                 }
             }
         });
-        session.bench_rx = rx;
-        Ok(session)
-    }
-
-    /// The image's connection to UART0, or an error when QEMU ends first or takes too long.
-    fn accept(&mut self, listener: &UnixListener, timeout: Duration) -> Result<UnixStream> {
-        listener.set_nonblocking(true)?;
-        let deadline = Instant::now() + timeout;
-        loop {
-            match listener.accept() {
-                Ok((s, _)) => {
-                    s.set_nonblocking(false)?;
-                    return Ok(s);
-                }
-                Err(e) if e.kind() == ErrorKind::WouldBlock => {}
-                Err(e) => return Err(e).context("accepting QEMU's UART0 connection"),
-            }
-            if let Some(status) = self.qemu.try_wait()? {
-                bail!(
-                    "QEMU exited ({status}) before connecting UART0:\n{}",
-                    self.log()
-                );
-            }
-            if Instant::now() > deadline {
-                bail!(
-                    "QEMU did not connect UART0 within {timeout:?}:\n{}",
-                    self.log()
-                );
-            }
-            std::thread::sleep(Duration::from_millis(5));
-        }
-    }
-
-    /// The end of QEMU's output (the image's semihosting console).
-    fn log(&self) -> String {
-        let text = std::fs::read_to_string(self.scratch.0.join("qemu.log")).unwrap_or_default();
-        let lines: Vec<&str> = text.lines().collect();
-        lines[lines.len().saturating_sub(20)..].join("\n")
+        Ok(Session {
+            link_tx,
+            link_rx,
+            bench_in,
+            bench_rx,
+            answer_timeout: options.answer_timeout,
+            qemu,
+        })
     }
 
     fn send_link(&mut self, msg: &Message) -> Result<()> {
@@ -327,39 +374,22 @@ impl Session {
     }
 
     fn send_bench(&mut self, kind: Kind, msg: &impl serde::Serialize, tail: &[u8]) -> Result<()> {
-        let file = self.bench_in.as_mut().context("bench.in is closed")?;
-        let mut io = FromStd::new(file);
+        let mut io = FromStd::new(&mut self.bench_in);
         bench::write_message(&mut io, kind, msg, tail).context("writing bench.in")
     }
 
-    /// The next bench frame of `kind` from the image.
+    /// The next bench frame from the image, which must be of `kind`.
     fn bench_answer<T: serde::de::DeserializeOwned>(&mut self, kind: Kind) -> Result<T> {
-        let deadline = Instant::now() + self.answer_timeout;
-        loop {
-            match self.bench_rx.recv_timeout(Duration::from_millis(200)) {
-                Ok(Ok((k, payload))) if k == kind => {
-                    return bench::message::<T, ()>(&payload).map_err(|_| {
-                        anyhow::anyhow!("a {kind:?} from the image that does not decode")
-                    });
-                }
-                Ok(Ok((k, _))) => bail!("the image answered {k:?}, expected {kind:?}"),
-                Ok(Err(e)) => bail!("{e}\n{}", self.log()),
-                Err(RecvTimeoutError::Disconnected) => {
-                    bail!("the image's bench channel closed\n{}", self.log())
-                }
-                Err(RecvTimeoutError::Timeout) => {}
-            }
-            if let Some(status) = self.qemu.try_wait()? {
-                bail!("QEMU exited ({status}):\n{}", self.log());
-            }
-            if Instant::now() > deadline {
-                bail!(
-                    "no {kind:?} from the image within {:?}:\n{}",
-                    self.answer_timeout,
-                    self.log()
-                );
-            }
+        let what = format!("a {kind:?} from the image");
+        let (k, payload) = self
+            .qemu
+            .next(&self.bench_rx, self.answer_timeout, &what)?
+            .map_err(|e| anyhow::anyhow!("{e}\n{}", self.qemu.log()))?;
+        if k != kind {
+            bail!("the image answered {k:?}, expected {kind:?}");
         }
+        bench::message::<T, ()>(&payload)
+            .map_err(|_| anyhow::anyhow!("{what} that does not decode"))
     }
 
     /// Link messages up to the first that `stop` takes; counts heartbeats and faults.
@@ -370,8 +400,9 @@ impl Session {
     ) -> Result<Message> {
         let deadline = Instant::now() + self.answer_timeout;
         loop {
-            match self.link_rx.recv_timeout(Duration::from_millis(200)) {
-                Ok(LinkEvent::Message(m)) => {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match self.qemu.next(&self.link_rx, left, "an answer on UART0")? {
+                LinkEvent::Message(m) => {
                     match m {
                         Message::Heartbeat(_) => tally.heartbeats += 1,
                         Message::Fault(_) => tally.faults += 1,
@@ -381,57 +412,9 @@ impl Session {
                         return Ok(m);
                     }
                 }
-                Ok(LinkEvent::Closed(why)) => bail!("{why}\n{}", self.log()),
-                Err(RecvTimeoutError::Disconnected) => bail!("UART0 closed\n{}", self.log()),
-                Err(RecvTimeoutError::Timeout) => {}
-            }
-            if let Some(status) = self.qemu.try_wait()? {
-                bail!("QEMU exited ({status}):\n{}", self.log());
-            }
-            if Instant::now() > deadline {
-                bail!(
-                    "no answer on UART0 within {:?}:\n{}",
-                    self.answer_timeout,
-                    self.log()
-                );
+                LinkEvent::Closed(why) => bail!("{why}\n{}", self.qemu.log()),
             }
         }
-    }
-}
-
-impl Drop for Session {
-    fn drop(&mut self) {
-        // Closing bench.in ends the image; QEMU is killed if it has not exited by then.
-        self.bench_in = None;
-        let deadline = Instant::now() + Duration::from_secs(2);
-        while Instant::now() < deadline {
-            if matches!(self.qemu.try_wait(), Ok(Some(_))) {
-                return;
-            }
-            std::thread::sleep(Duration::from_millis(10));
-        }
-        let _ = self.qemu.kill();
-        let _ = self.qemu.wait();
-        // A bench.out reader still blocked in its open (the image never opened it) is released
-        // by a writer that opens and closes at once.
-        let _ = OpenOptions::new()
-            .write(true)
-            .custom_flags_nonblocking()
-            .open(self.scratch.0.join("bench.out"));
-    }
-}
-
-/// `O_NONBLOCK` for [`OpenOptions`] (an open for writing that fails rather than waits when no
-/// reader has the FIFO open).
-trait NonBlocking {
-    fn custom_flags_nonblocking(&mut self) -> &mut Self;
-}
-
-impl NonBlocking for OpenOptions {
-    fn custom_flags_nonblocking(&mut self) -> &mut Self {
-        use std::os::unix::fs::OpenOptionsExt;
-        // O_NONBLOCK on Linux (asm-generic); the only platform QEMU runs the bench on here.
-        self.custom_flags(0o4000)
     }
 }
 
@@ -457,7 +440,6 @@ impl<'b> FirmwarePlanner<'b> {
         config: PlannerConfig,
         tally: Arc<Mutex<FirmwareTally>>,
     ) -> Result<Self> {
-        let t0 = Instant::now();
         let mut session = Session::start(options)?;
         session.send_bench(Kind::Configure, &config, &[])?;
         let ready: Ready = session.bench_answer(Kind::Ready)?;
@@ -474,7 +456,7 @@ impl<'b> FirmwarePlanner<'b> {
             );
         }
         if !ready.self_test_passed {
-            bail!("the image's boot self-test failed:\n{}", session.log());
+            bail!("the image's boot self-test failed:\n{}", session.qemu.log());
         }
         if !ready.configured {
             bail!("the image refused the planner configuration {config:?}");
@@ -485,7 +467,6 @@ impl<'b> FirmwarePlanner<'b> {
                 .lock()
                 .map_err(|_| anyhow::anyhow!("tally poisoned"))?;
             t.images += 1;
-            t.wall_s += t0.elapsed().as_secs_f64();
         }
         Ok(FirmwarePlanner {
             session,
@@ -515,7 +496,6 @@ impl<'b> FirmwarePlanner<'b> {
         let frame = frame.frame();
         let header = FrameHeader::of(self.frame_seq, state.seq, &frame);
         self.frame_seq = self.frame_seq.wrapping_add(1);
-        let t0 = Instant::now();
         self.session.send_link(&Message::State(state))?;
         self.session.send_bench(Kind::Frame, &header, frame.data)?;
         let report: Report = self.session.bench_answer(Kind::Report)?;
@@ -534,7 +514,6 @@ impl<'b> FirmwarePlanner<'b> {
             _ => None,
         };
         let host = self.host.plan(&frame, &sim_state(input));
-        let wall = t0.elapsed().as_secs_f64();
         let note = match (&answer, &host) {
             (Some(fw), Ok(h)) => {
                 let want = PlanMsg::from_plan(fw.seq, &state, h);
@@ -564,7 +543,6 @@ impl<'b> FirmwarePlanner<'b> {
                 tally.mismatch_notes.push(n);
             }
         }
-        tally.wall_s += wall;
         self.last_instructions = answer.is_some().then_some(report.total);
         let mut shared = self
             .tally
@@ -584,7 +562,6 @@ fn merge(a: &mut FirmwareTally, b: FirmwareTally) {
     a.heartbeats += b.heartbeats;
     a.faults += b.faults;
     a.images += b.images;
-    a.wall_s += b.wall_s;
     for n in b.mismatch_notes {
         if a.mismatch_notes.len() < 5 {
             a.mismatch_notes.push(n);

@@ -86,8 +86,8 @@ fn main() -> ! {
         hprintln!("coprocessor: cannot open bench.in / bench.out (run it from `yopo sim --planner firmware`)");
         board::exit(false)
     };
-    let mut image = Image::boot(&counter, fc);
-    let ok = image.serve(arena, bench_buf, bench_in, bench_out);
+    let mut image = Image::new(&counter);
+    let ok = image.serve(arena, bench_buf, fc, bench_in, bench_out);
     board::exit(ok)
 }
 
@@ -110,7 +110,6 @@ fn boot(arena: &mut [u8]) -> (Option<Model<'static>>, bool) {
 /// The co-processor's state between frames.
 struct Image<'c> {
     counter: &'c Counter,
-    fc: Option<Uart>,
     watch: StateWatch,
     inference: InferenceWatch,
     /// The last state received (accepted or not), and whether it was accepted.
@@ -122,10 +121,9 @@ struct Image<'c> {
 }
 
 impl<'c> Image<'c> {
-    fn boot(counter: &'c Counter, fc: Uart) -> Image<'c> {
+    fn new(counter: &'c Counter) -> Image<'c> {
         Image {
             counter,
-            fc: Some(fc),
             watch: StateWatch::new(WATCH),
             inference: InferenceWatch::new(WATCH),
             last: None,
@@ -156,6 +154,7 @@ impl<'c> Image<'c> {
         &mut self,
         arena: &mut [u8],
         bench_buf: &mut [u8],
+        fc: Uart,
         mut bench_in: HostFile,
         mut bench_out: HostFile,
     ) -> bool {
@@ -169,9 +168,6 @@ impl<'c> Image<'c> {
             boot_instructions
         );
         let mut link_buf = [0u8; DECODER_BUFFER_LEN];
-        let Some(fc) = self.fc.take() else {
-            return false;
-        };
         let mut link = UartLink::new(fc, &mut link_buf);
         let mut planner: Option<Planner<'static>> = None;
         loop {
