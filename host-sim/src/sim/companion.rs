@@ -218,7 +218,7 @@ fn run_loop(
         }
         if now >= next_hb_us {
             next_hb_us = now + 1_000_000;
-            if let Some(n) = ep.heartbeat(true, &mut out) {
+            if let Some(n) = ep.heartbeat(true, now, &mut out) {
                 socket.send_to(out.get(..n).unwrap_or(&[]), to)?;
                 report.heartbeats_out += 1;
             }

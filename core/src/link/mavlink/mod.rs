@@ -26,14 +26,20 @@
 //!
 //! | plan | setpoint |
 //! |---|---|
-//! | current, not braking | the plan at the autopilot's time now: position, velocity, acceleration, yaw along the horizontal velocity (the current yaw below 0.5 m/s) |
+//! | current, not braking | the plan at the autopilot's time now: position, velocity, acceleration, and the upstream planner's yaw (along the velocity, turning towards the goal as the velocity points away from it; held within 0.5 m of the goal) |
 //! | `braking` alone (a valid candidate whose corridor was not admitted, or a stale state) | hold: the position of the latest estimate, zero velocity, the current yaw |
 //! | `braking` with `all_invalid`, `state_invalid`, `solve_failed` or `invalid_config`, or no longer current | none: streaming stops, and the autopilot's own offboard-loss failsafe takes over |
 //!
 //! Only MAVLink 2 frames are read (a MAVLink 1 frame is skipped as noise); frames with
-//! incompatibility flags other than signing are refused, and signed frames are refused too
-//! until signature checks exist here. Every refusal is a typed [`MavlinkError`]; nothing in this
-//! module panics.
+//! incompatibility flags other than signing are refused. With [`MavlinkConfig::signing`] set
+//! (see [`signing`]) every frame this endpoint reads must be signed with the key, fresh, and
+//! every frame it sends is signed; without it, signed frames are refused (a key mismatch
+//! between the two sides is a configuration error, better loud). Every refusal is a typed
+//! [`MavlinkError`] and counted in [`MavlinkStats`]; nothing in this module panics.
+pub mod signing;
+
+pub use signing::{SecretKey, SignatureError, Signing};
+use signing::SigningState;
 use super::convert::{body_from_world, normalized, ConvertError, F32x3, Quaternion, WorldFrame};
 use super::message::{flag_bits, PlanMsg, StateMsg};
 use mavlink::dialects::common::{
@@ -50,6 +56,8 @@ pub const MAX_FRAME: usize = mavlink::consts::MAX_FRAME_SIZE;
 /// Header bytes of a MAVLink 2 frame, start marker included.
 const HEADER: usize = 10;
 const STX_V2: u8 = 0xFD;
+/// The MAVLink checksum (CRC-16/MCRF4XX, "X.25" in the MAVLink documents).
+const X25: crc::Crc<u16> = crc::Crc::<u16>::new(&crc::CRC_16_MCRF4XX);
 const IFLAG_SIGNED: u8 = 0x01;
 const SIGNATURE: usize = 13;
 
@@ -73,16 +81,19 @@ pub struct MavlinkConfig {
     pub autopilot_component: u8,
     /// Period of the setpoint stream (µs); 20 000 is 50 Hz.
     pub setpoint_period_us: u64,
+    /// Message signing of the link (off: `None`).
+    pub signing: Option<Signing>,
 }
 
 impl MavlinkConfig {
-    /// System 1, the onboard-computer component, autopilot 1/1, setpoints at 50 Hz.
+    /// System 1, the onboard-computer component, autopilot 1/1, setpoints at 50 Hz, unsigned.
     pub const DEFAULT: MavlinkConfig = MavlinkConfig {
         system_id: 1,
         component_id: COMP_ID_ONBOARD_COMPUTER,
         autopilot_system: 1,
         autopilot_component: COMP_ID_AUTOPILOT,
         setpoint_period_us: 20_000,
+        signing: None,
     };
 }
 
@@ -102,8 +113,10 @@ pub enum MavlinkError {
     },
     /// Incompatibility flags this endpoint does not support.
     IncompatFlags(u8),
-    /// A signed frame (signature checks are not implemented: refused, not trusted).
+    /// A signed frame while signing is off.
     Signed,
+    /// Signing is on and the frame is unsigned, badly signed or replayed.
+    Signature(SignatureError),
     /// The payload does not decode as its message (an enum value out of range).
     Payload {
         /// Message id of the frame.
@@ -138,7 +151,16 @@ impl core::fmt::Display for MavlinkError {
                 )
             }
             MavlinkError::Signed => {
-                f.write_str("signed MAVLink frame refused: this endpoint does not check signatures")
+                f.write_str("signed MAVLink frame refused: signing is not configured here")
+            }
+            MavlinkError::Signature(SignatureError::Unsigned) => {
+                f.write_str("unsigned MAVLink frame refused: signing is on")
+            }
+            MavlinkError::Signature(SignatureError::BadSignature) => {
+                f.write_str("MAVLink frame refused: its signature does not match the key")
+            }
+            MavlinkError::Signature(SignatureError::Replayed) => {
+                f.write_str("MAVLink frame refused: its signing timestamp is not fresh (a replay)")
             }
             MavlinkError::Payload { msg_id } => {
                 write!(f, "MAVLink payload of message {msg_id} does not decode")
@@ -189,6 +211,12 @@ pub struct MavlinkStats {
     pub rx_errors: u32,
     /// Frames sent (wrapping).
     pub tx_frames: u32,
+    /// Of the refused: unsigned frames while signing is on (wrapping).
+    pub rx_unsigned: u32,
+    /// Of the refused: frames whose signature does not match the key (wrapping).
+    pub rx_bad_signature: u32,
+    /// Of the refused: authentic frames that are not fresh (wrapping).
+    pub rx_replayed: u32,
 }
 
 /// The autopilot's estimate (local NED, FRD body).
@@ -263,6 +291,7 @@ pub struct MavlinkEndpoint {
     poses: [Option<(u32, Pose)>; POSES],
     state_seq: u32,
     autopilot_seen_us: Option<u64>,
+    signing: SigningState,
 }
 
 const ZERO: F32x3 = F32x3 {
@@ -291,6 +320,9 @@ impl MavlinkEndpoint {
                 rx_frames: 0,
                 rx_errors: 0,
                 tx_frames: 0,
+                rx_unsigned: 0,
+                rx_bad_signature: 0,
+                rx_replayed: 0,
             },
             pose: None,
             fresh: false,
@@ -300,6 +332,7 @@ impl MavlinkEndpoint {
             poses: [None; POSES],
             state_seq: 0,
             autopilot_seen_us: None,
+            signing: SigningState::new(),
         }
     }
 
@@ -349,19 +382,36 @@ impl MavlinkEndpoint {
                 continue;
             };
             let mut raw = [0u8; MAX_FRAME];
-            if let Some(dst) = raw.get_mut(..frame.len()) {
+            let len = frame.len();
+            if let Some(dst) = raw.get_mut(..len) {
                 dst.copy_from_slice(frame);
             }
-            let r = self.accept(&raw, now_us);
+            let r = self.accept(&raw, len, now_us);
+            let s = &mut self.stats;
             match r {
-                Ok(_) => self.stats.rx_frames = self.stats.rx_frames.wrapping_add(1),
-                Err(_) => self.stats.rx_errors = self.stats.rx_errors.wrapping_add(1),
+                Ok(_) => s.rx_frames = s.rx_frames.wrapping_add(1),
+                Err(e) => {
+                    s.rx_errors = s.rx_errors.wrapping_add(1);
+                    if let MavlinkError::Signature(why) = e {
+                        let counter = match why {
+                            SignatureError::Unsigned => &mut s.rx_unsigned,
+                            SignatureError::BadSignature => &mut s.rx_bad_signature,
+                            SignatureError::Replayed => &mut s.rx_replayed,
+                        };
+                        *counter = counter.wrapping_add(1);
+                    }
+                }
             }
             on(r);
         }
     }
 
-    fn accept(&mut self, raw: &[u8; MAX_FRAME], now_us: u64) -> Result<Received, MavlinkError> {
+    fn accept(
+        &mut self,
+        raw: &[u8; MAX_FRAME],
+        len: usize,
+        now_us: u64,
+    ) -> Result<Received, MavlinkError> {
         let incompat = raw.get(2).copied().unwrap_or(0);
         if incompat & !IFLAG_SIGNED != 0 {
             return Err(MavlinkError::IncompatFlags(incompat));
@@ -380,8 +430,15 @@ impl MavlinkEndpoint {
         if !msg.has_valid_crc_with_extra_crc(extra) {
             return Err(MavlinkError::BadCrc { msg_id });
         }
-        if incompat & IFLAG_SIGNED != 0 {
-            return Err(MavlinkError::Signed);
+        let signed = incompat & IFLAG_SIGNED != 0;
+        match (&self.config.signing, signed) {
+            (None, false) => {}
+            (None, true) => return Err(MavlinkError::Signed),
+            (Some(_), false) => return Err(MavlinkError::Signature(SignatureError::Unsigned)),
+            (Some(key), true) => self
+                .signing
+                .verify(key, raw.get(..len).unwrap_or(&[]), now_us)
+                .map_err(MavlinkError::Signature)?,
         }
         let (system, component) = (msg.system_id() as u8, msg.component_id());
         let from_autopilot =
@@ -543,19 +600,31 @@ impl MavlinkEndpoint {
         h
     }
 
-    fn frame<D: MessageData>(&mut self, data: &D, out: &mut [u8]) -> Option<usize> {
+    fn frame<D: MessageData>(&mut self, data: &D, now_us: u64, out: &mut [u8]) -> Option<usize> {
         let mut raw = MAVLinkV2MessageRaw::new();
         let header = self.header();
         raw.serialize_message_data(header, data);
         let bytes = raw.raw_bytes();
-        out.get_mut(..bytes.len())?.copy_from_slice(bytes);
-        Some(bytes.len())
+        let n = bytes.len();
+        out.get_mut(..n)?.copy_from_slice(bytes);
+        let Some(key) = &self.config.signing else {
+            return Some(n);
+        };
+        // Signed: the flag goes into the header, so the checksum is computed again over it.
+        *out.get_mut(2)? |= IFLAG_SIGNED;
+        let crc_at = n.checked_sub(2)?;
+        let mut crc = X25.digest();
+        crc.update(out.get(1..crc_at)?);
+        crc.update(&[D::EXTRA_CRC]);
+        out.get_mut(crc_at..n)?
+            .copy_from_slice(&crc.finalize().to_le_bytes());
+        self.signing.sign(key, out, n, now_us)
     }
 
     /// The planner's `HEARTBEAT` (`MAV_TYPE_ONBOARD_CONTROLLER`; `MAV_STATE_ACTIVE` when
-    /// `healthy`, else `MAV_STATE_CRITICAL`) into `out`; its length (`None` if `out` is shorter
-    /// than [`MAX_FRAME`] needs for it).
-    pub fn heartbeat(&mut self, healthy: bool, out: &mut [u8]) -> Option<usize> {
+    /// `healthy`, else `MAV_STATE_CRITICAL`) sent at `now_us` (local clock, for the signing
+    /// timestamp) into `out`; its length (`None` if `out` is too short for it).
+    pub fn heartbeat(&mut self, healthy: bool, now_us: u64, out: &mut [u8]) -> Option<usize> {
         let hb = HEARTBEAT_DATA {
             custom_mode: 0,
             mavtype: MavType::MAV_TYPE_ONBOARD_CONTROLLER,
@@ -568,7 +637,7 @@ impl MavlinkEndpoint {
             },
             mavlink_version: 3,
         };
-        self.frame(&hb, out)
+        self.frame(&hb, now_us, out)
     }
 
     /// The setpoint of `plan` at `now_us` (local clock), or `None` when streaming must stop
@@ -608,7 +677,7 @@ impl MavlinkEndpoint {
             yaw_rate: 0.0,
         };
         self.commanded_acc = v3(sp.acceleration[0], sp.acceleration[1], sp.acceleration[2]);
-        let n = self.frame(&m, out)?;
+        let n = self.frame(&m, now_us, out)?;
         Some((sp, n))
     }
 
@@ -652,12 +721,16 @@ impl MavlinkEndpoint {
             origin.position.y + p.y,
             origin.position.z + p.z,
         ];
-        let speed_xy = libm::sqrtf(v.x * v.x + v.y * v.y);
-        let yaw = if speed_xy > 0.5 {
-            libm::atan2f(v.y, v.x)
-        } else {
-            current_yaw
-        };
+        let to_goal = self.goal.map(|g| {
+            v3(
+                g.x - latest.position.x,
+                g.y - latest.position.y,
+                g.z - latest.position.z,
+            )
+        });
+        let yaw = to_goal
+            .and_then(|g| heading(v, g))
+            .unwrap_or(current_yaw);
         let sp = Setpoint {
             time_us: now,
             position,
@@ -667,6 +740,42 @@ impl MavlinkEndpoint {
             hold: false,
         };
         sp.finite().then_some(sp)
+    }
+}
+
+/// Goal distance below which the yaw is held (m).
+pub const YAW_HOLD_RADIUS: f32 = 0.5;
+/// Horizontal speed below which the velocity heading is not used (m/s).
+pub const YAW_MIN_SPEED: f32 = 0.3;
+
+/// The upstream planner's heading (rad, NED) for velocity `v` and the vector to the goal `g`:
+/// along the velocity when it points at the goal, turning towards the goal as the velocity
+/// points away from it (fully at 90 degrees off); the goal's heading when slower than
+/// [`YAW_MIN_SPEED`]; `None` (hold the yaw) within [`YAW_HOLD_RADIUS`] of the goal.
+fn heading(v: F32x3, g: F32x3) -> Option<f32> {
+    use core::f32::consts::PI;
+    let goal_xy = libm::sqrtf(g.x * g.x + g.y * g.y);
+    if libm::sqrtf(goal_xy * goal_xy + g.z * g.z) < YAW_HOLD_RADIUS || goal_xy < 1e-6 {
+        return None;
+    }
+    let psi_g = libm::atan2f(g.y, g.x);
+    if libm::sqrtf(v.x * v.x + v.y * v.y) < YAW_MIN_SPEED {
+        return Some(psi_g);
+    }
+    let psi_v = libm::atan2f(v.y, v.x);
+    let d = wrap(psi_g - psi_v);
+    let w = (2.0 * libm::fabsf(d) / PI).min(1.0);
+    Some(wrap(psi_v + w * d))
+}
+
+/// `a` wrapped into (-pi, pi].
+fn wrap(a: f32) -> f32 {
+    use core::f32::consts::PI;
+    let r = libm::remainderf(a, 2.0 * PI);
+    if r <= -PI {
+        r + 2.0 * PI
+    } else {
+        r
     }
 }
 
@@ -967,10 +1076,106 @@ mod tests {
     }
 
     #[test]
+    fn the_yaw_blends_velocity_and_goal_headings_as_upstream() {
+        use core::f32::consts::{FRAC_PI_2, FRAC_PI_8, PI};
+        let near = |a: Option<f32>, b: f32| assert!((a.unwrap() - b).abs() < 1e-6, "{a:?} {b}");
+        let north = v3(2.0, 0.0, 0.0);
+        near(heading(north, v3(10.0, 0.0, 0.0)), 0.0);
+        // 45 degrees off: half way between; 90 or more: the goal's heading.
+        near(heading(north, v3(10.0, 10.0, 0.0)), FRAC_PI_8);
+        near(heading(north, v3(0.0, 10.0, 0.0)), FRAC_PI_2);
+        near(heading(north, v3(-10.0, -0.001, 0.0)), -PI + 1e-4);
+        // Slow: the goal's heading; at the goal: hold.
+        near(heading(v3(0.1, 0.0, 0.0), v3(0.0, -5.0, 0.0)), -FRAC_PI_2);
+        assert_eq!(heading(north, v3(0.3, 0.0, 0.2)), None);
+        assert!((wrap(3.0 * PI) - PI).abs() < 1e-6 && (wrap(-PI) - PI).abs() < 1e-6);
+    }
+
+    fn keyed(byte: u8) -> Signing {
+        Signing {
+            key: SecretKey([byte; 32]),
+            link_id: 0,
+            initial_timestamp: 1_000_000,
+        }
+    }
+
+    /// `d` from `system`/`component`, signed with `signing` by `signer`.
+    fn signed<D: MessageData>(
+        signer: &mut SigningState,
+        signing: &Signing,
+        system: u8,
+        component: u8,
+        d: &D,
+    ) -> ([u8; MAX_FRAME], usize) {
+        let (mut f, n) = frame(system, component, d);
+        f[2] |= IFLAG_SIGNED;
+        let mut crc = X25.digest();
+        crc.update(&f[1..n - 2]);
+        crc.update(&[D::EXTRA_CRC]);
+        f[n - 2..n].copy_from_slice(&crc.finalize().to_le_bytes());
+        let m = signer.sign(signing, &mut f, n, 0).unwrap();
+        (f, m)
+    }
+
+    #[test]
+    fn with_signing_only_fresh_frames_signed_with_the_key_count() {
+        let key = keyed(7);
+        let mut ep = MavlinkEndpoint::new(MavlinkConfig {
+            signing: Some(key),
+            ..MavlinkConfig::DEFAULT
+        });
+        let mut autopilot = SigningState::new();
+        let mut gcs = SigningState::new();
+        let g = goal_to(1, COMP_ID_ONBOARD_COMPUTER, [10.0, 40.0, -2.0]);
+        let o = odometry(5_000_000, [10.0, 20.0, -2.0], EAST, [2.0, 0.0, 0.0]);
+        // Unsigned: refused, counted, nothing changes.
+        assert_eq!(
+            send(&mut ep, 255, 190, &g, 0),
+            Err(MavlinkError::Signature(SignatureError::Unsigned))
+        );
+        // Signed with another key: a spoofed goal.
+        let (f, n) = signed(&mut gcs, &keyed(8), 255, 190, &g);
+        assert_eq!(
+            feed(&mut ep, &f[..n], 0)[0],
+            Err(MavlinkError::Signature(SignatureError::BadSignature))
+        );
+        assert_eq!(ep.goal(), None);
+        // Signed with the key: taken.
+        let (f, n) = signed(&mut gcs, &key, 255, 190, &g);
+        assert_eq!(feed(&mut ep, &f[..n], 0)[0], Ok(Received::Goal));
+        let (e, m) = signed(&mut autopilot, &key, 1, 1, &o);
+        assert_eq!(feed(&mut ep, &e[..m], 1_000)[0], Ok(Received::Estimate));
+        assert!(ep.state().is_some());
+        // The same estimate replayed: refused, and no new state.
+        assert_eq!(
+            feed(&mut ep, &e[..m], 2_000)[0],
+            Err(MavlinkError::Signature(SignatureError::Replayed))
+        );
+        assert!(ep.state().is_none());
+        let s = ep.stats();
+        assert_eq!(
+            (s.rx_frames, s.rx_errors, s.rx_unsigned, s.rx_bad_signature, s.rx_replayed),
+            (2, 3, 1, 1, 1)
+        );
+        // What the endpoint sends is signed, and verifies with the key at the autopilot.
+        let mut out = [0u8; MAX_FRAME];
+        let n = ep.heartbeat(true, 10_000, &mut out).unwrap();
+        assert_eq!(out[2], IFLAG_SIGNED);
+        let raw = MAVLinkV2MessageRaw::from_bytes_unparsed(out);
+        assert!(raw.has_valid_crc_with_extra_crc(HEARTBEAT_DATA::EXTRA_CRC));
+        assert_eq!(autopilot.verify(&key, &out[..n], 0), Ok(()));
+        assert!(SigningState::new().verify(&keyed(8), &out[..n], 0).is_err());
+        // Without signing configured, a signed frame is refused.
+        let mut plain = MavlinkEndpoint::new(MavlinkConfig::DEFAULT);
+        let (e, m) = signed(&mut autopilot, &key, 1, 1, &o);
+        assert_eq!(feed(&mut plain, &e[..m], 0)[0], Err(MavlinkError::Signed));
+    }
+
+    #[test]
     fn the_heartbeat_says_onboard_controller() {
         let mut ep = MavlinkEndpoint::new(MavlinkConfig::DEFAULT);
         let mut out = [0u8; MAX_FRAME];
-        let n = ep.heartbeat(true, &mut out).unwrap();
+        let n = ep.heartbeat(true, 0, &mut out).unwrap();
         let raw = MAVLinkV2MessageRaw::from_bytes_unparsed(out);
         assert_eq!(raw.raw_bytes().len(), n);
         assert!(raw.has_valid_crc_with_extra_crc(HEARTBEAT_DATA::EXTRA_CRC));
@@ -981,9 +1186,9 @@ mod tests {
         let hb = HEARTBEAT_DATA::deser(MavlinkVersion::V2, raw.payload()).unwrap();
         assert_eq!(hb.mavtype, MavType::MAV_TYPE_ONBOARD_CONTROLLER);
         assert_eq!(hb.system_status, MavState::MAV_STATE_ACTIVE);
-        let n2 = ep.heartbeat(false, &mut out).unwrap();
+        let n2 = ep.heartbeat(false, 0, &mut out).unwrap();
         assert_eq!(n2, n);
         assert_eq!(out[4], 1, "sequence counts up");
-        assert!(ep.heartbeat(true, &mut [0u8; 4]).is_none());
+        assert!(ep.heartbeat(true, 0, &mut [0u8; 4]).is_none());
     }
 }
