@@ -17,10 +17,18 @@ Checks, after the run:
 - each leg moves the vehicle towards its goal in NED (north, then east): the signs;
 - a goal addressed to another component is ignored (the vehicle never turns towards it).
 
+With `--key HEX` (64 hex digits) both ends sign: every frame this side sends is signed with
+the key (pymavlink's MAVLink 2 signing), every frame from the companion must carry a signature
+pymavlink verifies with it, and once a second an attacker without the key sends the companion
+a goal at (-50, -50) unsigned and another signed with a wrong key, and replays an old signed
+ODOMETRY frame; the vehicle must never turn towards that goal.
+
 Usage:
-  tests/mavlink/autopilot.py YOPO [ARGS...]        starts `YOPO link-peer --protocol mavlink` itself
-  tests/mavlink/autopilot.py --port P --log FILE   a companion already serves udp 127.0.0.1:P and
-                                                   logs to FILE (tests/tests/mavlink_pymavlink.rs)
+  tests/mavlink/autopilot.py [--key HEX] YOPO [ARGS...]        starts `YOPO link-peer --protocol
+                                                               mavlink` itself
+  tests/mavlink/autopilot.py [--key HEX] --port P --log FILE   a companion already serves udp
+                                                               127.0.0.1:P and logs to FILE
+                                                               (tests/tests/mavlink_pymavlink.rs)
 """
 import json
 import math
@@ -62,16 +70,36 @@ def yaw_quat(yaw):
     return (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
 
 
+def sign(mav, key, outgoing):
+    """MAVLink 2 signing on a pymavlink MAVLink object (what mavutil's setup_signing does)."""
+    mav.signing.secret_key = key
+    mav.signing.sign_outgoing = outgoing
+    mav.signing.link_id = 1
+    # 10 us units since 2015-01-01 00:00:00 UTC.
+    mav.signing.timestamp = int((time.time() - 1420070400) * 100000)
+
+
 class Link:
-    def __init__(self, port):
+    def __init__(self, port, key=None):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setblocking(False)
         self.addr = ("127.0.0.1", port)
         self.mav = mavlink2.MAVLink(self, srcSystem=1, srcComponent=1)
         self.mav.robust_parsing = False
         self.rx = mavlink2.MAVLink(None)
+        self.last = b""
+        self.key = key
+        if key is not None:
+            sign(self.mav, key, outgoing=True)
+            # The receiving side verifies every frame: a bad or missing signature raises.
+            sign(self.rx, key, outgoing=False)
+            # The attacker: the ground station's ids, no key or the wrong one.
+            self.unsigned = mavlink2.MAVLink(self, srcSystem=255, srcComponent=190)
+            self.wrong = mavlink2.MAVLink(self, srcSystem=255, srcComponent=190)
+            sign(self.wrong, bytes(32), outgoing=True)
 
     def write(self, buf):
+        self.last = bytes(buf)
         self.sock.sendto(buf, self.addr)
 
     def as_(self, system, component):
@@ -92,12 +120,23 @@ class Link:
 
 def main():
     args = sys.argv[1:]
+    key = None
+    if args[:1] == ["--key"]:
+        key = bytes.fromhex(args[1])
+        assert len(key) == 32, "--key: 64 hex digits"
+        args = args[2:]
     assert args, __doc__
     duration = DURATION_S
     if args[0] == "--port":
         port, log = int(args[1]), args[3]
         companion = None
     else:
+        signing = []
+        if key is not None:
+            keyfile = tempfile.NamedTemporaryFile("w", suffix=".key", delete=False)
+            keyfile.write(key.hex())
+            keyfile.close()
+            signing = ["--signing-key-file", keyfile.name]
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             s.bind(("127.0.0.1", 0))
             port = s.getsockname()[1]
@@ -109,8 +148,11 @@ def main():
                 "--addr", f"127.0.0.1:{port}", "--blob", "weights/compact.blob",
                 "--speed", "3", "--duration-s", str(duration), "--log", log,
             ]
+            + signing
         )
-    link = Link(port)
+    link = Link(port, key)
+    old_odometry = None
+    spoofs = 0
     pos, vel, yaw = [0.0, 0.0, -2.0], [0.0, 0.0, 0.0], 0.0
     got = []
     t0 = time.monotonic()
@@ -140,6 +182,17 @@ def main():
             link.mav.set_position_target_local_ned_send(
                 0, 1, 42, mavlink2.MAV_FRAME_LOCAL_NED, mask, -50.0, -50.0, -2.0, 0, 0, 0, 0, 0, 0, 0, 0
             )
+            if key is not None:
+                # A spoofed goal for the planner itself: unsigned, then signed with a wrong
+                # key; and an old estimate replayed.
+                for spoofer in (link.unsigned, link.wrong):
+                    spoofer.set_position_target_local_ned_send(
+                        0, 1, 191, mavlink2.MAV_FRAME_LOCAL_NED, mask, -50.0, -50.0, -2.0,
+                        0, 0, 0, 0, 0, 0, 0, 0,
+                    )
+                    spoofs += 1
+                if old_odometry is not None and now > 1.5:
+                    link.write(old_odometry)
         link.as_(1, 1)
         q = yaw_quat(yaw)
         # Velocity in the FRD body frame (PX4's ODOMETRY): rotate NED by the inverse attitude.
@@ -150,6 +203,8 @@ def main():
             pos[0], pos[1], pos[2], q, vb[0], vb[1], vb[2], 0, 0, 0,
             [math.nan] + [0.0] * 20, [math.nan] + [0.0] * 20,
         )
+        if old_odometry is None:
+            old_odometry = link.last
         time.sleep(PERIOD)
         for at, m in link.recv():
             got.append((at, m))
@@ -174,12 +229,13 @@ def main():
     assert 40.0 <= rate <= 60.0, f"setpoint rate {rate:.1f} Hz"
 
     # The companion runs on after this end stops listening: match what arrived by its time.
-    logged = {l["time_boot_ms"]: l for l in map(json.loads, open(log))}
+    # Keyed by time and MAVLink sequence: two setpoints can share a millisecond.
+    logged = {(l["time_boot_ms"], l["mav_seq"]): l for l in map(json.loads, open(log))}
     worst = 0.0
     for _, m in sps:
-        l = logged[m.time_boot_ms]
-        for field, key in [((m.x, m.y, m.z), "position"), ((m.vx, m.vy, m.vz), "velocity")]:
-            assert all(a == f32(b) for a, b in zip(field, l[key])), (field, l[key])
+        l = logged[(m.time_boot_ms, m.get_seq())]
+        for field, name in [((m.x, m.y, m.z), "position"), ((m.vx, m.vy, m.vz), "velocity")]:
+            assert all(a == f32(b) for a, b in zip(field, l[name])), (field, l[name])
         assert m.yaw == f32(l["yaw"])
         assert (m.target_system, m.target_component) == (1, 1)
         assert m.coordinate_frame == mavlink2.MAV_FRAME_LOCAL_NED
@@ -205,11 +261,21 @@ def main():
     de = second[-1].y - second[0].y
     assert dn > 1.0 and abs(first[-1].y - first[0].y) < dn, f"leg 1 moved {dn:.2f} m north"
     assert de > 1.0, f"leg 2 moved {de:.2f} m east"
+    signed = ""
+    if key is not None:
+        sig = link.rx.signing
+        assert sig.goodsig_count == len(got), (sig.goodsig_count, len(got))
+        assert sig.badsig_count == 0 and sig.unsigned_count == 0, (sig.badsig_count, sig.unsigned_count)
+        assert spoofs >= 8, spoofs
+        signed = (
+            f"; signed: all {sig.goodsig_count} frames verified with the key, "
+            f"{spoofs} spoofed goals sent and never followed"
+        )
     print(
         f"pymavlink autopilot: {len(got)} frames parsed, {len(hbs)} heartbeats "
         f"(MAV_TYPE_ONBOARD_CONTROLLER), {len(sps)} setpoints at {rate:.1f} Hz, all equal to the "
         f"core's samples (independent NED rotation within {worst:.1e}); leg 1 {dn:.1f} m north, "
-        f"leg 2 {de:.1f} m east"
+        f"leg 2 {de:.1f} m east{signed}"
     )
 
 

@@ -89,6 +89,13 @@ pub struct LinkPeerArgs {
     /// MAVLink planner: write one JSON line per setpoint sent (the plan's sample and pose).
     #[arg(long)]
     pub log: Option<PathBuf>,
+    /// MAVLink planner: sign every frame and accept only frames signed with this key (a file
+    /// of 64 hex digits, as QGroundControl and MAVProxy `signing setup` derive it).
+    #[arg(long)]
+    pub signing_key_file: Option<PathBuf>,
+    /// MAVLink planner: the link id in the planner's signatures.
+    #[arg(long, default_value_t = 0)]
+    pub link_id: u8,
     /// Planner: address to listen on. FC: address to connect to.
     #[arg(long, default_value = "127.0.0.1:5760")]
     pub addr: SocketAddr,
@@ -230,8 +237,16 @@ pub fn run(args: LinkPeerArgs) -> anyhow::Result<()> {
 
 /// The planner as a MAVLink companion on `--addr` (UDP).
 fn serve_mavlink(args: &LinkPeerArgs) -> anyhow::Result<()> {
-    use crate::sim::companion::{serve, CompanionOptions};
-    use yopo_core::link::mavlink::MavlinkConfig;
+    use crate::sim::companion::{load_key, serve, signing_timestamp_now, CompanionOptions};
+    use yopo_core::link::mavlink::{MavlinkConfig, Signing};
+    let signing = match &args.signing_key_file {
+        Some(path) => Some(Signing {
+            key: load_key(path)?,
+            link_id: args.link_id,
+            initial_timestamp: signing_timestamp_now(),
+        }),
+        None => None,
+    };
     let blob = load_blob(&resolve(&args.blob))?;
     let config = PlannerConfig::at_speed(args.speed);
     let mut planner = Int8Planner::new(&blob, config)?;
@@ -242,11 +257,15 @@ fn serve_mavlink(args: &LinkPeerArgs) -> anyhow::Result<()> {
     let socket = std::net::UdpSocket::bind(args.addr)
         .with_context(|| format!("binding UDP {}", args.addr))?;
     eprintln!(
-        "planner: MAVLink 2 companion (system 1, component 191) on udp {}",
-        socket.local_addr()?
+        "planner: MAVLink 2 companion (system 1, component 191) on udp {}{}",
+        socket.local_addr()?,
+        if signing.is_some() { ", signed" } else { "" }
     );
     let options = CompanionOptions {
-        mavlink: MavlinkConfig::DEFAULT,
+        mavlink: MavlinkConfig {
+            signing,
+            ..MavlinkConfig::DEFAULT
+        },
         frame_period: Duration::from_millis(args.frame_ms.max(1)),
         duration: Duration::from_secs_f64(args.duration_s.max(0.0)),
         autopilot_timeout: Duration::from_secs(3),
@@ -254,8 +273,8 @@ fn serve_mavlink(args: &LinkPeerArgs) -> anyhow::Result<()> {
     };
     let r = serve(&socket, &mut planner, &world, &options)?;
     println!(
-        "planner: {} frames in ({} refused): {} estimates, {} goals, {} autopilot heartbeats; {} plans, {} setpoints and {} heartbeats sent",
-        r.rx_frames, r.rx_errors, r.estimates, r.goals, r.heartbeats_in, r.plans, r.setpoints, r.heartbeats_out
+        "planner: {} frames in ({} refused: {} unsigned, {} badly signed, {} replayed): {} estimates, {} goals, {} autopilot heartbeats; {} plans, {} setpoints and {} heartbeats sent",
+        r.rx_frames, r.rx_errors, r.rx_unsigned, r.rx_bad_signature, r.rx_replayed, r.estimates, r.goals, r.heartbeats_in, r.plans, r.setpoints, r.heartbeats_out
     );
     Ok(())
 }

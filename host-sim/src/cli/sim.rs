@@ -16,7 +16,7 @@ use super::choice;
 use crate::model::arch::{resolve, Arch};
 use crate::model::float_ref::FloatModel;
 use crate::sim::baseline::{Baseline, BaselineParams};
-use crate::sim::episode::SimParams;
+use crate::sim::episode::{FcLink, SimParams};
 use crate::sim::firmware::{
     self, FirmwareOptions, FirmwarePlanner, FirmwareSummary, FirmwareTally,
 };
@@ -145,6 +145,15 @@ pub struct SimArgs {
     /// Link baud rate to the flight controller.
     #[arg(long, default_value_t = 460_800)]
     pub baud: u32,
+    /// The link to the flight controller (comma-separated, each flies the same episodes):
+    /// `native` (the plan goes to the flight controller) or `mavlink` (every state and
+    /// setpoint as MAVLink bytes between the co-processor's endpoint and a simulated PX4-like
+    /// autopilot at `--baud`).
+    #[arg(long, value_delimiter = ',', default_value = "native", value_parser = ["native", "mavlink"])]
+    pub fc: Vec<String>,
+    /// `--fc mavlink`: both ends sign their frames (MAVLink 2 signing, a simulator key).
+    #[arg(long)]
+    pub mavlink_signing: bool,
     /// Age of the state when its frame reaches the co-processor (ms).
     #[arg(long, default_value_t = 10.0)]
     pub state_age_ms: f32,
@@ -449,7 +458,7 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
     };
     let firmware = firmware_options(&args, &choices, &models)?;
     let tally = Arc::new(Mutex::new(FirmwareTally::default()));
-    let several = choices.len() > 1;
+    let several = choices.len() * args.fc.len() > 1;
     let mut spec = SuiteSpec {
         mazes: args.mazes.clone(),
         seeds,
@@ -510,10 +519,24 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
     };
     let n = worlds * spec.seeds.len() * spec.scenarios.len() * spec.speeds.len() * densities;
     let n = args.episodes.map_or(n, |m| m.min(n));
-    let mut results: Vec<(PlannerChoice, SuiteResult)> = Vec::new();
-    for &choice in &choices {
-        // Each planner's episodes, table and pictures in out/sim/<planner>/.
-        let out = args.out.join(choice.name());
+    let mut results: Vec<(PlannerChoice, String, SuiteResult)> = Vec::new();
+    let runs_of = choices
+        .iter()
+        .flat_map(|&c| args.fc.iter().map(move |fc| (c, fc.as_str())));
+    for (choice, fc) in runs_of {
+        // Each run's episodes, table and pictures in out/sim/<planner>[-mavlink]/.
+        let label = match fc {
+            "mavlink" => format!("{}-mavlink", choice.name()),
+            _ => choice.name().to_string(),
+        };
+        spec.sim.fc = match fc {
+            "mavlink" => FcLink::Mavlink {
+                baud: args.baud,
+                signed: args.mavlink_signing,
+            },
+            _ => FcLink::Native,
+        };
+        let out = args.out.join(&label);
         spec.pictures = (!args.no_pictures).then(|| out.join("pictures"));
         let weights = match choice {
             PlannerChoice::Int8 | PlannerChoice::Firmware => {
@@ -523,7 +546,7 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
             _ => None,
         };
         eprintln!(
-            "flying {n} episodes ({} x {} seeds x {} scenarios x {} speeds x {} densities) with the {} planner{} on {} threads",
+            "flying {n} episodes ({} x {} seeds x {} scenarios x {} speeds x {} densities) with the {} planner{}{} on {} threads",
             spec.map
                 .as_ref()
                 .map_or_else(|| format!("{worlds} maze types"), |m| format!("map {}", m.name)),
@@ -533,6 +556,13 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
             densities,
             choice.name(),
             weights.map(|w| format!(" ({w})")).unwrap_or_default(),
+            match spec.sim.fc {
+                FcLink::Native => String::new(),
+                FcLink::Mavlink { baud, signed } => format!(
+                    " over MAVLink ({baud} baud{})",
+                    if signed { ", signed" } else { "" }
+                ),
+            },
             spec.threads
         );
         let mut result = fly_suite(
@@ -546,6 +576,9 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
         )?;
         if let Some(w) = weights {
             result.planner = format!("{} [{w}]", result.planner);
+        }
+        if fc == "mavlink" {
+            result.planner = format!("{} over MAVLink", result.planner);
         }
         println!("planner: {}", result.planner);
         print!("{}", result.table());
@@ -582,10 +615,13 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
                 t.mismatch_notes.join("\n  ")
             );
         }
-        results.push((choice, result));
+        if let Some(text) = mavlink_summary(&result) {
+            print!("{text}");
+        }
+        results.push((choice, label, result));
     }
     let summary = args.out.join("summary.png");
-    let all: Vec<&SuiteResult> = results.iter().map(|(_, r)| r).collect();
+    let all: Vec<&SuiteResult> = results.iter().map(|(_, _, r)| r).collect();
     crate::sim::plot::suite_summary_png(&summary, &all)?;
     println!(
         "summary: {} (success rate by maze type and speed, 95 % Wilson intervals)",
@@ -596,8 +632,8 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
     }
     let runs: Vec<Run<'_>> = results
         .iter()
-        .map(|(c, r)| Run {
-            planner: c.name(),
+        .map(|(_, label, r)| Run {
+            planner: label,
             result: r,
         })
         .collect();
@@ -610,6 +646,35 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
     print!("{}", report.text());
     println!("results: {}", path.display());
     Ok(())
+}
+
+/// What the MAVLink line carried over a run (`None` for the native link).
+fn mavlink_summary(r: &SuiteResult) -> Option<String> {
+    let links: Vec<_> = r.episodes.iter().filter_map(|e| e.link).collect();
+    let first = links.first()?;
+    let seconds: f64 = links.iter().map(|l| f64::from(l.seconds)).sum();
+    let sum = |f: fn(&crate::sim::autopilot::LinkFigures) -> f64| -> f64 {
+        links.iter().map(f).sum::<f64>()
+    };
+    let up = sum(|l| l.up_bytes as f64) / seconds.max(1e-6);
+    let down = sum(|l| l.down_bytes as f64) / seconds.max(1e-6);
+    let line = f64::from(first.baud) / 10.0;
+    Some(format!(
+        "MAVLink at {} baud{}: {:.1} setpoints/s at the autopilot, {:.1} estimates/s at the planner; \
+         autopilot -> planner {:.0} B/s ({:.1} % of the line), planner -> autopilot {:.0} B/s ({:.1} %); \
+         {} frames refused; offboard failsafe (setpoints stopped for 1 s) in {}/{} episodes\n",
+        first.baud,
+        if first.signed { ", signed" } else { "" },
+        sum(|l| f64::from(l.setpoints)) / seconds.max(1e-6),
+        sum(|l| f64::from(l.estimates)) / seconds.max(1e-6),
+        up,
+        100.0 * up / line,
+        down,
+        100.0 * down / line,
+        links.iter().map(|l| l.refused).sum::<u32>(),
+        links.iter().filter(|l| l.failsafe).count(),
+        links.len(),
+    ))
 }
 
 /// One line about the timing model.
@@ -723,9 +788,9 @@ fn fly_suite(
 }
 
 /// One line per planner over the same episodes, and how often int8 and float ended alike.
-fn comparison(results: &[(PlannerChoice, SuiteResult)]) -> String {
+fn comparison(results: &[(PlannerChoice, String, SuiteResult)]) -> String {
     let mut s = String::from("same episodes, per planner:\n");
-    for (c, r) in results {
+    for (_, label, r) in results {
         let ok = r.episodes.iter().filter(|e| e.metrics.success()).count();
         let us = r
             .episodes
@@ -734,13 +799,44 @@ fn comparison(results: &[(PlannerChoice, SuiteResult)]) -> String {
             .sum::<f32>()
             / r.episodes.len().max(1) as f32;
         s.push_str(&format!(
-            "  {:<8} {ok}/{} arrived, planner {us:.0} us/frame mean, {:.1} episodes/min\n",
-            c.name(),
+            "  {:<16} {ok}/{} arrived ({:.1} %, 95 % interval {:.1}-{:.1} %), planner {us:.0} us/frame mean, {:.1} episodes/min\n",
+            label,
             r.episodes.len(),
+            100.0 * r.overall.success_rate,
+            100.0 * r.overall.ci95[0],
+            100.0 * r.overall.ci95[1],
             r.episodes_per_minute
         ));
     }
-    let get = |want| results.iter().find(|(c, _)| *c == want).map(|(_, r)| r);
+    let get = |want| {
+        results
+            .iter()
+            .find(|(c, l, _)| *c == want && l.as_str() == want.name())
+            .map(|(_, _, r)| r)
+    };
+    for (c, label, r) in results {
+        let Some(native) = get(*c).filter(|_| label.ends_with("-mavlink")) else {
+            continue;
+        };
+        let same = native
+            .episodes
+            .iter()
+            .zip(&r.episodes)
+            .filter(|(x, y)| x.metrics.outcome == y.metrics.outcome)
+            .count();
+        let (a, b) = (&native.overall, &r.overall);
+        let inside = b.success_rate >= a.ci95[0] && b.success_rate <= a.ci95[1];
+        s.push_str(&format!(
+            "{label} vs {}: same outcome in {same}/{} episodes; success {:.1} % vs {:.1} %: {} the native 95 % interval {:.1}-{:.1} %\n",
+            c.name(),
+            r.episodes.len(),
+            100.0 * b.success_rate,
+            100.0 * a.success_rate,
+            if inside { "inside" } else { "OUTSIDE" },
+            100.0 * a.ci95[0],
+            100.0 * a.ci95[1],
+        ));
+    }
     if let (Some(a), Some(b)) = (get(PlannerChoice::Int8), get(PlannerChoice::Float)) {
         let same = a
             .episodes

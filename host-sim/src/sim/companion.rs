@@ -17,7 +17,9 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use glam::{Quat, Vec3};
-use yopo_core::link::mavlink::{MavlinkConfig, MavlinkEndpoint, Pose, Received, MAX_FRAME};
+use yopo_core::link::mavlink::{
+    MavlinkConfig, MavlinkEndpoint, Pose, Received, SecretKey, MAX_FRAME,
+};
 use yopo_core::link::{PlanMsg, StateMsg};
 
 use crate::sim::planners::Int8Planner;
@@ -47,6 +49,12 @@ pub struct CompanionReport {
     pub rx_frames: u32,
     /// See [`CompanionReport::rx_frames`].
     pub rx_errors: u32,
+    /// Of the refused: unsigned, badly signed and replayed frames (signing on).
+    pub rx_unsigned: u32,
+    /// See [`CompanionReport::rx_unsigned`].
+    pub rx_bad_signature: u32,
+    /// See [`CompanionReport::rx_unsigned`].
+    pub rx_replayed: u32,
     /// Estimates, goals and autopilot heartbeats received.
     pub estimates: u32,
     /// See [`CompanionReport::estimates`].
@@ -59,6 +67,38 @@ pub struct CompanionReport {
     pub setpoints: u32,
     /// See [`CompanionReport::plans`].
     pub heartbeats_out: u32,
+}
+
+/// A MAVLink signing key from a file of 64 hexadecimal digits (the format of QGroundControl's
+/// and MAVProxy's `signing setup`: the SHA-256 of a passphrase, printed as hex).
+pub fn load_key(path: &std::path::Path) -> anyhow::Result<SecretKey> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("reading the signing key {}", path.display()))?;
+    parse_key(text.trim()).with_context(|| format!("signing key {}", path.display()))
+}
+
+/// A key of 64 hexadecimal digits.
+pub fn parse_key(hex: &str) -> anyhow::Result<SecretKey> {
+    anyhow::ensure!(
+        hex.len() == 64 && hex.bytes().all(|b| b.is_ascii_hexdigit()),
+        "a signing key is 64 hexadecimal digits (32 bytes), got {} characters",
+        hex.len()
+    );
+    let mut key = [0u8; 32];
+    for (i, b) in key.iter_mut().enumerate() {
+        *b = u8::from_str_radix(&hex[2 * i..2 * i + 2], 16)?;
+    }
+    Ok(SecretKey(key))
+}
+
+/// The signing clock now (10 µs units since 2015-01-01 00:00:00 UTC), from the host's clock.
+pub fn signing_timestamp_now() -> u64 {
+    const MAVLINK_EPOCH_UNIX_S: u64 = 1_420_070_400;
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| {
+            (d.as_micros() as u64).saturating_sub(MAVLINK_EPOCH_UNIX_S * 1_000_000) / 10
+        })
 }
 
 /// The simulator world's position of a local NED position.
@@ -202,6 +242,7 @@ fn run_loop(
                         let (pva, _) = plan.plan().sample(t);
                         let line = serde_json::json!({
                             "time_boot_ms": sp.time_us / 1000,
+                            "mav_seq": out.get(4),
                             "plan_seq": plan.seq,
                             "hold": sp.hold,
                             "t": t,
@@ -230,6 +271,9 @@ fn run_loop(
     let s = ep.stats();
     report.rx_frames = s.rx_frames;
     report.rx_errors = s.rx_errors;
+    report.rx_unsigned = s.rx_unsigned;
+    report.rx_bad_signature = s.rx_bad_signature;
+    report.rx_replayed = s.rx_replayed;
     Ok(report)
 }
 
@@ -237,6 +281,16 @@ fn run_loop(
 mod tests {
     use super::*;
     use yopo_core::link::convert::{F32x3, Quaternion};
+
+    #[test]
+    fn keys_are_64_hex_digits() {
+        let k = parse_key(&"0f".repeat(32)).unwrap();
+        assert_eq!(k.0, [0x0f; 32]);
+        assert!(parse_key("0f").is_err());
+        assert!(parse_key(&"zz".repeat(32)).is_err());
+        // 2026 is about 3.7e10 units after 2015.
+        assert!(signing_timestamp_now() > 3_000_000_000_000 / 100);
+    }
 
     #[test]
     fn ned_poses_map_to_the_simulator_world() {

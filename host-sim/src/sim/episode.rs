@@ -17,14 +17,20 @@
 //!   number); the planner's velocity, acceleration and goal and the controller's feedback come
 //!   from the estimated state.
 //!
+//! With [`FcLink::Mavlink`] the state and the commands travel as MAVLink bytes instead
+//! ([`super::autopilot`]): the plan is made from the latest `ODOMETRY` the co-processor
+//! received (so the state's age is the estimate stream's, not [`SimParams::timing`]'s), stays
+//! on the co-processor, and the flight controller flies the setpoints it streams.
+//!
 //! Flags: see [`super::planner`] (a stop is flown as the stop trajectory the plan carries; a
 //! valid but unadmitted candidate keeps the previous plan). Before the first plan is
 //! active the drone holds its start position. After a plan's end its final state is held.
 
+use super::autopilot::{LinkFigures, MavlinkLoop};
 use super::control::{acc_command, Gains, RefPoint, CONTROL_DT};
 use super::metrics::{command_jerk, path_length, percentile, EpisodeMetrics, Outcome};
 use super::planner::{Plan, Planner, PlannerInput, Pose};
-use super::quad::{Command, QuadParams, QuadState};
+use super::quad::{wrap_angle, Command, QuadParams, QuadState};
 use super::sensing::{Estimate, Sensing, StateErrors};
 use super::timing::Timing;
 use super::yaw::YawPolicy;
@@ -59,6 +65,24 @@ pub struct SimParams {
     pub gains: Gains,
     /// Yaw policy.
     pub yaw: YawPolicy,
+    /// How the planner talks to the flight controller.
+    pub fc: FcLink,
+}
+
+/// The link between the planner and the flight controller in the loop.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum FcLink {
+    /// The native link: the plan goes to the flight controller, which samples it itself.
+    #[default]
+    Native,
+    /// MAVLink 2 to a PX4-like autopilot ([`super::autopilot`]).
+    Mavlink {
+        /// Line rate (bit/s).
+        baud: u32,
+        /// Both ends sign their frames.
+        signed: bool,
+    },
 }
 
 impl Default for SimParams {
@@ -71,6 +95,7 @@ impl Default for SimParams {
             quad: QuadParams::default(),
             gains: Gains::default(),
             yaw: YawPolicy::default(),
+            fc: FcLink::Native,
         }
     }
 }
@@ -119,6 +144,8 @@ pub struct EpisodeLog {
     pub path: Vec<[f32; 3]>,
     /// Goals in the order they became active.
     pub goals: Vec<Vec3>,
+    /// What the MAVLink line carried ([`FcLink::Mavlink`]).
+    pub link: Option<LinkFigures>,
 }
 
 /// A reference in the world frame.
@@ -248,6 +275,8 @@ pub fn fly(
     let mut s = QuadState::hover(spec.start, spec.start_yaw);
     let mut active = Reference::Hold(spec.start);
     let mut pending: VecDeque<(u32, Reference)> = VecDeque::new();
+    // Over MAVLink: plans waiting to become the co-processor's active plan.
+    let mut pending_msgs: VecDeque<(u32, yopo_core::link::StateMsg, Plan)> = VecDeque::new();
     let mut previous: Option<Plan> = None;
     let mut cmd = Command {
         acc: Vec3::ZERO,
@@ -270,6 +299,11 @@ pub fn fly(
     let mut outcome = Outcome::Timeout;
     let mut tick: u32 = 0;
     let mut frame_no: u64 = 0;
+    let mut mavlink = match params.fc {
+        FcLink::Native => None,
+        FcLink::Mavlink { baud, signed } => Some(MavlinkLoop::new(baud, signed, spec.start)),
+    };
+    let tick_us = |tick: u32| u64::from(tick) * 1_000_000 / u64::from(PHYSICS_HZ);
     loop {
         let t = tick as f32 * dt;
         let (goal, final_goal) = spec.goals.at(t);
@@ -279,6 +313,17 @@ pub fn fly(
         }
         if tick.is_multiple_of(CONTROL_EVERY) {
             est = errors.step(CONTROL_DT);
+        }
+        if let Some(m) = mavlink.as_mut() {
+            let now = tick_us(tick);
+            m.deliver(now);
+            if tick.is_multiple_of(CONTROL_EVERY) {
+                let att = s.attitude() * est.att;
+                m.autopilot_sends(now, s.pos + est.pos, s.vel + est.vel, att, goal);
+            }
+            if tick % CONTROL_EVERY == CONTROL_EVERY / 2 {
+                m.coprocessor_sends(now);
+            }
         }
         history.push_back(Belief {
             tick,
@@ -294,24 +339,50 @@ pub fn fly(
         if tick.is_multiple_of(FRAME_EVERY) {
             frame_no += 1;
             timing.frames += 1;
-            if params.timing.accepts(tick, free_at) {
+            // The state the plan is made from: the estimate of a few ticks ago (native), or the
+            // latest the co-processor received over MAVLink.
+            let source = if !params.timing.accepts(tick, free_at) {
+                None
+            } else if let Some(m) = mavlink.as_mut() {
+                m.state().map(|(state, pos, attitude, t)| {
+                    let b = Belief {
+                        tick: (t * PHYSICS_HZ as f32).round() as u32,
+                        pos,
+                        vel: Vec3::ZERO,
+                        attitude,
+                        ref_acc: Vec3::ZERO,
+                        goal,
+                    };
+                    (b, Some(state))
+                })
+            } else {
+                let age = params.timing.delays(PHYSICS_HZ, 0).state_age;
+                let back = (age as usize).min(history.len() - 1);
+                Some((history[history.len() - 1 - back], None))
+            };
+            if let Some((b, state)) = source {
                 let truth = Pose {
                     position: s.pos,
                     attitude: s.attitude(),
                 };
-                let age = params.timing.delays(PHYSICS_HZ, 0).state_age;
-                let back = (age as usize).min(history.len() - 1);
-                let b = history[history.len() - 1 - back];
                 let inv = b.attitude.inverse();
                 let depth = match render {
                     Some(r) if planner.needs_depth() => Some(r(world, truth, frame_no)),
                     _ => None,
                 };
+                let (vel, acc, goal_body) = match &state {
+                    Some(st) => (st.vel, st.acc, st.goal),
+                    None => (
+                        (inv * b.vel).to_array(),
+                        (inv * b.ref_acc).to_array(),
+                        (inv * (b.goal - b.pos)).to_array(),
+                    ),
+                };
                 let input = PlannerInput {
                     time: b.tick as f32 * dt,
-                    vel: (inv * b.vel).to_array(),
-                    acc: (inv * b.ref_acc).to_array(),
-                    goal: (inv * (b.goal - b.pos)).to_array(),
+                    vel,
+                    acc,
+                    goal: goal_body,
                     depth: depth.as_ref(),
                     previous: previous.as_ref(),
                     pose: truth,
@@ -324,17 +395,26 @@ pub fn fly(
                 plan_us_max = plan_us_max.max(us);
                 frames += 1;
                 braking_frames += plan.flags.braking as u32;
+                // Over MAVLink the plan stays on the co-processor: no plan on the wire.
+                let wire = if mavlink.is_some() {
+                    0
+                } else {
+                    plan_wire_bytes(&plan)
+                };
                 let d = params
                     .timing
                     .with_instructions(planner.instructions())
-                    .delays(PHYSICS_HZ, plan_wire_bytes(&plan));
+                    .delays(PHYSICS_HZ, wire);
                 free_at = tick + d.busy;
-                timing.planned(tick, d.active_after + (tick - b.tick));
+                timing.planned(tick, d.active_after + tick.saturating_sub(b.tick));
                 let f = plan.flags;
                 let stop = f.all_invalid || f.state_invalid || f.solve_failed || f.invalid_config;
-                // A valid but unadmitted candidate: keep flying the previous plan, as upstream.
+                // A valid but unadmitted candidate: keep flying the previous plan, as upstream
+                // (over MAVLink the co-processor applies the same rule).
                 let keep_previous = f.braking && !stop && previous.is_some();
-                if !keep_previous {
+                if let Some(st) = state {
+                    pending_msgs.push_back((tick + d.active_after, st, plan));
+                } else if !keep_previous {
                     pending.push_back((
                         tick + d.active_after,
                         Reference::Plan {
@@ -355,15 +435,32 @@ pub fn fly(
                 active = r;
             }
         }
+        while pending_msgs.front().is_some_and(|(at, _, _)| *at <= tick) {
+            if let (Some((_, st, plan)), Some(m)) = (pending_msgs.pop_front(), mavlink.as_mut()) {
+                m.activate(&st, &plan);
+            }
+        }
         if tick.is_multiple_of(CONTROL_EVERY) {
-            let r = active.sample(t);
-            last_ref_acc = r.acc;
-            ref_accs.push(r.acc.to_array());
             // The flight controller flies its estimate: feedback from the estimated state.
             let (pos_est, vel_est) = (s.pos + est.pos, s.vel + est.vel);
-            let yaw = params
-                .yaw
-                .update(s.yaw, vel_est, goal - pos_est, CONTROL_DT);
+            let (r, yaw) = match mavlink.as_mut() {
+                None => (
+                    active.sample(t),
+                    params
+                        .yaw
+                        .update(s.yaw, vel_est, goal - pos_est, CONTROL_DT),
+                ),
+                Some(m) => {
+                    let (r, target) = m.autopilot_reference(tick_us(tick), pos_est);
+                    let step = params.yaw.rate_limit * CONTROL_DT;
+                    let yaw = target.map_or(s.yaw, |psi| {
+                        wrap_angle(s.yaw + wrap_angle(psi - s.yaw).clamp(-step, step))
+                    });
+                    (r, yaw)
+                }
+            };
+            last_ref_acc = r.acc;
+            ref_accs.push(r.acc.to_array());
             cmd = Command {
                 acc: acc_command(&params.gains, &r, pos_est, vel_est),
                 yaw,
@@ -426,6 +523,7 @@ pub fn fly(
         },
         path,
         goals,
+        link: mavlink.map(|m| m.figures(flight_time)),
     }
 }
 

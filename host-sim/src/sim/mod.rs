@@ -20,11 +20,13 @@
 //! * [`suite`]: the benchmark grid (maze type x seed x goal scenario x speed), in parallel.
 //! * [`metrics`], [`plot`]: per-episode metrics, aggregation, top-down pictures.
 //! * [`soak`]: the loop flown through the link over faulty serial lines ([`channel`]).
+//! * [`autopilot`]: the loop flown over MAVLink to a simulated PX4-like autopilot.
 //! * [`companion`]: the planner as a MAVLink companion of an autopilot, over UDP.
 //! * [`firmware`]: the real Cortex-M7 image in QEMU as a planner (firmware in the loop).
 //!
 //! World frame: right-handed, z up, metres, seconds. Body frame FLU.
 
+pub mod autopilot;
 pub mod baseline;
 pub mod channel;
 pub mod companion;

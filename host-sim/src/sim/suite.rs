@@ -170,6 +170,9 @@ pub struct EpisodeRecord {
     pub metrics: EpisodeMetrics,
     /// Picture file, if written.
     pub picture: Option<String>,
+    /// What the MAVLink line carried, when flown over MAVLink.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub link: Option<crate::sim::autopilot::LinkFigures>,
 }
 
 /// A flat CSV row of [`EpisodeRecord`].
@@ -484,6 +487,7 @@ fn run_job<'p>(
         planner: planner.name().to_string(),
         metrics: log.metrics,
         picture,
+        link: log.link,
     })
 }
 

@@ -38,8 +38,6 @@
 //! [`MavlinkError`] and counted in [`MavlinkStats`]; nothing in this module panics.
 pub mod signing;
 
-pub use signing::{SecretKey, SignatureError, Signing};
-use signing::SigningState;
 use super::convert::{body_from_world, normalized, ConvertError, F32x3, Quaternion, WorldFrame};
 use super::message::{flag_bits, PlanMsg, StateMsg};
 use mavlink::dialects::common::{
@@ -48,6 +46,8 @@ use mavlink::dialects::common::{
     SET_POSITION_TARGET_LOCAL_NED_DATA,
 };
 use mavlink::{MAVLinkV2MessageRaw, MavHeader, MavlinkVersion, MessageData};
+use signing::SigningState;
+pub use signing::{SecretKey, SignatureError, Signing};
 
 /// Largest MAVLink 2 frame this endpoint reads or writes: 10 header bytes, 255 payload, 2 CRC,
 /// 13 signature (280); the buffer is the crate's raw frame (which leaves room for the 32-bit
@@ -728,9 +728,7 @@ impl MavlinkEndpoint {
                 g.z - latest.position.z,
             )
         });
-        let yaw = to_goal
-            .and_then(|g| heading(v, g))
-            .unwrap_or(current_yaw);
+        let yaw = to_goal.and_then(|g| heading(v, g)).unwrap_or(current_yaw);
         let sp = Setpoint {
             time_us: now,
             position,
@@ -1154,7 +1152,13 @@ mod tests {
         assert!(ep.state().is_none());
         let s = ep.stats();
         assert_eq!(
-            (s.rx_frames, s.rx_errors, s.rx_unsigned, s.rx_bad_signature, s.rx_replayed),
+            (
+                s.rx_frames,
+                s.rx_errors,
+                s.rx_unsigned,
+                s.rx_bad_signature,
+                s.rx_replayed
+            ),
             (2, 3, 1, 1, 1)
         );
         // What the endpoint sends is signed, and verifies with the key at the autopilot.

@@ -289,10 +289,7 @@ mod tests {
         assert_eq!(rx.verify(&s, &buf[..n], 0), Ok(()));
         assert_eq!(rx.timestamp, 100);
         // The same frame again is a replay.
-        assert_eq!(
-            rx.verify(&s, &buf[..n], 0),
-            Err(SignatureError::Replayed)
-        );
+        assert_eq!(rx.verify(&s, &buf[..n], 0), Err(SignatureError::Replayed));
         // The next one signed is newer.
         let m = tx.sign(&s, &mut buf, 21, 1_000).unwrap();
         assert_eq!(rx.verify(&s, &buf[..m], 0), Ok(()));
@@ -375,10 +372,7 @@ mod tests {
             );
         }
         let mut tiny = [0u8; 20];
-        assert_eq!(
-            SigningState::new().sign(&signing(), &mut tiny, 10, 0),
-            None
-        );
+        assert_eq!(SigningState::new().sign(&signing(), &mut tiny, 10, 0), None);
     }
 
     #[test]
