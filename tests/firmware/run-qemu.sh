@@ -167,6 +167,19 @@ paste -d' ' <(layers "$log") <(layers "$plog" | awk '{ print $6 }') | awk '{
   printf "  op %2d %-4s %-6s -> %-10s %9d MACs %11d (%5s) | %11d (%5s)\n", $1, $2, $3, $4, $5, $6, d, $7, p }'
 extra=$(for f in "$LOGDIR"/*.log; do case "$f" in */yopo-fw.log|*/yopo-fw-portable.log) ;; *) grep -h '^FW ' "$f" || true ;; esac; done)
 if [ -n "$extra" ]; then echo "other binaries:"; echo "$extra" | sed 's/^FW /  /'; fi
+# The MAVLink image holds nothing of the planner: its whole flash is the endpoint, rust-mavlink's
+# codecs, SHA-256, the test's frame builders, semihosting and the runtime (an upper bound of
+# what the endpoint adds to a firmware).
+secof() { "$SIZE" -A -d "$OUT/$1" | awk -v s="$2" '$1 == s { print $2 }' | head -n1; }
+if [ -f "$OUT/mavlink" ]; then
+  m_flash=$(( $(num "$(secof mavlink .vector_table)") + $(num "$(secof mavlink .text)") + $(num "$(secof mavlink .rodata)") + $(num "$(secof mavlink .data)") ))
+  m_static=$(( $(num "$(secof mavlink .data)") + $(num "$(secof mavlink .bss)") + $(num "$(secof mavlink .uninit)") ))
+  echo "MAVLink endpoint (image \`mavlink\`, verdict $(fw verdict "$LOGDIR/mavlink.log")):"
+  printf '%-58s %14d\n' "  image flash, upper bound of the endpoint's (bytes)" "$m_flash"
+  printf '%-58s %14d\n' "  image static RAM (bytes)" "$m_static"
+  printf '%-58s %14s\n' "    of which MavlinkEndpoint (bytes)" "$(fw mavlink_endpoint_bytes "$LOGDIR/mavlink.log")"
+  printf '%-58s %14s\n' "  stack high-water (bytes)" "$(fw mavlink_stack_high_water "$LOGDIR/mavlink.log")"
+fi
 # --- the firmware budget the simulator's m7-480 timing flies ----------------------------------
 # `yopo sim --timing m7-480` reads weights/timing/<arch>.json; it must be what this image measured
 # (the golden image runs the compact architecture). UPDATE_TIMING=1 rewrites it. The comparison
