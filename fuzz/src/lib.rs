@@ -5,6 +5,7 @@
 //! |---|---|---|
 //! | [`blob`] | a weights blob (also re-checksummed, so mutations reach the header parser) | a validated blob re-encodes to an equal model; it runs with its stated arena, reference and fast kernels agree bit for bit, outputs finite; a short arena is a typed error |
 //! | [`link`] | wire bytes, one frame, and a raw frame to checksum and COBS-encode | an accepted frame re-encodes to the very bytes received; the streaming decoder agrees with one-shot decoding |
+//! | [`mavlink`] | MAVLink bytes from the autopilot, or records the harness frames with a right checksum and signature | one verdict per frame, counters add up; a refused frame changes nothing; with signing on only frames signed with the key are taken; estimates, states and setpoints finite |
 //! | [`head`] | configuration, state and 525 raw head values (any `f32`: NaN, infinities, subnormals) | candidates finite, inner waypoints inside their frustum, the selection rule or the braking flag, plans finite and starting at the state |
 //! | [`preprocess`] | frame geometry, encoding, byte order, configuration and pixels | supported frames are accepted, others refused with the right error; int8 equals the quantized float path; statistics consistent |
 //! | [`planner`] | a frame and a state for the shipped model | the plan equals decoding its own head output; deterministic; the [`head`] invariants |
@@ -19,6 +20,7 @@ pub mod bytes;
 pub mod head;
 pub mod invariants;
 pub mod link;
+pub mod mavlink;
 pub mod planner;
 pub mod preprocess;
 
@@ -26,9 +28,10 @@ pub mod preprocess;
 pub type Check = fn(&[u8]);
 
 /// The fuzz targets, by name (`cargo fuzz run <name>`), with their checks.
-pub const TARGETS: [(&str, Check); 5] = [
+pub const TARGETS: [(&str, Check); 6] = [
     ("blob", blob::check),
     ("link", link::check),
+    ("mavlink", mavlink::check),
     ("head", head::check),
     ("preprocess", preprocess::check),
     ("planner", planner::check),

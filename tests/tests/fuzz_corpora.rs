@@ -3,8 +3,8 @@
 //! (`yopo_fuzz::<target>::check`), which asserts the target's invariants.
 //!
 //! The seed files (`seed-*`) are generated here from real inputs: tiny synthetic blobs, every
-//! link message, head outputs of the shipped model on simulator frames, simulator depth frames
-//! in both encodings. `UPDATE_CORPUS=1 cargo test -p yopo-tests --test fuzz_corpora` rewrites
+//! link message, MAVLink streams and frame records (unsigned and signed), head outputs of the
+//! shipped model on simulator frames, simulator depth frames in both encodings. `UPDATE_CORPUS=1 cargo test -p yopo-tests --test fuzz_corpora` rewrites
 //! them; without it the test checks that the committed seeds are what this file generates.
 //! Files found by fuzzing (`cargo fuzz cmin`-ed) sit beside them under their hash names.
 use glam::{Quat, Vec3};
@@ -134,6 +134,9 @@ fn seeds() -> Vec<(&'static str, String, Vec<u8>)> {
         out.push(("link", format!("raw-{name}"), raw[..m - 4].to_vec()));
     }
     out.push(("link", "stream".into(), stream));
+    for (name, bytes) in yopo_fuzz::mavlink::seeds() {
+        out.push(("mavlink", name, bytes));
+    }
 
     let frames = [
         ("forest", sim_frame(MazeKind::Forest, 1, 0.0)),
