@@ -18,7 +18,9 @@ targets=${TARGETS:-"blob link mavlink head preprocess planner"}
 # Release code with debug assertions (overflow checks) on, no sanitizer: the core is safe Rust
 # on the host (its only `unsafe`, the Arm DSP module, compiles for Arm alone), so ASan would
 # only slow the search; integer overflow and out-of-bounds indexing panic either way.
-FLAGS="--release --debug-assertions --sanitizer none"
+# FEATURES (environment): cargo feature flags of the build, e.g. `--no-default-features
+# --features libfuzzer` to leave the `mavlink` target (and its generated MAVLink code) out.
+FLAGS="--release --debug-assertions --sanitizer none ${FEATURES:-}"
 # `preprocess` and `planner` spend their time in per-pixel and per-MAC loops, where
 # `-sanitizer-coverage-trace-compares` calls into libFuzzer on every compare (about two thirds
 # of their time). They are built without it, in a target directory of their own, and reach

@@ -20,6 +20,7 @@ pub mod bytes;
 pub mod head;
 pub mod invariants;
 pub mod link;
+#[cfg(feature = "mavlink")]
 pub mod mavlink;
 pub mod planner;
 pub mod preprocess;
@@ -27,10 +28,12 @@ pub mod preprocess;
 /// A target's check: runs the decoder on fuzz input, panics when an invariant breaks.
 pub type Check = fn(&[u8]);
 
-/// The fuzz targets, by name (`cargo fuzz run <name>`), with their checks.
-pub const TARGETS: [(&str, Check); 6] = [
+/// The fuzz targets, by name (`cargo fuzz run <name>`), with their checks (`mavlink` with the
+/// cargo feature of that name).
+pub const TARGETS: &[(&str, Check)] = &[
     ("blob", blob::check),
     ("link", link::check),
+    #[cfg(feature = "mavlink")]
     ("mavlink", mavlink::check),
     ("head", head::check),
     ("preprocess", preprocess::check),

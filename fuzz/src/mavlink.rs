@@ -111,8 +111,9 @@ fn snapshot(ep: &MavlinkEndpoint) -> (Option<Pose>, Option<[f32; 3]>, Option<u64
 }
 
 /// Feeds `bytes` one at a time at `now`, checking each verdict; `trusted` says whether the
-/// harness signed these frames. Returns the verdicts.
-fn feed(ep: &mut MavlinkEndpoint, bytes: &[u8], now: u64, trusted: bool) -> u32 {
+/// harness signed these frames. Returns the verdicts. (Public for the harness's own tests in
+/// `tests/tests/fuzz_corpora.rs`.)
+pub fn feed(ep: &mut MavlinkEndpoint, bytes: &[u8], now: u64, trusted: bool) -> u32 {
     let mut verdicts = 0u32;
     for &b in bytes {
         let before = snapshot(ep);
@@ -333,77 +334,4 @@ pub fn seeds() -> Vec<(String, Vec<u8>)> {
         out.push((format!("built-{tag}"), records));
     }
     out
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_seeds_fly_an_estimate_and_a_goal_in() {
-        for (name, bytes) in seeds() {
-            check(&bytes);
-            let built = name.starts_with("built");
-            let signed = name.ends_with("-signed");
-            let mut ep = MavlinkEndpoint::new(MavlinkConfig {
-                signing: signed.then_some(if built { KEY } else { STREAM_KEY }),
-                ..MavlinkConfig::DEFAULT
-            });
-            if built {
-                continue;
-            }
-            feed(&mut ep, &bytes[1..], 0, false);
-            let s = ep.stats();
-            if signed {
-                // Signed with a key the stream endpoint does not have: all refused.
-                assert_eq!((s.rx_frames, s.rx_bad_signature), (0, 8), "{name}");
-            } else {
-                // The other system's ODOMETRY is the one refusal.
-                assert_eq!((s.rx_frames, s.rx_errors), (7, 1), "{name}");
-                assert!(ep.goal().is_some() && ep.state().is_some(), "{name}");
-            }
-        }
-    }
-
-    #[test]
-    fn built_frames_are_taken_and_their_replays_refused() {
-        let mut ep = MavlinkEndpoint::new(MavlinkConfig {
-            signing: Some(KEY),
-            ..MavlinkConfig::DEFAULT
-        });
-        let mut signer = SigningState::new();
-        let hb = build(
-            HEARTBEAT_DATA::ID,
-            HEARTBEAT_DATA::EXTRA_CRC,
-            (1, 1),
-            0,
-            &[0; 9],
-            Some(&mut signer),
-        );
-        assert_eq!(feed(&mut ep, &hb, 0, true), 1);
-        assert!(ep.autopilot_age_us(0).is_some());
-        let before = ep.stats();
-        assert_eq!(feed(&mut ep, &hb, 0, true), 1);
-        assert_eq!(ep.stats().rx_replayed, before.rx_replayed + 1);
-    }
-
-    #[test]
-    #[should_panic(expected = "an unsigned-by-us frame was taken")]
-    fn the_check_catches_a_frame_taken_without_our_signature() {
-        let mut ep = MavlinkEndpoint::new(MavlinkConfig {
-            signing: Some(KEY),
-            ..MavlinkConfig::DEFAULT
-        });
-        let mut signer = SigningState::new();
-        let hb = build(
-            HEARTBEAT_DATA::ID,
-            HEARTBEAT_DATA::EXTRA_CRC,
-            (1, 1),
-            0,
-            &[0; 9],
-            Some(&mut signer),
-        );
-        // A signed frame fed as if it came from the untrusted stream: the check must object.
-        feed(&mut ep, &hb, 0, false);
-    }
 }

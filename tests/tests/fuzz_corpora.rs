@@ -309,3 +309,69 @@ fn corpora_and_regressions_hold_the_invariants() {
         "inputs that break an invariant: {failures:?}"
     );
 }
+
+/// The `mavlink` harness itself (its invariant checks must hold on real frames and catch a
+/// frame taken without the key).
+mod mavlink_harness {
+    use yopo_core::link::mavlink::signing::SigningState;
+    use yopo_core::link::mavlink::{MavlinkConfig, MavlinkEndpoint};
+    use yopo_fuzz::mavlink::{build, check, feed, seeds, KEY, MESSAGES, STREAM_KEY};
+
+    fn signed_heartbeat(signer: &mut SigningState) -> Vec<u8> {
+        let (id, extra) = MESSAGES[0];
+        build(id, extra, (1, 1), 0, &[0; 9], Some(signer))
+    }
+
+    fn endpoint(key: yopo_core::link::mavlink::Signing) -> MavlinkEndpoint {
+        MavlinkEndpoint::new(MavlinkConfig {
+            signing: Some(key),
+            ..MavlinkConfig::DEFAULT
+        })
+    }
+
+    #[test]
+    fn the_seeds_fly_an_estimate_and_a_goal_in() {
+        for (name, bytes) in seeds() {
+            check(&bytes);
+            if name.starts_with("built") {
+                continue;
+            }
+            let signed = name.ends_with("-signed");
+            let mut ep = if signed {
+                endpoint(STREAM_KEY)
+            } else {
+                MavlinkEndpoint::new(MavlinkConfig::DEFAULT)
+            };
+            feed(&mut ep, &bytes[1..], 0, false);
+            let s = ep.stats();
+            if signed {
+                // Signed with a key the stream endpoint does not have: all refused.
+                assert_eq!((s.rx_frames, s.rx_bad_signature), (0, 8), "{name}");
+            } else {
+                // The other system's ODOMETRY is the one refusal.
+                assert_eq!((s.rx_frames, s.rx_errors), (7, 1), "{name}");
+                assert!(ep.goal().is_some() && ep.state().is_some(), "{name}");
+            }
+        }
+    }
+
+    #[test]
+    fn built_frames_are_taken_and_their_replays_refused() {
+        let mut ep = endpoint(KEY);
+        let hb = signed_heartbeat(&mut SigningState::new());
+        assert_eq!(feed(&mut ep, &hb, 0, true), 1);
+        assert!(ep.autopilot_age_us(0).is_some());
+        let before = ep.stats();
+        assert_eq!(feed(&mut ep, &hb, 0, true), 1);
+        assert_eq!(ep.stats().rx_replayed, before.rx_replayed + 1);
+    }
+
+    #[test]
+    #[should_panic(expected = "an unsigned-by-us frame was taken")]
+    fn the_check_catches_a_frame_taken_without_our_signature() {
+        let mut ep = endpoint(KEY);
+        let hb = signed_heartbeat(&mut SigningState::new());
+        // A frame signed with the endpoint's key fed as if from the untrusted stream.
+        feed(&mut ep, &hb, 0, false);
+    }
+}

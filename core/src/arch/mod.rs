@@ -1,6 +1,6 @@
 //! Target-specific kernels: the one module of the core where `unsafe` is allowed.
 //!
-//! The only `unsafe` here is `core::arch::asm!`, in two kinds of blocks; each documents why
+//! On Arm the only `unsafe` is `core::arch::asm!`, in two kinds of blocks; each documents why
 //! it is sound in its `SAFETY` comment:
 //!
 //! * [`insn`]: one DSP instruction per block (`SMLAD`, `SXTB16`, `SXTAB16`), register
@@ -20,6 +20,11 @@
 //! |---|---|
 //! | [`insn`] | `SMLAD`, `SXTB16`, `SXTAB16` as register-only `asm!` on Armv7E-M, bit-exact Rust models elsewhere |
 //! | [`dsp`] | CMSIS-NN-style int8 convolution: im2col to q15, one output channel x four pixels per step, `asm!` load/store loops |
+//! | `x86` (x86_64 only) | AVX2 int8 convolution for hosts, chosen at run time by CPUID: im2col to i16, `vpmaddwd`, one output channel x four pixels per step |
+//!
+//! On x86_64 the `unsafe` is in `x86`: calls of its `#[target_feature(enable = "avx2")]`
+//! function after AVX2 was detected, and unaligned vector loads and stores from and to
+//! fixed-size arrays of exactly the vector's size.
 //!
 //! [`DSP_ENABLED`] says whether the real instructions are used on this target
 //! (`cfg(yopo_arm_dsp)`, set by `core/build.rs` for `thumbv7em-*` and `thumbv8m.main-*`;
@@ -30,6 +35,8 @@
 
 pub mod dsp;
 pub mod insn;
+#[cfg(target_arch = "x86_64")]
+pub mod x86;
 
 /// `true` where [`insn`] are the real DSP instructions and [`crate::nn::fast::conv2d`] uses
 /// [`dsp::conv2d`].

@@ -279,6 +279,103 @@ fn depth_limit_is_reported_not_exceeded() {
     );
 }
 
+#[cfg(target_arch = "x86_64")]
+#[test]
+fn avx2_equals_reference_on_random_shapes() {
+    use super::x86;
+    if !x86::available() {
+        std::eprintln!("no AVX2 on this CPU: the dispatcher runs the portable kernel");
+        return;
+    }
+    let mut rng = fastrand::Rng::with_seed(0xA7C2);
+    let mut outputs = 0usize;
+    let mut distinct = std::collections::BTreeSet::new();
+    for case in 0..400 {
+        let c = random_case(&mut rng, case % 20 == 19);
+        let want = run(&c, reference::conv2d).unwrap();
+        let got = run(&c, x86::conv2d).unwrap();
+        assert_eq!(
+            got,
+            want,
+            "case {case}: {:?} {:?} side {}",
+            c.g,
+            c.q,
+            c.side.is_some()
+        );
+        assert_eq!(run(&c, crate::nn::fast::conv2d).unwrap(), want);
+        outputs += want.len();
+        distinct.extend(want.iter().copied());
+    }
+    assert!(outputs > 20_000, "{outputs}");
+    assert!(distinct.len() > 200, "{}", distinct.len());
+    // Every depth tail (depth % 16) and every run length (1-4 pixels, and leftovers).
+    for (in_c, k) in [
+        (1usize, 3usize),
+        (1, 5),
+        (3, 1),
+        (7, 1),
+        (9, 3),
+        (16, 1),
+        (17, 1),
+        (33, 3),
+    ] {
+        for out_w in 1..=9 {
+            let mut c = random_case(&mut rng, false);
+            c.g = ConvGeometry {
+                in_h: k,
+                in_w: out_w + k - 1,
+                in_c,
+                out_h: 1,
+                out_w,
+                out_c: 3,
+                kernel_h: k,
+                kernel_w: k,
+                stride: 1,
+                pad_top: 0,
+                pad_left: 0,
+            };
+            c.input = bytes(&mut rng, k * (out_w + k - 1) * in_c, -128);
+            c.weights = bytes(&mut rng, 3 * k * k * in_c, -127);
+            c.side = None;
+            c.params = params(&mut rng, 3);
+            let want = run(&c, reference::conv2d).unwrap();
+            assert_eq!(
+                run(&c, x86::conv2d).unwrap(),
+                want,
+                "in_c {in_c} k {k} out_w {out_w}"
+            );
+        }
+    }
+    // Too deep: refused here, answered by the dispatcher's portable path.
+    let mut c = random_case(&mut rng, false);
+    c.g = ConvGeometry {
+        in_h: 1,
+        in_w: 1,
+        in_c: x86::MAX_DEPTH + 1,
+        out_h: 1,
+        out_w: 1,
+        out_c: 1,
+        kernel_h: 1,
+        kernel_w: 1,
+        stride: 1,
+        pad_top: 0,
+        pad_left: 0,
+    };
+    c.input = bytes(&mut rng, x86::MAX_DEPTH + 1, -128);
+    c.weights = bytes(&mut rng, x86::MAX_DEPTH + 1, -127);
+    c.params = params(&mut rng, 1);
+    c.side = None;
+    assert!(!x86::supports(&c.g, None));
+    assert_eq!(run(&c, x86::conv2d), Err(KernelError::Shape));
+    assert_eq!(
+        run(&c, crate::nn::fast::conv2d).unwrap(),
+        run(&c, reference::conv2d).unwrap()
+    );
+    let mut short = random_case(&mut rng, false);
+    short.input.pop();
+    assert_eq!(run(&short, x86::conv2d), Err(KernelError::Shape));
+}
+
 #[test]
 fn inconsistent_slices_are_typed_errors() {
     let mut rng = fastrand::Rng::with_seed(11);

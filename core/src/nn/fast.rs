@@ -169,8 +169,9 @@ fn pixel_block<const N: usize>(
 /// [`crate::nn::reference::conv2d`].
 ///
 /// On Armv7E-M ([`crate::arch::DSP_ENABLED`]) this is the `SMLAD` kernel
-/// [`crate::arch::dsp::conv2d`] whenever [`crate::arch::dsp::supports`] the shape; everywhere
-/// else, and for deeper windows, it is [`conv2d_portable`].
+/// [`crate::arch::dsp::conv2d`] whenever [`crate::arch::dsp::supports`] the shape; on x86_64
+/// with AVX2 it is the `vpmaddwd` kernel `crate::arch::x86::conv2d`; everywhere else, and
+/// for deeper windows, it is [`conv2d_portable`].
 pub fn conv2d(
     g: &ConvGeometry,
     quant: &ConvQuant,
@@ -182,6 +183,10 @@ pub fn conv2d(
 ) -> Result<(), KernelError> {
     if crate::arch::DSP_ENABLED && crate::arch::dsp::supports(g, side) {
         return crate::arch::dsp::conv2d(g, quant, input, weights, params, side, output);
+    }
+    #[cfg(target_arch = "x86_64")]
+    if crate::arch::x86::supports(g, side) {
+        return crate::arch::x86::conv2d(g, quant, input, weights, params, side, output);
     }
     conv2d_portable(g, quant, input, weights, params, side, output)
 }
