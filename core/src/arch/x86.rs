@@ -230,7 +230,11 @@ pub fn conv2d(
             for (lane, o) in out.iter_mut().enumerate() {
                 let at = lane * row + offset;
                 // `len` is a multiple of 16: no remainder.
-                *o = buf.get(at..at + len).ok_or(KernelError::Shape)?.as_chunks().0;
+                *o = buf
+                    .get(at..at + len)
+                    .ok_or(KernelError::Shape)?
+                    .as_chunks()
+                    .0;
             }
             Ok(out)
         };
