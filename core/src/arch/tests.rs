@@ -156,6 +156,30 @@ fn run(c: &Case, kernel: ConvFn) -> Result<Vec<i8>, KernelError> {
     Ok(out)
 }
 
+/// One output row of `out_w` pixels, `in_c` channels, a `k x k` kernel, 3 output channels, no
+/// padding or side input: every run length and depth tail of a kernel.
+fn row_case(rng: &mut fastrand::Rng, in_c: usize, k: usize, out_w: usize) -> Case {
+    let mut c = random_case(rng, false);
+    c.g = ConvGeometry {
+        in_h: k,
+        in_w: out_w + k - 1,
+        in_c,
+        out_h: 1,
+        out_w,
+        out_c: 3,
+        kernel_h: k,
+        kernel_w: k,
+        stride: 1,
+        pad_top: 0,
+        pad_left: 0,
+    };
+    c.input = bytes(rng, k * (out_w + k - 1) * in_c, -128);
+    c.weights = bytes(rng, 3 * k * k * in_c, -127);
+    c.side = None;
+    c.params = params(rng, 3);
+    c
+}
+
 #[test]
 fn dsp_equals_reference_on_random_shapes() {
     let mut rng = fastrand::Rng::with_seed(0xD5B);
@@ -212,24 +236,7 @@ fn every_run_length_and_depth_tail() {
         (511, 3),
     ] {
         for out_w in 1..=6 {
-            let mut c = random_case(&mut rng, false);
-            c.g = ConvGeometry {
-                in_h: k,
-                in_w: out_w + k - 1,
-                in_c,
-                out_h: 1,
-                out_w,
-                out_c: 3,
-                kernel_h: k,
-                kernel_w: k,
-                stride: 1,
-                pad_top: 0,
-                pad_left: 0,
-            };
-            c.input = bytes(&mut rng, k * (out_w + k - 1) * in_c, -128);
-            c.weights = bytes(&mut rng, 3 * k * k * in_c, -127);
-            c.side = None;
-            c.params = params(&mut rng, 3);
+            let c = row_case(&mut rng, in_c, k, out_w);
             let want = run(&c, reference::conv2d).unwrap();
             assert_eq!(
                 run(&c, dsp::conv2d).unwrap(),
@@ -320,24 +327,7 @@ fn avx2_equals_reference_on_random_shapes() {
         (33, 3),
     ] {
         for out_w in 1..=9 {
-            let mut c = random_case(&mut rng, false);
-            c.g = ConvGeometry {
-                in_h: k,
-                in_w: out_w + k - 1,
-                in_c,
-                out_h: 1,
-                out_w,
-                out_c: 3,
-                kernel_h: k,
-                kernel_w: k,
-                stride: 1,
-                pad_top: 0,
-                pad_left: 0,
-            };
-            c.input = bytes(&mut rng, k * (out_w + k - 1) * in_c, -128);
-            c.weights = bytes(&mut rng, 3 * k * k * in_c, -127);
-            c.side = None;
-            c.params = params(&mut rng, 3);
+            let c = row_case(&mut rng, in_c, k, out_w);
             let want = run(&c, reference::conv2d).unwrap();
             assert_eq!(
                 run(&c, x86::conv2d).unwrap(),

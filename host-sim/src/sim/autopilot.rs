@@ -29,7 +29,7 @@
 use glam::{Quat, Vec3};
 use serde::Serialize;
 use yopo_core::link::convert::Quaternion;
-use yopo_core::link::mavlink::signing::SigningState;
+use yopo_core::link::mavlink::signing::{SigningState, SIGNATURE_BLOCK};
 use yopo_core::link::mavlink::{
     MavlinkConfig, MavlinkEndpoint, Received, SecretKey, Signing, COMP_ID_ONBOARD_COMPUTER,
     MAX_FRAME,
@@ -155,16 +155,10 @@ impl Autopilot {
         self.seq = self.seq.wrapping_add(1);
         let mut out = raw.raw_bytes().to_vec();
         if let Some((key, state)) = &mut self.signing {
-            out[2] |= 0x01;
             let n = out.len();
-            let x25 = crc::Crc::<u16>::new(&crc::CRC_16_MCRF4XX);
-            let mut crc = x25.digest();
-            crc.update(&out[1..n - 2]);
-            crc.update(&[D::EXTRA_CRC]);
-            out[n - 2..].copy_from_slice(&crc.finalize().to_le_bytes());
-            out.resize(n + 13, 0);
-            let m = state.sign(key, &mut out, n, now_us);
-            debug_assert_eq!(m, Some(n + 13));
+            out.resize(n + SIGNATURE_BLOCK, 0);
+            let m = state.sign_frame(key, &mut out, n, D::EXTRA_CRC, now_us);
+            out.truncate(m.unwrap_or(n));
         }
         out
     }

@@ -56,8 +56,6 @@ pub const MAX_FRAME: usize = mavlink::consts::MAX_FRAME_SIZE;
 /// Header bytes of a MAVLink 2 frame, start marker included.
 const HEADER: usize = 10;
 const STX_V2: u8 = 0xFD;
-/// The MAVLink checksum (CRC-16/MCRF4XX, "X.25" in the MAVLink documents).
-const X25: crc::Crc<u16> = crc::Crc::<u16>::new(&crc::CRC_16_MCRF4XX);
 const IFLAG_SIGNED: u8 = 0x01;
 const SIGNATURE: usize = 13;
 
@@ -607,18 +605,10 @@ impl MavlinkEndpoint {
         let bytes = raw.raw_bytes();
         let n = bytes.len();
         out.get_mut(..n)?.copy_from_slice(bytes);
-        let Some(key) = &self.config.signing else {
-            return Some(n);
-        };
-        // Signed: the flag goes into the header, so the checksum is computed again over it.
-        *out.get_mut(2)? |= IFLAG_SIGNED;
-        let crc_at = n.checked_sub(2)?;
-        let mut crc = X25.digest();
-        crc.update(out.get(1..crc_at)?);
-        crc.update(&[D::EXTRA_CRC]);
-        out.get_mut(crc_at..n)?
-            .copy_from_slice(&crc.finalize().to_le_bytes());
-        self.signing.sign(key, out, n, now_us)
+        match &self.config.signing {
+            None => Some(n),
+            Some(key) => self.signing.sign_frame(key, out, n, D::EXTRA_CRC, now_us),
+        }
     }
 
     /// The planner's `HEARTBEAT` (`MAV_TYPE_ONBOARD_CONTROLLER`; `MAV_STATE_ACTIVE` when
@@ -1106,12 +1096,9 @@ mod tests {
         d: &D,
     ) -> ([u8; MAX_FRAME], usize) {
         let (mut f, n) = frame(system, component, d);
-        f[2] |= IFLAG_SIGNED;
-        let mut crc = X25.digest();
-        crc.update(&f[1..n - 2]);
-        crc.update(&[D::EXTRA_CRC]);
-        f[n - 2..n].copy_from_slice(&crc.finalize().to_le_bytes());
-        let m = signer.sign(signing, &mut f, n, 0).unwrap();
+        let m = signer
+            .sign_frame(signing, &mut f, n, D::EXTRA_CRC, 0)
+            .unwrap();
         (f, m)
     }
 

@@ -167,6 +167,29 @@ impl SigningState {
         Ok(())
     }
 
+    /// Signs the unsigned MAVLink 2 frame in `buf[..n]` (header to checksum) of a message with
+    /// CRC extra `extra_crc`, sent at `now_us`: sets the signed flag, computes the checksum
+    /// again over it, and appends the signature block ([`SigningState::sign`]). The new
+    /// length, or `None` when `buf` has no room or the frame is shorter than a header.
+    pub fn sign_frame(
+        &mut self,
+        signing: &Signing,
+        buf: &mut [u8],
+        n: usize,
+        extra_crc: u8,
+        now_us: u64,
+    ) -> Option<usize> {
+        const X25: crc::Crc<u16> = crc::Crc::<u16>::new(&crc::CRC_16_MCRF4XX);
+        let crc_at = n.checked_sub(2).filter(|&c| c >= 10)?;
+        *buf.get_mut(2)? |= 0x01;
+        let mut crc = X25.digest();
+        crc.update(buf.get(1..crc_at)?);
+        crc.update(&[extra_crc]);
+        buf.get_mut(crc_at..n)?
+            .copy_from_slice(&crc.finalize().to_le_bytes());
+        self.sign(signing, buf, n, now_us)
+    }
+
     /// Signs the frame in `buf[..n]` (header to checksum, with the signed flag already set and
     /// the checksum over it) sent at `now_us`: writes the 13-byte block after it and returns
     /// the new length, or `None` when `buf` has no room for it.

@@ -66,16 +66,10 @@ impl Autopilot {
         let bytes = raw.raw_bytes();
         let n = bytes.len();
         out[..n].copy_from_slice(bytes);
-        let Some(signer) = &mut self.signer else {
-            return n;
-        };
-        out[2] |= 0x01;
-        let x25 = crc::Crc::<u16>::new(&crc::CRC_16_MCRF4XX);
-        let mut crc = x25.digest();
-        crc.update(&out[1..n - 2]);
-        crc.update(&[D::EXTRA_CRC]);
-        out[n - 2..n].copy_from_slice(&crc.finalize().to_le_bytes());
-        signer.sign(&KEY, out, n, 0).unwrap_or(n)
+        match &mut self.signer {
+            None => n,
+            Some(s) => s.sign_frame(&KEY, out, n, D::EXTRA_CRC, 0).unwrap_or(n),
+        }
     }
 }
 
