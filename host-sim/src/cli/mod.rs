@@ -15,6 +15,7 @@ pub mod config;
 pub mod dataset;
 pub mod decode;
 pub mod export;
+pub mod export_onnx;
 pub mod link_peer;
 pub mod quantize;
 pub mod random_weights;
@@ -73,6 +74,8 @@ pub enum Command {
     Train(train::TrainArgs),
     /// Export a training checkpoint: float safetensors, the architecture file, optionally the blob.
     Export(export::ExportArgs),
+    /// Write the float network as an ONNX model (opset 17) for Netron, onnxruntime or TensorRT.
+    ExportOnnx(export_onnx::ExportOnnxArgs),
 }
 
 /// Runs one parsed command line.
@@ -95,6 +98,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Dataset(a) => dataset::run(a),
         Command::Train(a) => train::run(a),
         Command::Export(a) => export::run(a),
+        Command::ExportOnnx(a) => export_onnx::run(a),
     }
 }
 

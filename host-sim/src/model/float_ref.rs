@@ -2,8 +2,9 @@
 //!
 //! This is the yardstick the int8 engine of `yopo_core::nn` is measured against, so it shares
 //! no code with it: plain f32, HWC tensors, batch norm folded into each convolution at load
-//! time, convolution as im2col + a blocked matrix product whose inner loop runs over output
-//! channels (contiguous, auto-vectorised).
+//! time, convolution as im2col + a register-tiled matrix product (4 pixels x 16 output
+//! channels per tile, auto-vectorised; AVX2 where the CPU has it, chosen at run time, with the
+//! same bits as the portable build).
 //!
 //! Weights come from safetensors ([`FloatParams`]), in the PyTorch layout the architecture
 //! file documents (`name.weight` OIHW, `name.bias`, `name.bn.*`).
@@ -228,59 +229,119 @@ pub fn conv_out_shape(s: Shape, c: &Conv) -> Shape {
     }
 }
 
-/// Pixels per block of the blocked product: the accumulators of a block (`PIX x co` f32) and
-/// one weight row stay in L1 while the row is applied to every pixel of the block.
-const PIX: usize = 8;
+/// Output channels per tile of the float kernel (two 8-lane AVX vectors of `f32`).
+const TILE_CO: usize = 16;
+/// Output pixels per tile: 4 x 16 accumulators stay in registers through the depth loop.
+const TILE_PIX: usize = 4;
 
-/// f32 convolution, HWC in and out: im2col of [`PIX`] output pixels at a time, then for each
-/// im2col column a rank-1 update of the block's accumulators (inner loop over output
-/// channels). Zero inputs (post-ReLU, padding) are skipped.
+/// Accumulators of one tile, `[pixel][output channel]`.
+type Acc = [[f32; TILE_CO]; TILE_PIX];
+
+/// `acc[p][t] += col[j][p] * w[j * stride + t]` for every depth index `j`, in order. Each
+/// output's sum runs over `j` ascending with one multiply and one add per term (Rust never
+/// fuses them), so the portable and the AVX2 build of this body give the same bits, and so does
+/// every machine.
+#[inline(always)]
+fn tile_body(col: &[[f32; TILE_PIX]], w: &[f32], stride: usize, mut acc: Acc) -> Acc {
+    for (x, wrow) in col.iter().zip(w.chunks(stride)) {
+        let Some(wv) = wrow.first_chunk::<TILE_CO>() else {
+            break;
+        };
+        for (a, &xv) in acc.iter_mut().zip(x) {
+            for (a, &wv) in a.iter_mut().zip(wv) {
+                *a += xv * wv;
+            }
+        }
+    }
+    acc
+}
+
+fn tile_portable(col: &[[f32; TILE_PIX]], w: &[f32], stride: usize, acc: Acc) -> Acc {
+    tile_body(col, w, stride, acc)
+}
+
+/// [`tile_body`] compiled for AVX2 (8 lanes instead of SSE2's 4; no FMA, so the same bits).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn tile_avx2(col: &[[f32; TILE_PIX]], w: &[f32], stride: usize, acc: Acc) -> Acc {
+    tile_body(col, w, stride, acc)
+}
+
+fn tile(col: &[[f32; TILE_PIX]], w: &[f32], stride: usize, acc: Acc) -> Acc {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: this CPU has AVX2 (detected just above), all `tile_avx2` requires.
+        return unsafe { tile_avx2(col, w, stride, acc) };
+    }
+    tile_portable(col, w, stride, acc)
+}
+
+/// f32 convolution, HWC in and out: for each run of [`TILE_PIX`] output pixels, their im2col
+/// rows (transposed, depth-major), then per [`TILE_CO`] output channels a register tile of
+/// accumulators that starts at the bias and adds the products in depth order. Output channels
+/// past a multiple of [`TILE_CO`] use zero-padded weight columns.
 pub fn conv2d(x: &[f32], s: Shape, f: &FoldedConv) -> Vec<f32> {
     let c = &f.conv;
     let o = conv_out_shape(s, c);
     let (k, ci, co) = (c.kernel, s.c, o.c);
     let kk = k * k * ci;
+    let co_pad = co.div_ceil(TILE_CO) * TILE_CO;
+    let padded: Vec<f32>;
+    let w: &[f32] = if co_pad == co {
+        &f.w_kc
+    } else {
+        padded = f
+            .w_kc
+            .chunks_exact(co)
+            .flat_map(|row| {
+                row.iter()
+                    .copied()
+                    .chain(std::iter::repeat_n(0.0, co_pad - co))
+            })
+            .collect();
+        &padded
+    };
+    let mut bias = f.bias.clone();
+    bias.resize(co_pad, 0.0);
     let mut out = vec![0.0f32; o.len()];
-    let mut col = vec![0.0f32; PIX * kk];
+    let mut col = vec![[0.0f32; TILE_PIX]; kk];
     let npix = o.h * o.w;
-    let mut p0 = 0;
-    while p0 < npix {
-        let nb = PIX.min(npix - p0);
-        // im2col for pixels p0..p0+nb.
-        for b in 0..nb {
-            let p = p0 + b;
-            let (oy, ox) = (p / o.w, p % o.w);
-            let row = &mut col[b * kk..(b + 1) * kk];
+    for p0 in (0..npix).step_by(TILE_PIX) {
+        let nb = TILE_PIX.min(npix - p0);
+        for b in 0..TILE_PIX {
+            let (oy, ox) = ((p0 + b) / o.w, (p0 + b) % o.w);
             for ky in 0..k {
                 let iy = (oy * c.stride + ky) as isize - c.pad as isize;
                 for kx in 0..k {
                     let ix = (ox * c.stride + kx) as isize - c.pad as isize;
-                    let dst = &mut row[(ky * k + kx) * ci..(ky * k + kx + 1) * ci];
-                    if iy < 0 || ix < 0 || iy >= s.h as isize || ix >= s.w as isize {
-                        dst.fill(0.0);
-                    } else {
+                    let dst = &mut col[(ky * k + kx) * ci..(ky * k + kx + 1) * ci];
+                    let inside =
+                        b < nb && iy >= 0 && ix >= 0 && iy < s.h as isize && ix < s.w as isize;
+                    if inside {
                         let src = (iy as usize * s.w + ix as usize) * ci;
-                        dst.copy_from_slice(&x[src..src + ci]);
+                        for (d, &v) in dst.iter_mut().zip(&x[src..src + ci]) {
+                            d[b] = v;
+                        }
+                    } else {
+                        for d in dst {
+                            d[b] = 0.0;
+                        }
                     }
                 }
             }
         }
-        let acc = &mut out[p0 * co..(p0 + nb) * co];
-        for a in acc.chunks_exact_mut(co) {
-            a.copy_from_slice(&f.bias);
-        }
-        for (j, wrow) in f.w_kc.chunks_exact(co).enumerate() {
-            for b in 0..nb {
-                let v = col[b * kk + j];
-                if v == 0.0 {
-                    continue;
-                }
-                for (a, w) in acc[b * co..(b + 1) * co].iter_mut().zip(wrow) {
-                    *a += v * *w;
-                }
+        for o0 in (0..co).step_by(TILE_CO) {
+            let mut acc: Acc = [[0.0; TILE_CO]; TILE_PIX];
+            for a in acc.iter_mut() {
+                a.copy_from_slice(&bias[o0..o0 + TILE_CO]);
+            }
+            let acc = tile(&col, &w[o0..], co_pad, acc);
+            let n = TILE_CO.min(co - o0);
+            for (b, a) in acc.iter().enumerate().take(nb) {
+                let at = (p0 + b) * co + o0;
+                out[at..at + n].copy_from_slice(&a[..n]);
             }
         }
-        p0 += nb;
     }
     if c.relu {
         relu(&mut out);
@@ -492,6 +553,9 @@ mod tests {
             (9, 9, 4, 3, 7, 2),
             (3, 5, 73, 17, 1, 1),
             (6, 10, 5, 9, 1, 2),
+            (3, 5, 73, 35, 1, 1),
+            (5, 7, 16, 48, 3, 2),
+            (4, 4, 8, 16, 3, 1),
         ] {
             let s = Shape { h, w, c: ci };
             let x: Vec<f32> = (0..s.len()).map(|_| rng.random_range(-1.0..1.0)).collect();
@@ -524,6 +588,30 @@ mod tests {
                     (g - w).abs() < 1e-4,
                     "{g} vs {w} for {h}x{w}x{ci}->{co} k{k} s{st}"
                 );
+            }
+        }
+    }
+
+    #[test]
+    fn avx2_tile_gives_the_portable_bits() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        for (kk, stride) in [(1, 16), (37, 32), (576, 48)] {
+            let col: Vec<[f32; TILE_PIX]> = (0..kk)
+                .map(|_| std::array::from_fn(|_| rng.random_range(-1.0..1.0)))
+                .collect();
+            let w: Vec<f32> = (0..kk * stride)
+                .map(|_| rng.random_range(-1.0..1.0))
+                .collect();
+            let acc: Acc = std::array::from_fn(|_| std::array::from_fn(|_| rng.random()));
+            let w = &w[stride - TILE_CO..];
+            let portable = tile_portable(&col, w, stride, acc);
+            assert_ne!(portable, acc);
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: AVX2 detected just above.
+                let avx2 = unsafe { tile_avx2(&col, w, stride, acc) };
+                let bits = |a: &Acc| a.concat().iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&avx2), bits(&portable), "kk {kk}");
             }
         }
     }
