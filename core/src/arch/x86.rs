@@ -10,41 +10,48 @@
 //!    int8, so `x - zp` is in `[-255, 255]`); padded taps are 0, the real zero, and the depth
 //!    is zero-padded to a multiple of 16. The side input of a split convolution gets a region
 //!    of its own after the main one.
-//! 2. **Multiply-accumulate, 1 output channel x 4 pixels per step.** Per 16 depth values: the
-//!    channel's 16 int8 weights are loaded once and sign-extended to i16 (`vpmovsxbw`); each
-//!    pixel's 16 i16 values are multiplied with them and summed in pairs into eight i32 lanes
-//!    (`vpmaddwd`) and added to that pixel's accumulator (`vpaddd`): 64 MACs for one weight
-//!    load, four input loads, four `vpmaddwd` and four `vpaddd`. The weight tail
-//!    (`depth % 16`) is copied into a zero-filled 16-byte block. The eight lanes are summed at
-//!    the end.
-//! 3. **Requantize** with the reference's [`conv_output`], bit for bit.
+//! 2. **Multiply-accumulate, 2 output channels x 4 pixels per step.** Per 16 depth values:
+//!    each channel's 16 int8 weights are loaded once and sign-extended to i16 (`vpmovsxbw`);
+//!    each pixel's 16 i16 values are loaded once, multiplied with both channels' weights and
+//!    summed in pairs into eight i32 lanes (`vpmaddwd`), and added to that channel and pixel's
+//!    accumulator (`vpaddd`): 128 MACs for two weight loads, four input loads, eight
+//!    `vpmaddwd` and eight `vpaddd`, the eight accumulators in registers. An odd last channel
+//!    (and the split head's side operand) runs the one-channel step. The weight tail
+//!    (`depth % 16`) is copied into a zero-filled 16-byte block. Each accumulator's eight lanes
+//!    are summed at the end, four accumulators at a time (`vphaddd` twice, then the two
+//!    128-bit halves).
+//! 3. **Requantize** with [`Requant`], prepared once per channel and pixel run (bit-identical
+//!    to the reference's [`conv_output`]; the split head's two accumulators use `conv_output`
+//!    itself).
 //!
 //! # Why it is exact
 //!
 //! `vpmaddwd` forms two 16 x 16-bit products and adds them into a 32-bit lane; each product is
-//! at most `255 * 128` in magnitude, so a lane never overflows, and `vpaddd` adds modulo
-//! `2^32`: the accumulator is the same wrapping `i32` sum of `(x - zp) * w` as the reference's,
+//! at most `255 * 128` in magnitude, so a lane never overflows, and `vpaddd` and `vphaddd` add
+//! modulo `2^32`: the accumulator is the same wrapping `i32` sum of `(x - zp) * w` as the reference's,
 //! in another order, and wrapping addition is associative and commutative. Padded values
 //! contribute `0 * w = 0`.
 //!
 //! # Safety and dispatch
 //!
 //! The `unsafe` here is of two kinds, each with its `SAFETY` comment: calling the
-//! `#[target_feature(enable = "avx2")]` function, which [`conv2d`] does only after
+//! `#[target_feature(enable = "avx2")]` functions, which [`conv2d`] does only after
 //! [`available`] detected AVX2 on this CPU (CPUID, through the `cpufeatures` crate, cached);
 //! and the unaligned vector loads and stores (`_mm_loadu_si128`, `_mm256_loadu_si256`,
-//! `_mm256_storeu_si256`), each from or to a fixed-size array reference of exactly the
+//! `_mm_storeu_si128`), each from or to a fixed-size array reference of exactly the
 //! vector's size, so every byte they touch is inside that array. Everything else (the im2col,
 //! the geometry, the requantization) is plain Rust on checked slices.
 
 use core::arch::x86_64::{
-    __m128i, __m256i, _mm256_add_epi32, _mm256_cvtepi8_epi16, _mm256_loadu_si256,
-    _mm256_madd_epi16, _mm256_setzero_si256, _mm256_storeu_si256, _mm_loadu_si128,
+    __m128i, __m256i, _mm256_add_epi32, _mm256_castsi256_si128, _mm256_cvtepi8_epi16,
+    _mm256_extracti128_si256, _mm256_hadd_epi32, _mm256_loadu_si256, _mm256_madd_epi16,
+    _mm256_setzero_si256, _mm_add_epi32, _mm_loadu_si128, _mm_storeu_si128,
 };
 
 use crate::nn::fast::clip;
 use crate::nn::graph::ParamTable;
 use crate::nn::reference::{conv_output, ConvGeometry, ConvQuant, KernelError, SideOperand};
+use crate::nn::requantize::Requant;
 
 /// Output pixels per multiply-accumulate step.
 pub const PIXELS: usize = 4;
@@ -118,6 +125,47 @@ fn im2col(
     Ok(())
 }
 
+/// The wrapping sums of the eight lanes of each of four accumulators, in order: two rounds of
+/// pairwise `vphaddd` (wrapping 32-bit adds) leave each accumulator's low and high four lanes
+/// summed in the two 128-bit halves, one `vpaddd` adds those.
+#[target_feature(enable = "avx2")]
+#[inline]
+fn sum4(a0: __m256i, a1: __m256i, a2: __m256i, a3: __m256i) -> [i32; PIXELS] {
+    let s = _mm256_hadd_epi32(_mm256_hadd_epi32(a0, a1), _mm256_hadd_epi32(a2, a3));
+    let r = _mm_add_epi32(_mm256_castsi256_si128(s), _mm256_extracti128_si256::<1>(s));
+    let mut out = [0i32; PIXELS];
+    // SAFETY: `out` is 4 `i32`, exactly the 128 bits written.
+    unsafe { _mm_storeu_si128(out.as_mut_ptr().cast::<__m128i>(), r) };
+    out
+}
+
+/// One output channel's weights as whole 16-value blocks and the tail (`depth % 16`) copied
+/// into a zero-filled block.
+fn blocks(w: &[i8]) -> (&[[i8; STEP]], Option<[i8; STEP]>) {
+    let (blocks, tail) = w.as_chunks::<STEP>();
+    let mut last = [0i8; STEP];
+    if let Some(dst) = last.get_mut(..tail.len()) {
+        dst.copy_from_slice(tail);
+    }
+    (blocks, (!tail.is_empty()).then_some(last))
+}
+
+/// 16 `i8` weights sign-extended to `i16`. Callable only where AVX2 is present.
+#[target_feature(enable = "avx2")]
+#[inline]
+fn widen(w: &[i8; STEP]) -> __m256i {
+    // SAFETY: `w` is exactly the 128 bits loaded; unaligned loads need no alignment.
+    _mm256_cvtepi8_epi16(unsafe { _mm_loadu_si128(w.as_ptr().cast::<__m128i>()) })
+}
+
+/// 16 `i16` im2col values. Callable only where AVX2 is present.
+#[target_feature(enable = "avx2")]
+#[inline]
+fn load(x: &[i16; STEP]) -> __m256i {
+    // SAFETY: `x` is exactly the 256 bits loaded; unaligned loads need no alignment.
+    unsafe { _mm256_loadu_si256(x.as_ptr().cast::<__m256i>()) }
+}
+
 /// `sum (x - zp) * w` of one output channel's weights `w` (`depth` values) against the
 /// im2col rows of four pixels (`pad16(depth)` values each). Callable only where AVX2 is
 /// present (`unsafe` at the call).
@@ -125,46 +173,66 @@ fn im2col(
 #[inline]
 fn mac4(rows: [&[[i16; STEP]]; PIXELS], w: &[i8]) -> [i32; PIXELS] {
     let [r0, r1, r2, r3] = rows;
-    let (blocks, tail) = w.as_chunks::<STEP>();
-    let mut last = [0i8; STEP];
-    if let Some(dst) = last.get_mut(..tail.len()) {
-        dst.copy_from_slice(tail);
-    }
-    let weights = blocks.iter().chain((!tail.is_empty()).then_some(&last));
-    let (mut a0, mut a1, mut a2, mut a3) = (
-        _mm256_setzero_si256(),
-        _mm256_setzero_si256(),
-        _mm256_setzero_si256(),
-        _mm256_setzero_si256(),
-    );
-    // One step per 16 depth values; the rows are as long as the padded depth, so the zip ends
-    // with the weights.
-    for ((((wv, x0), x1), x2), x3) in weights.zip(r0).zip(r1).zip(r2).zip(r3) {
-        // SAFETY: every pointer below comes from a reference to an array of exactly the
-        // vector's size (16 `i8` = 128 bits, 16 `i16` = 256 bits); unaligned loads need no
-        // alignment.
-        let (wv, v0, v1, v2, v3) = unsafe {
-            (
-                _mm_loadu_si128(wv.as_ptr().cast::<__m128i>()),
-                _mm256_loadu_si256(x0.as_ptr().cast::<__m256i>()),
-                _mm256_loadu_si256(x1.as_ptr().cast::<__m256i>()),
-                _mm256_loadu_si256(x2.as_ptr().cast::<__m256i>()),
-                _mm256_loadu_si256(x3.as_ptr().cast::<__m256i>()),
-            )
-        };
-        let wv = _mm256_cvtepi8_epi16(wv);
-        a0 = _mm256_add_epi32(a0, _mm256_madd_epi16(v0, wv));
-        a1 = _mm256_add_epi32(a1, _mm256_madd_epi16(v1, wv));
-        a2 = _mm256_add_epi32(a2, _mm256_madd_epi16(v2, wv));
-        a3 = _mm256_add_epi32(a3, _mm256_madd_epi16(v3, wv));
-    }
-    let sum = |a: __m256i| {
-        let mut lanes = [0i32; 8];
-        // SAFETY: `lanes` is 8 `i32`, exactly the 256 bits written.
-        unsafe { _mm256_storeu_si256(lanes.as_mut_ptr().cast::<__m256i>(), a) };
-        lanes.iter().fold(0i32, |s, &v| s.wrapping_add(v))
+    let (whole, tail) = blocks(w);
+    let z = _mm256_setzero_si256();
+    let mut a = [z; PIXELS];
+    let mut step = |wv: &[i8; STEP], i: usize| {
+        let wv = widen(wv);
+        for (a, r) in a.iter_mut().zip([r0, r1, r2, r3]) {
+            if let Some(x) = r.get(i) {
+                *a = _mm256_add_epi32(*a, _mm256_madd_epi16(load(x), wv));
+            }
+        }
     };
-    [sum(a0), sum(a1), sum(a2), sum(a3)]
+    // One step per 16 depth values; the rows are as long as the padded depth.
+    for (i, wv) in whole.iter().enumerate() {
+        step(wv, i);
+    }
+    if let Some(wv) = &tail {
+        step(wv, whole.len());
+    }
+    let [a0, a1, a2, a3] = a;
+    sum4(a0, a1, a2, a3)
+}
+
+/// [`mac4`] for two output channels at once (`w0`, `w1`, the same depth): each im2col load
+/// feeds two `vpmaddwd`, each weight load four.
+#[target_feature(enable = "avx2")]
+#[inline]
+fn mac2x4(rows: [&[[i16; STEP]]; PIXELS], w0: &[i8], w1: &[i8]) -> [[i32; PIXELS]; 2] {
+    let [r0, r1, r2, r3] = rows;
+    let ((whole0, tail0), (whole1, tail1)) = (blocks(w0), blocks(w1));
+    let z = _mm256_setzero_si256();
+    let (mut a, mut b) = ([z; PIXELS], [z; PIXELS]);
+    let mut step = |wa: &[i8; STEP], wb: &[i8; STEP], x: [&[i16; STEP]; PIXELS]| {
+        let (wa, wb) = (widen(wa), widen(wb));
+        for ((a, b), x) in a.iter_mut().zip(b.iter_mut()).zip(x) {
+            let x = load(x);
+            *a = _mm256_add_epi32(*a, _mm256_madd_epi16(x, wa));
+            *b = _mm256_add_epi32(*b, _mm256_madd_epi16(x, wb));
+        }
+    };
+    let rows = r0.iter().zip(r1).zip(r2).zip(r3);
+    let mut rows = whole0.iter().zip(whole1).zip(rows);
+    for ((wa, wb), (((x0, x1), x2), x3)) in rows.by_ref() {
+        step(wa, wb, [x0, x1, x2, x3]);
+    }
+    let n = whole0.len();
+    if let (Some(wa), Some(wb), Some(x0), Some(x1), Some(x2), Some(x3)) =
+        (&tail0, &tail1, r0.get(n), r1.get(n), r2.get(n), r3.get(n))
+    {
+        step(wa, wb, [x0, x1, x2, x3]);
+    }
+    let [a0, a1, a2, a3] = a;
+    let [b0, b1, b2, b3] = b;
+    [sum4(a0, a1, a2, a3), sum4(b0, b1, b2, b3)]
+}
+
+/// Output channel `c`'s weights of `op`.
+fn channel<'a>(op: &Operand<'a>, c: usize) -> Result<&'a [i8], KernelError> {
+    op.weights
+        .get(c * op.depth..(c + 1) * op.depth)
+        .ok_or(KernelError::Shape)
 }
 
 /// im2col buffer: [`PIXELS`] rows of up to [`MAX_DEPTH`] values (36 KiB of stack).
@@ -243,38 +311,54 @@ pub fn conv2d(
             Some(op) => Some(rows(main_pad, pad16(op.depth))?),
             None => None,
         };
-        for co in 0..g.out_c {
-            let w = main
-                .weights
-                .get(co * main.depth..(co + 1) * main.depth)
-                .ok_or(KernelError::Shape)?;
-            // SAFETY: `supports` returned true, so this CPU has AVX2.
-            let acc = unsafe { mac4(main_rows, w) };
-            let side_acc = match (&side_op, side_rows, side) {
-                (Some(op), Some(sr), Some(s)) => {
-                    let ws = op
-                        .weights
-                        .get(co * op.depth..(co + 1) * op.depth)
-                        .ok_or(KernelError::Shape)?;
-                    // SAFETY: as above.
-                    let sa = unsafe { mac4(sr, ws) };
-                    let m = s.multipliers.get(co).ok_or(KernelError::Shape)?;
-                    Some((sa, m))
-                }
-                _ => None,
+        let mut co = 0;
+        while co < g.out_c {
+            let pair = co + 1 < g.out_c;
+            let w0 = channel(&main, co)?;
+            // SAFETY (both calls): `supports` returned true, so this CPU has AVX2.
+            let accs = if pair {
+                unsafe { mac2x4(main_rows, w0, channel(&main, co + 1)?) }
+            } else {
+                [unsafe { mac4(main_rows, w0) }, [0; PIXELS]]
             };
-            let p = params.get(co).ok_or(KernelError::Shape)?;
-            for lane in 0..lanes {
-                let a = acc.get(lane).copied().ok_or(KernelError::Shape)?;
-                let side_part = match &side_acc {
-                    Some((sa, m)) => Some((sa.get(lane).copied().ok_or(KernelError::Shape)?, *m)),
-                    None => None,
+            for (c, acc) in (co..co + 1 + usize::from(pair)).zip(accs) {
+                let side_acc = match (&side_op, side_rows, side) {
+                    (Some(op), Some(sr), Some(s)) => {
+                        // SAFETY: as above.
+                        let sa = unsafe { mac4(sr, channel(op, c)?) };
+                        let m = s.multipliers.get(c).ok_or(KernelError::Shape)?;
+                        Some((sa, m))
+                    }
+                    _ => None,
                 };
-                let slot = output
-                    .get_mut((pixel + lane) * g.out_c + co)
-                    .ok_or(KernelError::Shape)?;
-                *slot = conv_output(p.bias.wrapping_add(a), side_part, p, quant);
+                let p = params.get(c).ok_or(KernelError::Shape)?;
+                if side_acc.is_none() {
+                    // Bit-identical to `conv_output` without a side operand, prepared once.
+                    let (range, zp) = ((quant.act_min, quant.act_max), quant.out_zp);
+                    let rq = Requant::new(p.bias, p.multiplier, p.shift, zp, range);
+                    for (lane, &a) in acc.iter().enumerate().take(lanes) {
+                        let slot = output
+                            .get_mut((pixel + lane) * g.out_c + c)
+                            .ok_or(KernelError::Shape)?;
+                        *slot = rq.output(a);
+                    }
+                    continue;
+                }
+                for lane in 0..lanes {
+                    let a = acc.get(lane).copied().ok_or(KernelError::Shape)?;
+                    let side_part = match &side_acc {
+                        Some((sa, m)) => {
+                            Some((sa.get(lane).copied().ok_or(KernelError::Shape)?, *m))
+                        }
+                        None => None,
+                    };
+                    let slot = output
+                        .get_mut((pixel + lane) * g.out_c + c)
+                        .ok_or(KernelError::Shape)?;
+                    *slot = conv_output(p.bias.wrapping_add(a), side_part, p, quant);
+                }
             }
+            co += 1 + usize::from(pair);
         }
         pixel += lanes;
     }

@@ -166,6 +166,8 @@ pub struct FoldedConv {
     pub w_kc: Vec<f32>,
     /// Bias per output channel (BN folded in).
     pub bias: Vec<f32>,
+    /// `w_kc` as the kernel's 16-channel tiles, `[tile][depth][16]`.
+    w_tiles: Vec<Vec<[f32; TILE_CO]>>,
 }
 
 impl FoldedConv {
@@ -196,11 +198,22 @@ impl FoldedConv {
                 bias[o] = (bias[o] - m[o]) * scale[o] + b[o];
             }
         }
-        Ok(FoldedConv {
-            conv: conv.clone(),
-            w_kc: oihw_to_kc(w, co, ci, k, &scale),
+        Ok(FoldedConv::new(
+            conv.clone(),
+            oihw_to_kc(w, co, ci, k, &scale),
             bias,
-        })
+        ))
+    }
+
+    /// A convolution from `[kh][kw][ci][co]` weights and its bias.
+    pub fn new(conv: Conv, w_kc: Vec<f32>, bias: Vec<f32>) -> FoldedConv {
+        let w_tiles = weight_tiles(&w_kc, conv.out_channels);
+        FoldedConv {
+            conv,
+            w_kc,
+            bias,
+            w_tiles,
+        }
     }
 }
 
@@ -237,105 +250,119 @@ const TILE_PIX: usize = 4;
 /// Accumulators of one tile, `[pixel][output channel]`.
 type Acc = [[f32; TILE_CO]; TILE_PIX];
 
-/// `acc[p][t] += col[j][p] * w[j * stride + t]` for every depth index `j`, in order. Each
-/// output's sum runs over `j` ascending with one multiply and one add per term (Rust never
-/// fuses them), so the portable and the AVX2 build of this body give the same bits, and so does
-/// every machine.
+/// `acc[p][t] += rows[p][j] * w[j][t]` for every depth index `j`, in order. Each output's sum
+/// runs over `j` ascending with one multiply and one add per term (Rust never fuses them), so
+/// the portable and the AVX2 build of this body give the same bits, and so does every machine.
 #[inline(always)]
-fn tile_body(col: &[[f32; TILE_PIX]], w: &[f32], stride: usize, mut acc: Acc) -> Acc {
-    for (x, wrow) in col.iter().zip(w.chunks(stride)) {
-        let Some(wv) = wrow.first_chunk::<TILE_CO>() else {
-            break;
-        };
-        for (a, &xv) in acc.iter_mut().zip(x) {
+fn tile_body(rows: [&[f32]; TILE_PIX], w: &[[f32; TILE_CO]], acc: &mut Acc) {
+    let mut a = *acc;
+    let [r0, r1, r2, r3] = rows;
+    for ((((wv, &x0), &x1), &x2), &x3) in w.iter().zip(r0).zip(r1).zip(r2).zip(r3) {
+        for (a, xv) in a.iter_mut().zip([x0, x1, x2, x3]) {
             for (a, &wv) in a.iter_mut().zip(wv) {
                 *a += xv * wv;
             }
         }
     }
-    acc
+    *acc = a;
 }
 
-fn tile_portable(col: &[[f32; TILE_PIX]], w: &[f32], stride: usize, acc: Acc) -> Acc {
-    tile_body(col, w, stride, acc)
+fn tile_portable(rows: [&[f32]; TILE_PIX], w: &[[f32; TILE_CO]], acc: &mut Acc) {
+    tile_body(rows, w, acc)
 }
 
 /// [`tile_body`] compiled for AVX2 (8 lanes instead of SSE2's 4; no FMA, so the same bits).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn tile_avx2(col: &[[f32; TILE_PIX]], w: &[f32], stride: usize, acc: Acc) -> Acc {
-    tile_body(col, w, stride, acc)
+fn tile_avx2(rows: [&[f32]; TILE_PIX], w: &[[f32; TILE_CO]], acc: &mut Acc) {
+    tile_body(rows, w, acc)
 }
 
-fn tile(col: &[[f32; TILE_PIX]], w: &[f32], stride: usize, acc: Acc) -> Acc {
+fn tile(rows: [&[f32]; TILE_PIX], w: &[[f32; TILE_CO]], acc: &mut Acc) {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: this CPU has AVX2 (detected just above), all `tile_avx2` requires.
-        return unsafe { tile_avx2(col, w, stride, acc) };
+        return unsafe { tile_avx2(rows, w, acc) };
     }
-    tile_portable(col, w, stride, acc)
+    tile_portable(rows, w, acc)
+}
+
+/// `[kh][kw][ci][co]` weights as [`TILE_CO`]-channel tiles `[tile][depth][TILE_CO]`, output
+/// channels past `co` zero.
+fn weight_tiles(w_kc: &[f32], co: usize) -> Vec<Vec<[f32; TILE_CO]>> {
+    (0..co.div_ceil(TILE_CO))
+        .map(|t| {
+            w_kc.chunks_exact(co.max(1))
+                .map(|row| {
+                    let mut tile = [0.0f32; TILE_CO];
+                    let cols = row.get(t * TILE_CO..).unwrap_or(&[]);
+                    for (d, &v) in tile.iter_mut().zip(cols) {
+                        *d = v;
+                    }
+                    tile
+                })
+                .collect()
+        })
+        .collect()
 }
 
 /// f32 convolution, HWC in and out: for each run of [`TILE_PIX`] output pixels, their im2col
-/// rows (transposed, depth-major), then per [`TILE_CO`] output channels a register tile of
-/// accumulators that starts at the bias and adds the products in depth order. Output channels
-/// past a multiple of [`TILE_CO`] use zero-padded weight columns.
+/// rows (the input pixels themselves for a 1 x 1 stride-1 convolution), then per [`TILE_CO`]
+/// output channels a register tile of accumulators that starts at the bias and adds the
+/// products in depth order.
 pub fn conv2d(x: &[f32], s: Shape, f: &FoldedConv) -> Vec<f32> {
     let c = &f.conv;
     let o = conv_out_shape(s, c);
     let (k, ci, co) = (c.kernel, s.c, o.c);
     let kk = k * k * ci;
-    let co_pad = co.div_ceil(TILE_CO) * TILE_CO;
-    let padded: Vec<f32>;
-    let w: &[f32] = if co_pad == co {
-        &f.w_kc
-    } else {
-        padded = f
-            .w_kc
-            .chunks_exact(co)
-            .flat_map(|row| {
-                row.iter()
-                    .copied()
-                    .chain(std::iter::repeat_n(0.0, co_pad - co))
-            })
-            .collect();
-        &padded
-    };
+    let tiles = &f.w_tiles;
     let mut bias = f.bias.clone();
-    bias.resize(co_pad, 0.0);
+    bias.resize(tiles.len() * TILE_CO, 0.0);
     let mut out = vec![0.0f32; o.len()];
-    let mut col = vec![[0.0f32; TILE_PIX]; kk];
+    let direct = k == 1 && c.stride == 1 && c.pad == 0;
+    let mut col = vec![0.0f32; if direct { 0 } else { TILE_PIX * kk }];
+    let zeros = vec![0.0f32; kk];
     let npix = o.h * o.w;
     for p0 in (0..npix).step_by(TILE_PIX) {
         let nb = TILE_PIX.min(npix - p0);
-        for b in 0..TILE_PIX {
-            let (oy, ox) = ((p0 + b) / o.w, (p0 + b) % o.w);
-            for ky in 0..k {
-                let iy = (oy * c.stride + ky) as isize - c.pad as isize;
-                for kx in 0..k {
-                    let ix = (ox * c.stride + kx) as isize - c.pad as isize;
-                    let dst = &mut col[(ky * k + kx) * ci..(ky * k + kx + 1) * ci];
-                    let inside =
-                        b < nb && iy >= 0 && ix >= 0 && iy < s.h as isize && ix < s.w as isize;
-                    if inside {
-                        let src = (iy as usize * s.w + ix as usize) * ci;
-                        for (d, &v) in dst.iter_mut().zip(&x[src..src + ci]) {
-                            d[b] = v;
-                        }
-                    } else {
-                        for d in dst {
-                            d[b] = 0.0;
-                        }
+        if !direct {
+            for (b, row) in col.chunks_exact_mut(kk).enumerate().take(nb) {
+                let (oy, ox) = ((p0 + b) / o.w, (p0 + b) % o.w);
+                // Taps `kx_lo..kx_hi` of a kernel row are inside the image and contiguous in
+                // the input: one copy each row.
+                let x0 = (ox * c.stride) as isize - c.pad as isize;
+                let kx_lo = (-x0).clamp(0, k as isize) as usize;
+                let kx_hi = (s.w as isize - x0).clamp(kx_lo as isize, k as isize) as usize;
+                for (ky, dst) in row.chunks_exact_mut(k * ci).enumerate() {
+                    let iy = (oy * c.stride + ky) as isize - c.pad as isize;
+                    if iy < 0 || iy >= s.h as isize || kx_lo == kx_hi {
+                        dst.fill(0.0);
+                        continue;
                     }
+                    let src = (iy as usize * s.w + (x0 + kx_lo as isize) as usize) * ci;
+                    let span = (kx_hi - kx_lo) * ci;
+                    dst[..kx_lo * ci].fill(0.0);
+                    dst[kx_lo * ci..kx_hi * ci].copy_from_slice(&x[src..src + span]);
+                    dst[kx_hi * ci..].fill(0.0);
                 }
             }
         }
-        for o0 in (0..co).step_by(TILE_CO) {
+        let rows: [&[f32]; TILE_PIX] = std::array::from_fn(|b| {
+            if b >= nb {
+                zeros.as_slice()
+            } else if direct {
+                &x[(p0 + b) * kk..(p0 + b + 1) * kk]
+            } else {
+                &col[b * kk..(b + 1) * kk]
+            }
+        });
+        for (t, w) in tiles.iter().enumerate() {
+            let o0 = t * TILE_CO;
             let mut acc: Acc = [[0.0; TILE_CO]; TILE_PIX];
             for a in acc.iter_mut() {
                 a.copy_from_slice(&bias[o0..o0 + TILE_CO]);
             }
-            let acc = tile(&col, &w[o0..], co_pad, acc);
+            tile(rows, w, &mut acc);
             let n = TILE_CO.min(co - o0);
             for (b, a) in acc.iter().enumerate().take(nb) {
                 let at = (p0 + b) * co + o0;
@@ -575,11 +602,7 @@ mod tests {
                 bn: false,
                 relu: false,
             };
-            let f = FoldedConv {
-                conv,
-                w_kc: oihw_to_kc(&wt, co, ci, k, &vec![1.0; co]),
-                bias: b.clone(),
-            };
+            let f = FoldedConv::new(conv, oihw_to_kc(&wt, co, ci, k, &vec![1.0; co]), b.clone());
             let got = conv2d(&x, s, &f);
             let want = naive(&x, s, &wt, &b, co, k, st, k / 2);
             assert_eq!(got.len(), want.len());
@@ -595,21 +618,23 @@ mod tests {
     #[test]
     fn avx2_tile_gives_the_portable_bits() {
         let mut rng = ChaCha8Rng::seed_from_u64(3);
-        for (kk, stride) in [(1, 16), (37, 32), (576, 48)] {
-            let col: Vec<[f32; TILE_PIX]> = (0..kk)
+        for kk in [1, 37, 576] {
+            let rows: Vec<Vec<f32>> = (0..TILE_PIX)
+                .map(|_| (0..kk).map(|_| rng.random_range(-1.0..1.0)).collect())
+                .collect();
+            let w: Vec<[f32; TILE_CO]> = (0..kk)
                 .map(|_| std::array::from_fn(|_| rng.random_range(-1.0..1.0)))
                 .collect();
-            let w: Vec<f32> = (0..kk * stride)
-                .map(|_| rng.random_range(-1.0..1.0))
-                .collect();
             let acc: Acc = std::array::from_fn(|_| std::array::from_fn(|_| rng.random()));
-            let w = &w[stride - TILE_CO..];
-            let portable = tile_portable(&col, w, stride, acc);
+            let rows: [&[f32]; TILE_PIX] = std::array::from_fn(|b| rows[b].as_slice());
+            let mut portable = acc;
+            tile_portable(rows, &w, &mut portable);
             assert_ne!(portable, acc);
             #[cfg(target_arch = "x86_64")]
             if std::arch::is_x86_feature_detected!("avx2") {
+                let mut avx2 = acc;
                 // SAFETY: AVX2 detected just above.
-                let avx2 = unsafe { tile_avx2(&col, w, stride, acc) };
+                unsafe { tile_avx2(rows, &w, &mut avx2) };
                 let bits = |a: &Acc| a.concat().iter().map(|v| v.to_bits()).collect::<Vec<_>>();
                 assert_eq!(bits(&avx2), bits(&portable), "kk {kk}");
             }
