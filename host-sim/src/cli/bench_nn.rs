@@ -185,7 +185,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
                     c.theirs_s / c.ours_s
                 );
             }
-            println!("(onnxruntime int8: its static quantizer, QDQ, per-channel int8 weights, int8 activations)");
+            println!("(onnxruntime int8: its static quantizer, QDQ, uint8 activations, per-channel int8 weights: its fastest format on x86)");
         }
     }
     Ok(())
