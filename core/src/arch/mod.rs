@@ -20,11 +20,12 @@
 //! |---|---|
 //! | [`insn`] | `SMLAD`, `SXTB16`, `SXTAB16` as register-only `asm!` on Armv7E-M, bit-exact Rust models elsewhere |
 //! | [`dsp`] | CMSIS-NN-style int8 convolution: im2col to q15, one output channel x four pixels per step, `asm!` load/store loops |
-//! | `x86` (x86_64 only) | AVX2 int8 convolution for hosts, chosen at run time by CPUID: im2col to i16, `vpmaddwd`, one output channel x four pixels per step |
+//! | `x86` (x86_64 only) | AVX2 int8 convolution and residual add for hosts, chosen at run time by CPUID: im2col to i16, `vpmaddwd`, two output channels x four pixels per step, vector requantization; the add's tables gathered eight at a time |
 //!
 //! On x86_64 the `unsafe` is in `x86`: calls of its `#[target_feature(enable = "avx2")]`
-//! function after AVX2 was detected, and unaligned vector loads and stores from and to
-//! fixed-size arrays of exactly the vector's size.
+//! functions after AVX2 was detected, unaligned vector loads and stores from and to
+//! fixed-size arrays of exactly the vector's size, and gathers from 256-entry tables with
+//! byte indices.
 //!
 //! [`DSP_ENABLED`] says whether the real instructions are used on this target
 //! (`cfg(yopo_arm_dsp)`, set by `core/build.rs` for `thumbv7em-*` and `thumbv8m.main-*`;

@@ -373,3 +373,71 @@ fn inconsistent_slices_are_typed_errors() {
     c.input.pop();
     assert_eq!(run(&c, dsp::conv2d), Err(KernelError::Shape));
 }
+
+#[cfg(target_arch = "x86_64")]
+#[test]
+fn avx2_add_equals_reference_where_it_applies() {
+    use super::x86;
+    use crate::nn::reference::{add_operand, AddQuant};
+    use crate::nn::requantize::Requant;
+    if !x86::available() {
+        std::eprintln!("no AVX2 on this CPU: the residual add runs the portable kernel");
+        return;
+    }
+    let mut rng = fastrand::Rng::with_seed(0xADD2);
+    let (mut taken, mut refused) = (0, 0);
+    for case in 0..300 {
+        // Lengths around the 8-element step; output factors on both sides of 0.5.
+        let n = rng.usize(0..70);
+        let (a, b) = (bytes(&mut rng, n, -128), bytes(&mut rng, n, -128));
+        let so = if case % 10 == 9 {
+            1e-6
+        } else {
+            0.01 + 2.0 * rng.f32()
+        };
+        let Some([ma, mb, mo]) =
+            crate::blob::add_multipliers(0.01 + rng.f32(), 0.01 + rng.f32(), so)
+        else {
+            continue;
+        };
+        let out_zp = zp(&mut rng);
+        let act_min = if rng.bool() { out_zp.max(-128) } else { -128 };
+        let q = AddQuant {
+            a_zp: zp(&mut rng),
+            b_zp: zp(&mut rng),
+            out_zp,
+            a: ma,
+            b: mb,
+            out: mo,
+            act_min,
+            act_max: 127,
+        };
+        let table = |zp: i32, m: (i32, i32)| -> [i32; 256] {
+            core::array::from_fn(|v| add_operand(v as u8 as i8, zp, m))
+        };
+        let (ta, tb) = (table(q.a_zp, q.a), table(q.b_zp, q.b));
+        let rq = Requant::new(0, q.out.0, q.out.1, q.out_zp, (q.act_min, q.act_max));
+        let mut got = vec![0x55i8; n];
+        if !x86::add(&ta, &tb, &rq, &a, &b, &mut got) {
+            assert!(
+                got.iter().all(|&v| v == 0x55),
+                "case {case}: refused but wrote"
+            );
+            refused += 1;
+            continue;
+        }
+        taken += 1;
+        let mut want = vec![0i8; n];
+        reference::add(&q, &a, &b, &mut want).unwrap();
+        assert_eq!(got, want, "case {case}: {q:?}");
+    }
+    // Most cases take the vector path; the output factors above 0.5 do not.
+    assert!(
+        taken > 200 && refused > 10,
+        "taken {taken}, refused {refused}"
+    );
+    // Unequal lengths are refused.
+    let t = [0i32; 256];
+    let rq = Requant::new(0, 1 << 30, -1, 0, (-128, 127));
+    assert!(!x86::add(&t, &t, &rq, &[0; 9], &[0; 8], &mut [0; 9]));
+}

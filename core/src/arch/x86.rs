@@ -20,9 +20,12 @@
 //!    (`depth % 16`) is copied into a zero-filled 16-byte block. Each accumulator's eight lanes
 //!    are summed at the end, four accumulators at a time (`vphaddd` twice, then the two
 //!    128-bit halves).
-//! 3. **Requantize** with [`Requant`], prepared once per channel and pixel run (bit-identical
-//!    to the reference's [`conv_output`]; the split head's two accumulators use `conv_output`
-//!    itself).
+//! 3. **Requantize** with [`Requant`], prepared once per channel and pixel run, four pixels at a
+//!    time in vector registers ([`requant4`], the same steps as [`Requant::output`]; the split
+//!    head's two accumulators use the reference's [`conv_output`] itself).
+//!
+//! The residual add ([`add`]) gathers its two operand tables eight elements at a time and
+//! requantizes the sums with [`requant4`].
 //!
 //! # Why it is exact
 //!
@@ -34,18 +37,24 @@
 //!
 //! # Safety and dispatch
 //!
-//! The `unsafe` here is of two kinds, each with its `SAFETY` comment: calling the
-//! `#[target_feature(enable = "avx2")]` functions, which [`conv2d`] does only after
+//! The `unsafe` here is of three kinds, each with its `SAFETY` comment: calling the
+//! `#[target_feature(enable = "avx2")]` functions, which [`conv2d`] and [`add`] do only after
 //! [`available`] detected AVX2 on this CPU (CPUID, through the `cpufeatures` crate, cached);
-//! and the unaligned vector loads and stores (`_mm_loadu_si128`, `_mm256_loadu_si256`,
-//! `_mm_storeu_si128`), each from or to a fixed-size array reference of exactly the
-//! vector's size, so every byte they touch is inside that array. Everything else (the im2col,
-//! the geometry, the requantization) is plain Rust on checked slices.
+//! the unaligned vector loads and stores (`_mm_loadu_si128`, `_mm_loadl_epi64`,
+//! `_mm256_loadu_si256`, `_mm_storeu_si128`), each from or to a fixed-size array reference of
+//! exactly the vector's size, so every byte they touch is inside that array; and the residual
+//! add's gathers (`_mm256_i32gather_epi32`) from 256-entry tables with indices that are bytes
+//! zero-extended, so in `0..=255`. Everything else (the im2col, the geometry, the
+//! requantization's arithmetic) is plain Rust or intrinsics on values, over checked slices.
 
 use core::arch::x86_64::{
-    __m128i, __m256i, _mm256_add_epi32, _mm256_castsi256_si128, _mm256_cvtepi8_epi16,
-    _mm256_extracti128_si256, _mm256_hadd_epi32, _mm256_loadu_si256, _mm256_madd_epi16,
-    _mm256_setzero_si256, _mm_add_epi32, _mm_loadu_si128, _mm_storeu_si128,
+    __m128i, __m256i, _mm256_add_epi32, _mm256_add_epi64, _mm256_castsi256_si128,
+    _mm256_cvtepi32_epi64, _mm256_cvtepi8_epi16, _mm256_cvtepu8_epi32, _mm256_extracti128_si256,
+    _mm256_hadd_epi32, _mm256_i32gather_epi32, _mm256_loadu_si256, _mm256_madd_epi16,
+    _mm256_mul_epi32, _mm256_permutevar8x32_epi32, _mm256_set1_epi64x, _mm256_setr_epi32,
+    _mm256_setzero_si256, _mm_add_epi32, _mm_cvtsi128_si32, _mm_cvtsi32_si128, _mm_loadl_epi64,
+    _mm_loadu_si128, _mm_max_epi32, _mm_min_epi32, _mm_packs_epi16, _mm_packs_epi32,
+    _mm_set1_epi32, _mm_setzero_si128, _mm_sra_epi32, _mm_storeu_si128,
 };
 
 use crate::nn::fast::clip;
@@ -130,13 +139,63 @@ fn im2col(
 /// summed in the two 128-bit halves, one `vpaddd` adds those.
 #[target_feature(enable = "avx2")]
 #[inline]
-fn sum4(a0: __m256i, a1: __m256i, a2: __m256i, a3: __m256i) -> [i32; PIXELS] {
+fn sum4(a0: __m256i, a1: __m256i, a2: __m256i, a3: __m256i) -> __m128i {
     let s = _mm256_hadd_epi32(_mm256_hadd_epi32(a0, a1), _mm256_hadd_epi32(a2, a3));
-    let r = _mm_add_epi32(_mm256_castsi256_si128(s), _mm256_extracti128_si256::<1>(s));
+    _mm_add_epi32(_mm256_castsi256_si128(s), _mm256_extracti128_si256::<1>(s))
+}
+
+/// The four `i32` lanes of `v`.
+#[target_feature(enable = "avx2")]
+#[inline]
+fn lanes(v: __m128i) -> [i32; PIXELS] {
     let mut out = [0i32; PIXELS];
     // SAFETY: `out` is 4 `i32`, exactly the 128 bits written.
-    unsafe { _mm_storeu_si128(out.as_mut_ptr().cast::<__m128i>(), r) };
+    unsafe { _mm_storeu_si128(out.as_mut_ptr().cast::<__m128i>(), v) };
     out
+}
+
+/// [`Requant::output`] of four accumulators at once, for `total_shift >= 32` (every
+/// `shift <= -1`: real multipliers below 0.5, the case of every layer the quantizer writes;
+/// the caller checks it and takes the scalar path otherwise).
+///
+/// The same steps as the scalar code: `bias + acc` wrapping (`vpaddd`); the product with the
+/// multiplier exact in 64 bits (`vpmuldq` of the sign-extended lanes); plus the rounding term
+/// (`vpaddq`; no overflow, as [`Requant`] shows); the high 32-bit word of each 64-bit lane is
+/// the product shifted right by 32 (an arithmetic shift by 32 of a two's-complement value),
+/// then `vpsrad` by `total_shift - 32`; plus the zero point (no overflow: the shifted value
+/// is below `2^31 - 2^30`); clamp to `[lo, hi]` (`vpmaxsd`, `vpminsd`); the values are in
+/// `[-128, 127]`, so the two saturating packs to 8 bits change none of them.
+#[target_feature(enable = "avx2")]
+#[inline]
+fn requant4(rq: &Requant, acc: __m128i) -> [i8; PIXELS] {
+    let x = _mm_add_epi32(acc, _mm_set1_epi32(rq.bias));
+    let p = _mm256_mul_epi32(
+        _mm256_cvtepi32_epi64(x),
+        _mm256_set1_epi64x(i64::from(rq.multiplier)),
+    );
+    let v = _mm256_add_epi64(p, _mm256_set1_epi64x(rq.round));
+    let high = _mm256_permutevar8x32_epi32(v, _mm256_setr_epi32(1, 3, 5, 7, 1, 3, 5, 7));
+    let shift = _mm_cvtsi32_si128(rq.total_shift.saturating_sub(32) as i32);
+    let y = _mm_sra_epi32(_mm256_castsi256_si128(high), shift);
+    let y = _mm_add_epi32(y, _mm_set1_epi32(rq.out_zp));
+    let y = _mm_min_epi32(
+        _mm_max_epi32(y, _mm_set1_epi32(rq.lo)),
+        _mm_set1_epi32(rq.hi),
+    );
+    let bytes = _mm_packs_epi16(_mm_packs_epi32(y, y), _mm_setzero_si128());
+    _mm_cvtsi128_si32(bytes).to_le_bytes().map(|b| b as i8)
+}
+
+/// The int8 outputs of four accumulators: [`requant4`] where it applies, else
+/// [`Requant::output`] lane by lane.
+#[target_feature(enable = "avx2")]
+#[inline]
+fn output4(rq: &Requant, acc: __m128i) -> [i8; PIXELS] {
+    if rq.total_shift >= 32 && rq.lo <= rq.hi {
+        requant4(rq, acc)
+    } else {
+        lanes(acc).map(|a| rq.output(a))
+    }
 }
 
 /// One output channel's weights as whole 16-value blocks and the tail (`depth % 16`) copied
@@ -171,7 +230,7 @@ fn load(x: &[i16; STEP]) -> __m256i {
 /// present (`unsafe` at the call).
 #[target_feature(enable = "avx2")]
 #[inline]
-fn mac4(rows: [&[[i16; STEP]]; PIXELS], w: &[i8]) -> [i32; PIXELS] {
+fn mac4(rows: [&[[i16; STEP]]; PIXELS], w: &[i8]) -> __m128i {
     let [r0, r1, r2, r3] = rows;
     let (whole, tail) = blocks(w);
     let z = _mm256_setzero_si256();
@@ -199,7 +258,7 @@ fn mac4(rows: [&[[i16; STEP]]; PIXELS], w: &[i8]) -> [i32; PIXELS] {
 /// feeds two `vpmaddwd`, each weight load four.
 #[target_feature(enable = "avx2")]
 #[inline]
-fn mac2x4(rows: [&[[i16; STEP]]; PIXELS], w0: &[i8], w1: &[i8]) -> [[i32; PIXELS]; 2] {
+fn mac2x4(rows: [&[[i16; STEP]]; PIXELS], w0: &[i8], w1: &[i8]) -> [__m128i; 2] {
     let [r0, r1, r2, r3] = rows;
     let ((whole0, tail0), (whole1, tail1)) = (blocks(w0), blocks(w1));
     let z = _mm256_setzero_si256();
@@ -226,6 +285,128 @@ fn mac2x4(rows: [&[[i16; STEP]]; PIXELS], w0: &[i8], w1: &[i8]) -> [[i32; PIXELS
     let [a0, a1, a2, a3] = a;
     let [b0, b1, b2, b3] = b;
     [sum4(a0, a1, a2, a3), sum4(b0, b1, b2, b3)]
+}
+
+/// The residual add's elements from its operand tables (`ta[x]`, `tb[y]`:
+/// [`crate::nn::reference::add_operand`] of every int8 value) and its prepared output
+/// requantization, eight at a time: the table values gathered (`vpgatherdd`, indices the bytes
+/// as `u8`), summed, [`requant4`] on each half; the tail as [`crate::nn::fast::add`] does it.
+/// Returns `false`, writing nothing, where this path does not apply: no AVX2, an output
+/// multiplier of 0.5 or more (`total_shift < 32`), or table values above `2^30` in magnitude
+/// (there the sum could saturate, which `vpaddd` does not model), or unequal lengths.
+pub fn add(
+    ta: &[i32; 256],
+    tb: &[i32; 256],
+    rq: &Requant,
+    a: &[i8],
+    b: &[i8],
+    output: &mut [i8],
+) -> bool {
+    let small = |t: &[i32; 256]| t.iter().all(|v| v.unsigned_abs() <= 1 << 30);
+    let ok = available()
+        && rq.total_shift >= 32
+        && rq.lo <= rq.hi
+        && small(ta)
+        && small(tb)
+        && a.len() == output.len()
+        && b.len() == output.len();
+    if ok {
+        // SAFETY: AVX2 detected just above.
+        unsafe { add_avx2(ta, tb, rq, a, b, output) };
+    }
+    ok
+}
+
+#[target_feature(enable = "avx2")]
+fn add_avx2(ta: &[i32; 256], tb: &[i32; 256], rq: &Requant, a: &[i8], b: &[i8], output: &mut [i8]) {
+    let (a8, a_tail) = a.as_chunks::<8>();
+    let (b8, b_tail) = b.as_chunks::<8>();
+    let (o8, o_tail) = output.as_chunks_mut::<8>();
+    let gather = |t: &[i32; 256], x: &[i8; 8]| {
+        // SAFETY: `x` is exactly the 64 bits loaded.
+        let bytes = unsafe { _mm_loadl_epi64(x.as_ptr().cast::<__m128i>()) };
+        // SAFETY: each index is a byte zero-extended (`vpmovzxbd`), so in 0..=255, and `t`
+        // holds 256 `i32`: every gathered element is inside `t`.
+        unsafe { _mm256_i32gather_epi32::<4>(t.as_ptr(), _mm256_cvtepu8_epi32(bytes)) }
+    };
+    for ((o, x), y) in o8.iter_mut().zip(a8).zip(b8) {
+        // No saturation: both table values are at most 2^30 in magnitude.
+        let sum = _mm256_add_epi32(gather(ta, x), gather(tb, y));
+        let lo = requant4(rq, _mm256_castsi256_si128(sum));
+        let hi = requant4(rq, _mm256_extracti128_si256::<1>(sum));
+        for (d, &v) in o.iter_mut().zip(lo.iter().chain(&hi)) {
+            *d = v;
+        }
+    }
+    let at = |t: &[i32; 256], x: i8| t.get(usize::from(x as u8)).copied().unwrap_or(0);
+    for ((o, &x), &y) in o_tail.iter_mut().zip(a_tail).zip(b_tail) {
+        *o = rq.output(at(ta, x).saturating_add(at(tb, y)));
+    }
+}
+
+/// One run of up to [`PIXELS`] output pixels, its im2col rows written.
+struct Tile<'a, 'b> {
+    pixel: usize,
+    lanes: usize,
+    main: &'b Operand<'a>,
+    main_rows: [&'b [[i16; STEP]]; PIXELS],
+    side: Option<Side<'a, 'b>>,
+}
+
+/// The side operand of a split convolution, its im2col rows and its multipliers.
+type Side<'a, 'b> = (
+    &'b Operand<'a>,
+    [&'b [[i16; STEP]]; PIXELS],
+    &'b SideOperand<'a>,
+);
+
+/// Every output channel of one pixel run: two channels per multiply-accumulate step (an odd
+/// last one alone), requantized and stored. Callable only where AVX2 is present.
+#[target_feature(enable = "avx2")]
+fn channels(
+    g: &ConvGeometry,
+    quant: &ConvQuant,
+    params: &ParamTable<'_>,
+    t: &Tile<'_, '_>,
+    output: &mut [i8],
+) -> Result<(), KernelError> {
+    let mut co = 0;
+    while co < g.out_c {
+        let pair = co + 1 < g.out_c;
+        let w0 = channel(t.main, co)?;
+        let accs = if pair {
+            mac2x4(t.main_rows, w0, channel(t.main, co + 1)?)
+        } else {
+            [mac4(t.main_rows, w0), _mm_setzero_si128()]
+        };
+        for (c, acc) in (co..co + 1 + usize::from(pair)).zip(accs) {
+            let p = params.get(c).ok_or(KernelError::Shape)?;
+            let out: [i8; PIXELS] = match t.side {
+                None => {
+                    // Bit-identical to `conv_output` without a side operand, prepared once.
+                    let (range, zp) = ((quant.act_min, quant.act_max), quant.out_zp);
+                    output4(&Requant::new(p.bias, p.multiplier, p.shift, zp, range), acc)
+                }
+                Some((op, rows, s)) => {
+                    let side_acc = lanes(mac4(rows, channel(op, c)?));
+                    let m = s.multipliers.get(c).ok_or(KernelError::Shape)?;
+                    let mut out = [0i8; PIXELS];
+                    for ((o, &a), &sa) in out.iter_mut().zip(&lanes(acc)).zip(&side_acc) {
+                        *o = conv_output(p.bias.wrapping_add(a), Some((sa, m)), p, quant);
+                    }
+                    out
+                }
+            };
+            for (lane, &v) in out.iter().enumerate().take(t.lanes) {
+                let slot = output
+                    .get_mut((t.pixel + lane) * g.out_c + c)
+                    .ok_or(KernelError::Shape)?;
+                *slot = v;
+            }
+        }
+        co += 1 + usize::from(pair);
+    }
+    Ok(())
 }
 
 /// Output channel `c`'s weights of `op`.
@@ -311,55 +492,18 @@ pub fn conv2d(
             Some(op) => Some(rows(main_pad, pad16(op.depth))?),
             None => None,
         };
-        let mut co = 0;
-        while co < g.out_c {
-            let pair = co + 1 < g.out_c;
-            let w0 = channel(&main, co)?;
-            // SAFETY (both calls): `supports` returned true, so this CPU has AVX2.
-            let accs = if pair {
-                unsafe { mac2x4(main_rows, w0, channel(&main, co + 1)?) }
-            } else {
-                [unsafe { mac4(main_rows, w0) }, [0; PIXELS]]
-            };
-            for (c, acc) in (co..co + 1 + usize::from(pair)).zip(accs) {
-                let side_acc = match (&side_op, side_rows, side) {
-                    (Some(op), Some(sr), Some(s)) => {
-                        // SAFETY: as above.
-                        let sa = unsafe { mac4(sr, channel(op, c)?) };
-                        let m = s.multipliers.get(c).ok_or(KernelError::Shape)?;
-                        Some((sa, m))
-                    }
-                    _ => None,
-                };
-                let p = params.get(c).ok_or(KernelError::Shape)?;
-                if side_acc.is_none() {
-                    // Bit-identical to `conv_output` without a side operand, prepared once.
-                    let (range, zp) = ((quant.act_min, quant.act_max), quant.out_zp);
-                    let rq = Requant::new(p.bias, p.multiplier, p.shift, zp, range);
-                    for (lane, &a) in acc.iter().enumerate().take(lanes) {
-                        let slot = output
-                            .get_mut((pixel + lane) * g.out_c + c)
-                            .ok_or(KernelError::Shape)?;
-                        *slot = rq.output(a);
-                    }
-                    continue;
-                }
-                for lane in 0..lanes {
-                    let a = acc.get(lane).copied().ok_or(KernelError::Shape)?;
-                    let side_part = match &side_acc {
-                        Some((sa, m)) => {
-                            Some((sa.get(lane).copied().ok_or(KernelError::Shape)?, *m))
-                        }
-                        None => None,
-                    };
-                    let slot = output
-                        .get_mut((pixel + lane) * g.out_c + c)
-                        .ok_or(KernelError::Shape)?;
-                    *slot = conv_output(p.bias.wrapping_add(a), side_part, p, quant);
-                }
-            }
-            co += 1 + usize::from(pair);
-        }
+        let tile = Tile {
+            pixel,
+            lanes,
+            main: &main,
+            main_rows,
+            side: match (&side_op, side_rows, side) {
+                (Some(op), Some(rows), Some(s)) => Some((op, rows, s)),
+                _ => None,
+            },
+        };
+        // SAFETY: `supports` returned true, so this CPU has AVX2.
+        unsafe { channels(g, quant, &params, &tile, output) }?;
         pixel += lanes;
     }
     Ok(())

@@ -258,6 +258,10 @@ pub fn add(q: &AddQuant, a: &[i8], b: &[i8], output: &mut [i8]) -> Result<(), Ke
     let at = |t: &[i32; 256], x: i8| t.get(usize::from(x as u8)).copied().unwrap_or(0);
     // `add_sum` with its requantization prepared once: the sum is the accumulator, no bias.
     let out = Requant::new(0, q.out.0, q.out.1, q.out_zp, (q.act_min, q.act_max));
+    #[cfg(target_arch = "x86_64")]
+    if crate::arch::x86::add(&ta, &tb, &out, a, b, output) {
+        return Ok(());
+    }
     for ((o, &x), &y) in output.iter_mut().zip(a).zip(b) {
         *o = out.output(at(&ta, x).saturating_add(at(&tb, y)));
     }

@@ -74,16 +74,16 @@ pub fn requantize_pair(acc_a: i32, m_a: i32, acc_b: i32, m_b: i32, shift: i32) -
 /// saturation drop out; and clamping to the clamped bounds equals `max(act_min)
 /// .min(act_max).clamp(-128, 127)` for `act_min <= act_max` (which the kernels check).
 pub struct Requant {
-    bias: i32,
-    multiplier: i32,
+    pub(crate) bias: i32,
+    pub(crate) multiplier: i32,
     /// `31 - clamp(shift, SHIFT_MIN, SHIFT_MAX)`, in `[1, 62]`.
-    total_shift: u32,
+    pub(crate) total_shift: u32,
     /// `2^(total_shift - 1)`.
-    round: i64,
-    out_zp: i32,
+    pub(crate) round: i64,
+    pub(crate) out_zp: i32,
     /// `clamp(act_min, -128, 127)`, `clamp(act_max, -128, 127)`.
-    lo: i32,
-    hi: i32,
+    pub(crate) lo: i32,
+    pub(crate) hi: i32,
 }
 
 impl Requant {

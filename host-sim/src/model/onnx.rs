@@ -511,7 +511,7 @@ pub fn frames_file(frames: &[(&[f32], &ObsMap)]) -> Vec<u8> {
 /// [`HeadOut`]s (HWC).
 pub fn head_outputs(bytes: &[u8]) -> Result<Vec<HeadOut>> {
     let per = N_ANCHORS * HEAD_CHANNELS * 4;
-    if bytes.is_empty() || bytes.len() % per != 0 {
+    if bytes.is_empty() || !bytes.len().is_multiple_of(per) {
         bail!(
             "{} bytes of head outputs, not a multiple of {per}",
             bytes.len()
