@@ -16,6 +16,7 @@ pub mod dataset;
 pub mod decode;
 pub mod export;
 pub mod export_onnx;
+pub mod import;
 pub mod link_peer;
 pub mod quantize;
 pub mod random_weights;
@@ -76,6 +77,8 @@ pub enum Command {
     Export(export::ExportArgs),
     /// Write the float network as an ONNX model (opset 17) for Netron, onnxruntime or TensorRT.
     ExportOnnx(export_onnx::ExportOnnxArgs),
+    /// Import an upstream YOPO-MINCO checkpoint (.pth or safetensors) as float weights.
+    Import(import::ImportArgs),
 }
 
 /// Runs one parsed command line.
@@ -99,6 +102,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Train(a) => train::run(a),
         Command::Export(a) => export::run(a),
         Command::ExportOnnx(a) => export_onnx::run(a),
+        Command::Import(a) => import::run(a),
     }
 }
 
