@@ -1,5 +1,5 @@
-//! `yopo import`: an upstream YOPO-MINCO checkpoint (PyTorch `.pth`/`.pt` or safetensors with
-//! upstream names) to our float weights; `--fixture` writes such a checkpoint from
+//! `yopo import`: an upstream YOPO-MINCO checkpoint (PyTorch `.pth`/`.pt`, safetensors with
+//! upstream names, or an ONNX export of the network) to our float weights; `--fixture` writes such a checkpoint from
 //! deterministic random weights instead (layout and checks in [`crate::model::import`]).
 
 use std::path::PathBuf;
@@ -10,14 +10,15 @@ use clap::Args;
 use crate::model::arch::{resolve, Arch};
 use crate::model::calib::synthetic_samples;
 use crate::model::import::{
-    read_checkpoint, to_params, upstream_state_dict, write_pth, write_safetensors,
+    read_checkpoint, read_onnx, to_params, upstream_state_dict, write_pth, write_safetensors,
 };
 use crate::model::init::random_params;
 
 /// `yopo import`.
 #[derive(Args, Debug, Clone)]
 pub struct ImportArgs {
-    /// The upstream checkpoint: `.pth`/`.pt` (torch.save of the state dict) or safetensors.
+    /// The upstream checkpoint: `.pth`/`.pt` (torch.save of the state dict), safetensors, or
+    /// `.onnx` (the network exported, batch norm kept or folded).
     pub checkpoint: Option<PathBuf>,
     /// Architecture in upstream's layout.
     #[arg(long, default_value = "weights/arch/upstream-r18.json")]
@@ -67,9 +68,33 @@ pub fn run(a: ImportArgs) -> Result<()> {
     let Some(ckpt_path) = &a.checkpoint else {
         bail!("give a checkpoint to import (or --fixture OUT to write one)");
     };
-    let ckpt = read_checkpoint(ckpt_path, a.key.as_deref())?;
-    let (params, report) = to_params(&arch, &ckpt)
-        .with_context(|| format!("importing {} as `{}`", ckpt_path.display(), arch.name))?;
+    let onnx = ckpt_path.extension().is_some_and(|e| e == "onnx");
+    let (arch, params, report) = if onnx {
+        let bytes =
+            std::fs::read(ckpt_path).with_context(|| format!("reading {}", ckpt_path.display()))?;
+        read_onnx(&bytes, &arch)
+            .with_context(|| format!("importing {} as `{}`", ckpt_path.display(), arch.name))?
+    } else {
+        let ckpt = read_checkpoint(ckpt_path, a.key.as_deref())?;
+        let (params, report) = to_params(&arch, &ckpt)
+            .with_context(|| format!("importing {} as `{}`", ckpt_path.display(), arch.name))?;
+        (arch, params, report)
+    };
+    let folded = arch.convs().filter(|c| !c.bn).count();
+    let mut arch_path = a.arch.clone();
+    if onnx && arch.name.ends_with("-folded") {
+        // Batch norm folded in the graph: the weights belong to the folded architecture.
+        arch_path = a.out.with_extension("arch.json");
+        if let Some(dir) = arch_path.parent() {
+            std::fs::create_dir_all(dir)?;
+        }
+        std::fs::write(&arch_path, arch.to_json())
+            .with_context(|| format!("writing {}", arch_path.display()))?;
+        println!(
+            "the graph has batch norm folded into its convolutions: {folded} convolutions without batch norm, architecture written to {}",
+            arch_path.display()
+        );
+    }
     // The float reference takes them: shapes fit the graph and batch norm folds.
     crate::model::float_ref::FloatModel::new(&arch, &params)?;
     let mut meta = std::collections::HashMap::new();
@@ -90,9 +115,9 @@ pub fn run(a: ImportArgs) -> Result<()> {
     );
     println!(
         "next: yopo quantize --arch {} --weights {} (int8 blob), yopo export-onnx --arch {} --weights {}",
-        a.arch.display(),
+        arch_path.display(),
         a.out.display(),
-        a.arch.display(),
+        arch_path.display(),
         a.out.display()
     );
     Ok(())

@@ -37,6 +37,8 @@
 //!   arbitrary objects are built); `key` selects a state dict nested under a top-level key
 //!   (`"state_dict"`, `"model"`).
 //! - **safetensors** with upstream names.
+//! - **ONNX** ([`read_onnx`]): the network as `torch.onnx.export` or `yopo export-onnx` writes
+//!   it, matched by its graph rather than by names, batch norm kept or folded.
 //!
 //! [`upstream_state_dict`], [`write_safetensors`] and [`write_pth`] write such files from our
 //! weights without PyTorch: the test fixtures, and a way to hand our weights to upstream code.
@@ -251,6 +253,230 @@ pub fn to_params(arch: &Arch, ckpt: &Checkpoint) -> Result<(FloatParams, ImportR
         );
     }
     Ok((params, report))
+}
+
+/// The float weights of `arch` from an ONNX model of the same network (as `torch.onnx.export`
+/// or `yopo export-onnx` writes it), matched by the graph, not by names: the `Conv` nodes in
+/// graph order are `arch`'s convolutions in layer order (checked: count, weight shape, kernel,
+/// stride, padding, no groups or dilation), each with its weight and bias constants
+/// (initializers or `Constant` nodes) and, where its output feeds a `BatchNormalization`, that
+/// node's scale, bias, mean and variance (its epsilon must be `arch`'s). Where the graph has a
+/// convolution's batch norm folded into it (`torch.onnx.export`'s default constant folding),
+/// the returned architecture has that convolution as `bias: true, bn: false` with the folded
+/// weights. Other nodes (ReLU, Add, Concat) are not compared: the float reference runs `arch`'s
+/// graph.
+pub fn read_onnx(bytes: &[u8], arch: &Arch) -> Result<(Arch, FloatParams, ImportReport)> {
+    use crate::model::arch::Layer;
+    use crate::model::onnx::pb;
+    use prost::Message;
+
+    let model = pb::ModelProto::decode(bytes).context("parsing the ONNX protobuf")?;
+    let graph = model.graph.context("the ONNX model has no graph")?;
+    let tensor_values = |t: &pb::TensorProto| -> Result<(Vec<usize>, Vec<f32>)> {
+        if t.data_location != 0 {
+            bail!("tensor `{}` keeps its data in an external file", t.name);
+        }
+        if t.data_type != pb::FLOAT {
+            bail!(
+                "tensor `{}` has ONNX element type {}, not FLOAT (1)",
+                t.name,
+                t.data_type
+            );
+        }
+        let dims = t
+            .dims
+            .iter()
+            .map(|&d| usize::try_from(d).with_context(|| format!("tensor `{}`: dim {d}", t.name)))
+            .collect::<Result<Vec<usize>>>()?;
+        let data = if t.raw_data.is_empty() {
+            t.float_data.clone()
+        } else {
+            f32s(&t.raw_data)
+        };
+        let n: usize = dims.iter().product();
+        if data.len() != n || (!t.raw_data.is_empty() && t.raw_data.len() != 4 * n) {
+            bail!(
+                "tensor `{}` holds {} values for shape {dims:?}",
+                t.name,
+                data.len()
+            );
+        }
+        Ok((dims, data))
+    };
+    let mut constants: BTreeMap<String, &pb::TensorProto> = BTreeMap::new();
+    for t in &graph.initializer {
+        constants.insert(t.name.clone(), t);
+    }
+    for n in graph.node.iter().filter(|n| n.op_type == "Constant") {
+        if let (Some(out), Some(t)) = (
+            n.output.first(),
+            n.attribute
+                .iter()
+                .find(|a| a.name == "value")
+                .and_then(|a| a.t.as_ref()),
+        ) {
+            constants.insert(out.clone(), t);
+        }
+    }
+    let constant = |name: &str, node: &str| -> Result<(Vec<usize>, Vec<f32>)> {
+        let t = constants
+            .get(name)
+            .with_context(|| format!("node `{node}`: input `{name}` is not a constant"))?;
+        tensor_values(t)
+    };
+    let convs: Vec<&pb::NodeProto> = graph.node.iter().filter(|n| n.op_type == "Conv").collect();
+    let n_arch = arch.convs().count();
+    if convs.len() != n_arch {
+        bail!(
+            "the graph has {} Conv nodes, architecture `{}` has {n_arch} convolutions",
+            convs.len(),
+            arch.name
+        );
+    }
+    let mut out_arch = arch.clone();
+    let mut params = FloatParams::default();
+    let mut report = ImportReport::default();
+    let mut insert = |params: &mut FloatParams, key: String, shape: Vec<usize>, data: Vec<f32>| {
+        report.tensors += 1;
+        report.values += data.len();
+        params.insert(key, shape, data);
+    };
+    let mut conv_layers = out_arch.layers.iter_mut().filter_map(|l| match l {
+        Layer::Conv(c) => Some(c),
+        _ => None,
+    });
+    for node in convs {
+        let Some(c) = conv_layers.next() else { break };
+        let nm = if node.name.is_empty() {
+            node.output.first().cloned().unwrap_or_default()
+        } else {
+            node.name.clone()
+        };
+        let (co, ci, k) = (c.out_channels, c.in_channels, c.kernel);
+        let attr = |name: &str| node.attribute.iter().find(|a| a.name == name);
+        let ints_of =
+            |name: &str, default: Vec<i64>| attr(name).map_or(default, |a| a.ints.clone());
+        let want = |v: usize, n: usize| vec![v as i64; n];
+        let checks = [
+            (
+                "kernel_shape",
+                ints_of("kernel_shape", want(k, 2)),
+                want(k, 2),
+            ),
+            ("strides", ints_of("strides", want(1, 2)), want(c.stride, 2)),
+            ("pads", ints_of("pads", want(0, 4)), want(c.pad, 4)),
+            ("dilations", ints_of("dilations", want(1, 2)), want(1, 2)),
+        ];
+        for (name, got, expected) in checks {
+            if got != expected {
+                bail!(
+                    "Conv node `{nm}` (our `{}`): {name} {got:?}, expected {expected:?}",
+                    c.name
+                );
+            }
+        }
+        if attr("group").and_then(|a| a.i).unwrap_or(1) != 1 {
+            bail!("Conv node `{nm}` (our `{}`): grouped convolution", c.name);
+        }
+        let w_name = node
+            .input
+            .get(1)
+            .with_context(|| format!("Conv node `{nm}` has no weight"))?;
+        let (dims, w) = constant(w_name, &nm)?;
+        if dims != [co, ci, k, k] {
+            bail!(
+                "Conv node `{nm}` (our `{}`): weight shape {dims:?}, expected {:?}",
+                c.name,
+                [co, ci, k, k]
+            );
+        }
+        let bias = match node.input.get(2).filter(|b| !b.is_empty()) {
+            Some(b) => {
+                let (dims, v) = constant(b, &nm)?;
+                if dims != [co] {
+                    bail!("Conv node `{nm}` (our `{}`): bias shape {dims:?}", c.name);
+                }
+                Some(v)
+            }
+            None => None,
+        };
+        let out = node
+            .output
+            .first()
+            .with_context(|| format!("Conv node `{nm}` has no output"))?;
+        let bn = graph
+            .node
+            .iter()
+            .find(|n| n.op_type == "BatchNormalization" && n.input.first() == Some(out));
+        insert(
+            &mut params,
+            format!("{}.weight", c.name),
+            vec![co, ci, k, k],
+            w,
+        );
+        match (c.bn, bn) {
+            (true, Some(b)) => {
+                let eps = b
+                    .attribute
+                    .iter()
+                    .find(|a| a.name == "epsilon")
+                    .and_then(|a| a.f)
+                    .unwrap_or(1e-5);
+                if eps != arch.bn_eps {
+                    bail!("BatchNormalization after `{nm}`: epsilon {eps}, architecture `{}` folds with {}", arch.name, arch.bn_eps);
+                }
+                for (i, p) in ["weight", "bias", "running_mean", "running_var"]
+                    .iter()
+                    .enumerate()
+                {
+                    let input = b.input.get(i + 1).with_context(|| {
+                        format!("BatchNormalization after `{nm}` lacks input {}", i + 1)
+                    })?;
+                    let (dims, v) = constant(input, &b.name)?;
+                    if dims != [co] {
+                        bail!("BatchNormalization after `{nm}`: `{p}` shape {dims:?}");
+                    }
+                    insert(&mut params, format!("{}.bn.{p}", c.name), vec![co], v);
+                }
+                match (c.bias, bias) {
+                    (true, Some(v)) => insert(&mut params, format!("{}.bias", c.name), vec![co], v),
+                    (false, None) => {}
+                    (true, None) => bail!("Conv node `{nm}` (our `{}`) has no bias", c.name),
+                    (false, Some(_)) => {
+                        bail!("Conv node `{nm}` has a bias our `{}` does not", c.name)
+                    }
+                }
+            }
+            (true, None) => {
+                // Folded: the convolution's own weights and bias are the folded ones.
+                c.bn = false;
+                c.bias = true;
+                insert(
+                    &mut params,
+                    format!("{}.bias", c.name),
+                    vec![co],
+                    bias.unwrap_or_else(|| vec![0.0; co]),
+                );
+            }
+            (false, Some(_)) => bail!(
+                "Conv node `{nm}` is followed by a BatchNormalization our `{}` does not have",
+                c.name
+            ),
+            (false, None) => match (c.bias, bias) {
+                (true, Some(v)) => insert(&mut params, format!("{}.bias", c.name), vec![co], v),
+                // A zero bias is no bias (exporters that fold write one for every Conv).
+                (false, None) => {}
+                (false, Some(v)) if v.iter().all(|&x| x == 0.0) => {}
+                (true, None) => bail!("Conv node `{nm}` (our `{}`) has no bias", c.name),
+                (false, Some(_)) => bail!("Conv node `{nm}` has a bias our `{}` does not", c.name),
+            },
+        }
+    }
+    if out_arch != *arch {
+        out_arch.name = format!("{}-folded", arch.name);
+    }
+    out_arch.validate()?;
+    Ok((out_arch, params, report))
 }
 
 /// One tensor of a state dict to write: upstream name, shape, values.
@@ -543,6 +769,120 @@ mod tests {
             }
         }
         assert!(refused > 100, "refused {refused}, read {read}");
+    }
+
+    fn bits(p: &FloatParams) -> Vec<(String, Vec<u32>)> {
+        p.tensors
+            .iter()
+            .map(|(k, t)| (k.clone(), t.data.iter().map(|v| v.to_bits()).collect()))
+            .collect()
+    }
+
+    #[test]
+    fn onnx_with_batch_norm_imports_the_weights_bit_for_bit_whatever_the_names() {
+        use crate::model::onnx::{build, ExportOptions};
+        use prost::Message;
+        let (arch, params) = r18();
+        let mut model = build(&arch, &params, &ExportOptions { keep_bn: true }).unwrap();
+        let (a, p, report) = read_onnx(&model.encode_to_vec(), &arch).unwrap();
+        assert_eq!(a, arch);
+        assert_eq!(bits(&p), bits(&params));
+        assert_eq!(report.tensors, 112);
+        // Anonymous constant names, as torch.onnx.export gives folded or renamed weights.
+        let g = model.graph.as_mut().unwrap();
+        let rename: BTreeMap<String, String> = g
+            .initializer
+            .iter()
+            .enumerate()
+            .map(|(i, t)| (t.name.clone(), format!("onnx::Conv_{i}")))
+            .collect();
+        for t in &mut g.initializer {
+            t.name = rename[&t.name].clone();
+        }
+        for n in &mut g.node {
+            for i in &mut n.input {
+                if let Some(r) = rename.get(i) {
+                    *i = r.clone();
+                }
+            }
+        }
+        let (_, p2, _) = read_onnx(&model.encode_to_vec(), &arch).unwrap();
+        assert_eq!(bits(&p2), bits(&params));
+    }
+
+    #[test]
+    fn onnx_with_folded_batch_norm_runs_as_the_original() {
+        use crate::model::float_ref::FloatModel;
+        use crate::model::onnx::{export, ExportOptions};
+        let (arch, params) = r18();
+        let bytes = export(&arch, &params, &ExportOptions { keep_bn: false }).unwrap();
+        let (a, p, _) = read_onnx(&bytes, &arch).unwrap();
+        for (folded, c) in a.convs().zip(arch.convs()) {
+            assert_eq!(
+                (folded.bn, folded.bias),
+                (false, c.bn || c.bias),
+                "{}",
+                c.name
+            );
+        }
+        let s = &synthetic_samples(crate::model::calib::HELD_OUT, 1)[0];
+        let want = FloatModel::new(&arch, &params)
+            .unwrap()
+            .forward(&s.depth, &s.obs)
+            .unwrap();
+        let got = FloatModel::new(&a, &p)
+            .unwrap()
+            .forward(&s.depth, &s.obs)
+            .unwrap();
+        let b = |h: &[f32]| h.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        assert_eq!(b(&got), b(&want));
+    }
+
+    #[test]
+    fn onnx_mismatches_name_the_node() {
+        use crate::model::onnx::{build, pb, ExportOptions};
+        use prost::Message;
+        let (arch, params) = r18();
+        let model = build(&arch, &params, &ExportOptions { keep_bn: true }).unwrap();
+        let err =
+            |m: &pb::ModelProto| format!("{:#}", read_onnx(&m.encode_to_vec(), &arch).unwrap_err());
+        let mut m = model.clone();
+        let conv = m
+            .graph
+            .as_mut()
+            .unwrap()
+            .node
+            .iter_mut()
+            .find(|n| n.name == "layer2.0.conv1")
+            .unwrap();
+        conv.attribute
+            .iter_mut()
+            .find(|a| a.name == "strides")
+            .unwrap()
+            .ints = vec![1, 1];
+        let e = err(&m);
+        assert!(
+            e.contains("`layer2.0.conv1`") && e.contains("strides [1, 1]"),
+            "{e}"
+        );
+        let mut m = model.clone();
+        m.graph.as_mut().unwrap().node.retain(|n| n.name != "out");
+        assert!(err(&m).contains("24 Conv nodes"), "{}", err(&m));
+        let mut m = model.clone();
+        m.graph.as_mut().unwrap().initializer[0].data_location = 1;
+        assert!(err(&m).contains("external file"), "{}", err(&m));
+        let mut m = model.clone();
+        let bn = m
+            .graph
+            .as_mut()
+            .unwrap()
+            .node
+            .iter_mut()
+            .find(|n| n.op_type == "BatchNormalization")
+            .unwrap();
+        bn.attribute[0].f = Some(1e-3);
+        assert!(err(&m).contains("epsilon 0.001"), "{}", err(&m));
+        assert!(read_onnx(b"not a protobuf \xff\xff", &arch).is_err());
     }
 
     /// A xorshift64 stream (the test needs no statistical quality).

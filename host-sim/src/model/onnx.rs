@@ -21,7 +21,7 @@
 //!
 //! ## The protobuf
 //!
-//! [`pb`] declares the part of `onnx.proto` this export writes, with prost's derive and the
+//! [`pb`] declares the part of `onnx.proto` this export writes (and `yopo import` reads), with prost's derive and the
 //! field numbers of that file; proto3 leaves unset fields out of the bytes, so the subset is a
 //! valid ONNX model. The tests decode what they write and onnxruntime runs it
 //! (`tests/tests/onnx_onnxruntime.rs`).
@@ -146,7 +146,7 @@ pub mod pb {
         pub attribute: Vec<AttributeProto>,
     }
 
-    /// `AttributeProto` (the float, int and ints kinds).
+    /// `AttributeProto` (the float, int, ints and tensor kinds).
     #[derive(Clone, PartialEq, prost::Message)]
     pub struct AttributeProto {
         /// Attribute name.
@@ -158,6 +158,9 @@ pub mod pb {
         /// Int value.
         #[prost(int64, optional, tag = "3")]
         pub i: Option<i64>,
+        /// Tensor value (a `Constant` node's `value`; read only).
+        #[prost(message, optional, tag = "5")]
+        pub t: Option<TensorProto>,
         /// Ints value.
         #[prost(int64, repeated, tag = "8")]
         pub ints: Vec<i64>,
@@ -175,12 +178,18 @@ pub mod pb {
         /// Element type (`FLOAT`).
         #[prost(int32, tag = "2")]
         pub data_type: i32,
+        /// Elements of a `FLOAT` tensor written without `raw_data`.
+        #[prost(float, repeated, tag = "4")]
+        pub float_data: Vec<f32>,
         /// Name.
         #[prost(string, tag = "8")]
         pub name: String,
         /// Elements, row-major, little-endian.
         #[prost(bytes = "vec", tag = "9")]
         pub raw_data: Vec<u8>,
+        /// Where the data is: 0 in this message, 1 in an external file (read: refused).
+        #[prost(int32, tag = "14")]
+        pub data_location: i32,
     }
 
     /// `ValueInfoProto`.
@@ -274,6 +283,7 @@ fn tensor(name: String, dims: &[usize], data: &[f32]) -> pb::TensorProto {
         data_type: pb::FLOAT,
         name,
         raw_data: data.iter().flat_map(|v| v.to_le_bytes()).collect(),
+        ..Default::default()
     }
 }
 
