@@ -293,7 +293,10 @@ pub fn read_onnx(bytes: &[u8], arch: &Arch) -> Result<(Arch, FloatParams, Import
         } else {
             f32s(&t.raw_data)
         };
-        let n: usize = dims.iter().product();
+        let n = dims
+            .iter()
+            .try_fold(1usize, |a, &d| a.checked_mul(d))
+            .with_context(|| format!("tensor `{}`: shape {dims:?} overflows", t.name))?;
         if data.len() != n || (!t.raw_data.is_empty() && t.raw_data.len() != 4 * n) {
             bail!(
                 "tensor `{}` holds {} values for shape {dims:?}",
@@ -883,6 +886,31 @@ mod tests {
         bn.attribute[0].f = Some(1e-3);
         assert!(err(&m).contains("epsilon 0.001"), "{}", err(&m));
         assert!(read_onnx(b"not a protobuf \xff\xff", &arch).is_err());
+    }
+
+    #[test]
+    fn damaged_onnx_files_are_errors_not_panics() {
+        use crate::model::onnx::{export, ExportOptions};
+        let arch = Arch::load(&repo_path("weights/arch/compact.json")).unwrap();
+        let params = random_params(&arch, 4, &synthetic_samples(0, 1)).unwrap();
+        let good = export(&arch, &params, &ExportOptions { keep_bn: true }).unwrap();
+        assert!(read_onnx(&good, &arch).is_ok());
+        // Mutations in the first 64 KiB hit the graph's structure and the first weights.
+        let mut rng = fastrand_like(0x0E1);
+        let mut refused = 0;
+        for case in 0..300 {
+            let mut bytes = good.clone();
+            if case % 3 == 0 {
+                bytes.truncate((rng() as usize) % bytes.len());
+            } else {
+                for _ in 0..1 + case % 4 {
+                    let i = (rng() as usize) % bytes.len().min(65_536);
+                    bytes[i] ^= 1 << (rng() % 8);
+                }
+            }
+            refused += usize::from(read_onnx(&bytes, &arch).is_err());
+        }
+        assert!(refused > 100, "refused {refused}");
     }
 
     /// A xorshift64 stream (the test needs no statistical quality).
