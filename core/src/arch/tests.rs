@@ -224,8 +224,8 @@ fn dsp_equals_reference_on_random_shapes() {
 fn every_run_length_and_depth_tail() {
     // 1-3 leftover pixels, depth % 8 in 0..8, 4 / 2 / 1 pixels per buffer.
     let mut rng = fastrand::Rng::with_seed(7);
-    for (in_c, k) in [
-        (1usize, 3usize),
+    let shapes = [
+        (1, 3),
         (2, 3),
         (3, 1),
         (4, 1),
@@ -234,12 +234,24 @@ fn every_run_length_and_depth_tail() {
         (130, 3),
         (260, 3),
         (511, 3),
-    ] {
-        for out_w in 1..=6 {
-            let c = row_case(&mut rng, in_c, k, out_w);
+    ];
+    check_row_cases(&mut rng, dsp::conv2d, &shapes, 6);
+}
+
+/// `kernel` equals the reference on one output row of every width `1..=max_w` for each
+/// `(in_c, k)`: every run length and leftover pixel count against every depth tail.
+fn check_row_cases(
+    rng: &mut fastrand::Rng,
+    kernel: ConvFn,
+    shapes: &[(usize, usize)],
+    max_w: usize,
+) {
+    for &(in_c, k) in shapes {
+        for out_w in 1..=max_w {
+            let c = row_case(rng, in_c, k, out_w);
             let want = run(&c, reference::conv2d).unwrap();
             assert_eq!(
-                run(&c, dsp::conv2d).unwrap(),
+                run(&c, kernel).unwrap(),
                 want,
                 "in_c {in_c} k {k} out_w {out_w}"
             );
@@ -316,8 +328,8 @@ fn avx2_equals_reference_on_random_shapes() {
     assert!(outputs > 20_000, "{outputs}");
     assert!(distinct.len() > 200, "{}", distinct.len());
     // Every depth tail (depth % 16) and every run length (1-4 pixels, and leftovers).
-    for (in_c, k) in [
-        (1usize, 3usize),
+    let shapes = [
+        (1, 3),
         (1, 5),
         (3, 1),
         (7, 1),
@@ -325,17 +337,8 @@ fn avx2_equals_reference_on_random_shapes() {
         (16, 1),
         (17, 1),
         (33, 3),
-    ] {
-        for out_w in 1..=9 {
-            let c = row_case(&mut rng, in_c, k, out_w);
-            let want = run(&c, reference::conv2d).unwrap();
-            assert_eq!(
-                run(&c, x86::conv2d).unwrap(),
-                want,
-                "in_c {in_c} k {k} out_w {out_w}"
-            );
-        }
-    }
+    ];
+    check_row_cases(&mut rng, x86::conv2d, &shapes, 9);
     // Too deep: refused here, answered by the dispatcher's portable path.
     let mut c = random_case(&mut rng, false);
     c.g = ConvGeometry {

@@ -168,6 +168,8 @@ pub struct FoldedConv {
     pub bias: Vec<f32>,
     /// `w_kc` as the kernel's 16-channel tiles, `[tile][depth][16]`.
     w_tiles: Vec<Vec<[f32; TILE_CO]>>,
+    /// `bias` in the same tiles, zero past the last channel.
+    bias_tiles: Vec<[f32; TILE_CO]>,
 }
 
 impl FoldedConv {
@@ -208,11 +210,16 @@ impl FoldedConv {
     /// A convolution from `[kh][kw][ci][co]` weights and its bias.
     pub fn new(conv: Conv, w_kc: Vec<f32>, bias: Vec<f32>) -> FoldedConv {
         let w_tiles = weight_tiles(&w_kc, conv.out_channels);
+        let bias_tiles = weight_tiles(&bias, conv.out_channels)
+            .into_iter()
+            .flatten()
+            .collect();
         FoldedConv {
             conv,
             w_kc,
             bias,
             w_tiles,
+            bias_tiles,
         }
     }
 }
@@ -316,8 +323,6 @@ pub fn conv2d(x: &[f32], s: Shape, f: &FoldedConv) -> Vec<f32> {
     let (k, ci, co) = (c.kernel, s.c, o.c);
     let kk = k * k * ci;
     let tiles = &f.w_tiles;
-    let mut bias = f.bias.clone();
-    bias.resize(tiles.len() * TILE_CO, 0.0);
     let mut out = vec![0.0f32; o.len()];
     let direct = k == 1 && c.stride == 1 && c.pad == 0;
     let mut col = vec![0.0f32; if direct { 0 } else { TILE_PIX * kk }];
@@ -356,12 +361,9 @@ pub fn conv2d(x: &[f32], s: Shape, f: &FoldedConv) -> Vec<f32> {
                 &col[b * kk..(b + 1) * kk]
             }
         });
-        for (t, w) in tiles.iter().enumerate() {
+        for (t, (w, bias)) in tiles.iter().zip(&f.bias_tiles).enumerate() {
             let o0 = t * TILE_CO;
-            let mut acc: Acc = [[0.0; TILE_CO]; TILE_PIX];
-            for a in acc.iter_mut() {
-                a.copy_from_slice(&bias[o0..o0 + TILE_CO]);
-            }
+            let mut acc: Acc = [*bias; TILE_PIX];
             tile(rows, w, &mut acc);
             let n = TILE_CO.min(co - o0);
             for (b, a) in acc.iter().enumerate().take(nb) {

@@ -467,9 +467,7 @@ pub fn read_onnx(bytes: &[u8], arch: &Arch) -> Result<(Arch, FloatParams, Import
             ),
             (false, None) => match (c.bias, bias) {
                 (true, Some(v)) => insert(&mut params, format!("{}.bias", c.name), vec![co], v),
-                // A zero bias is no bias (exporters that fold write one for every Conv).
                 (false, None) => {}
-                (false, Some(v)) if v.iter().all(|&x| x == 0.0) => {}
                 (true, None) => bail!("Conv node `{nm}` (our `{}`) has no bias", c.name),
                 (false, Some(_)) => bail!("Conv node `{nm}` has a bias our `{}` does not", c.name),
             },

@@ -359,10 +359,13 @@ fn conv_nodes(
     } else {
         let f = FoldedConv::fold(c, params, eps)?;
         weights.push(tensor(wname.clone(), &[co, ci, k, k], &folded_oihw(&f)));
-        weights.push(tensor(bname.clone(), &[co], &f.bias));
+        // Folding gives a bias where batch norm was; a convolution with neither has none.
+        if c.bias || c.bn {
+            weights.push(tensor(bname.clone(), &[co], &f.bias));
+        }
     }
     let mut inputs = vec![c.input.clone(), wname];
-    if !bn || c.bias {
+    if c.bias || (c.bn && !bn) {
         inputs.push(bname);
     }
     let last = |suffix: &str, is_last: bool| {
