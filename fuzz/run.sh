@@ -4,7 +4,7 @@
 #   fuzz/run.sh [SECONDS]     # default 60 s per target
 #   fuzz/run.sh --build       # only build the targets (what a later run would build)
 #
-# Environment: JOBS (targets run at once, default 2), TARGETS (default: all six),
+# Environment: JOBS (targets run at once, default 2), TARGETS (default: all seven),
 # KEEP=<dir> (keep the inputs each run adds in <dir>/<target>; default: a scratch directory,
 # so the committed corpus is only read). Needs nightly and cargo-fuzz
 # (`rustup toolchain install nightly`, `cargo install cargo-fuzz --locked`).
@@ -14,7 +14,7 @@ set -euo pipefail
 cd "$(dirname "$0")"
 secs=${1:-60}
 jobs=${JOBS:-2}
-targets=${TARGETS:-"blob link mavlink head preprocess planner"}
+targets=${TARGETS:-"blob link mavlink head preprocess planner recovery"}
 # Release code with debug assertions (overflow checks) on, no sanitizer: the core is safe Rust
 # on the host (its only `unsafe`, the Arm DSP module, compiles for Arm alone), so ASan would
 # only slow the search; integer overflow and out-of-bounds indexing panic either way.

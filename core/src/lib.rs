@@ -132,6 +132,7 @@ pub mod observe;
 pub mod plan;
 pub mod planner;
 pub mod preprocess;
+pub mod recovery;
 pub mod select;
 pub mod self_test;
 

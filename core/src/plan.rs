@@ -25,11 +25,28 @@
 //! | `degraded_input` | unchanged; passed through from the caller (e.g. too many invalid depth pixels) | caller's policy |
 //! | `continuity` | top-k continuity chose another than the best-scoring candidate | informational |
 //! | `invalid_config` | as `all_invalid`, with upstream limits | fix the configuration |
+//!
+//! ## Guidance
+//!
+//! [`Plan::guidance`] says how to fly the plan beyond its trajectory. Plans straight from
+//! [`plan_from_head`] carry [`Guidance::TRACK`]; the dead-end recovery
+//! ([`crate::recovery`]) sets the others:
+//!
+//! | manoeuvre | trajectory | what the flight controller should do |
+//! |---|---|---|
+//! | `track` | as the flags say | fly it as the flags say; yaw by its own policy |
+//! | `scan` | a stop in place (`braking`) | fly the stop (do not keep the previous plan), turn the heading to `yaw` |
+//! | `detour` | as the flags say | as `track`, but turn the heading to `yaw` |
+//! | `give_up` | a stop in place (`braking`) | fly the stop and hover; the planner found no way on |
+//!
+//! `yaw` is a heading about body z at plan time (rad, FLU: positive turns left), reached at
+//! the flight controller's own yaw-rate limit.
 use crate::config::PlannerConfig;
 use crate::decode::{decode_all, Candidate, RawHead};
 use crate::minco::{MincoError, Pva, Trajectory};
 use crate::observe::State;
 use crate::select::{select, Selection};
+use postcard::experimental::max_size::MaxSize;
 use serde::{Deserialize, Serialize};
 
 /// `Plan::anchor` when no candidate was chosen (braking from the current state).
@@ -167,7 +184,74 @@ impl core::fmt::Display for PlanFlags {
     }
 }
 
-/// One plan: the chosen anchor, its trajectory and score, and flags.
+/// What the flight controller does with a plan beyond tracking its trajectory (see the module
+/// docs' guidance table).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, MaxSize)]
+pub enum Manoeuvre {
+    /// Fly the trajectory as the flags say, yaw by the flight controller's own policy.
+    #[default]
+    Track,
+    /// Stop in place and turn the camera to [`Guidance::yaw`] (looking for a way on).
+    Scan,
+    /// Fly the trajectory (a detour along an obstacle) and turn to [`Guidance::yaw`].
+    Detour,
+    /// Stop in place and hover: no way on was found.
+    GiveUp,
+}
+
+impl Manoeuvre {
+    /// Every manoeuvre in wire order ([`crate::link::PlanMsg::manoeuvre`]).
+    pub const ALL: [Manoeuvre; 4] = [
+        Manoeuvre::Track,
+        Manoeuvre::Scan,
+        Manoeuvre::Detour,
+        Manoeuvre::GiveUp,
+    ];
+
+    /// The canonical (snake-case) name.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Manoeuvre::Track => "track",
+            Manoeuvre::Scan => "scan",
+            Manoeuvre::Detour => "detour",
+            Manoeuvre::GiveUp => "give_up",
+        }
+    }
+
+    /// Whether the trajectory is a stop in place the flight controller must fly even though
+    /// `braking` is set (instead of keeping its previous plan).
+    pub const fn holds(self) -> bool {
+        matches!(self, Manoeuvre::Scan | Manoeuvre::GiveUp)
+    }
+}
+
+/// How to fly a plan beyond its trajectory.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Guidance {
+    /// The manoeuvre.
+    pub manoeuvre: Manoeuvre,
+    /// Heading to turn to (rad about body z at plan time, FLU, positive left), for
+    /// [`Manoeuvre::Scan`] and [`Manoeuvre::Detour`]; 0 otherwise.
+    pub yaw: f32,
+}
+
+impl Guidance {
+    /// Track the trajectory, the flight controller's own yaw.
+    pub const TRACK: Guidance = Guidance {
+        manoeuvre: Manoeuvre::Track,
+        yaw: 0.0,
+    };
+
+    /// The heading to turn to, when the manoeuvre sets one (rad, body z at plan time).
+    pub fn yaw_target(&self) -> Option<f32> {
+        match self.manoeuvre {
+            Manoeuvre::Scan | Manoeuvre::Detour => Some(self.yaw),
+            Manoeuvre::Track | Manoeuvre::GiveUp => None,
+        }
+    }
+}
+
+/// One plan: the chosen anchor, its trajectory and score, flags and guidance.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Plan {
     /// Image index `k` of the chosen anchor, or [`NO_ANCHOR`].
@@ -178,6 +262,8 @@ pub struct Plan {
     pub score: f32,
     /// Status flags.
     pub flags: PlanFlags,
+    /// How to fly it beyond the trajectory ([`Guidance::TRACK`] unless the recovery set it).
+    pub guidance: Guidance,
 }
 
 impl Plan {
@@ -220,6 +306,7 @@ impl Plan {
             trajectory,
             score: 0.0,
             flags,
+            guidance: Guidance::TRACK,
         }
     }
 }
@@ -275,6 +362,7 @@ pub fn plan_from_selection(
             trajectory,
             score: c.score,
             flags,
+            guidance: Guidance::TRACK,
         },
         Err(_) => {
             flags.solve_failed = true;

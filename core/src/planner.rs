@@ -18,12 +18,14 @@
 use crate::blob::Model;
 use crate::camera::{Camera, CameraError, Reprojection};
 use crate::config::{ConfigError, PlannerConfig, HEAD_CHANNELS, N_ANCHORS};
+use crate::decode::decode_all;
 use crate::nn::exec::{Kernels, RunError};
 use crate::observe::{observation_map, ObserveError, State};
-use crate::plan::{plan_from_head, Plan, PlanFlags};
+use crate::plan::{plan_from_selection, Plan, PlanFlags, NO_ANCHOR};
 use crate::preprocess::{
     DepthFrame, DepthStats, PreprocessConfig, PreprocessError, Preprocessor, INPUT_PIXELS,
 };
+use crate::select::select;
 use crate::self_test::SelfTestError;
 
 /// Arena bytes reserved for the quantized depth image (96 x 160, 4-aligned).
@@ -41,7 +43,7 @@ pub enum Stage {
     HoleFill,
     /// Observation map and the network ([`Model::run`]).
     Backbone,
-    /// Decode, MINCO, scoring and selection ([`plan_from_head`]).
+    /// Decode, MINCO, scoring and selection ([`crate::plan::plan_from_head`]).
     Decode,
     /// After the last stage.
     Done,
@@ -106,6 +108,9 @@ pub struct PlanReport {
     pub depth: Option<DepthStats>,
     /// The raw head output the plan was decoded from (HWC, `k * 35 + ch`).
     pub head: [f32; N_ANCHORS * HEAD_CHANNELS],
+    /// Bit `k` set when candidate `k`'s corridor was admitted ([`crate::select`]); what the
+    /// dead-end recovery ([`crate::recovery`]) reads as free and blocked directions.
+    pub admitted: u16,
 }
 
 /// The int8 YOPO-MINCO planner over a validated model.
@@ -346,13 +351,22 @@ impl<'a> Planner<'a> {
                 other => PlannerError::Run(other),
             })?;
         on_stage(Stage::Decode);
-        let plan = plan_from_head(&self.config, state, &head, self.previous.as_ref(), flags_in);
+        // `plan_from_head`, keeping the selection's admission mask.
+        let candidates = decode_all(&self.config, &head);
+        let previous_inner = self
+            .previous
+            .as_ref()
+            .filter(|p| p.anchor != NO_ANCHOR)
+            .map(Plan::inner);
+        let selection = select(&self.config, &candidates, previous_inner);
+        let plan = plan_from_selection(&self.config, state, &candidates, &selection, flags_in);
         self.previous = Some(plan);
         on_stage(Stage::Done);
         Ok(PlanReport {
             plan,
             depth: None,
             head,
+            admitted: selection.admitted,
         })
     }
 }
@@ -362,7 +376,7 @@ mod tests {
     extern crate std;
     use super::*;
     use crate::nn::synth::{tiny_model, TINY_WEIGHTS_BYTES};
-    use crate::plan::NO_ANCHOR;
+    use crate::plan::plan_from_head;
     use crate::preprocess::{preprocess, DepthEncoding};
     use std::vec;
     use std::vec::Vec;

@@ -9,6 +9,7 @@
 //! | [`head`] | configuration, state and 525 raw head values (any `f32`: NaN, infinities, subnormals) | candidates finite, inner waypoints inside their frustum, the selection rule or the braking flag, plans finite and starting at the state |
 //! | [`preprocess`] | frame geometry, encoding, byte order, configuration and pixels | supported frames are accepted, others refused with the right error; int8 equals the quantized float path; statistics consistent |
 //! | [`planner`] | a frame and a state for the shipped model | the plan equals decoding its own head output; deterministic; the [`head`] invariants |
+//! | [`recovery`] | a recovery configuration and a stream of clock steps, states and admission masks | tracking passes plans through; scans and give-ups are braking stops; a detour's heading keeps the steered goal or the motion in view; steering keeps the goal's distance |
 //!
 //! Every check is a plain function, so the committed corpora (`fuzz/corpus/<target>/`) also run
 //! as ordinary tests on stable (`tests/tests/fuzz_corpora.rs`); the fuzz targets in
@@ -24,6 +25,7 @@ pub mod link;
 pub mod mavlink;
 pub mod planner;
 pub mod preprocess;
+pub mod recovery;
 
 /// A target's check: runs the decoder on fuzz input, panics when an invariant breaks.
 pub type Check = fn(&[u8]);
@@ -38,4 +40,5 @@ pub const TARGETS: &[(&str, Check)] = &[
     ("head", head::check),
     ("preprocess", preprocess::check),
     ("planner", planner::check),
+    ("recovery", recovery::check),
 ];

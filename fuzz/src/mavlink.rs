@@ -28,7 +28,7 @@ use yopo_core::link::mavlink::{
 };
 use yopo_core::link::PlanMsg;
 use yopo_core::minco::{Pva, Trajectory};
-use yopo_core::plan::{Plan, PlanFlags};
+use yopo_core::plan::{Guidance, Manoeuvre, Plan, PlanFlags};
 
 use crate::bytes::Reader;
 
@@ -187,12 +187,22 @@ fn setpoints(ep: &mut MavlinkEndpoint, now: u64) {
     let Ok(trajectory) = Trajectory::solve(&head, [2.0, 0.0, 0.0], &tail, [1.0, 1.0]) else {
         return;
     };
-    for flags in [PlanFlags::NONE, PlanFlags::BRAKING] {
+    for (flags, manoeuvre) in [
+        (PlanFlags::NONE, Manoeuvre::Track),
+        (PlanFlags::BRAKING, Manoeuvre::Track),
+        (PlanFlags::NONE, Manoeuvre::Detour),
+        (PlanFlags::BRAKING, Manoeuvre::Scan),
+        (PlanFlags::BRAKING, Manoeuvre::GiveUp),
+    ] {
         let plan = Plan {
             anchor: 7,
             trajectory,
             score: 1.0,
             flags,
+            guidance: Guidance {
+                manoeuvre,
+                yaw: 0.5,
+            },
         };
         let msg = PlanMsg::from_plan(0, &state, &plan);
         let mut out = [0u8; MAX_FRAME];

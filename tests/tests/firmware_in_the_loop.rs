@@ -49,3 +49,54 @@ fn the_image_flies_an_episode_and_every_plan_is_the_host_cores() {
     }
     let _ = std::fs::remove_dir_all(&out);
 }
+
+/// The image's dead-end recovery in the loop: in front of a wall (walls, seed 10000, 6 m/s) it
+/// scans and detours, and every one of those plans (guidance included) is the host core's.
+#[test]
+#[ignore = "needs qemu-system-arm and the thumbv7em-none-eabihf target (run by .ci/run)"]
+fn the_image_scans_and_detours_as_the_host_core_does() {
+    let out = std::env::temp_dir().join(format!("yopo-fil-walls-{}", std::process::id()));
+    let out_s = out.display().to_string();
+    let weights = repo_path("weights");
+    let weights = weights.display().to_string();
+    let cli = Cli::parse_from([
+        "yopo",
+        "sim",
+        "--planner",
+        "firmware",
+        "--weights-dir",
+        &weights,
+        "--mazes",
+        "walls",
+        "--seeds",
+        "1",
+        "--scenarios",
+        "straight",
+        "--speeds",
+        "6",
+        "--densities",
+        "1",
+        "--max-flight-s",
+        "10",
+        "--threads",
+        "1",
+        "--no-pictures",
+        "--out",
+        &out_s,
+    ]);
+    yopo_host::cli::run(cli).expect("the firmware run");
+    let text = std::fs::read_to_string(out.join("firmware/firmware.json")).unwrap();
+    let s: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(s["mismatches"].as_u64(), Some(0));
+    let csv = std::fs::read_to_string(out.join("firmware/episodes.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let row: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let field = |name: &str| -> u32 {
+        let i = header.iter().position(|h| *h == name).unwrap();
+        row[i].parse().unwrap()
+    };
+    assert!(field("scan_frames") >= 3, "{csv}");
+    assert!(field("detour_frames") >= 10, "{csv}");
+    let _ = std::fs::remove_dir_all(&out);
+}

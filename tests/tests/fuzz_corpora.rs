@@ -9,8 +9,10 @@
 //! Files found by fuzzing (`cargo fuzz cmin`-ed) sit beside them under their hash names.
 use glam::{Quat, Vec3};
 use std::path::{Path, PathBuf};
+use yopo_core::anchor::column_yaw;
 use yopo_core::blob::Model;
 use yopo_core::config::PlannerConfig;
+use yopo_core::config::GRID_COLS;
 use yopo_core::decode::RAW_LEN;
 use yopo_core::link::{
     encode, Fault, FaultCode, Health, Heartbeat, Message, PlanMsg, Role, StateMsg,
@@ -21,6 +23,7 @@ use yopo_core::observe::State;
 use yopo_core::plan::{plan_from_head, PlanFlags};
 use yopo_core::planner::Planner;
 use yopo_core::preprocess::{DepthEncoding, DepthFrame, INPUT_PIXELS};
+use yopo_core::recovery::{Recovery, RecoveryConfig};
 use yopo_core::self_test::{seal, sealed_len, DEFAULT_SEED};
 use yopo_host::model::arch::repo_path;
 use yopo_host::world::camera::DepthCamera;
@@ -240,6 +243,59 @@ fn seeds() -> Vec<(&'static str, String, Vec<u8>)> {
         "head",
         "zeros".into(),
         yopo_fuzz::head::input(6.0, &state(0), &[0.0; RAW_LEN], None),
+    ));
+
+    // Recovery flights: open, a dead end that gives up, a wall open to the right that the
+    // camera turns to (the heading follows the plans at 90 deg/s, a plan every 100 ms).
+    let all = (1u16 << 15) - 1;
+    let open: Vec<_> = (0..30)
+        .map(|_| (100_000, [2.0, 0.0, 0.0], [20.0, 0.0, 0.0], all))
+        .collect();
+    out.push(("recovery", "open".into(), yopo_fuzz::recovery::input(&open)));
+    let dead: Vec<_> = (0..120)
+        .map(|_| (100_000, [0.0; 3], [20.0, 0.0, 0.0], 0))
+        .collect();
+    out.push((
+        "recovery",
+        "dead-end".into(),
+        yopo_fuzz::recovery::input(&dead),
+    ));
+    let cfg = PlannerConfig::UPSTREAM;
+    let mut rec = Recovery::new(RecoveryConfig::DEFAULT, &cfg).expect("recovery");
+    let mut heading = 0.0f32;
+    let mut wall = Vec::new();
+    for i in 0..150u64 {
+        let mut m = 0u16;
+        for c in 0..GRID_COLS {
+            let b = (heading + column_yaw(&cfg, c) + std::f32::consts::PI)
+                .rem_euclid(2.0 * std::f32::consts::PI)
+                - std::f32::consts::PI;
+            if (-2.1..-1.0).contains(&b) {
+                m |= 0b100001000010000 >> (GRID_COLS - 1 - c);
+            }
+        }
+        let goal = [20.0 * (-heading).cos(), 20.0 * (-heading).sin(), 0.0];
+        let st = State {
+            vel: [0.0; 3],
+            acc: [0.0; 3],
+            goal,
+        };
+        let plan = rec.update(
+            i * 100_000,
+            &cfg,
+            &st,
+            &plan_from_head(&cfg, &st, &[0.0; RAW_LEN], None, PlanFlags::default()),
+            m,
+        );
+        if let Some(y) = plan.guidance.yaw_target() {
+            heading += y.clamp(-0.157, 0.157);
+        }
+        wall.push((100_000, [0.0; 3], goal, m));
+    }
+    out.push((
+        "recovery",
+        "wall-open-right".into(),
+        yopo_fuzz::recovery::input(&wall),
     ));
     out
 }

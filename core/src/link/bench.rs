@@ -171,6 +171,9 @@ pub struct Report {
     pub backbone: u64,
     /// Instructions of decoding, MINCO, scoring and selection.
     pub decode: u64,
+    /// Instructions of the dead-end recovery ([`crate::recovery::Recovery`]: steering the
+    /// state, updating its memory, choosing the manoeuvre).
+    pub recovery: u64,
     /// Instructions from the frame's last byte received to the plan handed to the link.
     pub total: u64,
 }

@@ -118,7 +118,7 @@ pub fn decode(encoded: &[u8]) -> Result<Message, LinkError> {
         return Err(LinkError::NonCanonical);
     }
     if let Message::Plan(p) = &msg {
-        if p.flags & flag_bits::RESERVED != 0 {
+        if p.flags & flag_bits::RESERVED != 0 || !p.yaw.is_finite() {
             return Err(LinkError::Invalid);
         }
     }

@@ -16,7 +16,7 @@
 //! the protocol version: a new field, a reordering or a new enum variant bumps it.
 use crate::minco::Trajectory;
 use crate::observe::State;
-use crate::plan::{Plan, PlanFlags};
+use crate::plan::{Guidance, Manoeuvre, Plan, PlanFlags};
 use postcard::experimental::max_size::MaxSize;
 use serde::{Deserialize, Serialize};
 
@@ -157,6 +157,11 @@ pub struct PlanMsg {
     pub durations: [f32; 2],
     /// Bernstein control points `[piece][axis][i]` (m), FLU body frame at plan time.
     pub control: [[[f32; 6]; 3]; 2],
+    /// What to do beyond tracking the trajectory ([`Guidance::manoeuvre`]).
+    pub manoeuvre: Manoeuvre,
+    /// Heading to turn to for `scan` and `detour` (rad about body z at plan time, FLU,
+    /// positive left; [`Guidance::yaw`]).
+    pub yaw: f32,
 }
 
 impl PlanMsg {
@@ -171,6 +176,8 @@ impl PlanMsg {
             score: plan.score,
             durations: plan.trajectory.durations,
             control: plan.trajectory.control,
+            manoeuvre: plan.guidance.manoeuvre,
+            yaw: plan.guidance.yaw,
         }
     }
 
@@ -195,6 +202,10 @@ impl PlanMsg {
             },
             score: self.score,
             flags: flags_from_byte(self.flags),
+            guidance: Guidance {
+                manoeuvre: self.manoeuvre,
+                yaw: self.yaw,
+            },
         }
     }
 }
@@ -289,6 +300,9 @@ pub enum FaultCode {
     LinkErrors,
     /// An inference took longer than the planner's budget; `detail`: its length (µs).
     InferenceOverrun,
+    /// The dead-end recovery found no way on and hovers ([`crate::recovery`]); `detail`:
+    /// how long it searched (ms).
+    NoWayOn,
 }
 
 /// A fault event: both ways, on each occurrence (a sender may rate-limit repeats to its

@@ -64,8 +64,10 @@ pub use message::{
 };
 
 /// Protocol version: the first byte of every raw frame. A receiver refuses other versions
-/// ([`LinkError::BadVersion`]). Version 2 added [`FaultCode::InferenceOverrun`].
-pub const PROTOCOL_VERSION: u8 = 2;
+/// ([`LinkError::BadVersion`]). Version 2 added [`FaultCode::InferenceOverrun`]; version 3
+/// added the plan's guidance ([`PlanMsg::manoeuvre`], [`PlanMsg::yaw`]) and
+/// [`FaultCode::NoWayOn`].
+pub const PROTOCOL_VERSION: u8 = 3;
 
 /// Version and id bytes.
 pub const HEADER_LEN: usize = 2;
@@ -135,7 +137,7 @@ pub enum LinkError {
     /// The payload decodes but is not the message's one encoding (for example an over-long
     /// varint).
     NonCanonical,
-    /// A field is outside its domain (reserved plan-flag bits set).
+    /// A field is outside its domain (reserved plan-flag bits set, a non-finite plan yaw).
     Invalid,
     /// Encoding: the output buffer is too small.
     BufferTooSmall,

@@ -394,6 +394,8 @@ mod tests {
             score: 0.9,
             durations: [0.8, 0.9],
             control: [[[1.5; 6]; 3]; 2],
+            manoeuvre: crate::plan::Manoeuvre::Detour,
+            yaw: 0.4,
         });
         let hb = Message::Heartbeat(Heartbeat {
             seq: 3,

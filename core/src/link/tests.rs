@@ -4,7 +4,7 @@ use super::message::*;
 use super::*;
 use crate::config::PlannerConfig;
 use crate::decode::RAW_LEN;
-use crate::plan::{plan_from_head, PlanFlags};
+use crate::plan::{plan_from_head, Guidance, Manoeuvre, Plan, PlanFlags};
 use postcard::experimental::max_size::MaxSize;
 use proptest::prelude::*;
 extern crate std;
@@ -26,7 +26,13 @@ fn plan_msg() -> PlanMsg {
         *v = ((i * 37 % 101) as f32 / 50.0) - 1.0;
     }
     let s = state_msg();
-    let plan = plan_from_head(&cfg, &s.state(), &raw, None, PlanFlags::default());
+    let plan = Plan {
+        guidance: Guidance {
+            manoeuvre: Manoeuvre::Detour,
+            yaw: -0.25,
+        },
+        ..plan_from_head(&cfg, &s.state(), &raw, None, PlanFlags::default())
+    };
     PlanMsg::from_plan(u32::MAX, &s, &plan)
 }
 
@@ -109,13 +115,16 @@ fn every_message_round_trips_within_its_compile_time_size() {
 fn frame_sizes_are_the_documented_ones() {
     // docs/INTEGRATION.md and the transports' timing notes quote these.
     assert_eq!(StateMsg::POSTCARD_MAX_SIZE, 5 + 10 + 36);
-    assert_eq!(PlanMsg::POSTCARD_MAX_SIZE, 5 + 5 + 10 + 1 + 1 + 4 + 8 + 144);
+    assert_eq!(
+        PlanMsg::POSTCARD_MAX_SIZE,
+        5 + 5 + 10 + 1 + 1 + 4 + 8 + 144 + 1 + 4
+    );
     assert_eq!(max_frame_len(MessageId::State), 59);
-    assert_eq!(max_frame_len(MessageId::Plan), 186);
+    assert_eq!(max_frame_len(MessageId::Plan), 191);
     assert_eq!(max_frame_len(MessageId::Heartbeat), 30);
     assert_eq!(max_frame_len(MessageId::Fault), 29);
-    assert_eq!(MAX_ENCODED_FRAME, 186);
-    assert_eq!(DECODER_BUFFER_LEN, 185);
+    assert_eq!(MAX_ENCODED_FRAME, 191);
+    assert_eq!(DECODER_BUFFER_LEN, 190);
 }
 
 #[test]
@@ -182,12 +191,36 @@ fn truncated_frames_are_typed_errors() {
 
 #[test]
 fn well_formed_frames_with_bad_contents_get_their_own_errors() {
-    // A peer of the previous version (1: no `InferenceOverrun`) or of a later one is refused,
-    // whatever its payload, before the payload is read.
-    for v in [0, 1, PROTOCOL_VERSION + 1, 0xFF] {
+    // A peer of an earlier version (1: no `InferenceOverrun`; 2: plans without guidance) or of
+    // a later one is refused, whatever its payload, before the payload is read.
+    for v in [0, 1, 2, PROTOCOL_VERSION + 1, 0xFF] {
         let (f, n) = forge(v, 0x01, &[0; 10]);
         assert_eq!(decode(&f[..n]), Err(LinkError::BadVersion(v)));
     }
+    // A version-2 plan (the same fields without `manoeuvre` and `yaw`): refused by its
+    // version; with this version's byte, its payload is a plan cut short.
+    let p = plan_msg();
+    let mut pl = [0u8; 256];
+    let k = postcard::to_slice(&p, &mut pl).unwrap().len();
+    let v2 = &pl[..k - 5];
+    let (f, n) = forge(2, 0x02, v2);
+    assert_eq!(decode(&f[..n]), Err(LinkError::BadVersion(2)));
+    let (f, n) = forge(PROTOCOL_VERSION, 0x02, v2);
+    assert!(matches!(decode(&f[..n]), Err(LinkError::Postcard(_))));
+    // A manoeuvre this version does not know, and a NaN yaw.
+    let (f, n) = forge(
+        PROTOCOL_VERSION,
+        0x02,
+        &[&pl[..k - 5], &[4, 0, 0, 0, 0]].concat(),
+    );
+    assert!(matches!(decode(&f[..n]), Err(LinkError::Postcard(_))));
+    let nan = PlanMsg {
+        yaw: f32::NAN,
+        ..plan_msg()
+    };
+    let k = postcard::to_slice(&nan, &mut pl).unwrap().len();
+    let (f, n) = forge(PROTOCOL_VERSION, 0x02, &pl[..k]);
+    assert_eq!(decode(&f[..n]), Err(LinkError::Invalid));
     let overrun = Message::Fault(Fault {
         seq: 1,
         code: FaultCode::InferenceOverrun,
@@ -462,11 +495,13 @@ proptest! {
         prop_assert_eq!(accepted, expected);
     }
 
-    /// Any plan round-trips bit for bit; reserved flag bits are refused.
+    /// Any plan round-trips bit for bit, its guidance included; reserved flag bits and a
+    /// non-finite yaw are refused.
     #[test]
     fn arbitrary_plans_round_trip(
         seq in any::<u32>(), state_seq in any::<u32>(), ts in any::<u64>(), anchor in any::<u8>(),
-        flags in any::<u8>(), words in proptest::collection::vec(any::<u32>(), 39),
+        flags in any::<u8>(), words in proptest::collection::vec(any::<u32>(), 40),
+        manoeuvre in 0usize..4,
     ) {
         let f = |i: usize| f32::from_bits(words[i]);
         let mut control = [[[0.0f32; 6]; 3]; 2];
@@ -476,16 +511,22 @@ proptest! {
         let m = PlanMsg {
             seq, state_seq, state_timestamp_us: ts, anchor, flags,
             score: f(0), durations: [f(1), f(2)], control,
+            manoeuvre: Manoeuvre::ALL[manoeuvre], yaw: f(39),
         };
         let (out, n) = frame(&Message::Plan(m));
         prop_assert!(n <= max_frame_len(MessageId::Plan));
         match decode(&out[..n - 1]) {
             Ok(Message::Plan(back)) => {
                 prop_assert_eq!(flags & flag_bits::RESERVED, 0);
+                prop_assert!(f(39).is_finite());
+                prop_assert_eq!(back.plan().guidance.manoeuvre, Manoeuvre::ALL[manoeuvre]);
+                prop_assert_eq!(back.plan().guidance.yaw.to_bits(), words[39]);
                 let (again, k) = frame(&Message::Plan(back));
                 prop_assert_eq!(&again[..k], &out[..n]);
             }
-            Err(LinkError::Invalid) => prop_assert_ne!(flags & flag_bits::RESERVED, 0),
+            Err(LinkError::Invalid) => prop_assert!(
+                flags & flag_bits::RESERVED != 0 || !f(39).is_finite()
+            ),
             other => prop_assert!(false, "{:?}", other),
         }
     }

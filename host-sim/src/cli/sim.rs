@@ -34,6 +34,7 @@ use clap::{Args, ValueEnum};
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use yopo_core::preprocess::Resample;
+use yopo_core::recovery::RecoveryConfig;
 
 /// Which planner to fly.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -151,6 +152,12 @@ pub struct SimArgs {
     /// autopilot at `--baud`).
     #[arg(long, value_delimiter = ',', default_value = "native", value_parser = ["native", "mavlink"])]
     pub fc: Vec<String>,
+    /// The dead-end recovery around the learned planners (comma-separated, each flies the same
+    /// episodes): `on` (the firmware's behaviour: scan and detour when no candidate has been
+    /// admitted for a while) or `off` (the bare planner, labelled `-norecovery`). The baseline
+    /// always flies bare.
+    #[arg(long, value_delimiter = ',', default_value = "on", value_parser = ["on", "off"])]
+    pub recovery: Vec<String>,
     /// `--fc mavlink`: both ends sign their frames (MAVLink 2 signing, a simulator key).
     #[arg(long)]
     pub mavlink_signing: bool,
@@ -520,14 +527,30 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
     let n = worlds * spec.seeds.len() * spec.scenarios.len() * spec.speeds.len() * densities;
     let n = args.episodes.map_or(n, |m| m.min(n));
     let mut results: Vec<(PlannerChoice, String, SuiteResult)> = Vec::new();
-    let runs_of = choices
-        .iter()
-        .flat_map(|&c| args.fc.iter().map(move |fc| (c, fc.as_str())));
-    for (choice, fc) in runs_of {
-        // Each run's episodes, table and pictures in out/sim/<planner>[-mavlink]/.
+    let learned = |c: PlannerChoice| matches!(c, PlannerChoice::Int8 | PlannerChoice::Float);
+    let mut runs_of = Vec::new();
+    for &c in &choices {
+        for fc in &args.fc {
+            for r in &args.recovery {
+                runs_of.push((c, fc.as_str(), learned(c) && r == "on"));
+            }
+        }
+    }
+    let mut flown: Vec<(PlannerChoice, &str, bool)> = Vec::new();
+    for (choice, fc, recovering) in runs_of {
+        if flown.contains(&(choice, fc, recovering)) {
+            continue;
+        }
+        flown.push((choice, fc, recovering));
+        // Each run's episodes, table and pictures in out/sim/<planner>[-norecovery][-mavlink]/.
+        let bare = if learned(choice) && !recovering {
+            "-norecovery"
+        } else {
+            ""
+        };
         let label = match fc {
-            "mavlink" => format!("{}-mavlink", choice.name()),
-            _ => choice.name().to_string(),
+            "mavlink" => format!("{}{bare}-mavlink", choice.name()),
+            _ => format!("{}{bare}", choice.name()),
         };
         spec.sim.fc = match fc {
             "mavlink" => FcLink::Mavlink {
@@ -568,6 +591,7 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
         let mut result = fly_suite(
             &spec,
             choice,
+            recovering.then_some(RecoveryConfig::DEFAULT),
             &models,
             args.radius,
             args.resample,
@@ -576,6 +600,9 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
         )?;
         if let Some(w) = weights {
             result.planner = format!("{} [{w}]", result.planner);
+        }
+        if learned(choice) && !recovering {
+            result.planner = format!("{} without recovery", result.planner);
         }
         if fc == "mavlink" {
             result.planner = format!("{} over MAVLink", result.planner);
@@ -742,6 +769,7 @@ fn firmware_options(
 fn fly_suite(
     spec: &SuiteSpec,
     choice: PlannerChoice,
+    recovery: Option<RecoveryConfig>,
     models: &Models,
     radius: f32,
     resample: Resample,
@@ -759,7 +787,8 @@ fn fly_suite(
                     blob.ok_or_else(|| anyhow::anyhow!("int8 planner without a blob"))?,
                     config,
                 )?
-                .with_camera(camera.as_ref(), resample)?,
+                .with_camera(camera.as_ref(), resample)?
+                .with_recovery(recovery)?,
             ),
             PlannerChoice::Firmware => Box::new(FirmwarePlanner::start(
                 firmware.ok_or_else(|| anyhow::anyhow!("firmware planner without an image"))?,
@@ -772,7 +801,8 @@ fn fly_suite(
                     float.ok_or_else(|| anyhow::anyhow!("float planner without weights"))?,
                     config,
                 )
-                .with_camera(camera.as_ref(), resample)?,
+                .with_camera(camera.as_ref(), resample)?
+                .with_recovery(recovery)?,
             ),
             _ => {
                 let params = BaselineParams {

@@ -515,6 +515,7 @@ mod tests {
             trajectory: Trajectory::solve(&head, [3.0, 0.0, 0.0], &tail, [1.5, 1.5]).unwrap(),
             score: 1.0,
             flags: Default::default(),
+            guidance: yopo_core::plan::Guidance::TRACK,
         }
     }
 

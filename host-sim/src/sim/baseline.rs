@@ -55,6 +55,7 @@ use glam::{Mat3, Vec3};
 use yopo_core::anchor::{anchors, Anchor};
 use yopo_core::config::{PlannerConfig, N_ANCHORS};
 use yopo_core::minco::{Pva, Trajectory};
+use yopo_core::plan::Guidance;
 
 /// Weights and sampling of the baseline.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
@@ -422,6 +423,7 @@ impl Planner for Baseline {
                     trajectory: s.trajectory,
                     score: -s.cost,
                     flags: PlanFlags::default(),
+                    guidance: Guidance::TRACK,
                 }
             }
             None => {
@@ -439,6 +441,7 @@ impl Planner for Baseline {
                         all_invalid: true,
                         ..PlanFlags::default()
                     },
+                    guidance: Guidance::TRACK,
                 }
             }
         }

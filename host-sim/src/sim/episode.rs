@@ -40,6 +40,7 @@ use glam::{Mat3, Vec3};
 use std::collections::VecDeque;
 use std::time::Instant;
 use yopo_core::minco::Trajectory;
+use yopo_core::plan::Manoeuvre;
 
 /// Physics rate (Hz).
 pub const PHYSICS_HZ: u32 = 600;
@@ -274,7 +275,10 @@ pub fn fly(
     let timeout_ticks = (spec.timeout * PHYSICS_HZ as f32).round() as u32;
     let mut s = QuadState::hover(spec.start, spec.start_yaw);
     let mut active = Reference::Hold(spec.start);
-    let mut pending: VecDeque<(u32, Reference)> = VecDeque::new();
+    // Plans waiting to become active: the reference (none: keep the active one) and the
+    // recovery's world heading (none: the yaw policy).
+    let mut pending: VecDeque<(u32, Option<Reference>, Option<f32>)> = VecDeque::new();
+    let mut yaw_hint: Option<f32> = None;
     // Over MAVLink: plans waiting to become the co-processor's active plan.
     let mut pending_msgs: VecDeque<(u32, yopo_core::link::StateMsg, Plan)> = VecDeque::new();
     let mut previous: Option<Plan> = None;
@@ -291,6 +295,7 @@ pub fn fly(
     let (mut plan_us_sum, mut plan_us_max, mut frames, mut braking_frames) =
         (0.0f64, 0.0f32, 0u32, 0u32);
     let mut timing = TimingStats::default();
+    let mut recovery_frames = [0u32; 3];
     let mut free_at = 0u32;
     let mut errors = StateErrors::new(params.sensing, spec.seed);
     let mut est = Estimate::EXACT;
@@ -395,6 +400,12 @@ pub fn fly(
                 plan_us_max = plan_us_max.max(us);
                 frames += 1;
                 braking_frames += plan.flags.braking as u32;
+                match plan.guidance.manoeuvre {
+                    Manoeuvre::Track => {}
+                    Manoeuvre::Scan => recovery_frames[0] += 1,
+                    Manoeuvre::Detour => recovery_frames[1] += 1,
+                    Manoeuvre::GiveUp => recovery_frames[2] += 1,
+                }
                 // Over MAVLink the plan stays on the co-processor: no plan on the wire.
                 let wire = if mavlink.is_some() {
                     0
@@ -410,19 +421,28 @@ pub fn fly(
                 let f = plan.flags;
                 let stop = f.all_invalid || f.state_invalid || f.solve_failed || f.invalid_config;
                 // A valid but unadmitted candidate: keep flying the previous plan, as upstream
-                // (over MAVLink the co-processor applies the same rule).
-                let keep_previous = f.braking && !stop && previous.is_some();
+                // (over MAVLink the co-processor applies the same rule); a recovery's stop in
+                // place is flown.
+                let keep_previous =
+                    f.braking && !stop && previous.is_some() && !plan.guidance.manoeuvre.holds();
+                let rot = Mat3::from_quat(b.attitude);
+                // The recovery's heading, in the world: the plan's body heading plus its yaw.
+                let yaw_hint = plan
+                    .guidance
+                    .yaw_target()
+                    .map(|y| wrap_angle(rot.x_axis.y.atan2(rot.x_axis.x) + y));
                 if let Some(st) = state {
                     pending_msgs.push_back((tick + d.active_after, st, plan));
-                } else if !keep_previous {
+                } else {
                     pending.push_back((
                         tick + d.active_after,
-                        Reference::Plan {
+                        (!keep_previous).then_some(Reference::Plan {
                             trajectory: plan.trajectory,
                             origin: b.pos,
-                            rot: Mat3::from_quat(b.attitude),
+                            rot,
                             t_frame: b.tick as f32 * dt,
-                        },
+                        }),
+                        yaw_hint,
                     ));
                 }
                 previous = Some(plan);
@@ -430,9 +450,12 @@ pub fn fly(
                 timing.dropped += 1;
             }
         }
-        while pending.front().is_some_and(|(at, _)| *at <= tick) {
-            if let Some((_, r)) = pending.pop_front() {
-                active = r;
+        while pending.front().is_some_and(|(at, _, _)| *at <= tick) {
+            if let Some((_, r, yaw)) = pending.pop_front() {
+                if let Some(r) = r {
+                    active = r;
+                }
+                yaw_hint = yaw;
             }
         }
         while pending_msgs.front().is_some_and(|(at, _, _)| *at <= tick) {
@@ -446,9 +469,16 @@ pub fn fly(
             let (r, yaw) = match mavlink.as_mut() {
                 None => (
                     active.sample(t),
-                    params
-                        .yaw
-                        .update(s.yaw, vel_est, goal - pos_est, CONTROL_DT),
+                    match yaw_hint {
+                        // The heading of a recovery manoeuvre, at the yaw-rate limit.
+                        Some(psi) => {
+                            let step = params.yaw.rate_limit * CONTROL_DT;
+                            wrap_angle(s.yaw + wrap_angle(psi - s.yaw).clamp(-step, step))
+                        }
+                        None => params
+                            .yaw
+                            .update(s.yaw, vel_est, goal - pos_est, CONTROL_DT),
+                    },
                 ),
                 Some(m) => {
                     let (r, target) = m.autopilot_reference(tick_us(tick), pos_est);
@@ -514,6 +544,9 @@ pub fn fly(
             planner_us_max: plan_us_max,
             frames,
             braking_frames,
+            scan_frames: recovery_frames[0],
+            detour_frames: recovery_frames[1],
+            give_up_frames: recovery_frames[2],
             final_goal_distance: (s.pos - *goals.last().unwrap_or(&spec.goals.first)).length(),
             camera_frames: timing.frames,
             dropped_frames: timing.dropped,

@@ -461,7 +461,9 @@ impl<'b> FirmwarePlanner<'b> {
         if !ready.configured {
             bail!("the image refused the planner configuration {config:?}");
         }
-        let host = Int8Planner::new(blob, config)?;
+        // The image runs the recovery with its default configuration; so does the host.
+        let host = Int8Planner::new(blob, config)?
+            .with_recovery(Some(yopo_core::recovery::RecoveryConfig::DEFAULT))?;
         {
             let mut t = tally
                 .lock()
@@ -513,7 +515,9 @@ impl<'b> FirmwarePlanner<'b> {
             }
             _ => None,
         };
-        let host = self.host.plan(&frame, &sim_state(input));
+        let host = self
+            .host
+            .plan_at(state.timestamp_us, &frame, &sim_state(input));
         let note = match (&answer, &host) {
             (Some(fw), Ok(h)) => {
                 let want = PlanMsg::from_plan(fw.seq, &state, h);

@@ -61,6 +61,13 @@ pub struct EpisodeMetrics {
     pub frames: u32,
     /// Frames whose plan carried the braking flag.
     pub braking_frames: u32,
+    /// Frames whose plan was a recovery scan, detour or give-up
+    /// ([`yopo_core::plan::Manoeuvre`]).
+    pub scan_frames: u32,
+    /// See `scan_frames`.
+    pub detour_frames: u32,
+    /// See `scan_frames`.
+    pub give_up_frames: u32,
     /// Distance from the final position to the final goal (m).
     pub final_goal_distance: f32,
     /// Camera frames during the flight.
@@ -263,6 +270,9 @@ mod tests {
             planner_us_max: 200.0,
             frames: 300,
             braking_frames: 0,
+            scan_frames: 0,
+            detour_frames: 0,
+            give_up_frames: 0,
             camera_frames: 300,
             dropped_frames: 0,
             plan_period_s: 1.0 / 30.0,

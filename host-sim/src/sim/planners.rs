@@ -22,12 +22,15 @@ use std::path::Path;
 use yopo_core::blob::Model;
 use yopo_core::camera::{Camera, Reprojection};
 use yopo_core::config::{PlannerConfig, HEAD_CHANNELS, INPUT_HEIGHT, INPUT_WIDTH, N_ANCHORS};
+use yopo_core::decode::decode_all;
 use yopo_core::observe::{observation_map, State};
-use yopo_core::plan::{plan_from_head, Plan, PlanFlags};
+use yopo_core::plan::{plan_from_head, plan_from_selection, Plan, PlanFlags, NO_ANCHOR};
 use yopo_core::planner::Planner;
 use yopo_core::preprocess::{
     preprocess_f32, preprocess_with_f32, DepthFrame, PreprocessConfig, Resample,
 };
+use yopo_core::recovery::{Recovery, RecoveryConfig};
+use yopo_core::select::select;
 
 use crate::model::arch::Arch;
 use crate::model::float_ref::FloatModel;
@@ -43,6 +46,8 @@ pub struct FloatPlanner<'m> {
     previous: Option<Plan>,
     depth: Vec<f32>,
     sim: SimAdapter,
+    recovery: Option<Recovery>,
+    admitted: u16,
 }
 
 impl<'m> FloatPlanner<'m> {
@@ -55,7 +60,16 @@ impl<'m> FloatPlanner<'m> {
             previous: None,
             depth: vec![0.0; INPUT_HEIGHT * INPUT_WIDTH],
             sim: SimAdapter::new("float"),
+            recovery: None,
+            admitted: 0,
         }
+    }
+
+    /// Runs the dead-end recovery ([`yopo_core::recovery`]) around the planner in the
+    /// simulator, as the firmware does; `None` flies the bare planner.
+    pub fn with_recovery(mut self, config: Option<RecoveryConfig>) -> anyhow::Result<Self> {
+        self.recovery = recovery(config, &self.config)?;
+        Ok(self)
     }
 
     /// Plans on frames of `camera`, sampled by `resample` (as [`Int8Planner::with_camera`]);
@@ -87,14 +101,44 @@ impl<'m> FloatPlanner<'m> {
             degraded_input: stats.degraded,
             ..PlanFlags::default()
         };
-        let plan = plan_from_head(&self.config, state, &head, self.previous.as_ref(), flags);
+        // `plan_from_head`, keeping the admission mask for the recovery.
+        let candidates = decode_all(&self.config, &head);
+        let previous_inner = self
+            .previous
+            .as_ref()
+            .filter(|p| p.anchor != NO_ANCHOR)
+            .map(Plan::inner);
+        let selection = select(&self.config, &candidates, previous_inner);
+        let plan = plan_from_selection(&self.config, state, &candidates, &selection, flags);
         self.previous = Some(plan);
+        self.admitted = selection.admitted;
         Ok(plan)
     }
 
-    /// Forgets the previous plan.
+    /// Plans from one frame through the recovery, when it has one
+    /// ([`FloatPlanner::with_recovery`]), at `now_us` (the state's time).
+    pub fn plan_at(
+        &mut self,
+        now_us: u64,
+        frame: &DepthFrame<'_>,
+        state: &State,
+    ) -> anyhow::Result<Plan> {
+        let Some(mut recovery) = self.recovery.take() else {
+            return self.plan(frame, state);
+        };
+        let planned = self.plan(frame, &recovery.steer(state));
+        let config = self.config;
+        let out = planned.map(|p| recovery.update(now_us, &config, state, &p, self.admitted));
+        self.recovery = Some(recovery);
+        out
+    }
+
+    /// Forgets the previous plan and the recovery's memory.
     pub fn reset(&mut self) {
         self.previous = None;
+        if let Some(r) = self.recovery.as_mut() {
+            r.reset();
+        }
     }
 }
 
@@ -103,6 +147,8 @@ pub struct Int8Planner<'b> {
     planner: Planner<'b>,
     arena: Vec<u8>,
     sim: SimAdapter,
+    recovery: Option<Recovery>,
+    admitted: u16,
 }
 
 impl<'b> Int8Planner<'b> {
@@ -115,7 +161,16 @@ impl<'b> Int8Planner<'b> {
             planner,
             arena,
             sim: SimAdapter::new("int8"),
+            recovery: None,
+            admitted: 0,
         })
+    }
+
+    /// Runs the dead-end recovery ([`yopo_core::recovery`]) around the planner in the
+    /// simulator, as the firmware does; `None` flies the bare planner.
+    pub fn with_recovery(mut self, config: Option<RecoveryConfig>) -> anyhow::Result<Self> {
+        self.recovery = recovery(config, self.planner.config())?;
+        Ok(self)
     }
 
     /// Plans on frames of `camera` (the core's [`Planner::set_camera`]), sampled by
@@ -149,16 +204,48 @@ impl<'b> Int8Planner<'b> {
 
     /// Plans from one frame.
     pub fn plan(&mut self, frame: &DepthFrame<'_>, state: &State) -> anyhow::Result<Plan> {
-        self.planner
+        let report = self
+            .planner
             .plan(&mut self.arena, frame, state)
-            .map(|r| r.plan)
-            .map_err(|e| anyhow::anyhow!("{e}"))
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        self.admitted = report.admitted;
+        Ok(report.plan)
     }
 
-    /// Forgets the previous plan.
+    /// Plans from one frame through the recovery, when it has one ([`Int8Planner::with_recovery`]),
+    /// at `now_us` (the state's time), as the co-processor image does.
+    pub fn plan_at(
+        &mut self,
+        now_us: u64,
+        frame: &DepthFrame<'_>,
+        state: &State,
+    ) -> anyhow::Result<Plan> {
+        let Some(mut recovery) = self.recovery.take() else {
+            return self.plan(frame, state);
+        };
+        let planned = self.plan(frame, &recovery.steer(state));
+        let config = *self.planner.config();
+        let out = planned.map(|p| recovery.update(now_us, &config, state, &p, self.admitted));
+        self.recovery = Some(recovery);
+        out
+    }
+
+    /// Forgets the previous plan and the recovery's memory.
     pub fn reset(&mut self) {
         self.planner.reset();
+        if let Some(r) = self.recovery.as_mut() {
+            r.reset();
+        }
     }
+}
+
+fn recovery(
+    config: Option<RecoveryConfig>,
+    planner: &PlannerConfig,
+) -> anyhow::Result<Option<Recovery>> {
+    config
+        .map(|c| Recovery::new(c, planner).map_err(|e| anyhow::anyhow!("{e}")))
+        .transpose()
 }
 
 /// What the simulator side of a learned planner keeps: its name and the errors it met.
@@ -207,6 +294,12 @@ pub(crate) fn sim_state(input: &PlannerInput<'_>) -> State {
     }
 }
 
+/// The state's time of a simulator input on the co-processor clock (µs): what the firmware
+/// reads from the state's timestamp.
+pub(crate) fn sim_time_us(input: &PlannerInput<'_>) -> u64 {
+    (f64::from(input.time) * 1e6).round() as u64
+}
+
 /// The camera frame of a simulator input, packed for the core.
 pub(crate) fn sim_frame(input: &PlannerInput<'_>) -> anyhow::Result<CoreFrame> {
     let depth = input
@@ -227,7 +320,8 @@ impl crate::sim::planner::Planner for Int8Planner<'_> {
     }
     fn plan(&mut self, input: &PlannerInput<'_>) -> Plan {
         let state = sim_state(input);
-        match sim_frame(input).and_then(|f| Int8Planner::plan(self, &f.frame(), &state)) {
+        let now_us = sim_time_us(input);
+        match sim_frame(input).and_then(|f| self.plan_at(now_us, &f.frame(), &state)) {
             Ok(p) => p,
             Err(e) => {
                 let config = *self.planner.config();
@@ -249,7 +343,8 @@ impl crate::sim::planner::Planner for FloatPlanner<'_> {
     }
     fn plan(&mut self, input: &PlannerInput<'_>) -> Plan {
         let state = sim_state(input);
-        match sim_frame(input).and_then(|f| FloatPlanner::plan(self, &f.frame(), &state)) {
+        let now_us = sim_time_us(input);
+        match sim_frame(input).and_then(|f| self.plan_at(now_us, &f.frame(), &state)) {
             Ok(p) => p,
             Err(e) => {
                 let config = self.config;

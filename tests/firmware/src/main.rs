@@ -298,6 +298,7 @@ fn run(counter: &Counter, arena: &mut [u8], frame_buf: &mut [u8]) -> bool {
         goal: [20.0, 0.0, 0.0],
     };
     ok &= profile_layers(counter, &planner, arena, &state);
+    ok &= recovery_cost(counter, planner.config());
 
     let (used, area) = board::stack_high_water();
     let used = used.max(plan_stack).max(config_stack);
@@ -309,6 +310,78 @@ fn run(counter: &Counter, arena: &mut [u8], frame_buf: &mut [u8]) -> bool {
     }
     hprintln!("FW verdict {}", if ok { "PASS" } else { "FAIL" });
     ok
+}
+
+/// The dead-end recovery's cost per plan (`Recovery::steer` + `Recovery::update`), worst case
+/// over a scripted flight that visits every phase: tracking, a stall, a scan that turns the
+/// camera (following the plans' yaw at 90 deg/s, a plan every 100 ms), a detour along an
+/// opening on the right, back to tracking, and a dead end that gives up.
+fn recovery_cost(counter: &Counter, config: &PlannerConfig) -> bool {
+    use yopo_core::config::{GRID_COLS, GRID_ROWS};
+    use yopo_core::plan::{Manoeuvre, Plan, PlanFlags};
+    use yopo_core::recovery::{Recovery, RecoveryConfig};
+    let Ok(mut rec) = Recovery::new(RecoveryConfig::DEFAULT, config) else {
+        hprintln!("recovery: the default configuration was refused");
+        return false;
+    };
+    let deg = core::f32::consts::PI / 180.0;
+    let mut heading = 0.0f32;
+    let (mut worst, mut seen) = (0u64, [false; 4]);
+    for i in 0..400u64 {
+        // Seconds 0-1 open, 1-20 a wall with an opening from -120 to -60 deg of the goal, the
+        // goal ahead opening at 20 s, then closed from 25 s.
+        let t = i as f32 * 0.1;
+        let open = |b: f32| match t {
+            t if t < 1.0 => true,
+            t if t < 20.0 => (-120.0 * deg..=-60.0 * deg).contains(&b),
+            t if t < 25.0 => libm::fabsf(b) < 20.0 * deg,
+            _ => false,
+        };
+        let mut admitted = 0u16;
+        for c in 0..GRID_COLS {
+            let b = libm::remainderf(
+                heading + yopo_core::anchor::column_yaw(config, c),
+                2.0 * core::f32::consts::PI,
+            );
+            if open(b) {
+                for r in 0..GRID_ROWS {
+                    admitted |= 1 << (r * GRID_COLS + c);
+                }
+            }
+        }
+        let (s, c) = libm::sincosf(-heading);
+        let state = State {
+            vel: [0.0; 3],
+            acc: [0.0; 3],
+            goal: [20.0 * c, 20.0 * s, 0.0],
+        };
+        let plan = Plan::stop(config, &yopo_core::minco::Pva::default(), PlanFlags::NONE);
+        let t0 = counter.instructions();
+        let steered = rec.steer(&state);
+        let out = rec.update(i * 100_000, config, &state, &plan, admitted);
+        worst = worst.max(counter.instructions() - t0);
+        core::hint::black_box(steered);
+        if let Some(slot) = Manoeuvre::ALL
+            .iter()
+            .position(|m| *m == out.guidance.manoeuvre)
+            .and_then(|k| seen.get_mut(k))
+        {
+            *slot = true;
+        }
+        if let Some(y) = out.guidance.yaw_target() {
+            heading += y.clamp(-9.0 * deg, 9.0 * deg);
+        }
+    }
+    hprintln!("FW recovery_instructions_max {}", worst);
+    hprintln!("FW recovery_bytes {}", core::mem::size_of::<Recovery>());
+    if seen != [true; 4] {
+        hprintln!(
+            "recovery: the scripted flight did not visit every manoeuvre: {:?}",
+            seen
+        );
+        return false;
+    }
+    true
 }
 
 /// Multiply-accumulates of op `i` (0 for adds).

@@ -26,8 +26,8 @@
 //!
 //! | plan | setpoint |
 //! |---|---|
-//! | current, not braking | the plan at the autopilot's time now: position, velocity, acceleration, and the upstream planner's yaw (along the velocity, turning towards the goal as the velocity points away from it; held within 0.5 m of the goal) |
-//! | `braking` alone (a valid candidate whose corridor was not admitted, or a stale state) | hold: the position of the latest estimate, zero velocity, the current yaw |
+//! | current, not braking | the plan at the autopilot's time now: position, velocity, acceleration, and the upstream planner's yaw (along the velocity, turning towards the goal as the velocity points away from it; held within 0.5 m of the goal), or the recovery's heading ([`crate::plan::Guidance`]) when the plan sets one |
+//! | `braking` alone (a valid candidate whose corridor was not admitted, a stale state, a recovery scan or give-up) | hold: the position of the latest estimate, zero velocity, the current yaw or the recovery's heading |
 //! | `braking` with `all_invalid`, `state_invalid`, `solve_failed` or `invalid_config`, or no longer current | none: streaming stops, and the autopilot's own offboard-loss failsafe takes over |
 //!
 //! Only MAVLink 2 frames are read (a MAVLink 1 frame is skipped as noise); frames with
@@ -684,13 +684,21 @@ impl MavlinkEndpoint {
             return None;
         }
         let current_yaw = yaw_of(latest.attitude);
+        // The recovery's heading: FLU yaw (positive left) about the plan's body frame, NED yaw
+        // (positive right) about the pose the plan was made from.
+        let guided = plan.plan().guidance.yaw_target().and_then(|y| {
+            let origin = self
+                .pose_of(plan.state_seq)
+                .filter(|p| p.time_us == plan.state_timestamp_us)?;
+            Some(wrap(yaw_of(origin.attitude) - y))
+        });
         if flags & flag_bits::BRAKING != 0 {
             return Some(Setpoint {
                 time_us: now,
                 position: [latest.position.x, latest.position.y, latest.position.z],
                 velocity: [0.0; 3],
                 acceleration: [0.0; 3],
-                yaw: current_yaw,
+                yaw: guided.unwrap_or(current_yaw),
                 hold: true,
             });
         }
@@ -718,7 +726,9 @@ impl MavlinkEndpoint {
                 g.z - latest.position.z,
             )
         });
-        let yaw = to_goal.and_then(|g| heading(v, g)).unwrap_or(current_yaw);
+        let yaw = guided
+            .or_else(|| to_goal.and_then(|g| heading(v, g)))
+            .unwrap_or(current_yaw);
         let sp = Setpoint {
             time_us: now,
             position,
@@ -933,8 +943,55 @@ mod tests {
             trajectory,
             score: 1.0,
             flags,
+            guidance: crate::plan::Guidance::TRACK,
         };
         PlanMsg::from_plan(3, &s, &plan)
+    }
+
+    #[test]
+    fn a_recovery_heading_becomes_the_setpoint_yaw() {
+        use crate::plan::Manoeuvre;
+        // Facing east (NED yaw +pi/2): a FLU yaw of +pi/4 (left) is north-east, NED +pi/4.
+        let mut ep = flying();
+        let mut detour = plan_msg(&mut ep, [4.0, 0.0, 0.0], PlanFlags::default());
+        detour.manoeuvre = Manoeuvre::Detour;
+        detour.yaw = core::f32::consts::FRAC_PI_4;
+        let sp = ep.setpoint_of(&detour, 501_000).unwrap();
+        assert!(!sp.hold);
+        assert!(
+            (sp.yaw - core::f32::consts::FRAC_PI_4).abs() < 1e-5,
+            "{}",
+            sp.yaw
+        );
+        // The position still follows the plan.
+        let track = PlanMsg {
+            manoeuvre: Manoeuvre::Track,
+            ..detour
+        };
+        let plain = ep.setpoint_of(&track, 501_000).unwrap();
+        close(sp.position, plain.position);
+        assert!(
+            (plain.yaw - core::f32::consts::FRAC_PI_2).abs() < 1e-3,
+            "{}",
+            plain.yaw
+        );
+        // A scan is a hold that turns: right by pi/2 from east is south (NED pi).
+        let mut ep = flying();
+        let mut scan = plan_msg(&mut ep, [0.0; 3], PlanFlags::BRAKING);
+        scan.manoeuvre = Manoeuvre::Scan;
+        scan.yaw = -core::f32::consts::FRAC_PI_2;
+        let sp = ep.setpoint_of(&scan, 101_000).unwrap();
+        assert!(sp.hold);
+        close(sp.position, [10.0, 20.0, -2.0]);
+        assert!(
+            (sp.yaw.abs() - core::f32::consts::PI).abs() < 1e-5,
+            "{}",
+            sp.yaw
+        );
+        // Giving up holds with the current yaw.
+        scan.manoeuvre = Manoeuvre::GiveUp;
+        let sp = ep.setpoint_of(&scan, 101_000).unwrap();
+        assert!(sp.hold && (sp.yaw - core::f32::consts::FRAC_PI_2).abs() < 1e-5);
     }
 
     #[test]

@@ -12,6 +12,10 @@
 //!   instructions it cost on `bench.out`. The image ends (exit code 0) when the bench closes
 //!   `bench.in`.
 //!
+//! Every plan goes through the dead-end recovery (`yopo_core::recovery`, default
+//! configuration, clocked by the state's timestamp); when it gives up the image sends a
+//! `NoWayOn` fault. A configuration resets it.
+//!
 //! At boot it validates the embedded model (the `YOPO_FW_BLOB` the image was built with,
 //! `weights/compact.blob` by default) and runs its boot self-test; a planner that fails it
 //! answers every frame with a `ModelInvalid` fault and says `Failed` in its heartbeats.
@@ -34,7 +38,9 @@ use yopo_core::link::watch::{InferenceWatch, StateWatch, WatchConfig};
 use yopo_core::link::{
     Fault, FaultCode, Health, Heartbeat, Message, PlanMsg, Role, StateMsg, DECODER_BUFFER_LEN,
 };
+use yopo_core::plan::Manoeuvre;
 use yopo_core::planner::{Planner, PlannerError, Stage};
+use yopo_core::recovery::{Recovery, RecoveryConfig};
 use yopo_fw::board::{self, Counter};
 use yopo_fw::host_file::HostFile;
 use yopo_fw::uart::{Uart, UART0};
@@ -118,6 +124,8 @@ struct Image<'c> {
     hb_seq: u32,
     fault_seq: u32,
     plan_seq: u32,
+    /// The recovery of the configured planner.
+    recovery: Option<Recovery>,
 }
 
 impl<'c> Image<'c> {
@@ -131,6 +139,7 @@ impl<'c> Image<'c> {
             hb_seq: 0,
             fault_seq: 0,
             plan_seq: 0,
+            recovery: None,
         }
     }
 
@@ -188,6 +197,9 @@ impl<'c> Image<'c> {
                         }
                         _ => None,
                     };
+                    self.recovery = planner
+                        .as_ref()
+                        .and_then(|p| Recovery::new(RecoveryConfig::DEFAULT, p.config()).ok());
                     self.watch = StateWatch::new(WATCH);
                     self.last = None;
                     let ready = Ready {
@@ -326,7 +338,12 @@ impl<'c> Image<'c> {
         let mut marks = [start; 5];
         let counter = self.counter;
         self.inference.start(self.now_us());
-        let result = planner.plan_staged(arena, &frame, &state.state(), |s| {
+        let steered = match &self.recovery {
+            Some(r) => r.steer(&state.state()),
+            None => state.state(),
+        };
+        let steer_instructions = self.counter.instructions() - start;
+        let result = planner.plan_staged(arena, &frame, &steered, |s| {
             let i = match s {
                 Stage::Preprocess => 0,
                 Stage::HoleFill => 1,
@@ -341,8 +358,30 @@ impl<'c> Image<'c> {
         let overrun = self.inference.finish(self.now_us());
         let message = match result {
             Ok(r) => {
-                let msg = PlanMsg::from_plan(self.plan_seq, &state, &r.plan);
+                let t = self.counter.instructions();
+                let (plan, gave_up) = match self.recovery.as_mut() {
+                    Some(rec) => {
+                        let before = rec.phase();
+                        let plan = rec.update(
+                            state.timestamp_us,
+                            planner.config(),
+                            &state.state(),
+                            &r.plan,
+                            r.admitted,
+                        );
+                        let gave_up =
+                            plan.guidance.manoeuvre == Manoeuvre::GiveUp && before != rec.phase();
+                        (plan, gave_up.then(|| rec.searched_ms(state.timestamp_us)))
+                    }
+                    None => (r.plan, None),
+                };
+                report.recovery = steer_instructions + (self.counter.instructions() - t);
+                let msg = PlanMsg::from_plan(self.plan_seq, &state, &plan);
                 self.plan_seq = self.plan_seq.wrapping_add(1);
+                if let Some(ms) = gave_up {
+                    let f = self.fault(FaultCode::NoWayOn, ms);
+                    let _ = link.send(&f);
+                }
                 Message::Plan(msg)
             }
             Err(e) => {

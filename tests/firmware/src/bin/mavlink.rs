@@ -107,6 +107,7 @@ fn plan_from(state: &StateMsg) -> Option<PlanMsg> {
         trajectory,
         score: 1.0,
         flags: PlanFlags::NONE,
+        guidance: yopo_core::plan::Guidance::TRACK,
     };
     Some(PlanMsg::from_plan(0, state, &plan))
 }
