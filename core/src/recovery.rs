@@ -861,12 +861,12 @@ mod tests {
                     _ => state(rng.f32() * 7.0 - 3.5, rng.f32() * 40.0),
                 };
                 let m = rng.u16(..) & ALL;
-                let steered = rec.steer(&st);
                 let p = rec.update(now, &CFG, &st, &network_plan(m), m);
                 match p.guidance.manoeuvre {
                     Manoeuvre::Detour => {
-                        // The network plans toward the steered goal; the camera turns to
-                        // within `lean_deg` of it.
+                        // The camera turns to within `lean_deg` of the bearing the next plan
+                        // is steered to (the drone is at rest here).
+                        let steered = rec.steer(&st);
                         let az = libm::atan2f(steered.goal[1], steered.goal[0]);
                         let off = wrap(az - p.guidance.yaw).abs();
                         assert!(off <= deg(15.0) + 1e-4, "{off}");

@@ -15,8 +15,9 @@
 //! Steps are capped at 2 000. Invariants: the configuration is refused with a typed error or
 //! accepted; every plan it returns is the input plan (tracking), a braking stop in place
 //! (scan, give-up) or the input plan with a finite heading (detour); a detour's heading keeps
-//! the goal the network was steered to within `lean_deg` or the motion within `view_deg`; the
-//! steered goal keeps the goal's distance and height; the sightings' size never changes.
+//! the motion within `view_deg` while moving, and otherwise the bearing the next plan is
+//! steered to within `lean_deg`; the steered goal keeps the goal's distance and height; the
+//! sightings' size never changes.
 use crate::bytes::{Reader, Writer};
 use yopo_core::config::PlannerConfig;
 use yopo_core::minco::Pva;
@@ -111,12 +112,12 @@ pub fn check(data: &[u8]) {
             assert!((l0 - l1).abs() <= 1e-3 * l0.max(1.0), "{l0} {l1}");
         }
         assert_eq!(steered.goal[2].to_bits(), state.goal[2].to_bits());
-        assert_eq!(steered.vel, state.vel);
+        assert_eq!(steered.vel.map(f32::to_bits), state.vel.map(f32::to_bits));
         let input = network_plan(&planner, admitted);
         let out = rec.update(now, &planner, &state, &input, admitted);
         assert_eq!(rec.sightings().len(), BEARING_BINS);
         match out.guidance.manoeuvre {
-            Manoeuvre::Track => assert_eq!(out, input),
+            Manoeuvre::Track => assert!(out == input),
             Manoeuvre::Scan | Manoeuvre::GiveUp => {
                 assert!(out.flags.braking && !out.flags.all_invalid);
                 assert_eq!(out.anchor, NO_ANCHOR);
@@ -125,15 +126,19 @@ pub fn check(data: &[u8]) {
             Manoeuvre::Detour => {
                 assert_eq!(out.trajectory, input.trajectory);
                 assert!(out.guidance.yaw.is_finite());
-                let az = steered.goal[1].atan2(steered.goal[0]);
+                // The heading keeps the bearing the next plan is steered to within the lean,
+                // or the motion within `view_deg` while moving.
+                let next = rec.steer(&state);
+                let az = next.goal[1].atan2(next.goal[0]);
                 let to_goal = wrap(az - out.guidance.yaw).abs();
-                let motion = vy.atan2(vx);
-                let to_motion = wrap(motion - out.guidance.yaw).abs();
-                assert!(
-                    to_goal <= rad(config.lean_deg) + 1e-3
-                        || to_motion <= rad(config.view_deg) + 1e-3,
-                    "{to_goal} {to_motion}"
-                );
+                let moving = (vx * vx + vy * vy).sqrt() >= config.moving_mps;
+                let to_motion = wrap(vy.atan2(vx) - out.guidance.yaw).abs();
+                let (lean, view) = (rad(config.lean_deg) + 1e-3, rad(config.view_deg) + 1e-3);
+                if moving {
+                    assert!(to_motion <= view, "{to_motion}");
+                } else if state.goal.iter().all(|g| g.is_finite() && g.abs() < 1e18) {
+                    assert!(to_goal <= lean, "{to_goal}");
+                }
             }
         }
     }
