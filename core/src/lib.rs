@@ -14,7 +14,7 @@
 //! [`planner::Planner::plan_staged`] mark the three stages):
 //!
 //! ```text
-//! frame -> preprocess -> observe -> nn (backbone, head) -> decode -> select -> minco -> plan
+//! frame -> preprocess -> observe -> nn (backbone, head) -> decode -> select -> minco -> plan -> recovery
 //! ```
 //!
 //! ```text
@@ -42,6 +42,12 @@
 //!    [`plan::plan_from_selection`]); with no candidate, an invalid state or configuration or
 //!    a failed solve, a stop trajectory is planned instead. The result is the [`plan::Plan`],
 //!    which the planner also keeps for the next step's continuity.
+//!
+//! 4. **Recovery** ([`recovery`], optional, run by the caller around the planner): the state's
+//!    goal is steered before planning, and the plan is passed through the recovery after it,
+//!    which turns a dead end (no admitted candidate for a while) into a scan in place, a
+//!    detour along the obstacle, or a clean give-up, and sets the plan's
+//!    [`plan::Guidance`] (manoeuvre and heading) for the flight controller.
 //!
 //! The planner never touches the link: the firmware reads the state from a
 //! [`link::StateMsg`] and sends the plan as [`link::PlanMsg::from_plan`] over its transport.
@@ -83,9 +89,10 @@
 //! | [`nn::synth`] | a seeded synthetic model with the full contract, for tests and benchmarks |
 //! | `nn::tests` | (tests only) fast against reference kernels, the executor, hostile blobs |
 //! | [`observe`] | the state normalised and rotated into each anchor's frame (3x5x9) |
-//! | [`plan`] | [`plan::Plan`] and [`plan::PlanFlags`]: decode, select, MINCO of the chosen candidate |
+//! | [`plan`] | [`plan::Plan`], [`plan::PlanFlags`] and [`plan::Guidance`]: decode, select, MINCO of the chosen candidate |
 //! | [`planner`] | [`planner::Planner`]: frame and state in, plan out, in one caller-owned arena |
 //! | [`preprocess`] | a raw depth frame to the network's 96x160 input |
+//! | [`recovery`] | the dead-end recovery around the planner: stall, scan, detour, give-up, in a fixed-size bearing memory |
 //! | [`select`] | corridor admission, argmax score, braking fallback, top-k continuity |
 //! | [`self_test`] | the boot self-test: a known input through the network against the blob's known answer |
 //! | `error_messages` | (tests only) every error variant prints a readable sentence |
