@@ -383,10 +383,23 @@ pub fn plan_from_head(
     previous: Option<&Plan>,
     flags_in: PlanFlags,
 ) -> Plan {
+    plan_and_admission(config, state, raw, previous, flags_in).0
+}
+
+/// [`plan_from_head`], with the selection's admission mask (bit `k` set when candidate `k` was
+/// admitted): what the dead-end recovery ([`crate::recovery`]) reads.
+pub fn plan_and_admission(
+    config: &PlannerConfig,
+    state: &State,
+    raw: &RawHead,
+    previous: Option<&Plan>,
+    flags_in: PlanFlags,
+) -> (Plan, u16) {
     let candidates = decode_all(config, raw);
     let previous_inner = previous.filter(|p| p.anchor != NO_ANCHOR).map(Plan::inner);
     let selection = select(config, &candidates, previous_inner);
-    plan_from_selection(config, state, &candidates, &selection, flags_in)
+    let plan = plan_from_selection(config, state, &candidates, &selection, flags_in);
+    (plan, selection.admitted)
 }
 
 #[cfg(test)]

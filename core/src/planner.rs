@@ -18,14 +18,12 @@
 use crate::blob::Model;
 use crate::camera::{Camera, CameraError, Reprojection};
 use crate::config::{ConfigError, PlannerConfig, HEAD_CHANNELS, N_ANCHORS};
-use crate::decode::decode_all;
 use crate::nn::exec::{Kernels, RunError};
 use crate::observe::{observation_map, ObserveError, State};
-use crate::plan::{plan_from_selection, Plan, PlanFlags, NO_ANCHOR};
+use crate::plan::{plan_and_admission, Plan, PlanFlags};
 use crate::preprocess::{
     DepthFrame, DepthStats, PreprocessConfig, PreprocessError, Preprocessor, INPUT_PIXELS,
 };
-use crate::select::select;
 use crate::self_test::SelfTestError;
 
 /// Arena bytes reserved for the quantized depth image (96 x 160, 4-aligned).
@@ -351,22 +349,15 @@ impl<'a> Planner<'a> {
                 other => PlannerError::Run(other),
             })?;
         on_stage(Stage::Decode);
-        // `plan_from_head`, keeping the selection's admission mask.
-        let candidates = decode_all(&self.config, &head);
-        let previous_inner = self
-            .previous
-            .as_ref()
-            .filter(|p| p.anchor != NO_ANCHOR)
-            .map(Plan::inner);
-        let selection = select(&self.config, &candidates, previous_inner);
-        let plan = plan_from_selection(&self.config, state, &candidates, &selection, flags_in);
+        let (plan, admitted) =
+            plan_and_admission(&self.config, state, &head, self.previous.as_ref(), flags_in);
         self.previous = Some(plan);
         on_stage(Stage::Done);
         Ok(PlanReport {
             plan,
             depth: None,
             head,
-            admitted: selection.admitted,
+            admitted,
         })
     }
 }

@@ -9,34 +9,32 @@ use clap::Parser;
 use yopo_host::cli::Cli;
 use yopo_host::model::arch::repo_path;
 
-#[test]
-#[ignore = "needs qemu-system-arm and the thumbv7em-none-eabihf target (run by .ci/run)"]
-fn the_image_flies_an_episode_and_every_plan_is_the_host_cores() {
-    let out = std::env::temp_dir().join(format!("yopo-fil-{}", std::process::id()));
+/// Runs `yopo sim --planner firmware` with the shipped weights, one thread, no pictures and
+/// `args`, into a fresh directory; the run itself fails on any plan mismatch, bench failure or
+/// QEMU error. Returns the directory and the image's figures (`firmware.json`).
+fn fly_firmware(name: &str, args: &[&str]) -> (std::path::PathBuf, serde_json::Value) {
+    let out = std::env::temp_dir().join(format!("yopo-fil-{name}-{}", std::process::id()));
     let out_s = out.display().to_string();
-    let weights = repo_path("weights");
-    let weights = weights.display().to_string();
-    let cli = Cli::parse_from([
+    let weights = repo_path("weights").display().to_string();
+    let mut argv = vec![
         "yopo",
         "sim",
         "--planner",
         "firmware",
         "--weights-dir",
         &weights,
-        "--episodes",
-        "1",
-        "--max-flight-s",
-        "3",
-        "--threads",
-        "1",
-        "--no-pictures",
-        "--out",
-        &out_s,
-    ]);
-    // The run itself fails on any plan mismatch, bench failure or QEMU error.
-    yopo_host::cli::run(cli).expect("the firmware run");
+    ];
+    argv.extend_from_slice(args);
+    argv.extend_from_slice(&["--threads", "1", "--no-pictures", "--out", &out_s]);
+    yopo_host::cli::run(Cli::parse_from(argv)).expect("the firmware run");
     let text = std::fs::read_to_string(out.join("firmware/firmware.json")).unwrap();
-    let s: serde_json::Value = serde_json::from_str(&text).unwrap();
+    (out, serde_json::from_str(&text).unwrap())
+}
+
+#[test]
+#[ignore = "needs qemu-system-arm and the thumbv7em-none-eabihf target (run by .ci/run)"]
+fn the_image_flies_an_episode_and_every_plan_is_the_host_cores() {
+    let (out, s) = fly_firmware("first", &["--episodes", "1", "--max-flight-s", "3"]);
     let plans = s["plans"].as_u64().unwrap();
     // 3 s at one plan every 4th 30 Hz frame: about 22 plans.
     assert!((15..=30).contains(&plans), "{plans} plans");
@@ -55,38 +53,23 @@ fn the_image_flies_an_episode_and_every_plan_is_the_host_cores() {
 #[test]
 #[ignore = "needs qemu-system-arm and the thumbv7em-none-eabihf target (run by .ci/run)"]
 fn the_image_scans_and_detours_as_the_host_core_does() {
-    let out = std::env::temp_dir().join(format!("yopo-fil-walls-{}", std::process::id()));
-    let out_s = out.display().to_string();
-    let weights = repo_path("weights");
-    let weights = weights.display().to_string();
-    let cli = Cli::parse_from([
-        "yopo",
-        "sim",
-        "--planner",
-        "firmware",
-        "--weights-dir",
-        &weights,
-        "--mazes",
+    let (out, s) = fly_firmware(
         "walls",
-        "--seeds",
-        "1",
-        "--scenarios",
-        "straight",
-        "--speeds",
-        "6",
-        "--densities",
-        "1",
-        "--max-flight-s",
-        "10",
-        "--threads",
-        "1",
-        "--no-pictures",
-        "--out",
-        &out_s,
-    ]);
-    yopo_host::cli::run(cli).expect("the firmware run");
-    let text = std::fs::read_to_string(out.join("firmware/firmware.json")).unwrap();
-    let s: serde_json::Value = serde_json::from_str(&text).unwrap();
+        &[
+            "--mazes",
+            "walls",
+            "--seeds",
+            "1",
+            "--scenarios",
+            "straight",
+            "--speeds",
+            "6",
+            "--densities",
+            "1",
+            "--max-flight-s",
+            "10",
+        ],
+    );
     assert_eq!(s["mismatches"].as_u64(), Some(0));
     let csv = std::fs::read_to_string(out.join("firmware/episodes.csv")).unwrap();
     let mut lines = csv.lines();

@@ -22,15 +22,13 @@ use std::path::Path;
 use yopo_core::blob::Model;
 use yopo_core::camera::{Camera, Reprojection};
 use yopo_core::config::{PlannerConfig, HEAD_CHANNELS, INPUT_HEIGHT, INPUT_WIDTH, N_ANCHORS};
-use yopo_core::decode::decode_all;
 use yopo_core::observe::{observation_map, State};
-use yopo_core::plan::{plan_from_head, plan_from_selection, Plan, PlanFlags, NO_ANCHOR};
+use yopo_core::plan::{plan_and_admission, plan_from_head, Plan, PlanFlags};
 use yopo_core::planner::Planner;
 use yopo_core::preprocess::{
     preprocess_f32, preprocess_with_f32, DepthFrame, PreprocessConfig, Resample,
 };
 use yopo_core::recovery::{Recovery, RecoveryConfig};
-use yopo_core::select::select;
 
 use crate::model::arch::Arch;
 use crate::model::float_ref::FloatModel;
@@ -101,17 +99,10 @@ impl<'m> FloatPlanner<'m> {
             degraded_input: stats.degraded,
             ..PlanFlags::default()
         };
-        // `plan_from_head`, keeping the admission mask for the recovery.
-        let candidates = decode_all(&self.config, &head);
-        let previous_inner = self
-            .previous
-            .as_ref()
-            .filter(|p| p.anchor != NO_ANCHOR)
-            .map(Plan::inner);
-        let selection = select(&self.config, &candidates, previous_inner);
-        let plan = plan_from_selection(&self.config, state, &candidates, &selection, flags);
+        let (plan, admitted) =
+            plan_and_admission(&self.config, state, &head, self.previous.as_ref(), flags);
         self.previous = Some(plan);
-        self.admitted = selection.admitted;
+        self.admitted = admitted;
         Ok(plan)
     }
 
@@ -123,13 +114,12 @@ impl<'m> FloatPlanner<'m> {
         frame: &DepthFrame<'_>,
         state: &State,
     ) -> anyhow::Result<Plan> {
-        let Some(mut recovery) = self.recovery.take() else {
-            return self.plan(frame, state);
-        };
-        let planned = self.plan(frame, &recovery.steer(state));
         let config = self.config;
-        let out = planned.map(|p| recovery.update(now_us, &config, state, &p, self.admitted));
-        self.recovery = Some(recovery);
+        let mut recovery = self.recovery.take();
+        let out = recovering(recovery.as_mut(), &config, now_us, state, |st| {
+            self.plan(frame, st).map(|p| (p, self.admitted))
+        });
+        self.recovery = recovery;
         out
     }
 
@@ -212,21 +202,21 @@ impl<'b> Int8Planner<'b> {
         Ok(report.plan)
     }
 
-    /// Plans from one frame through the recovery, when it has one ([`Int8Planner::with_recovery`]),
-    /// at `now_us` (the state's time), as the co-processor image does.
+    /// Plans from one frame through the recovery, when it has one
+    /// ([`Int8Planner::with_recovery`]), at `now_us` (the state's time), as the co-processor
+    /// image does.
     pub fn plan_at(
         &mut self,
         now_us: u64,
         frame: &DepthFrame<'_>,
         state: &State,
     ) -> anyhow::Result<Plan> {
-        let Some(mut recovery) = self.recovery.take() else {
-            return self.plan(frame, state);
-        };
-        let planned = self.plan(frame, &recovery.steer(state));
         let config = *self.planner.config();
-        let out = planned.map(|p| recovery.update(now_us, &config, state, &p, self.admitted));
-        self.recovery = Some(recovery);
+        let mut recovery = self.recovery.take();
+        let out = recovering(recovery.as_mut(), &config, now_us, state, |st| {
+            self.plan(frame, st).map(|p| (p, self.admitted))
+        });
+        self.recovery = recovery;
         out
     }
 
@@ -246,6 +236,24 @@ fn recovery(
     config
         .map(|c| Recovery::new(c, planner).map_err(|e| anyhow::anyhow!("{e}")))
         .transpose()
+}
+
+/// One plan through `recovery` when there is one: `plan` plans from the steered state and
+/// returns its admission mask; the recovery turns it into the plan to fly at `now_us`.
+fn recovering(
+    recovery: Option<&mut Recovery>,
+    config: &PlannerConfig,
+    now_us: u64,
+    state: &State,
+    plan: impl FnOnce(&State) -> anyhow::Result<(Plan, u16)>,
+) -> anyhow::Result<Plan> {
+    match recovery {
+        None => plan(state).map(|(p, _)| p),
+        Some(r) => {
+            let (p, admitted) = plan(&r.steer(state))?;
+            Ok(r.update(now_us, config, state, &p, admitted))
+        }
+    }
 }
 
 /// What the simulator side of a learned planner keeps: its name and the errors it met.
