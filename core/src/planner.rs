@@ -367,7 +367,7 @@ mod tests {
     extern crate std;
     use super::*;
     use crate::nn::synth::{tiny_model, TINY_WEIGHTS_BYTES};
-    use crate::plan::plan_from_head;
+    use crate::plan::{plan_from_head, NO_ANCHOR};
     use crate::preprocess::{preprocess, DepthEncoding};
     use std::vec;
     use std::vec::Vec;
