@@ -143,6 +143,8 @@ pub struct EpisodeLog {
     pub metrics: EpisodeMetrics,
     /// Positions at the control rate (m, world), ending at the final position.
     pub path: Vec<[f32; 3]>,
+    /// The recovery's manoeuvre of the active plan at each point of `path`.
+    pub manoeuvres: Vec<Manoeuvre>,
     /// Goals in the order they became active.
     pub goals: Vec<Vec3>,
     /// What the MAVLink line carried ([`FcLink::Mavlink`]).
@@ -277,8 +279,9 @@ pub fn fly(
     let mut active = Reference::Hold(spec.start);
     // Plans waiting to become active: the reference (none: keep the active one) and the
     // recovery's world heading (none: the yaw policy).
-    let mut pending: VecDeque<(u32, Option<Reference>, Option<f32>)> = VecDeque::new();
+    let mut pending: VecDeque<(u32, Option<Reference>, Option<f32>, Manoeuvre)> = VecDeque::new();
     let mut yaw_hint: Option<f32> = None;
+    let mut manoeuvre = Manoeuvre::Track;
     // Over MAVLink: plans waiting to become the co-processor's active plan.
     let mut pending_msgs: VecDeque<(u32, yopo_core::link::StateMsg, Plan)> = VecDeque::new();
     let mut previous: Option<Plan> = None;
@@ -288,6 +291,7 @@ pub fn fly(
     };
     let mut last_ref_acc = Vec3::ZERO;
     let mut path = vec![spec.start.to_array()];
+    let mut manoeuvres = vec![Manoeuvre::Track];
     let mut ref_accs: Vec<[f32; 3]> = Vec::new();
     let mut goals = vec![spec.goals.first];
     let mut switch_pos: Option<Vec3> = None;
@@ -443,6 +447,7 @@ pub fn fly(
                             t_frame: b.tick as f32 * dt,
                         }),
                         yaw_hint,
+                        plan.guidance.manoeuvre,
                     ));
                 }
                 previous = Some(plan);
@@ -450,17 +455,19 @@ pub fn fly(
                 timing.dropped += 1;
             }
         }
-        while pending.front().is_some_and(|(at, _, _)| *at <= tick) {
-            if let Some((_, r, yaw)) = pending.pop_front() {
+        while pending.front().is_some_and(|(at, _, _, _)| *at <= tick) {
+            if let Some((_, r, yaw, m)) = pending.pop_front() {
                 if let Some(r) = r {
                     active = r;
                 }
                 yaw_hint = yaw;
+                manoeuvre = m;
             }
         }
         while pending_msgs.front().is_some_and(|(at, _, _)| *at <= tick) {
             if let (Some((_, st, plan)), Some(m)) = (pending_msgs.pop_front(), mavlink.as_mut()) {
                 m.activate(&st, &plan);
+                manoeuvre = plan.guidance.manoeuvre;
             }
         }
         if tick.is_multiple_of(CONTROL_EVERY) {
@@ -497,6 +504,7 @@ pub fn fly(
             };
             if tick > 0 {
                 path.push(s.pos.to_array());
+                manoeuvres.push(manoeuvre);
             }
         }
         s.step(&params.quad, &cmd, dt);
@@ -516,6 +524,7 @@ pub fn fly(
         }
     }
     path.push(s.pos.to_array());
+    manoeuvres.push(manoeuvre);
     let flight_time = tick as f32 * dt;
     let length = path_length(&path);
     let path_efficiency = (outcome == Outcome::Arrived).then(|| {
@@ -555,6 +564,7 @@ pub fn fly(
             final_position: s.pos.to_array(),
         },
         path,
+        manoeuvres,
         goals,
         link: mavlink.map(|m| m.figures(flight_time)),
     }

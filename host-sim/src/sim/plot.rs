@@ -24,11 +24,14 @@ use crate::world::World;
 use glam::Vec3;
 use plotters::prelude::*;
 use std::path::Path;
+use yopo_core::plan::Manoeuvre;
 
 /// What to draw.
 pub struct Picture<'a> {
     /// World positions of the flown path (m).
     pub path: &'a [[f32; 3]],
+    /// The recovery's manoeuvre at each point of `path` (empty: not drawn).
+    pub manoeuvres: &'a [Manoeuvre],
     /// Start position (m).
     pub start: Vec3,
     /// Goals in the order they were active (m).
@@ -65,6 +68,30 @@ const START: RGBColor = RGBColor(0, 160, 0);
 const ARRIVED: RGBColor = RGBColor(20, 90, 220);
 const TIMEOUT: RGBColor = RGBColor(240, 140, 0);
 const COLLIDED: RGBColor = RGBColor(220, 20, 20);
+const DETOUR: RGBColor = RGBColor(150, 50, 200);
+const SCAN: RGBColor = RGBColor(0, 170, 170);
+const GIVE_UP: RGBColor = RGBColor(0, 0, 0);
+
+/// The runs of `manoeuvre` along the path: `(first point of the run, first point after it)`,
+/// or the last point for a run that lasts to the end, so drawn runs join the path after them.
+fn runs(pic: &Picture<'_>, manoeuvre: Manoeuvre) -> Vec<(usize, usize)> {
+    let mut out = Vec::new();
+    let mut start = None;
+    for (i, m) in pic.manoeuvres.iter().enumerate() {
+        match (start, *m == manoeuvre) {
+            (None, true) => start = Some(i),
+            (Some(s), false) => {
+                out.push((s, i));
+                start = None;
+            }
+            _ => {}
+        }
+    }
+    if let Some(s) = start {
+        out.push((s, pic.manoeuvres.len() - 1));
+    }
+    out
+}
 
 fn outcome_colour(o: Outcome) -> RGBColor {
     match o {
@@ -103,7 +130,7 @@ fn episode_title(pic: &Picture<'_>) -> (String, String) {
 
 /// The legend rows of an episode picture.
 fn episode_legend(pic: &Picture<'_>) -> Vec<LegendItem> {
-    vec![
+    let mut items = vec![
         LegendItem::new(Swatch::Dot(START), "start"),
         LegendItem::new(Swatch::Dot(MAGENTA), "goal"),
         LegendItem::new(Swatch::Ring(MAGENTA), "first goal of a switch"),
@@ -111,6 +138,26 @@ fn episode_legend(pic: &Picture<'_>) -> Vec<LegendItem> {
         LegendItem::new(Swatch::Line(TIMEOUT), "path: timed out"),
         LegendItem::new(Swatch::Line(COLLIDED), "path: collided"),
         LegendItem::new(Swatch::Ring(RED), "collision"),
+    ];
+    let recovery = [
+        (Manoeuvre::Detour, Swatch::Line(DETOUR), "recovery: detour"),
+        (
+            Manoeuvre::Scan,
+            Swatch::Ring(SCAN),
+            "recovery: scan in place",
+        ),
+        (
+            Manoeuvre::GiveUp,
+            Swatch::Ring(GIVE_UP),
+            "recovery: gave up, hover",
+        ),
+    ];
+    for (m, swatch, text) in recovery {
+        if pic.manoeuvres.contains(&m) {
+            items.push(LegendItem::new(swatch, text));
+        }
+    }
+    items.extend([
         LegendItem::new(
             Swatch::Fill(OBSTACLE),
             format!("obstacle at z = {:.1} m", pic.start.z),
@@ -119,7 +166,8 @@ fn episode_legend(pic: &Picture<'_>) -> Vec<LegendItem> {
             Swatch::Fill(INFLATED),
             format!("within the {:.2} m drone radius", pic.drone_radius),
         ),
-    ]
+    ]);
+    items
 }
 
 /// Writes the top-down picture of `pic` over `scene` to `file` (PNG).
@@ -175,6 +223,27 @@ pub fn top_down_png(file: &Path, scene: &World, pic: &Picture<'_>) -> anyhow::Re
             outcome_colour(pic.outcome).stroke_width(2),
         ))
         .map_err(|e| err(&e))?;
+        // The recovery over the path: detours as a second line, scans and give-ups as rings
+        // where they started.
+        for (a, b) in runs(pic, Manoeuvre::Detour) {
+            let seg: Vec<(i32, i32)> = pic
+                .path
+                .get(a..=b.min(pic.path.len().saturating_sub(1)))
+                .unwrap_or_default()
+                .iter()
+                .map(|p| px(p[0], p[1]))
+                .collect();
+            root.draw(&PathElement::new(seg, DETOUR.stroke_width(3)))
+                .map_err(|e| err(&e))?;
+        }
+        for (m, colour) in [(Manoeuvre::Scan, SCAN), (Manoeuvre::GiveUp, GIVE_UP)] {
+            for (a, _) in runs(pic, m) {
+                if let Some(p) = pic.path.get(a) {
+                    root.draw(&Circle::new(px(p[0], p[1]), 5, colour.stroke_width(2)))
+                        .map_err(|e| err(&e))?;
+                }
+            }
+        }
         let n = pic.goals.len();
         for (i, g) in pic.goals.iter().enumerate() {
             let style = if i + 1 == n {
@@ -566,6 +635,7 @@ mod tests {
     fn episode_titles_name_the_episode() {
         let pic = Picture {
             path: &[],
+            manoeuvres: &[],
             start: Vec3::new(0.0, 0.0, 2.0),
             goals: &[],
             outcome: Outcome::Timeout,
@@ -590,5 +660,24 @@ mod tests {
             .0
             .starts_with("walls, seed 3, density 2, 6 m/s"));
         assert_eq!(episode_legend(&pic).len(), 9);
+        // The recovery's manoeuvres get legend rows only when the episode has them.
+        let path = [[0.0; 3]; 6];
+        let m = [
+            Manoeuvre::Track,
+            Manoeuvre::Scan,
+            Manoeuvre::Scan,
+            Manoeuvre::Detour,
+            Manoeuvre::Detour,
+            Manoeuvre::Track,
+        ];
+        let recovering = Picture {
+            path: &path,
+            manoeuvres: &m,
+            ..pic
+        };
+        assert_eq!(episode_legend(&recovering).len(), 11);
+        assert_eq!(runs(&recovering, Manoeuvre::Scan), vec![(1, 3)]);
+        assert_eq!(runs(&recovering, Manoeuvre::Detour), vec![(3, 5)]);
+        assert!(runs(&recovering, Manoeuvre::GiveUp).is_empty());
     }
 }

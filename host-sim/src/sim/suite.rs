@@ -464,6 +464,7 @@ fn run_job<'p>(
                 world,
                 &Picture {
                     path: &log.path,
+                    manoeuvres: &log.manoeuvres,
                     start: ep.start,
                     goals: &log.goals,
                     outcome: log.metrics.outcome,
