@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Builds every firmware binary of tests/firmware (src/main.rs = yopo-fw, src/bin/*.rs), runs each
-# under QEMU mps2-an500 (Cortex-M7) with semihosting and -icount shift=0, and prints the budget
-# table. Fails when a binary fails (its exit code is its verdict) or a budget is exceeded.
+# under QEMU mps2-an500 (Cortex-M7) with semihosting and -icount shift=0, runs the golden image
+# also on a second core (mps3-an547, Cortex-M55, portable kernels), and prints the budget table.
+# Fails when a binary fails (its exit code is its verdict) or a budget is exceeded.
 #
 #   tests/firmware/run-qemu.sh            # build + run all + budgets
 #   KEEP_LOGS=dir tests/firmware/run-qemu.sh   # also keep each binary's output in dir
@@ -38,6 +39,11 @@ OUT=target/thumbv7em-none-eabihf/release
 YOPO_NO_DSP=1 cargo build --release --bin yopo-fw --quiet
 PORTABLE_ELF=target/yopo-fw-portable.elf
 cp "$OUT/yopo-fw" "$PORTABLE_ELF"
+# The same golden image for a second core, the Cortex-M55 of QEMU's MPS3 AN547
+# (thumbv8m.main-none-eabihf, memory-an547.x), with the portable kernels: the golden plans must
+# match there too, bit for bit.
+M55_ELF=target/thumbv8m.main-none-eabihf/release/yopo-fw
+YOPO_NO_DSP=1 cargo build --release --bin yopo-fw --target thumbv8m.main-none-eabihf --quiet
 cargo build --release --bins --quiet
 BINS=(yopo-fw)
 # `coprocessor` serves a test bench (`yopo sim --planner firmware`) instead of exiting: it is
@@ -57,18 +63,19 @@ fi
 fail=0
 # The images run at once (each emulates on one core; -icount makes every count independent of
 # the host's load), then their logs are printed in order.
-start_image() { # name elf
-  timeout 600 "$QEMU" -cpu cortex-m7 -machine mps2-an500 -nographic \
+start_image() { # name elf [cpu machine]
+  timeout 600 "$QEMU" -cpu "${3:-cortex-m7}" -machine "${4:-mps2-an500}" -nographic \
     -semihosting-config enable=on,target=native -icount shift=0 -kernel "$2" \
     >"$LOGDIR/$1.log" 2>&1 &
-  pids+=($!) names+=("$1")
+  pids+=($!) names+=("$1") boards+=("-machine ${4:-mps2-an500} -cpu ${3:-cortex-m7}")
 }
-pids=() names=()
+pids=() names=() boards=()
 for b in "${BINS[@]}"; do start_image "$b" "$OUT/$b"; done
 start_image yopo-fw-portable "$PORTABLE_ELF"
+start_image yopo-fw-m55 "$M55_ELF" cortex-m55 mps3-an547
 for i in "${!pids[@]}"; do
   name=${names[$i]}
-  echo "=== $name (qemu-system-arm -machine mps2-an500 -cpu cortex-m7 -icount shift=0)"
+  echo "=== $name (qemu-system-arm ${boards[$i]} -icount shift=0)"
   set +e
   wait "${pids[$i]}"
   rc=$?
@@ -161,13 +168,21 @@ printf '%-58s %14d %14d  %s\n' "  instructions per inference, worst case" "$p_in
 printf '%-58s %14s\n' "  backbone instructions per MAC" "$(per_mac "$p_bb" "$macs")"
 printf '%-58s %14s\n' "  est. latency @${CLOCK_MHZ} MHz, ${CPI} cycles/instruction (ms)" "$(ms "$p_infer")"
 printf '%-58s %14d\n' "  stack high-water (bytes)" "$p_stack"
+mlog="$LOGDIR/yopo-fw-m55.log"
+m_infer=$(num "$(fw instructions_inference_max "$mlog")")
+m_bb=$(num "$(fw instructions_backbone_max "$mlog")")
+[ "$m_infer" -gt 0 ] || { echo "no instruction count from yopo-fw-m55"; fail=1; }
+echo "second core: Cortex-M55 (mps3-an547, thumbv8m.main-none-eabihf), portable kernels, same golden cases, verdict $(fw verdict "$mlog"):"
+printf '%-58s %14d\n' "  instructions per inference, worst case" "$m_infer"
+printf '%-58s %14s\n' "  backbone instructions per MAC" "$(per_mac "$m_bb" "$macs")"
+printf '%-58s %14s\n' "  decode + MINCO + select (worst case)" "$(fw instructions_decode_max "$mlog")"
 # Per layer: the `FW-layer` lines of both golden images (one inference each, in op order).
 layers() { awk '$1 == "FW-layer" && $2 == "op" { print $3, $4, $5, $7, $9, $11 }' "$1"; }
 echo "per layer (instructions, and per MAC), DSP image | portable image:"
 paste -d' ' <(layers "$log") <(layers "$plog" | awk '{ print $6 }') | awk '{
   d = ($5 > 0) ? sprintf("%.2f", $6 / $5) : "-"; p = ($5 > 0) ? sprintf("%.2f", $7 / $5) : "-"
   printf "  op %2d %-4s %-6s -> %-10s %9d MACs %11d (%5s) | %11d (%5s)\n", $1, $2, $3, $4, $5, $6, d, $7, p }'
-extra=$(for f in "$LOGDIR"/*.log; do case "$f" in */yopo-fw.log|*/yopo-fw-portable.log) ;; *) grep -h '^FW ' "$f" || true ;; esac; done)
+extra=$(for f in "$LOGDIR"/*.log; do case "$f" in */yopo-fw.log|*/yopo-fw-portable.log|*/yopo-fw-m55.log) ;; *) grep -h '^FW ' "$f" || true ;; esac; done)
 if [ -n "$extra" ]; then echo "other binaries:"; echo "$extra" | sed 's/^FW /  /'; fi
 # The MAVLink image holds nothing of the planner: its whole flash is the endpoint, rust-mavlink's
 # codecs, SHA-256, the test's frame builders, semihosting and the runtime (an upper bound of
@@ -229,5 +244,5 @@ fi
 for s in "$s_flash" "$s_ram" "$s_inf" "$s_pinf" "$s_cam"; do
   [ "$s" = ok ] || { echo "FAIL: over budget"; fail=1; break; }
 done
-[ "$(fw verdict)" = PASS ] && [ "$(fw verdict "$plog")" = PASS ] || fail=1
+[ "$(fw verdict)" = PASS ] && [ "$(fw verdict "$plog")" = PASS ] && [ "$(fw verdict "$mlog")" = PASS ] || fail=1
 exit $fail

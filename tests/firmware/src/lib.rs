@@ -3,7 +3,7 @@
 //! code through semihosting and the panic handler. The binaries are `src/main.rs` (golden
 //! plans and budgets) and `src/bin/*.rs`.
 //!
-//! Memory layout and budgets: `memory.x` and `docs/INTEGRATION.md`.
+//! Memory layout and budgets: `memory-an500.x` and `docs/INTEGRATION.md`.
 #![no_std]
 
 pub mod board;

@@ -21,7 +21,7 @@ use yopo_fw::golden::{self, MODEL_BLOB, PLAN_BYTES_MAX};
 const INPUTS_LEN: usize = include_bytes!("../golden/inputs.bin").len();
 const EXPECTED_LEN: usize = include_bytes!("../golden/expected.bin").len();
 
-/// Golden inputs, test fixtures outside the flash budget (`GOLDEN` region of `memory.x`).
+/// Golden inputs, test fixtures outside the flash budget (`GOLDEN` region of `memory-an500.x`).
 #[link_section = ".golden.inputs"]
 static INPUTS: [u8; INPUTS_LEN] = *include_bytes!("../golden/inputs.bin");
 
