@@ -44,6 +44,8 @@ use yopo_core::link::{
     Fault, FaultCode, Health, Heartbeat, LinkStats, Message, PlanMsg, Role, StateMsg,
     DECODER_BUFFER_LEN,
 };
+use yopo_core::plan::Manoeuvre;
+use yopo_core::recovery::RecoveryConfig;
 
 use super::choice;
 use crate::model::arch::resolve;
@@ -249,7 +251,8 @@ fn serve_mavlink(args: &LinkPeerArgs) -> anyhow::Result<()> {
     };
     let blob = load_blob(&resolve(&args.blob))?;
     let config = PlannerConfig::at_speed(args.speed);
-    let mut planner = Int8Planner::new(&blob, config)?;
+    let mut planner =
+        Int8Planner::new(&blob, config)?.with_recovery(Some(RecoveryConfig::DEFAULT))?;
     planner
         .self_test()
         .map_err(|e| anyhow::anyhow!("planner: {e}; refusing to serve"))?;
@@ -287,7 +290,9 @@ fn is_timeout(e: &std::io::Error) -> bool {
 pub fn serve(listener: &TcpListener, args: &LinkPeerArgs) -> anyhow::Result<PlannerReport> {
     let blob = load_blob(&resolve(&args.blob))?;
     let config = PlannerConfig::at_speed(args.speed);
-    let mut planner = Int8Planner::new(&blob, config)?;
+    // The planner as the co-processor image runs it: with the dead-end recovery.
+    let mut planner =
+        Int8Planner::new(&blob, config)?.with_recovery(Some(RecoveryConfig::DEFAULT))?;
     // The boot self-test: a planner whose model fails it answers with `ModelInvalid` faults and
     // `Failed` heartbeats and never plans.
     let self_test = planner.self_test();
@@ -314,6 +319,8 @@ pub fn serve(listener: &TcpListener, args: &LinkPeerArgs) -> anyhow::Result<Plan
     let mut report = PlannerReport::default();
     let mut position = START;
     let mut last: Option<StateMsg> = None;
+    // Whether the last plan was the recovery's give-up (a `NoWayOn` fault goes out once).
+    let mut gave_up = false;
     let watch_config = WatchConfig {
         state_timeout_us: args.state_timeout_ms.max(1) * 1000,
         inference_budget_us: args.inference_budget_ms.saturating_mul(1000),
@@ -363,13 +370,18 @@ pub fn serve(listener: &TcpListener, args: &LinkPeerArgs) -> anyhow::Result<Plan
                         let depth = camera.render(&world, position, Quat::IDENTITY);
                         let frame = CoreFrame::from_raw(&depth, SIM_ENCODING)?;
                         inference.start(now_us(t0));
-                        let planned = planner.plan(&frame.frame(), &s.state());
+                        let planned = planner.plan_at(s.timestamp_us, &frame.frame(), &s.state());
                         if let Some(alarm) = inference.finish(now_us(t0)) {
                             report.overruns += 1;
                             send.push(fault(alarm.code, alarm.detail));
                         }
                         match planned {
                             Ok(plan) => {
+                                let giving_up = plan.guidance.manoeuvre == Manoeuvre::GiveUp;
+                                if giving_up && !gave_up {
+                                    send.push(fault(FaultCode::NoWayOn, 0));
+                                }
+                                gave_up = giving_up;
                                 let msg = PlanMsg::from_plan(plan_seq, &s, &plan);
                                 plan_seq = plan_seq.wrapping_add(1);
                                 report.plans.push(msg);

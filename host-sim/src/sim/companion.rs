@@ -137,7 +137,7 @@ pub fn serve(
                 // A refused frame or state: no plan, so the setpoint stream stops and the
                 // autopilot's offboard-loss failsafe takes over.
                 let plan = CoreFrame::from_raw(&depth, SIM_ENCODING)
-                    .and_then(|f| planner.plan(&f.frame(), &state.state()));
+                    .and_then(|f| planner.plan_at(state.timestamp_us, &f.frame(), &state.state()));
                 let msg = match plan {
                     Ok(p) => {
                         seq = seq.wrapping_add(1);
