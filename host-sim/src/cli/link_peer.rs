@@ -49,7 +49,7 @@ use yopo_core::recovery::RecoveryConfig;
 
 use super::choice;
 use crate::model::arch::resolve;
-use crate::sim::planners::{load_blob, Int8Planner};
+use crate::sim::planners::{load_blob, Int8Planner, RecoveringPlanner};
 use crate::world::camera::{CoreFrame, DepthCamera, SIM_ENCODING};
 use crate::world::{MazeKind, World, WorldParams, START};
 

@@ -22,7 +22,7 @@ use yopo_core::link::mavlink::{
 };
 use yopo_core::link::{PlanMsg, StateMsg};
 
-use crate::sim::planners::Int8Planner;
+use crate::sim::planners::{Int8Planner, RecoveringPlanner};
 use crate::world::camera::{CoreFrame, DepthCamera, SIM_ENCODING};
 use crate::world::World;
 

@@ -39,7 +39,7 @@ use yopo_core::link::uart::{UartError, UartLink};
 use yopo_core::link::{encode, Message, PlanMsg, StateMsg, DECODER_BUFFER_LEN, MAX_ENCODED_FRAME};
 
 use super::planner::{Plan, PlannerInput};
-use super::planners::{failed_plan, sim_frame, sim_state, Int8Planner};
+use super::planners::{failed_plan, sim_frame, sim_state, Int8Planner, RecoveringPlanner};
 
 /// Where the co-processor image is built (relative to the repository root).
 pub const IMAGE: &str = "tests/firmware/target/thumbv7em-none-eabihf/release/coprocessor";

@@ -45,7 +45,6 @@ pub struct FloatPlanner<'m> {
     depth: Vec<f32>,
     sim: SimAdapter,
     recovery: Option<Recovery>,
-    admitted: u16,
 }
 
 impl<'m> FloatPlanner<'m> {
@@ -59,7 +58,6 @@ impl<'m> FloatPlanner<'m> {
             depth: vec![0.0; INPUT_HEIGHT * INPUT_WIDTH],
             sim: SimAdapter::new("float"),
             recovery: None,
-            admitted: 0,
         }
     }
 
@@ -87,40 +85,7 @@ impl<'m> FloatPlanner<'m> {
 
     /// Plans from one frame.
     pub fn plan(&mut self, frame: &DepthFrame<'_>, state: &State) -> anyhow::Result<Plan> {
-        let stats = match &self.reprojection {
-            Some(r) => preprocess_with_f32(frame, r, &self.preprocess, &mut self.depth),
-            None => preprocess_f32(frame, &self.preprocess, &mut self.depth),
-        }
-        .map_err(|e| anyhow::anyhow!("preprocessing: {e}"))?;
-        let obs = observation_map(&self.config, state)
-            .map_err(|e| anyhow::anyhow!("observation map: {e:?}"))?;
-        let head: [f32; N_ANCHORS * HEAD_CHANNELS] = self.model.forward(&self.depth, &obs)?;
-        let flags = PlanFlags {
-            degraded_input: stats.degraded,
-            ..PlanFlags::default()
-        };
-        let (plan, admitted) =
-            plan_and_admission(&self.config, state, &head, self.previous.as_ref(), flags);
-        self.previous = Some(plan);
-        self.admitted = admitted;
-        Ok(plan)
-    }
-
-    /// Plans from one frame through the recovery, when it has one
-    /// ([`FloatPlanner::with_recovery`]), at `now_us` (the state's time).
-    pub fn plan_at(
-        &mut self,
-        now_us: u64,
-        frame: &DepthFrame<'_>,
-        state: &State,
-    ) -> anyhow::Result<Plan> {
-        let config = self.config;
-        let mut recovery = self.recovery.take();
-        let out = recovering(recovery.as_mut(), &config, now_us, state, |st| {
-            self.plan(frame, st).map(|p| (p, self.admitted))
-        });
-        self.recovery = recovery;
-        out
+        self.plan_with_admission(frame, state).map(|(p, _)| p)
     }
 
     /// Forgets the previous plan and the recovery's memory.
@@ -138,7 +103,6 @@ pub struct Int8Planner<'b> {
     arena: Vec<u8>,
     sim: SimAdapter,
     recovery: Option<Recovery>,
-    admitted: u16,
 }
 
 impl<'b> Int8Planner<'b> {
@@ -152,7 +116,6 @@ impl<'b> Int8Planner<'b> {
             arena,
             sim: SimAdapter::new("int8"),
             recovery: None,
-            admitted: 0,
         })
     }
 
@@ -194,30 +157,7 @@ impl<'b> Int8Planner<'b> {
 
     /// Plans from one frame.
     pub fn plan(&mut self, frame: &DepthFrame<'_>, state: &State) -> anyhow::Result<Plan> {
-        let report = self
-            .planner
-            .plan(&mut self.arena, frame, state)
-            .map_err(|e| anyhow::anyhow!("{e}"))?;
-        self.admitted = report.admitted;
-        Ok(report.plan)
-    }
-
-    /// Plans from one frame through the recovery, when it has one
-    /// ([`Int8Planner::with_recovery`]), at `now_us` (the state's time), as the co-processor
-    /// image does.
-    pub fn plan_at(
-        &mut self,
-        now_us: u64,
-        frame: &DepthFrame<'_>,
-        state: &State,
-    ) -> anyhow::Result<Plan> {
-        let config = *self.planner.config();
-        let mut recovery = self.recovery.take();
-        let out = recovering(recovery.as_mut(), &config, now_us, state, |st| {
-            self.plan(frame, st).map(|p| (p, self.admitted))
-        });
-        self.recovery = recovery;
-        out
+        self.plan_with_admission(frame, state).map(|(p, _)| p)
     }
 
     /// Forgets the previous plan and the recovery's memory.
@@ -238,21 +178,87 @@ fn recovery(
         .transpose()
 }
 
-/// One plan through `recovery` when there is one: `plan` plans from the steered state and
-/// returns its admission mask; the recovery turns it into the plan to fly at `now_us`.
-fn recovering(
-    recovery: Option<&mut Recovery>,
-    config: &PlannerConfig,
-    now_us: u64,
-    state: &State,
-    plan: impl FnOnce(&State) -> anyhow::Result<(Plan, u16)>,
-) -> anyhow::Result<Plan> {
-    match recovery {
-        None => plan(state).map(|(p, _)| p),
-        Some(r) => {
-            let (p, admitted) = plan(&r.steer(state))?;
-            Ok(r.update(now_us, config, state, &p, admitted))
+/// A host planner that can run the dead-end recovery around itself, as the co-processor
+/// image does ([`Int8Planner::with_recovery`], [`FloatPlanner::with_recovery`]).
+pub trait RecoveringPlanner {
+    /// The planner's configuration.
+    fn planner_config(&self) -> PlannerConfig;
+    /// Where its recovery is kept (`None`: it plans bare).
+    fn recovery_slot(&mut self) -> &mut Option<Recovery>;
+    /// Plans from one frame, with the selection's admission mask.
+    fn plan_with_admission(
+        &mut self,
+        frame: &DepthFrame<'_>,
+        state: &State,
+    ) -> anyhow::Result<(Plan, u16)>;
+
+    /// Plans from one frame through the recovery, when it has one, at `now_us` (the state's
+    /// time): the state is steered, planned from, and the plan passed through the recovery.
+    fn plan_at(
+        &mut self,
+        now_us: u64,
+        frame: &DepthFrame<'_>,
+        state: &State,
+    ) -> anyhow::Result<Plan> {
+        let config = self.planner_config();
+        let Some(mut recovery) = self.recovery_slot().take() else {
+            return self.plan_with_admission(frame, state).map(|(p, _)| p);
+        };
+        let out = self
+            .plan_with_admission(frame, &recovery.steer(state))
+            .map(|(p, admitted)| recovery.update(now_us, &config, state, &p, admitted));
+        *self.recovery_slot() = Some(recovery);
+        out
+    }
+}
+
+impl RecoveringPlanner for Int8Planner<'_> {
+    fn planner_config(&self) -> PlannerConfig {
+        *self.planner.config()
+    }
+    fn recovery_slot(&mut self) -> &mut Option<Recovery> {
+        &mut self.recovery
+    }
+    fn plan_with_admission(
+        &mut self,
+        frame: &DepthFrame<'_>,
+        state: &State,
+    ) -> anyhow::Result<(Plan, u16)> {
+        self.planner
+            .plan(&mut self.arena, frame, state)
+            .map(|r| (r.plan, r.admitted))
+            .map_err(|e| anyhow::anyhow!("{e}"))
+    }
+}
+
+impl RecoveringPlanner for FloatPlanner<'_> {
+    fn planner_config(&self) -> PlannerConfig {
+        self.config
+    }
+    fn recovery_slot(&mut self) -> &mut Option<Recovery> {
+        &mut self.recovery
+    }
+    fn plan_with_admission(
+        &mut self,
+        frame: &DepthFrame<'_>,
+        state: &State,
+    ) -> anyhow::Result<(Plan, u16)> {
+        let stats = match &self.reprojection {
+            Some(r) => preprocess_with_f32(frame, r, &self.preprocess, &mut self.depth),
+            None => preprocess_f32(frame, &self.preprocess, &mut self.depth),
         }
+        .map_err(|e| anyhow::anyhow!("preprocessing: {e}"))?;
+        let obs = observation_map(&self.config, state)
+            .map_err(|e| anyhow::anyhow!("observation map: {e:?}"))?;
+        let head: [f32; N_ANCHORS * HEAD_CHANNELS] = self.model.forward(&self.depth, &obs)?;
+        let flags = PlanFlags {
+            degraded_input: stats.degraded,
+            ..PlanFlags::default()
+        };
+        let (plan, admitted) =
+            plan_and_admission(&self.config, state, &head, self.previous.as_ref(), flags);
+        self.previous = Some(plan);
+        Ok((plan, admitted))
     }
 }
 
