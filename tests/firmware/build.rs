@@ -3,7 +3,8 @@
 //! Cortex-M55 board); no `memory.x` may sit in the crate root, which the linker would search
 //! first. It also puts
 //! the co-processor image's model (`YOPO_FW_BLOB`, default `weights/compact.blob`) where
-//! `src/bin/coprocessor.rs` includes it.
+//! `src/bin/coprocessor.rs` includes it, and the model whose layers `src/bin/kernels.rs`
+//! measures (`YOPO_KERNELS_BLOB`, default `weights/compact-random.blob`).
 use std::{env, fs, path::PathBuf};
 
 fn main() {
@@ -25,5 +26,12 @@ fn main() {
         .unwrap_or_else(|e| panic!("YOPO_FW_BLOB {}: {e}", blob.display()));
     println!("cargo:rerun-if-env-changed=YOPO_FW_BLOB");
     println!("cargo:rerun-if-changed={}", blob.display());
+    let kernels = env::var_os("YOPO_KERNELS_BLOB")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from("../../weights/compact-random.blob"));
+    fs::copy(&kernels, out.join("kernels.blob"))
+        .unwrap_or_else(|e| panic!("YOPO_KERNELS_BLOB {}: {e}", kernels.display()));
+    println!("cargo:rerun-if-env-changed=YOPO_KERNELS_BLOB");
+    println!("cargo:rerun-if-changed={}", kernels.display());
     println!("cargo:rerun-if-changed=build.rs");
 }

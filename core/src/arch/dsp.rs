@@ -328,7 +328,7 @@ fn requant(p: &ChannelParams, quant: &ConvQuant) -> Requant {
 
 /// Channel `c`'s parameters from the 12-byte table entry.
 #[inline(always)]
-fn channel_params(entry: &[u8; 12]) -> ChannelParams {
+pub(super) fn channel_params(entry: &[u8; 12]) -> ChannelParams {
     let [bias, multiplier, shift]: [[u8; 4]; 3] = bytemuck::must_cast(*entry);
     ChannelParams {
         bias: i32::from_le_bytes(bias),

@@ -20,6 +20,7 @@
 //! |---|---|
 //! | [`insn`] | `SMLAD`, `SXTB16`, `SXTAB16` as register-only `asm!` on Armv7E-M, bit-exact Rust models elsewhere |
 //! | [`dsp`] | CMSIS-NN-style int8 convolution: im2col to q15, one output channel x four pixels per step, `asm!` load/store loops |
+//! | [`stem`] | single-input-channel convolution (the depth stem) without im2col: input rows widened once into q15 pairs, shared by overlapping windows; safe Rust around [`insn::smlad`] |
 //! | `x86` (x86_64 only) | AVX2 int8 convolution and residual add for hosts, chosen at run time by CPUID: im2col to i16, `vpmaddwd`, two output channels x four pixels per step, vector requantization; the add's tables gathered eight at a time |
 //!
 //! On x86_64 the `unsafe` is in `x86`: calls of its `#[target_feature(enable = "avx2")]`
@@ -30,12 +31,13 @@
 //! [`DSP_ENABLED`] says whether the real instructions are used on this target
 //! (`cfg(yopo_arm_dsp)`, set by `core/build.rs` for `thumbv7em-*` and `thumbv8m.main-*`;
 //! set the environment variable `YOPO_NO_DSP` at build time to turn it off). Only then does
-//! [`crate::nn::fast::conv2d`] dispatch to [`dsp::conv2d`]; elsewhere the portable kernel
-//! runs and [`dsp`] is compiled with the instruction models, so the host tests check its
-//! logic bit for bit against the reference.
+//! [`crate::nn::fast::conv2d`] dispatch to [`stem::conv2d`] and [`dsp::conv2d`]; elsewhere
+//! the portable kernel runs and both are compiled with the instruction models, so the host
+//! tests check their logic bit for bit against the reference.
 
 pub mod dsp;
 pub mod insn;
+pub mod stem;
 #[cfg(target_arch = "x86_64")]
 pub mod x86;
 

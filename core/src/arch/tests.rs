@@ -6,7 +6,7 @@ extern crate std;
 use std::vec;
 use std::vec::Vec;
 
-use super::dsp;
+use super::{dsp, stem};
 use crate::nn::graph::{ChannelParams, I32Table, ParamTable};
 use crate::nn::reference::{self, ConvGeometry, ConvQuant, KernelError, SideOperand};
 
@@ -443,4 +443,130 @@ fn avx2_add_equals_reference_where_it_applies() {
     let t = [0i32; 256];
     let rq = Requant::new(0, 1 << 30, -1, 0, (-128, 127));
     assert!(!x86::add(&t, &t, &rq, &[0; 9], &[0; 8], &mut [0; 9]));
+}
+
+/// A random single-input-channel case: kernels 1x1 to 8x8 (square and not), strides 1 and 2,
+/// any padding, up to 32 output channels, widths 1 to 24 (every run length).
+fn stem_case(rng: &mut fastrand::Rng) -> Case {
+    let mut c = random_case(rng, false);
+    let (kh, kw) = (rng.usize(1..=8), rng.usize(1..=8));
+    let stride = rng.usize(1..=2);
+    let (in_h, in_w) = (rng.usize(kh..kh + 12), rng.usize(kw..kw + 24));
+    let (pt, pb) = (rng.usize(0..kh), rng.usize(0..kh));
+    let (pl, pr) = (rng.usize(0..kw), rng.usize(0..kw));
+    let out_c = [1usize, 2, 3, 4, 5, 8, 13, 16, 32][rng.usize(0..9)];
+    c.g = ConvGeometry {
+        in_h,
+        in_w,
+        in_c: 1,
+        out_h: (in_h + pt + pb - kh) / stride + 1,
+        out_w: (in_w + pl + pr - kw) / stride + 1,
+        out_c,
+        kernel_h: kh,
+        kernel_w: kw,
+        stride,
+        pad_top: pt,
+        pad_left: pl,
+    };
+    c.input = bytes(rng, in_h * in_w, -128);
+    c.weights = bytes(rng, out_c * kh * kw, -127);
+    c.params = params(rng, out_c);
+    c.side = None;
+    c
+}
+
+#[test]
+fn stem_equals_reference_on_random_shapes() {
+    let mut rng = fastrand::Rng::with_seed(0x57E3);
+    let mut outputs = 0usize;
+    for case in 0..600 {
+        let c = stem_case(&mut rng);
+        assert!(stem::supports(&c.g, None), "case {case}: {:?}", c.g);
+        let want = run(&c, reference::conv2d).unwrap();
+        assert_eq!(
+            run(&c, stem::conv2d).unwrap(),
+            want,
+            "case {case}: {:?} {:?}",
+            c.g,
+            c.q
+        );
+        outputs += want.len();
+    }
+    assert!(outputs > 100_000, "{outputs}");
+}
+
+#[test]
+fn stem_on_the_depth_stems() {
+    // The shipped stems: 96x160 depth, 5x5 stride 2 pad 2, 8 and 16 channels (and stride 1).
+    let mut rng = fastrand::Rng::with_seed(0x57E4);
+    for (out_c, stride) in [(8, 2), (16, 2), (4, 1)] {
+        let mut c = stem_case(&mut rng);
+        let (out_h, out_w) = ((96 + 4 - 5) / stride + 1, (160 + 4 - 5) / stride + 1);
+        c.g = ConvGeometry {
+            in_h: 96,
+            in_w: 160,
+            in_c: 1,
+            out_h,
+            out_w,
+            out_c,
+            kernel_h: 5,
+            kernel_w: 5,
+            stride,
+            pad_top: 2,
+            pad_left: 2,
+        };
+        c.input = bytes(&mut rng, 96 * 160, -128);
+        c.weights = bytes(&mut rng, out_c * 25, -127);
+        c.params = params(&mut rng, out_c);
+        assert!(stem::supports(&c.g, None));
+        assert_eq!(
+            run(&c, stem::conv2d).unwrap(),
+            run(&c, reference::conv2d).unwrap(),
+            "{out_c} channels, stride {stride}"
+        );
+    }
+}
+
+#[test]
+fn stem_refuses_what_it_does_not_take() {
+    let mut rng = fastrand::Rng::with_seed(0x57E5);
+    let mut c = stem_case(&mut rng);
+    // Two input channels, a 9-wide kernel, stride 3: not this kernel's, a typed error.
+    for edit in 0..3 {
+        let mut d = stem_case(&mut rng);
+        match edit {
+            0 => {
+                d.g.in_c = 2;
+                d.input = bytes(&mut rng, d.g.in_h * d.g.in_w * 2, -128);
+                d.weights = bytes(&mut rng, d.g.out_c * d.g.kernel_h * d.g.kernel_w * 2, -127);
+            }
+            1 => {
+                d.g.kernel_w = 9;
+                d.g.in_w = d.g.in_w.max(9);
+                d.g.out_w = d.g.in_w - 9 + 1;
+                d.g.pad_left = 0;
+                d.input = bytes(&mut rng, d.g.in_h * d.g.in_w, -128);
+                d.weights = bytes(&mut rng, d.g.out_c * d.g.kernel_h * 9, -127);
+                d.g.out_h = (d.g.in_h - d.g.kernel_h) / d.g.stride + 1;
+                d.g.pad_top = 0;
+            }
+            _ => {
+                d.g.stride = 3;
+                d.g.pad_top = 0;
+                d.g.pad_left = 0;
+                d.g.out_h = (d.g.in_h - d.g.kernel_h) / 3 + 1;
+                d.g.out_w = (d.g.in_w - d.g.kernel_w) / 3 + 1;
+            }
+        }
+        assert!(!stem::supports(&d.g, None), "edit {edit}");
+        assert!(run(&d, reference::conv2d).is_ok(), "edit {edit}");
+        assert_eq!(
+            run(&d, stem::conv2d),
+            Err(KernelError::Shape),
+            "edit {edit}"
+        );
+    }
+    // Inconsistent slices: the geometry check answers first.
+    c.input.pop();
+    assert_eq!(run(&c, stem::conv2d), Err(KernelError::Shape));
 }

@@ -168,8 +168,9 @@ fn pixel_block<const N: usize>(
 /// Fast 2-D convolution; same contract and same output bytes as
 /// [`crate::nn::reference::conv2d`].
 ///
-/// On Armv7E-M ([`crate::arch::DSP_ENABLED`]) this is the `SMLAD` kernel
-/// [`crate::arch::dsp::conv2d`] whenever [`crate::arch::dsp::supports`] the shape; on x86_64
+/// On Armv7E-M ([`crate::arch::DSP_ENABLED`]) this is the single-input-channel kernel
+/// [`crate::arch::stem::conv2d`] where [`crate::arch::stem::supports`] the shape, else the
+/// `SMLAD` kernel [`crate::arch::dsp::conv2d`] whenever [`crate::arch::dsp::supports`] it; on x86_64
 /// with AVX2 it is the `vpmaddwd` kernel `crate::arch::x86::conv2d`; everywhere else, and
 /// for deeper windows, it is [`conv2d_portable`].
 pub fn conv2d(
@@ -181,6 +182,9 @@ pub fn conv2d(
     side: Option<&SideOperand<'_>>,
     output: &mut [i8],
 ) -> Result<(), KernelError> {
+    if crate::arch::DSP_ENABLED && crate::arch::stem::supports(g, side) {
+        return crate::arch::stem::conv2d(g, quant, input, weights, params, side, output);
+    }
     if crate::arch::DSP_ENABLED && crate::arch::dsp::supports(g, side) {
         return crate::arch::dsp::conv2d(g, quant, input, weights, params, side, output);
     }

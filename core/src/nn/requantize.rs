@@ -73,6 +73,7 @@ pub fn requantize_pair(acc_a: i32, m_a: i32, acc_b: i32, m_b: i32, shift: i32) -
 /// floor(v / 2^(32 + e))`, and it cannot leave the `i32` range), so the 64-bit shift and
 /// saturation drop out; and clamping to the clamped bounds equals `max(act_min)
 /// .min(act_max).clamp(-128, 127)` for `act_min <= act_max` (which the kernels check).
+#[derive(Clone, Copy, Debug)]
 pub struct Requant {
     pub(crate) bias: i32,
     pub(crate) multiplier: i32,

@@ -4,8 +4,10 @@
 //!    Rust models on random operands.
 //! 2. **Exactness**: hundreds of random convolution shapes (odd channel counts, strides 1 and
 //!    2, kernels 1/2/3/5 and non-square, asymmetric padding, extreme zero points and shifts,
-//!    side inputs, deep windows) through the DSP kernel, the portable kernel and the scalar
-//!    reference; every output byte must agree.
+//!    side inputs, deep windows; one in eight a single-input-channel kernel up to 8 x 8)
+//!    through the kernel the engine dispatches to (`fast::conv2d`: the stem kernel for one
+//!    input channel, else the DSP im2col kernel), the DSP im2col kernel itself, the portable
+//!    kernel and the scalar reference; every output byte must agree.
 //! 3. **Instructions per MAC**: every convolution of the embedded model (the compact
 //!    architecture) with random activations, DSP vs portable (both checked against the
 //!    reference), then one whole inference with the default (DSP) kernels.
@@ -17,7 +19,7 @@
 
 use cortex_m_rt::entry;
 use cortex_m_semihosting::hprintln;
-use yopo_core::arch::{dsp, insn, DSP_ENABLED};
+use yopo_core::arch::{dsp, insn, stem, DSP_ENABLED};
 use yopo_core::blob::Model;
 use yopo_core::nn::exec::Kernels;
 use yopo_core::nn::graph::{ChannelParams, I32Table, Op, ParamTable};
@@ -26,8 +28,9 @@ use yopo_core::nn::requantize::{SHIFT_MAX, SHIFT_MIN};
 use yopo_core::nn::{fast, reference};
 use yopo_fw::board::{self, Counter};
 
-/// The model whose layers are measured.
-static BLOB: &[u8] = include_bytes!("../../../../weights/compact-random.blob");
+/// The model whose layers are measured (`YOPO_KERNELS_BLOB` at build time, default
+/// `weights/compact-random.blob`; see `build.rs`).
+static BLOB: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/kernels.blob"));
 
 /// Random convolution cases of part 2.
 const RANDOM_CASES: usize = 600;
@@ -178,13 +181,22 @@ fn compare(
     out_port.fill(0x55);
     reference::conv2d(g, q, input, weights, params, side, out_ref)?;
     let t0 = counter.instructions();
-    dsp::conv2d(g, q, input, weights, params, side, out_dsp)?;
+    fast::conv2d(g, q, input, weights, params, side, out_dsp)?;
     let t1 = counter.instructions();
     fast::conv2d_portable(g, q, input, weights, params, side, out_port)?;
     let t2 = counter.instructions();
+    let portable_ok = out_port == out_ref;
+    // Where the stem kernel took the shape, the im2col kernel must agree too.
+    let general_ok = if stem::supports(g, side) {
+        out_port.fill(0x55);
+        dsp::conv2d(g, q, input, weights, params, side, out_port)?;
+        out_port == out_ref
+    } else {
+        true
+    };
     Ok(Outcome {
-        dsp_ok: out_dsp == out_ref,
-        portable_ok: out_port == out_ref,
+        dsp_ok: out_dsp == out_ref && general_ok,
+        portable_ok,
         dsp_insns: t1 - t0,
         portable_insns: t2 - t1,
     })
@@ -201,12 +213,17 @@ fn random_shapes(
     let mut deep_cases = 0;
     for case in 0..RANDOM_CASES {
         let deep = case % 25 == 24;
+        let single = !deep && case % 8 == 3;
         let k = if deep {
             rng.pick(&[1, 3])
+        } else if single {
+            rng.usize(1, 8)
         } else {
             rng.pick(&[1, 1, 2, 3, 3, 5])
         };
-        let kw = if !deep && rng.usize(0, 5) == 0 {
+        let kw = if single {
+            rng.usize(1, 8)
+        } else if !deep && rng.usize(0, 5) == 0 {
             rng.usize(1, 4)
         } else {
             k
@@ -217,6 +234,8 @@ fn random_shapes(
         let in_w = rng.usize(kw, kw + grow);
         let in_c = if deep {
             rng.pick(&[132, 260, 300, 512])
+        } else if single {
+            1
         } else {
             rng.pick(&[1, 3, 4, 5, 7, 8, 9, 16, 17, 20, 48, 64])
         };
@@ -253,7 +272,7 @@ fn random_shapes(
         let side_c = rng.pick(&[1, 2, 4, 9]);
         let n_sin = in_h * in_w * side_c;
         let n_sw = out_c * k * kw * side_c;
-        let with_side = case % 4 == 0 && !deep;
+        let with_side = case % 4 == 0 && !deep && !single;
         let (Some(input), Some(weights), Some(side_in), Some(side_w)) = (
             ops.input.get_mut(..n_in),
             ops.weights.get_mut(..n_w),
