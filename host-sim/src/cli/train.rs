@@ -18,7 +18,6 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use burn::tensor::Device;
 use clap::Args;
 
 use super::choice;
@@ -108,6 +107,11 @@ pub struct TrainArgs {
     /// Dataset cache file (default `$CARGO_TARGET_DIR/yopo-data/<fingerprint>.bin`).
     #[arg(long)]
     pub data: Option<PathBuf>,
+    /// Device: `cpu` (burn's pure-Rust backend, always built), `wgpu[:N]` (a GPU through
+    /// wgpu: Vulkan, Metal, DX12; needs `--features wgpu`) or `cuda[:N]` (NVIDIA; needs
+    /// `--features cuda`). N: the GPU's index.
+    #[arg(long, default_value = "cpu")]
+    pub device: String,
     /// No progress bars.
     #[arg(long)]
     pub quiet: bool,
@@ -139,7 +143,7 @@ pub fn train(a: &TrainArgs) -> Result<TrainOutcome> {
         t.elapsed().as_secs_f64()
     );
     let loss = LossConfig::default();
-    let device = Device::flex().autodiff();
+    let device = crate::train::device::parse(&a.device)?.autodiff();
     let tcfg = TrainConfig {
         lr: a.lr,
         weight_decay: a.weight_decay,
@@ -289,7 +293,7 @@ mod tests {
         assert_eq!(data.samples().len(), 8);
         let arch = crate::model::arch::builder::compact();
         let loss = LossConfig::default();
-        let device = Device::flex().autodiff();
+        let device = crate::train::device::parse("cpu").unwrap().autodiff();
         let init = initial_params(&arch, 0, data.samples(), &loss.planner).unwrap();
         let net = Net::from_params(&arch, &init, &device).unwrap();
         let objective = CostObjective {

@@ -16,6 +16,7 @@
 pub mod calib;
 pub mod cost;
 pub mod data;
+pub mod device;
 pub mod diff;
 pub mod env;
 pub mod fmm;
