@@ -99,7 +99,12 @@ pub fn budget_violations(t: &Totals) -> Vec<String> {
 /// Runs `yopo arch`.
 pub fn run(args: ArchArgs) -> Result<()> {
     if args.write_builtin {
-        for a in [builder::upstream_r18(), builder::compact()] {
+        for a in [
+            builder::upstream_r18(),
+            builder::compact(),
+            builder::rt_wide(),
+            builder::rt_deep(),
+        ] {
             let path = crate::model::arch::repo_path(&format!("weights/arch/{}.json", a.name));
             std::fs::create_dir_all(path.parent().unwrap_or(&path))?;
             std::fs::write(&path, a.to_json())?;

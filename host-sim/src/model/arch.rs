@@ -2,13 +2,15 @@
 //!
 //! An architecture file names every layer of the backbone and head, in execution order, with
 //! its shape parameters. Weights are not in it: they live in a safetensors file (float) or a
-//! blob (int8) keyed by the layer names. Two files ship:
+//! blob (int8) keyed by the layer names. Four files ship:
 //!
 //! * `weights/arch/upstream-r18.json`: the upstream YOPO-MINCO network (ResNet-18 on 96x160,
 //!   7x7 s2 stem, no max-pool, four stride-2 BasicBlock stages, 1x1 output conv 512->64,
 //!   observation concat, per-cell head 73->256->256->35);
 //! * `weights/arch/compact.json`: the MCU network with the same input/output contract, see
-//!   `docs/ARCHITECTURE.md`.
+//!   `docs/ARCHITECTURE.md`;
+//! * `weights/arch/rt-wide.json` (the default network) and `rt-deep.json`: the two real-time
+//!   candidates of 11.9 M MACs, a plan every second 30 Hz frame on the Cortex-M7.
 //!
 //! ## Schema (version 1)
 //!
@@ -628,6 +630,35 @@ pub mod builder {
         b.yopo_head(&x, 256);
         b.finish("compact")
     }
+
+    /// Real-time candidate A, wide stages: 5x5 s2 stem 1->8 (48x80), 3x3 s2 8->16 (24x40),
+    /// stride-2 BasicBlock stages of 32 / 64 / 96 planes down to 3x5, the head with 192 hidden
+    /// channels. 11.9 M MACs.
+    pub fn rt_wide() -> Arch {
+        let mut b = Builder::new();
+        let mut x = b.conv("stem", DEPTH, 8, 5, 2, false, true, true);
+        x = b.conv("s0", &x, 16, 3, 2, false, true, true);
+        x = b.basic_block("s1.0", &x, 32, 2);
+        x = b.basic_block("s2.0", &x, 64, 2);
+        x = b.basic_block("s3.0", &x, 96, 2);
+        b.yopo_head(&x, 192);
+        b.finish("rt-wide")
+    }
+
+    /// Real-time candidate B, deep stages: the same stem and stride-2 convolution, BasicBlock
+    /// stages of 24 / 48 (x2) / 96 planes down to 3x5, the upstream head (256 hidden).
+    /// 11.9 M MACs.
+    pub fn rt_deep() -> Arch {
+        let mut b = Builder::new();
+        let mut x = b.conv("stem", DEPTH, 8, 5, 2, false, true, true);
+        x = b.conv("s0", &x, 16, 3, 2, false, true, true);
+        x = b.basic_block("s1.0", &x, 24, 2);
+        x = b.basic_block("s2.0", &x, 48, 2);
+        x = b.basic_block("s2.1", &x, 48, 1);
+        x = b.basic_block("s3.0", &x, 96, 2);
+        b.yopo_head(&x, 256);
+        b.finish("rt-deep")
+    }
 }
 
 /// A path relative to the repository root (works from any working directory of the checkout
@@ -669,6 +700,8 @@ mod tests {
         for (file, arch) in [
             ("weights/arch/upstream-r18.json", builder::upstream_r18()),
             ("weights/arch/compact.json", builder::compact()),
+            ("weights/arch/rt-wide.json", builder::rt_wide()),
+            ("weights/arch/rt-deep.json", builder::rt_deep()),
         ] {
             let loaded = Arch::load(&repo_file(file)).unwrap();
             assert_eq!(
@@ -710,6 +743,19 @@ mod tests {
         assert!(macs <= budget::MAX_MACS, "{macs} MACs");
         assert!(params <= budget::MAX_PARAMS, "{params} params");
         assert!(a.peak_live_bytes().unwrap() <= budget::MAX_ARENA);
+    }
+
+    /// The real-time candidates keep the upstream contract in at most 12 M MACs (the
+    /// real-time network's budget; the Cortex-M7 instruction budgets are `run-qemu.sh`'s).
+    #[test]
+    fn real_time_candidates_fit_twelve_million_macs() {
+        for a in [builder::rt_wide(), builder::rt_deep()] {
+            let macs: u64 = a.costs().unwrap().iter().map(|c| c.macs).sum();
+            assert!((11_000_000..=12_000_000).contains(&macs), "{}: {macs}", a.name);
+            let shapes = a.shapes().unwrap();
+            assert_eq!(shapes["cat"], Shape { h: 3, w: 5, c: 73 }, "{}", a.name);
+            assert!(a.peak_live_bytes().unwrap() <= budget::MAX_ARENA);
+        }
     }
 
     #[test]
