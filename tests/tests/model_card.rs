@@ -1,8 +1,12 @@
-//! The shipped model's card metadata (`weights/compact.card.json`) lists every world seed the
+//! The shipped models' card metadata (`weights/<model>.card.json`) lists every world seed each
 //! model has seen, computed from how it was made rather than typed: the worlds of its training
-//! datasets (`yopo dataset` master seeds 0, 1 and 3, eight worlds each; docs/TRAINING.md) and the
-//! suites its stages and calibration were chosen on (world seeds 0-9). `yopo sim` reads it and
-//! refuses to report a suite over any of them.
+//! datasets (`yopo dataset` master seeds, eight worlds each; docs/TRAINING.md) and the suites
+//! its stages, architecture and calibration were chosen on. `yopo sim` reads it and refuses to
+//! report a suite over any of them.
+//!
+//! * `compact`: datasets 0, 1 and 3; chosen on world seeds 0-9.
+//! * `rt-wide`: datasets 0, 1 and 3 (40 % near goals); the architecture chosen against
+//!   `rt-deep` on world seeds 300-303.
 //!
 //! Regenerate after a training run: `UPDATE_CARD=1 cargo test -p yopo-tests --test model_card`.
 
@@ -12,48 +16,68 @@ use yopo_host::model::arch::repo_path;
 use yopo_host::sim::split::{check_report_seeds, is_eval_seed, ModelSeeds, EVAL_SEEDS};
 use yopo_host::train::data::DatasetConfig;
 
-/// `(master seed, worlds)` of each training stage's dataset.
-const TRAINING_DATA: [(u64, usize); 3] = [(0, 8), (1, 8), (3, 8)];
-/// World seeds of the suites used to choose stages and calibrations.
-const SELECTION_SEEDS: std::ops::Range<u64> = 0..10;
+/// A shipped model: name, `(master seed, worlds)` of each training stage's dataset, and the
+/// world seeds of the suites used to choose it.
+struct Shipped {
+    model: &'static str,
+    training_data: &'static [(u64, usize)],
+    selection_seeds: std::ops::Range<u64>,
+}
 
-fn expected() -> ModelSeeds {
-    let train_world_seeds: BTreeSet<u64> = TRAINING_DATA
+const SHIPPED: [Shipped; 2] = [
+    Shipped {
+        model: "compact",
+        training_data: &[(0, 8), (1, 8), (3, 8)],
+        selection_seeds: 0..10,
+    },
+    Shipped {
+        model: "rt-wide",
+        training_data: &[(0, 8), (1, 8), (3, 8)],
+        selection_seeds: 300..304,
+    },
+];
+
+fn expected(m: &Shipped) -> ModelSeeds {
+    let train_world_seeds: BTreeSet<u64> = m
+        .training_data
         .iter()
         .flat_map(|&(seed, worlds)| DatasetConfig::new(seed, worlds, 1).world_seeds())
         .collect();
     ModelSeeds {
-        model: "compact".into(),
+        model: m.model.into(),
         train_world_seeds,
-        selection_world_seeds: SELECTION_SEEDS.collect(),
+        selection_world_seeds: m.selection_seeds.clone().collect(),
     }
 }
 
 #[test]
-fn the_shipped_card_lists_what_the_model_has_seen() {
-    let path = repo_path("weights/compact.card.json");
-    let want = expected();
-    if std::env::var_os("UPDATE_CARD").is_some() {
-        std::fs::write(&path, serde_json::to_string_pretty(&want).unwrap() + "\n").unwrap();
+fn the_shipped_cards_list_what_the_models_have_seen() {
+    for m in &SHIPPED {
+        let path = repo_path(&format!("weights/{}.card.json", m.model));
+        let want = expected(m);
+        if std::env::var_os("UPDATE_CARD").is_some() {
+            std::fs::write(&path, serde_json::to_string_pretty(&want).unwrap() + "\n").unwrap();
+        }
+        let card = ModelSeeds::load(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        assert_eq!(
+            card, want,
+            "regenerate: UPDATE_CARD=1 cargo test -p yopo-tests --test model_card"
+        );
+        assert_eq!(
+            ModelSeeds::card_path(&repo_path(&format!("weights/{}.blob", m.model))),
+            path
+        );
+        // No seen seed is an evaluation seed, and the default evaluation seeds are allowed.
+        assert!(card.seen().iter().all(|s| !is_eval_seed(*s)));
+        assert!(check_report_seeds(
+            &[EVAL_SEEDS.start, EVAL_SEEDS.start + 1],
+            Some(&card),
+            false
+        )
+        .is_ok());
+        let seen = *card.train_world_seeds.iter().next().unwrap();
+        assert!(check_report_seeds(&[seen], Some(&card), false).is_err());
+        let chosen = m.selection_seeds.start;
+        assert!(check_report_seeds(&[chosen], Some(&card), false).is_err());
     }
-    let card = ModelSeeds::load(&path).expect("weights/compact.card.json");
-    assert_eq!(
-        card, want,
-        "regenerate: UPDATE_CARD=1 cargo test -p yopo-tests --test model_card"
-    );
-    assert_eq!(
-        ModelSeeds::card_path(&repo_path("weights/compact.blob")),
-        path
-    );
-    // No seen seed is an evaluation seed, and the default evaluation seeds are allowed.
-    assert!(card.seen().iter().all(|s| !is_eval_seed(*s)));
-    assert!(check_report_seeds(
-        &[EVAL_SEEDS.start, EVAL_SEEDS.start + 1],
-        Some(&card),
-        false
-    )
-    .is_ok());
-    let seen = *card.train_world_seeds.iter().next().unwrap();
-    assert!(check_report_seeds(&[seen], Some(&card), false).is_err());
-    assert!(check_report_seeds(&[0], Some(&card), false).is_err());
 }
