@@ -44,6 +44,13 @@ cp "$OUT/yopo-fw" "$PORTABLE_ELF"
 # match there too, bit for bit.
 M55_ELF=target/thumbv8m.main-none-eabihf/release/yopo-fw
 YOPO_NO_DSP=1 cargo build --release --bin yopo-fw --target thumbv8m.main-none-eabihf --quiet
+# The real-time model's layers: the kernels image again, built with its blob (build.rs reads
+# YOPO_KERNELS_BLOB), before the default build below rebuilds it with compact-random.blob.
+RT_ARCH=${RT_ARCH:-rt-wide}
+RT_BLOB=../../weights/$RT_ARCH.blob
+RT_ELF=target/kernels-$RT_ARCH.elf
+YOPO_KERNELS_BLOB=$RT_BLOB cargo build --release --bin kernels --quiet
+cp "$OUT/kernels" "$RT_ELF"
 cargo build --release --bins --quiet
 BINS=(yopo-fw)
 # `coprocessor` serves a test bench (`yopo sim --planner firmware`) instead of exiting: it is
@@ -71,6 +78,7 @@ start_image() { # name elf [cpu machine]
 }
 pids=() names=() boards=()
 for b in "${BINS[@]}"; do start_image "$b" "$OUT/$b"; done
+start_image "kernels-$RT_ARCH" "$RT_ELF"
 start_image yopo-fw-portable "$PORTABLE_ELF"
 start_image yopo-fw-m55 "$M55_ELF" cortex-m55 mps3-an547
 for i in "${!pids[@]}"; do
@@ -182,7 +190,49 @@ echo "per layer (instructions, and per MAC), DSP image | portable image:"
 paste -d' ' <(layers "$log") <(layers "$plog" | awk '{ print $6 }') | awk '{
   d = ($5 > 0) ? sprintf("%.2f", $6 / $5) : "-"; p = ($5 > 0) ? sprintf("%.2f", $7 / $5) : "-"
   printf "  op %2d %-4s %-6s -> %-10s %9d MACs %11d (%5s) | %11d (%5s)\n", $1, $2, $3, $4, $5, $6, d, $7, p }'
-extra=$(for f in "$LOGDIR"/*.log; do case "$f" in */yopo-fw.log|*/yopo-fw-portable.log|*/yopo-fw-m55.log) ;; *) grep -h '^FW ' "$f" || true ;; esac; done)
+# The real-time model: its network measured by the kernels image built with its blob (the
+# kernels are data-independent), preprocessing and decode by the golden image (they do not
+# depend on the model). Flash and RAM: yopo-fw's, with this blob and this arena in place of the
+# golden image's (derived, not a separate image). The targets are the real-time budgets; they
+# are printed, and fail the run only with ENFORCE_RT_BUDGETS=1.
+rlog="$LOGDIR/kernels-$RT_ARCH.log"
+rt_net=$(num "$(fw kernels_inference_instructions "$rlog")")
+rt_macs=$(num "$(fw kernels_inference_macs "$rlog")")
+rt_model=$(num "$(fw kernels_model_bytes "$rlog")")
+rt_arena=$(( $(num "$(fw kernels_model_arena_bytes "$rlog")") + 96 * 160 ))
+rt_plan=$((rt_net + dec))
+rt_infer=$((pre + rt_net + dec))
+rt_flash=$((flash - model + rt_model))
+rt_ram=$((ram - arena + rt_arena))
+[ "$rt_net" -gt 0 ] || { echo "no instruction count from kernels-$RT_ARCH"; fail=1; }
+RT_PLAN_BUDGET=${RT_PLAN_BUDGET:-14000000}
+RT_PER_MAC_BUDGET=${RT_PER_MAC_BUDGET:-1.15}
+RT_RAM_BUDGET=${RT_RAM_BUDGET:-262144}
+RT_FLASH_BUDGET=${RT_FLASH_BUDGET:-524288}
+rt_per_mac=$(per_mac "$rt_net" "$rt_macs")
+s_rt_plan=$(status "$rt_plan" "$RT_PLAN_BUDGET")
+s_rt_mac=$(awk -v a="$rt_per_mac" -v b="$RT_PER_MAC_BUDGET" 'BEGIN { print (a <= b) ? "ok" : "OVER" }')
+s_rt_ram=$(status "$rt_ram" "$RT_RAM_BUDGET")
+s_rt_flash=$(status "$rt_flash" "$RT_FLASH_BUDGET")
+rt_verdict=$(sed -n 's/^kernels: //p' "$rlog" | tail -n1)
+echo "real-time model $RT_ARCH (network: image kernels-$RT_ARCH, verdict ${rt_verdict:-none}; preprocess, decode: yopo-fw):"
+printf '%-58s %14d %14d  %s\n' "  network + decode + MINCO + select, worst case" "$rt_plan" "$RT_PLAN_BUDGET" "$s_rt_plan"
+printf '%-58s %14s %14s  %s\n' "  network instructions per MAC ($rt_macs MACs)" "$rt_per_mac" "$RT_PER_MAC_BUDGET" "$s_rt_mac"
+printf '%-58s %14d %14d  %s\n' "  RAM total (bytes; yopo-fw with this arena, derived)" "$rt_ram" "$RT_RAM_BUDGET" "$s_rt_ram"
+printf '%-58s %14d %14d  %s\n' "  flash (bytes; yopo-fw with this blob, derived)" "$rt_flash" "$RT_FLASH_BUDGET" "$s_rt_flash"
+printf '%-58s %14d\n' "    of which model blob (bytes)" "$rt_model"
+printf '%-58s %14d\n' "  planner arena: depth image + activations (bytes)" "$rt_arena"
+printf '%-58s %14d\n' "  instructions per plan with preprocessing" "$rt_infer"
+printf '%-58s %14s\n' "  est. latency @${CLOCK_MHZ} MHz, ${CPI} cycles/instruction (ms)" "$(ms "$rt_infer")"
+printf '%-58s %14s\n' "    replanning with a 30 Hz depth camera" "$(replan "$rt_infer")"
+echo "  per layer (DSP kernels, random activations):"
+grep -E '^op ' "$rlog" | awk '{ printf "    %s\n", $0 }'
+if [ -n "${ENFORCE_RT_BUDGETS:-}" ]; then
+  for s in "$s_rt_plan" "$s_rt_mac" "$s_rt_ram" "$s_rt_flash"; do
+    [ "$s" = ok ] || { echo "FAIL: the real-time model is over a budget"; fail=1; break; }
+  done
+fi
+extra=$(for f in "$LOGDIR"/*.log; do case "$f" in */yopo-fw.log|*/yopo-fw-portable.log|*/yopo-fw-m55.log|*/kernels-"$RT_ARCH".log) ;; *) grep -h '^FW ' "$f" || true ;; esac; done)
 if [ -n "$extra" ]; then echo "other binaries:"; echo "$extra" | sed 's/^FW /  /'; fi
 # The MAVLink image holds nothing of the planner: its whole flash is the endpoint, rust-mavlink's
 # codecs, SHA-256, the test's frame builders, semihosting and the runtime (an upper bound of
@@ -203,19 +253,21 @@ fi
 # allows max(2 SysTick ticks = 80 instructions, 0.1 %) per figure: spans are measured in whole
 # ticks, so moving the code by a few bytes (another checkout path in the panic locations, another
 # rustc) shifts a span by one tick without changing what the simulator flies.
-timing_file=../../weights/timing/compact.json
-timing_json=$(printf '{\n  "arch": "compact",\n  "measured_on": "QEMU mps2-an500 Cortex-M7, -icount shift=0, Arm DSP kernels, worst of %s golden cases",\n  "preprocess": %d,\n  "backbone": %d,\n  "decode": %d,\n  "inference_max": %d,\n  "inference_mean": %d\n}' \
-  "$(fw cases)" "$pre" "$bb" "$dec" "$infer" "$mean")
-recorded() { sed -n "s/^ *\"$1\": *\([0-9]*\),\{0,1\}$/\1/p" "$timing_file"; }
-if [ -n "${UPDATE_TIMING:-}" ]; then
-  mkdir -p "$(dirname "$timing_file")"
-  echo "$timing_json" >"$timing_file"
-  echo "wrote $timing_file"
-elif [ ! -f "$timing_file" ]; then
-  echo "FAIL: $timing_file missing (UPDATE_TIMING=1 tests/firmware/run-qemu.sh writes it)"
-  fail=1
-else
-  timing_ok=1
+# Writes (UPDATE_TIMING=1) or checks one budget file: check_timing <file> <json> <pre> <bb> <dec> <max> <mean>
+check_timing() {
+  local timing_file=$1 timing_json=$2 pre=$3 bb=$4 dec=$5 infer=$6 mean=$7
+  recorded() { sed -n "s/^ *\"$1\": *\([0-9]*\),\{0,1\}$/\1/p" "$timing_file"; }
+  if [ -n "${UPDATE_TIMING:-}" ]; then
+    mkdir -p "$(dirname "$timing_file")"
+    echo "$timing_json" >"$timing_file"
+    echo "wrote $timing_file"
+    return
+  elif [ ! -f "$timing_file" ]; then
+    echo "FAIL: $timing_file missing (UPDATE_TIMING=1 tests/firmware/run-qemu.sh writes it)"
+    fail=1
+    return
+  fi
+  local timing_ok=1 pair key now was delta allowed
   for pair in "preprocess:$pre" "backbone:$bb" "decode:$dec" "inference_max:$infer" "inference_mean:$mean"; do
     key=${pair%%:*}
     now=${pair#*:}
@@ -240,7 +292,14 @@ else
     echo "(UPDATE_TIMING=1 tests/firmware/run-qemu.sh rewrites it)"
     fail=1
   fi
-fi
+}
+check_timing ../../weights/timing/compact.json "$(printf '{\n  "arch": "compact",\n  "measured_on": "QEMU mps2-an500 Cortex-M7, -icount shift=0, Arm DSP kernels, worst of %s golden cases",\n  "preprocess": %d,\n  "backbone": %d,\n  "decode": %d,\n  "inference_max": %d,\n  "inference_mean": %d\n}' \
+  "$(fw cases)" "$pre" "$bb" "$dec" "$infer" "$mean")" "$pre" "$bb" "$dec" "$infer" "$mean"
+# The real-time model: its network from kernels-$RT_ARCH (data-independent, so every golden case
+# has the same), preprocessing and decode from the golden image.
+rt_mean=$((mean - bb + rt_net))
+check_timing "../../weights/timing/$RT_ARCH.json" "$(printf '{\n  "arch": "%s",\n  "measured_on": "QEMU mps2-an500 Cortex-M7, -icount shift=0, Arm DSP kernels; network: the kernels image with this blob, preprocess and decode: worst of %s golden cases",\n  "preprocess": %d,\n  "backbone": %d,\n  "decode": %d,\n  "inference_max": %d,\n  "inference_mean": %d\n}' \
+  "$RT_ARCH" "$(fw cases)" "$pre" "$rt_net" "$dec" "$rt_infer" "$rt_mean")" "$pre" "$rt_net" "$dec" "$rt_infer" "$rt_mean"
 for s in "$s_flash" "$s_ram" "$s_inf" "$s_pinf" "$s_cam"; do
   [ "$s" = ok ] || { echo "FAIL: over budget"; fail=1; break; }
 done

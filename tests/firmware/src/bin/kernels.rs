@@ -500,6 +500,10 @@ fn model_layers(counter: &Counter, ops: &mut Operands, out: &mut Outputs, rng: &
         "FW kernels_inference_dsp_instr_per_mac {}",
         Ratio(t1 - t0, model.macs())
     );
+    hprintln!("FW kernels_inference_instructions {}", t1 - t0);
+    hprintln!("FW kernels_inference_macs {}", model.macs());
+    hprintln!("FW kernels_model_bytes {}", BLOB.len());
+    hprintln!("FW kernels_model_arena_bytes {}", model.arena_bytes());
     hprintln!(
         "whole inference ({} MACs): fast kernels {} instructions ({} /MAC), reference {} ({} /MAC), heads equal {}",
         model.macs(),
