@@ -85,9 +85,14 @@ pub struct SimArgs {
     /// Float weights (safetensors) of `--arch` for `--planner float`.
     #[arg(long)]
     pub weights: Option<PathBuf>,
-    /// Architecture of `--weights` / `--random-weights` / the shipped safetensors.
-    #[arg(long, default_value = "weights/arch/compact.json")]
-    pub arch: PathBuf,
+    /// The shipped model the learned planners fly (`<weights-dir>/<model>.blob`, `.safetensors`,
+    /// `arch/<model>.json`, `../timing/<model>.json`): `rt-wide` (the real-time network, a
+    /// plan every second frame on the Cortex-M7) or `compact` (the larger network, every fourth).
+    #[arg(long, default_value = DEFAULT_MODEL)]
+    pub model: String,
+    /// Architecture of `--weights` / `--random-weights` (default: the `--model`'s).
+    #[arg(long)]
+    pub arch: Option<PathBuf>,
     /// Fly int8 and float on deterministic random (UNTRAINED) weights of `--arch` with this
     /// seed (as `yopo replay --random-weights`): exercises the pipeline, not a flying model.
     #[arg(long, value_name = "SEED", conflicts_with_all = ["blob", "weights"])]
@@ -263,22 +268,28 @@ fn map_world(args: &SimArgs, path: &Path) -> anyhow::Result<MapWorld> {
     Ok(MapWorld { name, world, route })
 }
 
-/// Shipped trained model files in `dir` (int8 blobs `*.blob`, float `*.safetensors`); files
-/// with `random` in their name are deterministic random-weight test models, not trained ones.
-fn shipped(dir: &Path, ext: &str) -> Vec<PathBuf> {
-    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
-        .into_iter()
-        .flatten()
-        .flatten()
-        .map(|e| e.path())
-        .filter(|p| p.extension().is_some_and(|e| e == ext))
-        .filter(|p| {
-            p.file_name()
-                .is_some_and(|n| !n.to_string_lossy().contains("random"))
-        })
-        .collect();
-    v.sort();
-    v
+/// The model `yopo sim` flies when no `--model` is given.
+pub const DEFAULT_MODEL: &str = "rt-wide";
+
+impl SimArgs {
+    /// The architecture file flown: `--arch`, else the `--model`'s.
+    pub fn arch_path(&self) -> PathBuf {
+        match &self.arch {
+            Some(a) => resolve(a),
+            None => resolve(
+                &self
+                    .weights_dir
+                    .join("arch")
+                    .join(format!("{}.json", self.model)),
+            ),
+        }
+    }
+
+    /// The `--model`'s shipped file with extension `ext` (`blob`, `safetensors`), if present.
+    fn shipped(&self, ext: &str) -> Option<PathBuf> {
+        let p = resolve(&self.weights_dir).join(format!("{}.{ext}", self.model));
+        p.exists().then_some(p)
+    }
 }
 
 /// The models the learned planners fly, and where they came from.
@@ -305,7 +316,7 @@ impl Models {
             return Ok(m);
         }
         if let Some(seed) = args.random_weights {
-            let arch = Arch::load(&resolve(&args.arch))?;
+            let arch = Arch::load(&args.arch_path())?;
             let (blob, float) = random_models(&arch, seed)?;
             let what = format!(
                 "UNTRAINED random weights (seed {seed}) of {}: the plans exercise the pipeline, not a flying model",
@@ -317,24 +328,22 @@ impl Models {
         }
         let no_weights = |p: &str, opt: &str| {
             anyhow::anyhow!(
-                "--planner {p}: no trained weights yet (no trained model in {}/; random-weight test models are not flown): give {opt} PATH, or --random-weights SEED for an untrained model, or fly --planner baseline",
+                "--planner {p}: no trained weights of model `{}` in {}/ (random-weight test models are not flown): give {opt} PATH, another --model, or --random-weights SEED for an untrained model, or fly --planner baseline",
+                args.model,
                 args.weights_dir.display()
             )
         };
         if need_int8 {
             let path = match &args.blob {
                 Some(b) => resolve(b),
-                None => shipped(&args.weights_dir, "blob")
-                    .into_iter()
-                    .next()
-                    .ok_or_else(|| {
-                        let p = if choices.contains(&PlannerChoice::Int8) {
-                            "int8"
-                        } else {
-                            "firmware"
-                        };
-                        no_weights(p, "--blob")
-                    })?,
+                None => args.shipped("blob").ok_or_else(|| {
+                    let p = if choices.contains(&PlannerChoice::Int8) {
+                        "int8"
+                    } else {
+                        "firmware"
+                    };
+                    no_weights(p, "--blob")
+                })?,
             };
             m.blob = Some((load_blob(&path)?, path.display().to_string()));
             m.blob_path = Some(path.clone());
@@ -343,12 +352,11 @@ impl Models {
         if need_float {
             let path = match &args.weights {
                 Some(w) => resolve(w),
-                None => shipped(&args.weights_dir, "safetensors")
-                    .into_iter()
-                    .next()
+                None => args
+                    .shipped("safetensors")
                     .ok_or_else(|| no_weights("float", "--weights"))?,
             };
-            let arch = Arch::load(&resolve(&args.arch))?;
+            let arch = Arch::load(&args.arch_path())?;
             m.float = Some((FloatModel::load(&arch, &path)?, path.display().to_string()));
             m.card(&path)?;
         }
@@ -371,7 +379,7 @@ fn timing(args: &SimArgs) -> anyhow::Result<Timing> {
             latency_s: args.latency_ms / 1000.0,
         },
         name => {
-            let arch = Arch::load(&resolve(&args.arch))?;
+            let arch = Arch::load(&args.arch_path())?;
             let file = FirmwareBudget::path(&resolve(Path::new("weights/timing")), &arch.name);
             let mut c = match (args.instructions, FirmwareBudget::load(&file)) {
                 (_, Ok(b)) => Coprocessor::m7_480(&b),
@@ -417,9 +425,10 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
         let c = match c {
             // The shipped int8 model when there is one, else the baseline.
             PlannerChoice::Auto => {
-                if shipped(&args.weights_dir, "blob").is_empty() {
+                if args.shipped("blob").is_none() {
                     eprintln!(
-                        "no trained weights in {}/ yet: flying the privileged baseline",
+                        "no trained weights of model `{}` in {}/: flying the privileged baseline",
+                        args.model,
                         args.weights_dir.display()
                     );
                     PlannerChoice::Baseline
@@ -941,6 +950,37 @@ mod tests {
         assert_eq!(a.first_seed, crate::sim::split::EVAL_SEEDS.start);
         assert_eq!(a.scenarios.len(), 2);
         assert_eq!(a.out, PathBuf::from("out/sim"));
+        assert_eq!(a.model, DEFAULT_MODEL);
+    }
+
+    #[test]
+    fn each_shipped_model_names_its_files() {
+        for model in ["compact", "rt-wide"] {
+            let a = Cli::parse_from(["yopo", "--model", model]).sim;
+            let arch = Arch::load(&a.arch_path()).unwrap();
+            assert_eq!(arch.name, model);
+            for ext in ["blob", "safetensors"] {
+                let f = a.shipped(ext).unwrap_or_else(|| panic!("{model}.{ext}"));
+                assert!(
+                    f.ends_with(format!("weights/{model}.{ext}")),
+                    "{}",
+                    f.display()
+                );
+            }
+            // Its timing budget is the firmware's measurement of that architecture.
+            let Timing::Coprocessor(c) = timing(&a).unwrap() else {
+                panic!("m7-480 is a co-processor timing")
+            };
+            let b = FirmwareBudget::load(&FirmwareBudget::path(
+                &resolve(Path::new("weights/timing")),
+                model,
+            ))
+            .unwrap();
+            assert_eq!(c.instructions, b.inference_max);
+        }
+        let a = Cli::parse_from(["yopo", "--model", "nonexistent", "--planner", "int8"]).sim;
+        let e = run(a).unwrap_err().to_string();
+        assert!(e.contains("model `nonexistent`"), "{e}");
     }
 
     #[test]
@@ -948,7 +988,7 @@ mod tests {
         for p in ["int8", "float"] {
             let a = Cli::parse_from(["yopo", "--planner", p, "--weights-dir", "/nonexistent"]).sim;
             let e = run(a).unwrap_err().to_string();
-            assert!(e.contains("no trained weights yet"), "{e}");
+            assert!(e.contains("no trained weights of model"), "{e}");
             assert!(e.contains(p), "{e}");
         }
     }
@@ -964,7 +1004,7 @@ mod tests {
         ]);
         let e = run(a.sim).unwrap_err().to_string();
         assert!(
-            e.contains("--planner firmware: no trained weights yet"),
+            e.contains("--planner firmware: no trained weights of model"),
             "{e}"
         );
         let blob = crate::model::arch::repo_path("weights/compact.blob");
