@@ -751,7 +751,11 @@ mod tests {
     fn real_time_candidates_fit_twelve_million_macs() {
         for a in [builder::rt_wide(), builder::rt_deep()] {
             let macs: u64 = a.costs().unwrap().iter().map(|c| c.macs).sum();
-            assert!((11_000_000..=12_000_000).contains(&macs), "{}: {macs}", a.name);
+            assert!(
+                (11_000_000..=12_000_000).contains(&macs),
+                "{}: {macs}",
+                a.name
+            );
             let shapes = a.shapes().unwrap();
             assert_eq!(shapes["cat"], Shape { h: 3, w: 5, c: 73 }, "{}", a.name);
             assert!(a.peak_live_bytes().unwrap() <= budget::MAX_ARENA);
