@@ -371,9 +371,9 @@ fn channels<const L: usize>(
         let rq = requant(&channel_params(entry), quant);
         let acc = mac::<L>(&x, wc);
         // Channel `co` of the `L` pixels: `out[co]`, `out[co + out_c]`, ...
-        for (lane, a) in acc.into_iter().enumerate() {
+        for (lane, y) in rq.outputs(acc).into_iter().enumerate() {
             let slot = out.get_mut(lane * out_c + co).ok_or(KernelError::Shape)?;
-            *slot = rq.output(a);
+            *slot = y;
         }
     }
     Ok(())
@@ -672,11 +672,17 @@ mod tests {
                 act_max: b,
             };
             let acc = pick(&mut rng);
-            assert_eq!(
-                requant(&p, &q).output(acc),
-                conv_output(p.bias.wrapping_add(acc), None, p, &q),
-                "{p:?} {q:?} acc {acc}"
-            );
+            let want = conv_output(p.bias.wrapping_add(acc), None, p, &q);
+            let rq = requant(&p, &q);
+            assert_eq!(rq.output(acc), want, "{p:?} {q:?} acc {acc}");
+            // The run form, with this accumulator in every lane position.
+            let others = [pick(&mut rng), pick(&mut rng), pick(&mut rng)];
+            let lanes = [acc, others[0], others[1], others[2]];
+            let got = rq.outputs(lanes);
+            for (l, (&a, y)) in lanes.iter().zip(got).enumerate() {
+                assert_eq!(y, rq.output(a), "lane {l} {p:?} {q:?} acc {a}");
+            }
+            assert_eq!(rq.outputs([acc]), [want]);
         }
     }
 }

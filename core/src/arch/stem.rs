@@ -252,10 +252,10 @@ fn channels<const W: usize, const S: usize>(
         for (w, x) in wc.iter().zip(rows) {
             row_step::<LANES, W, S>(&mut acc, x, w);
         }
-        for (lane, a) in lanes.iter_mut().zip(acc) {
+        for (lane, y) in lanes.iter_mut().zip(r.outputs(acc)) {
             // Absent lanes of a short run are empty slices.
             if let Some(slot) = lane.get_mut(co) {
-                *slot = r.output(a);
+                *slot = y;
             }
         }
     }

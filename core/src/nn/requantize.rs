@@ -114,13 +114,27 @@ impl Requant {
     /// The int8 output of accumulator `acc` (without the bias).
     #[inline(always)]
     pub fn output(&self, acc: i32) -> i8 {
-        let v = (self.bias.wrapping_add(acc) as i64 * self.multiplier as i64) + self.round;
-        let y = if self.total_shift >= 32 {
-            ((v >> 32) as i32) >> (self.total_shift - 32)
+        let [y] = self.outputs([acc]);
+        y
+    }
+
+    /// [`Requant::output`] of `L` accumulators of this channel (the pixels of a kernel's run):
+    /// which shift case applies is decided once for all of them, and the fields are read once.
+    #[inline(always)]
+    pub fn outputs<const L: usize>(&self, acc: [i32; L]) -> [i8; L] {
+        let (bias, multiplier, round) = (self.bias, self.multiplier as i64, self.round);
+        let (out_zp, lo, hi) = (self.out_zp, self.lo, self.hi);
+        let product = |a: i32| bias.wrapping_add(a) as i64 * multiplier + round;
+        // `max(lo).min(hi)` is the clamp for `lo <= hi` (`new` of bounds the kernels checked)
+        // and cannot panic for other values.
+        let finish = |y: i32| y.saturating_add(out_zp).max(lo).min(hi) as i8;
+        if self.total_shift >= 32 {
+            let e = self.total_shift - 32;
+            acc.map(|a| finish(((product(a) >> 32) as i32) >> e))
         } else {
-            (v >> self.total_shift).clamp(i32::MIN as i64, i32::MAX as i64) as i32
-        };
-        y.saturating_add(self.out_zp).clamp(self.lo, self.hi) as i8
+            let s = self.total_shift;
+            acc.map(|a| finish((product(a) >> s).clamp(i32::MIN as i64, i32::MAX as i64) as i32))
+        }
     }
 }
 
