@@ -2,7 +2,7 @@
 //! `memory-an500.x` (the budgets as linker regions, Cortex-M7) or `memory-an547.x` (the
 //! Cortex-M55 board); no `memory.x` may sit in the crate root, which the linker would search
 //! first. It also puts
-//! the co-processor image's model (`YOPO_FW_BLOB`, default `weights/rt-wide.blob`) where
+//! the co-processor image's model (`YOPO_FW_BLOB`, default `weights/compact.blob`) where
 //! `src/bin/coprocessor.rs` includes it, and the model whose layers `src/bin/kernels.rs`
 //! measures (`YOPO_KERNELS_BLOB`, default `weights/compact-random.blob`).
 use std::{env, fs, path::PathBuf};
@@ -21,7 +21,7 @@ fn main() {
     println!("cargo:rerun-if-changed=memory-an547.x");
     let blob = env::var_os("YOPO_FW_BLOB")
         .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from("../../weights/rt-wide.blob"));
+        .unwrap_or_else(|| PathBuf::from("../../weights/compact.blob"));
     fs::copy(&blob, out.join("coprocessor.blob"))
         .unwrap_or_else(|e| panic!("YOPO_FW_BLOB {}: {e}", blob.display()));
     println!("cargo:rerun-if-env-changed=YOPO_FW_BLOB");

@@ -36,12 +36,11 @@ fn fly_firmware(name: &str, args: &[&str]) -> (std::path::PathBuf, serde_json::V
 fn the_image_flies_an_episode_and_every_plan_is_the_host_cores() {
     let (out, s) = fly_firmware("first", &["--episodes", "1", "--max-flight-s", "3"]);
     let plans = s["plans"].as_u64().unwrap();
-    // 3 s at one plan every 2nd 30 Hz frame (the default model, rt-wide): about 45 plans.
-    assert!((35..=55).contains(&plans), "{plans} plans");
+    // 3 s at one plan every 4th 30 Hz frame: about 22 plans.
+    assert!((15..=30).contains(&plans), "{plans} plans");
     assert_eq!(s["mismatches"].as_u64(), Some(0));
     assert_eq!(s["images"].as_u64(), Some(1));
-    // Heartbeats at 10 Hz (`LinkWatch`'s period) through the 3 s.
-    assert!(s["heartbeats"].as_u64().unwrap() >= 10, "{s}");
+    assert!(s["heartbeats"].as_u64().unwrap() >= plans);
     for key in ["mean_vs_model_pct", "max_vs_model_pct"] {
         let pct = s[key].as_f64().unwrap();
         assert!(pct.abs() < 5.0, "{key} = {pct} %");
@@ -49,7 +48,7 @@ fn the_image_flies_an_episode_and_every_plan_is_the_host_cores() {
     let _ = std::fs::remove_dir_all(&out);
 }
 
-/// The image's dead-end recovery in the loop: in front of a wall (walls, seed 10001, 6 m/s) it
+/// The image's dead-end recovery in the loop: in front of a wall (walls, seed 10000, 6 m/s) it
 /// scans and detours, and every one of those plans (guidance included) is the host core's.
 #[test]
 #[ignore = "needs qemu-system-arm and the thumbv7em-none-eabihf target (run by .ci/run)"]
@@ -59,8 +58,6 @@ fn the_image_scans_and_detours_as_the_host_core_does() {
         &[
             "--mazes",
             "walls",
-            "--first-seed",
-            "10001",
             "--seeds",
             "1",
             "--scenarios",
@@ -70,7 +67,7 @@ fn the_image_scans_and_detours_as_the_host_core_does() {
             "--densities",
             "1",
             "--max-flight-s",
-            "12",
+            "10",
         ],
     );
     assert_eq!(s["mismatches"].as_u64(), Some(0));

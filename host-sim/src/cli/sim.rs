@@ -86,8 +86,9 @@ pub struct SimArgs {
     #[arg(long)]
     pub weights: Option<PathBuf>,
     /// The shipped model the learned planners fly (`<weights-dir>/<model>.blob`, `.safetensors`,
-    /// `arch/<model>.json`, `../timing/<model>.json`): `rt-wide` (the real-time network, a
-    /// plan every second frame on the Cortex-M7) or `compact` (the larger network, every fourth).
+    /// `arch/<model>.json`, `../timing/<model>.json`): `compact` (38.6 M MACs, a plan every
+    /// fourth 30 Hz frame on the Cortex-M7) or `rt-wide` (the real-time network, 11.9 M MACs,
+    /// every second frame).
     #[arg(long, default_value = DEFAULT_MODEL)]
     pub model: String,
     /// Architecture of `--weights` / `--random-weights` (default: the `--model`'s).
@@ -269,7 +270,7 @@ fn map_world(args: &SimArgs, path: &Path) -> anyhow::Result<MapWorld> {
 }
 
 /// The model `yopo sim` flies when no `--model` is given.
-pub const DEFAULT_MODEL: &str = "rt-wide";
+pub const DEFAULT_MODEL: &str = "compact";
 
 impl SimArgs {
     /// The architecture file flown: `--arch`, else the `--model`'s.

@@ -105,7 +105,7 @@ pub fn build_image(root: &Path, blob: &Path) -> Result<PathBuf> {
         .current_dir(root.join("tests/firmware"));
     // The image's default is the shipped blob: leave the variable unset then, so a build by
     // `tests/firmware/run-qemu.sh` is reused as it is.
-    let default = std::fs::canonicalize(root.join("weights/rt-wide.blob")).ok();
+    let default = std::fs::canonicalize(root.join("weights/compact.blob")).ok();
     if default.as_ref() == Some(&blob) {
         cargo.env_remove("YOPO_FW_BLOB");
     } else {

@@ -17,7 +17,7 @@
 //! `NoWayOn` fault. A configuration resets it.
 //!
 //! At boot it validates the embedded model (the `YOPO_FW_BLOB` the image was built with,
-//! `weights/rt-wide.blob` by default) and runs its boot self-test; a planner that fails it
+//! `weights/compact.blob` by default) and runs its boot self-test; a planner that fails it
 //! answers every frame with a `ModelInvalid` fault and says `Failed` in its heartbeats.
 //!
 //! Time: the image's clock is its instruction count at 480 MHz and one cycle per instruction
