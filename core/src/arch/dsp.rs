@@ -316,7 +316,7 @@ fn mac<const L: usize>(x: &Prepared<'_>, w: &[i8]) -> [i32; L] {
 /// One output channel's requantization, prepared once per channel and run of pixels
 /// (bit-identical to [`conv_output`] without a side input; see [`Requant`]).
 #[inline(always)]
-fn requant(p: &ChannelParams, quant: &ConvQuant) -> Requant {
+pub(super) fn requant(p: &ChannelParams, quant: &ConvQuant) -> Requant {
     Requant::new(
         p.bias,
         p.multiplier,

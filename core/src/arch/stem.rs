@@ -27,7 +27,7 @@
 //!
 //! Everything here is safe Rust on checked slices; the only target instruction is [`smlad`].
 
-use super::dsp::channel_params;
+use super::dsp::{channel_params, requant};
 use super::insn::smlad;
 use crate::nn::fast::clip;
 use crate::nn::graph::ParamTable;
@@ -316,9 +316,7 @@ fn run<const W: usize>(
         return Err(KernelError::Shape);
     }
     for (r, entry) in rq.iter_mut().zip(entries) {
-        let p = channel_params(entry);
-        let range = (quant.act_min, quant.act_max);
-        *r = Requant::new(p.bias, p.multiplier, p.shift, quant.out_zp, range);
+        *r = requant(&channel_params(entry), quant);
     }
     let rq: &[Requant] = rq;
 

@@ -11,8 +11,8 @@ use crate::model::arch::{budget, builder, Arch};
 /// `yopo arch`.
 #[derive(Args, Debug)]
 pub struct ArchArgs {
-    /// Architecture file (default: both `weights/arch/compact.json` and
-    /// `weights/arch/upstream-r18.json`).
+    /// Architecture file (default: every built-in one, `weights/arch/{compact,rt-wide,rt-deep,
+    /// upstream-r18}.json`).
     pub file: Option<PathBuf>,
     /// Fail (exit 1) if the architecture exceeds the compact budgets.
     #[arg(long)]
@@ -99,12 +99,7 @@ pub fn budget_violations(t: &Totals) -> Vec<String> {
 /// Runs `yopo arch`.
 pub fn run(args: ArchArgs) -> Result<()> {
     if args.write_builtin {
-        for a in [
-            builder::upstream_r18(),
-            builder::compact(),
-            builder::rt_wide(),
-            builder::rt_deep(),
-        ] {
+        for a in builder::builtin() {
             let path = crate::model::arch::repo_path(&format!("weights/arch/{}.json", a.name));
             std::fs::create_dir_all(path.parent().unwrap_or(&path))?;
             std::fs::write(&path, a.to_json())?;
@@ -113,10 +108,10 @@ pub fn run(args: ArchArgs) -> Result<()> {
     }
     let files = match args.file {
         Some(f) => vec![f],
-        None => vec![
-            crate::model::arch::repo_path("weights/arch/compact.json"),
-            crate::model::arch::repo_path("weights/arch/upstream-r18.json"),
-        ],
+        None => builder::builtin()
+            .iter()
+            .map(|a| crate::model::arch::repo_path(&format!("weights/arch/{}.json", a.name)))
+            .collect(),
     };
     let mut failed = false;
     for f in files {

@@ -602,6 +602,12 @@ pub mod builder {
         }
     }
 
+    /// Every built-in architecture, in the order `yopo arch` reports them; each is committed
+    /// as `weights/arch/<name>.json`.
+    pub fn builtin() -> [Arch; 4] {
+        [compact(), rt_wide(), rt_deep(), upstream_r18()]
+    }
+
     /// Upstream YOPO-MINCO: ResNet-18 (7x7 s2 stem 1->64, no max-pool, stages [2,2,2,2] of
     /// 64/128/256/512 planes, all stride 2), output 1x1 512->64, head 73->256->256->35.
     pub fn upstream_r18() -> Arch {
@@ -697,13 +703,9 @@ mod tests {
 
     #[test]
     fn committed_files_match_builders() {
-        for (file, arch) in [
-            ("weights/arch/upstream-r18.json", builder::upstream_r18()),
-            ("weights/arch/compact.json", builder::compact()),
-            ("weights/arch/rt-wide.json", builder::rt_wide()),
-            ("weights/arch/rt-deep.json", builder::rt_deep()),
-        ] {
-            let loaded = Arch::load(&repo_file(file)).unwrap();
+        for arch in builder::builtin() {
+            let file = format!("weights/arch/{}.json", arch.name);
+            let loaded = Arch::load(&repo_file(&file)).unwrap();
             assert_eq!(
                 loaded, arch,
                 "{file} is stale: regenerate with `yopo arch --write-builtin`"

@@ -8,8 +8,9 @@
 //!    through the kernel the engine dispatches to (`fast::conv2d`: the stem kernel for one
 //!    input channel, else the DSP im2col kernel), the DSP im2col kernel itself, the portable
 //!    kernel and the scalar reference; every output byte must agree.
-//! 3. **Instructions per MAC**: every convolution of the embedded model (the compact
-//!    architecture) with random activations, DSP vs portable (both checked against the
+//! 3. **Instructions per MAC**: every convolution of the embedded model (`YOPO_KERNELS_BLOB`:
+//!    the compact architecture by default, `rt-wide` in `run-qemu.sh`'s second build) with
+//!    random activations, DSP vs portable (both checked against the
 //!    reference), then one whole inference with the default (DSP) kernels.
 //!
 //! Exit code 0 only if everything matched. Run it with `run-qemu.sh` (or any QEMU command
