@@ -55,11 +55,11 @@
 //! are checked against its loop count right before it; their `SAFETY` comments give the
 //! arithmetic. Off DSP targets both loops are plain Rust.
 
-use super::insn::{smlad, sxtb16, sxtb16_ror8};
+use super::insn::{self, smlad, sxtb16, sxtb16_ror8};
 use crate::nn::fast::clip;
 use crate::nn::graph::{ChannelParams, I32Table, ParamTable};
 use crate::nn::reference::{conv_output, ConvGeometry, ConvQuant, KernelError, SideOperand};
-use crate::nn::requantize::Requant;
+use crate::nn::requantize::{max_abs_acc, OutputClamp, Requant, Rescale};
 
 /// Largest im2col depth per output pixel this kernel accepts: main plus side depth
 /// (`kernel_h * kernel_w * in_c`), each rounded up to a multiple of 8. 4608 = 3 x 3 x 512,
@@ -219,6 +219,49 @@ fn mac_4(x: &Prepared<'_>, w: &[i8]) -> [i32; 4] {
     mac_rust::<4>(x.x, w)
 }
 
+/// The multiply-accumulate loop shared by [`mac_4`] and [`mac_requant_4`]: `{n} >= 1`
+/// iterations of 8 depth values for four pixels (see [`mac_4`]).
+#[cfg(yopo_arm_dsp)]
+macro_rules! mac_loop {
+    () => {
+        concat!(
+            "2:\n",
+            "ldr {w}, [{wp}], #4\n",
+            "sxtb16 {we}, {w}\n",
+            "sxtb16 {w}, {w}, ror #8\n",
+            "ldrd {xe}, {xo}, [{xp}], #8\n",
+            "smlad {a0}, {xe}, {we}, {a0}\n",
+            "smlad {a0}, {xo}, {w}, {a0}\n",
+            "ldrd {xe}, {xo}, [{xp}], #8\n",
+            "smlad {a1}, {xe}, {we}, {a1}\n",
+            "smlad {a1}, {xo}, {w}, {a1}\n",
+            "ldrd {xe}, {xo}, [{xp}], #8\n",
+            "smlad {a2}, {xe}, {we}, {a2}\n",
+            "smlad {a2}, {xo}, {w}, {a2}\n",
+            "ldrd {xe}, {xo}, [{xp}], #8\n",
+            "smlad {a3}, {xe}, {we}, {a3}\n",
+            "smlad {a3}, {xo}, {w}, {a3}\n",
+            "ldr {w}, [{wp}], #4\n",
+            "sxtb16 {we}, {w}\n",
+            "sxtb16 {w}, {w}, ror #8\n",
+            "ldrd {xe}, {xo}, [{xp}], #8\n",
+            "smlad {a0}, {xe}, {we}, {a0}\n",
+            "smlad {a0}, {xo}, {w}, {a0}\n",
+            "ldrd {xe}, {xo}, [{xp}], #8\n",
+            "smlad {a1}, {xe}, {we}, {a1}\n",
+            "smlad {a1}, {xo}, {w}, {a1}\n",
+            "ldrd {xe}, {xo}, [{xp}], #8\n",
+            "smlad {a2}, {xe}, {we}, {a2}\n",
+            "smlad {a2}, {xo}, {w}, {a2}\n",
+            "ldrd {xe}, {xo}, [{xp}], #8\n",
+            "smlad {a3}, {xe}, {we}, {a3}\n",
+            "smlad {a3}, {xo}, {w}, {a3}\n",
+            "subs {n}, {n}, #1\n",
+            "bne 2b\n",
+        )
+    };
+}
+
 /// One output channel for 4 pixels: the hot loop as one `asm!` block, 32 MACs in 32
 /// instructions per iteration (per 8 depth values: 2 x [`LDR` weights, 2 `SXTB16`,
 /// 4 `LDRD` of the four pixels' groups, 8 `SMLAD`], `SUBS`, `BNE`).
@@ -245,39 +288,7 @@ fn mac_4(x: &Prepared<'_>, w: &[i8]) -> [i32; 4] {
         // stack is not used; the flags are clobbered (`subs`), which is the default.
         unsafe {
             core::arch::asm!(
-                "2:",
-                "ldr {w}, [{wp}], #4",
-                "sxtb16 {we}, {w}",
-                "sxtb16 {w}, {w}, ror #8",
-                "ldrd {xe}, {xo}, [{xp}], #8",
-                "smlad {a0}, {xe}, {we}, {a0}",
-                "smlad {a0}, {xo}, {w}, {a0}",
-                "ldrd {xe}, {xo}, [{xp}], #8",
-                "smlad {a1}, {xe}, {we}, {a1}",
-                "smlad {a1}, {xo}, {w}, {a1}",
-                "ldrd {xe}, {xo}, [{xp}], #8",
-                "smlad {a2}, {xe}, {we}, {a2}",
-                "smlad {a2}, {xo}, {w}, {a2}",
-                "ldrd {xe}, {xo}, [{xp}], #8",
-                "smlad {a3}, {xe}, {we}, {a3}",
-                "smlad {a3}, {xo}, {w}, {a3}",
-                "ldr {w}, [{wp}], #4",
-                "sxtb16 {we}, {w}",
-                "sxtb16 {w}, {w}, ror #8",
-                "ldrd {xe}, {xo}, [{xp}], #8",
-                "smlad {a0}, {xe}, {we}, {a0}",
-                "smlad {a0}, {xo}, {w}, {a0}",
-                "ldrd {xe}, {xo}, [{xp}], #8",
-                "smlad {a1}, {xe}, {we}, {a1}",
-                "smlad {a1}, {xo}, {w}, {a1}",
-                "ldrd {xe}, {xo}, [{xp}], #8",
-                "smlad {a2}, {xe}, {we}, {a2}",
-                "smlad {a2}, {xo}, {w}, {a2}",
-                "ldrd {xe}, {xo}, [{xp}], #8",
-                "smlad {a3}, {xe}, {we}, {a3}",
-                "smlad {a3}, {xo}, {w}, {a3}",
-                "subs {n}, {n}, #1",
-                "bne 2b",
+                mac_loop!(),
                 wp = inout(reg) w8.as_ptr() => _,
                 xp = inout(reg) xb.as_ptr() => _,
                 n = inout(reg) n => _,
@@ -300,6 +311,113 @@ fn mac_4(x: &Prepared<'_>, w: &[i8]) -> [i32; 4] {
         }
     }
     acc
+}
+
+/// One folded channel's requantization as [`mac_requant_4`] reads it: the [`Rescale`]
+/// offset (low, high word), the multiplier, and `e | out_zp << 8` (`ASR` by register uses
+/// only the low byte, `ASR #8` of the word is the zero point).
+pub(super) type Folded = [u32; 4];
+
+/// [`Folded`] of `r` with the output zero point `zp`.
+#[inline(always)]
+fn folded(r: &Rescale, zp: i32) -> Folded {
+    [
+        r.offset as u32,
+        (r.offset >> 32) as u32,
+        r.multiplier as u32,
+        (r.e & 0xFF) | ((zp as u32) << 8),
+    ]
+}
+
+/// One output channel for 4 pixels, multiply-accumulate and requantization
+/// ([`insn::requant4`]) of a ReLU (`RELU`) or linear layer: the four int8 outputs packed
+/// little-endian.
+#[cfg(not(yopo_arm_dsp))]
+#[inline(always)]
+fn mac_requant_4<const RELU: bool>(x: &Prepared<'_>, w: &[i8], f: &Folded) -> u32 {
+    let [lo, hi, m, ez] = *f;
+    let offset = ((hi as u64) << 32 | lo as u64) as i64;
+    insn::requant4::<RELU>(mac_4(x, w), offset, m as i32, ez & 0xFF, (ez as i32) >> 8)
+}
+
+/// [`mac_requant_4`] as one `asm!` block: the loop of [`mac_4`], then per pixel `LDRD` of
+/// the offset, `SMLAL`, `ASR`, `USAT #8` / `SSAT #9`, `ADD .., ASR #8`, `SSAT #8`, `BFI`
+/// (28 instructions for the four). Channels whose depth is not a multiple of 8 take
+/// [`mac_4`] and [`insn::requant4`].
+#[cfg(yopo_arm_dsp)]
+#[inline(always)]
+fn mac_requant_4<const RELU: bool>(x: &Prepared<'_>, w: &[i8], f: &Folded) -> u32 {
+    let (w8, tail) = w.as_chunks::<8>();
+    let xb = x.blocks;
+    let n = w8.len();
+    if !tail.is_empty() || n == 0 || xb.len() != n {
+        let [lo, hi, m, ez] = *f;
+        let offset = ((hi as u64) << 32 | lo as u64) as i64;
+        return insn::requant4::<RELU>(mac_4(x, w), offset, m as i32, ez & 0xFF, (ez as i32) >> 8);
+    }
+    let r: u32;
+    macro_rules! fused {
+        ($sat:literal) => {
+            // SAFETY: the loop is `mac_4`'s (see its SAFETY comment: `n >= 1` iterations,
+            // reading exactly `n * 8` bytes of `w8` and `n * 64` bytes of `xb`, both checked
+            // above). After it the block reads the 16 bytes of `f` through `t` (`ldrd` at
+            // offsets 0 and 8; `t` is 4-aligned as a `[u32; 4]`), which is in bounds, and
+            // writes no memory. Every register it writes is a declared output; no stack;
+            // flags clobbered (`subs`, and the sticky Q flag of `SSAT`/`USAT`).
+            unsafe {
+                core::arch::asm!(
+                    mac_loop!(),
+                    "ldrd {we}, {w}, [{t}, #8]",
+                    "ldrd {xe}, {xo}, [{t}]",
+                    "smlal {xe}, {xo}, {a0}, {we}",
+                    "asr {xo}, {xo}, {w}",
+                    $sat,
+                    "add {xo}, {xo}, {w}, asr #8",
+                    "ssat {a0}, #8, {xo}",
+                    "ldrd {xe}, {xo}, [{t}]",
+                    "smlal {xe}, {xo}, {a1}, {we}",
+                    "asr {xo}, {xo}, {w}",
+                    $sat,
+                    "add {xo}, {xo}, {w}, asr #8",
+                    "ssat {xo}, #8, {xo}",
+                    "bfi {a0}, {xo}, #8, #8",
+                    "ldrd {xe}, {xo}, [{t}]",
+                    "smlal {xe}, {xo}, {a2}, {we}",
+                    "asr {xo}, {xo}, {w}",
+                    $sat,
+                    "add {xo}, {xo}, {w}, asr #8",
+                    "ssat {xo}, #8, {xo}",
+                    "bfi {a0}, {xo}, #16, #8",
+                    "ldrd {xe}, {xo}, [{t}]",
+                    "smlal {xe}, {xo}, {a3}, {we}",
+                    "asr {xo}, {xo}, {w}",
+                    $sat,
+                    "add {xo}, {xo}, {w}, asr #8",
+                    "ssat {xo}, #8, {xo}",
+                    "bfi {a0}, {xo}, #24, #8",
+                    wp = inout(reg) w8.as_ptr() => _,
+                    xp = inout(reg) xb.as_ptr() => _,
+                    n = inout(reg) n => _,
+                    t = in(reg) f.as_ptr(),
+                    w = out(reg) _,
+                    we = out(reg) _,
+                    xe = out(reg) _,
+                    xo = out(reg) _,
+                    a0 = inout(reg) 0i32 => r,
+                    a1 = inout(reg) 0i32 => _,
+                    a2 = inout(reg) 0i32 => _,
+                    a3 = inout(reg) 0i32 => _,
+                    options(readonly, nostack),
+                );
+            }
+        };
+    }
+    if RELU {
+        fused!("usat {xo}, #8, {xo}");
+    } else {
+        fused!("ssat {xo}, #9, {xo}");
+    }
+    r
 }
 
 /// One output channel for `L` (1 to 4) pixels: the `asm!` loop for 4, Rust otherwise.
@@ -353,6 +471,93 @@ fn rows<const L: usize>(out: &mut [i8], out_c: usize) -> [&mut [i8]; L] {
     core::array::from_fn(|_| it.next().unwrap_or(&mut []))
 }
 
+/// How [`channels`] requantizes: the layer's [`Rescale`] table where every channel folded,
+/// else each channel's parameters (prepared per channel and run).
+#[derive(Clone, Copy)]
+enum Outputs<'a> {
+    Folded(&'a [Rescale], OutputClamp, Activation),
+    /// A ReLU (`true`) or linear layer's channels for [`mac_requant_4`].
+    Fused(&'a [Folded], &'a [Rescale], OutputClamp, bool),
+    Params(&'a ParamTable<'a>, &'a ConvQuant),
+}
+
+/// The activation clamp of a layer, as [`insn::requant4`] computes it.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Activation {
+    /// `[out_zp, 127]`.
+    Relu,
+    /// `[-128, 127]`.
+    Linear,
+    /// Any other range: requantized in Rust.
+    Other,
+}
+
+impl Activation {
+    fn of(c: &OutputClamp) -> Self {
+        match (c.lo, c.hi) {
+            (lo, 127) if lo == c.out_zp => Activation::Relu,
+            (-128, 127) => Activation::Linear,
+            _ => Activation::Other,
+        }
+    }
+}
+
+/// The outputs of channel `co` from its `L` accumulators (`None` past the table): four
+/// lanes of a ReLU or linear layer in one [`insn::requant4`], the rest with
+/// [`Rescale::outputs`] or [`Requant::outputs`].
+#[inline(always)]
+fn outputs<const L: usize>(rq: Outputs<'_>, co: usize, acc: [i32; L]) -> Option<[i8; L]> {
+    match rq {
+        Outputs::Folded(table, clamp, act) => {
+            let r = table.get(co)?;
+            if L == MAX_LANES && act != Activation::Other {
+                let a4: [i32; 4] = core::array::from_fn(|i| acc.get(i).copied().unwrap_or(0));
+                let (o, m, e, zp) = (r.offset, r.multiplier, r.e, clamp.out_zp);
+                let packed = if act == Activation::Relu {
+                    insn::requant4::<true>(a4, o, m, e, zp)
+                } else {
+                    insn::requant4::<false>(a4, o, m, e, zp)
+                };
+                let bytes = packed.to_le_bytes();
+                Some(core::array::from_fn(|i| {
+                    bytes.get(i).map_or(0, |&b| b as i8)
+                }))
+            } else {
+                Some(r.outputs(acc, clamp))
+            }
+        }
+        Outputs::Fused(_, table, clamp, _) => table.get(co).map(|r| r.outputs(acc, clamp)),
+        Outputs::Params(params, quant) => {
+            let (entries, _) = params.0.as_chunks::<12>();
+            entries
+                .get(co)
+                .map(|e| requant(&channel_params(e), quant).outputs(acc))
+        }
+    }
+}
+
+/// Most output channels whose [`Rescale`] table [`conv2d`] prepares (4 KiB of stack); wider
+/// layers requantize from their parameters.
+pub const RESCALE_MAX: usize = 256;
+
+/// Fills `table` with the [`Rescale`] of every output channel for windows of `depth` values:
+/// `Some` if all of them fold (see [`Requant::fold`]) and fit the table.
+fn fold_all<'t>(
+    params: &ParamTable<'_>,
+    quant: &ConvQuant,
+    out_c: usize,
+    depth: usize,
+    table: &'t mut [Rescale; RESCALE_MAX],
+) -> Option<&'t [Rescale]> {
+    let (entries, _) = params.0.as_chunks::<12>();
+    let table = table.get_mut(..out_c)?;
+    let bound = max_abs_acc(depth);
+    for (r, e) in table.iter_mut().zip(entries.get(..out_c)?) {
+        *r = requant(&channel_params(e), quant).fold(bound)?;
+    }
+    Some(table)
+}
+
 /// Multiply-accumulate and requantize every output channel of a run of `L` pixels whose
 /// im2col buffer is `main_buf`. `out`: the `L` output pixels, `L * out_c`. (Without a
 /// side input: kept apart from [`channels_side`] so the hot loop stays small.)
@@ -360,18 +565,40 @@ fn channels<const L: usize>(
     main_buf: &[u32],
     weights: &[i8],
     depth: usize,
-    params: &ParamTable<'_>,
-    quant: &ConvQuant,
+    rq: Outputs<'_>,
     out_c: usize,
     out: &mut [i8],
 ) -> Result<(), KernelError> {
-    let (entries, _) = params.0.as_chunks::<12>();
     let x = Prepared::new(main_buf, depth);
-    for (co, (wc, entry)) in weights.chunks_exact(depth).zip(entries).enumerate() {
-        let rq = requant(&channel_params(entry), quant);
+    if L == MAX_LANES {
+        if let Outputs::Fused(fused, _, _, relu) = rq {
+            // The four pixels' rows, zipped with the channels: no index to check per store.
+            let (r0, rest) = out.split_at_mut_checked(out_c).ok_or(KernelError::Shape)?;
+            let (r1, rest) = rest.split_at_mut_checked(out_c).ok_or(KernelError::Shape)?;
+            let (r2, r3) = rest.split_at_mut_checked(out_c).ok_or(KernelError::Shape)?;
+            let channels = weights.chunks_exact(depth).zip(fused);
+            let pixels = r0
+                .iter_mut()
+                .zip(r1.iter_mut())
+                .zip(r2.iter_mut())
+                .zip(r3.iter_mut());
+            for ((wc, f), (((y0, y1), y2), y3)) in channels.zip(pixels) {
+                let packed = if relu {
+                    mac_requant_4::<true>(&x, wc, f)
+                } else {
+                    mac_requant_4::<false>(&x, wc, f)
+                };
+                let [b0, b1, b2, b3] = packed.to_le_bytes();
+                (*y0, *y1, *y2, *y3) = (b0 as i8, b1 as i8, b2 as i8, b3 as i8);
+            }
+            return Ok(());
+        }
+    }
+    for (co, wc) in weights.chunks_exact(depth).take(out_c).enumerate() {
         let acc = mac::<L>(&x, wc);
+        let ys = outputs(rq, co, acc).ok_or(KernelError::Shape)?;
         // Channel `co` of the `L` pixels: `out[co]`, `out[co + out_c]`, ...
-        for (lane, y) in rq.outputs(acc).into_iter().enumerate() {
+        for (lane, y) in ys.into_iter().enumerate() {
             let slot = out.get_mut(lane * out_c + co).ok_or(KernelError::Shape)?;
             *slot = y;
         }
@@ -581,6 +808,29 @@ pub fn conv2d(
     let side_pad = side_op.map_or(0, |(s, _, _)| pad8(s.depth));
     let max_lanes = lanes_for(main_pad + side_pad);
     let mut buf = [0u32; BUF_WORDS];
+    // 3. (prepared) The requantization of every channel, once per call.
+    let mut table = [Rescale::default(); RESCALE_MAX];
+    let mut fused_table: [Folded; RESCALE_MAX] = [[0; 4]; RESCALE_MAX];
+    let rq = match side_op {
+        None => match fold_all(&params, quant, g.out_c, main.depth, &mut table) {
+            Some(t) => {
+                let clamp = requant(&ChannelParams::default(), quant).clamp();
+                let act = Activation::of(&clamp);
+                let packed = fused_table.get_mut(..t.len());
+                match (act, packed) {
+                    (Activation::Relu | Activation::Linear, Some(p)) => {
+                        for (d, r) in p.iter_mut().zip(t) {
+                            *d = folded(r, clamp.out_zp);
+                        }
+                        Outputs::Fused(p, t, clamp, act == Activation::Relu)
+                    }
+                    _ => Outputs::Folded(t, clamp, act),
+                }
+            }
+            None => Outputs::Params(&params, quant),
+        },
+        Some(_) => Outputs::Params(&params, quant),
+    };
 
     let out_c = g.out_c;
     let pixels_total = g.out_h * g.out_w;
@@ -617,10 +867,10 @@ pub fn conv2d(
         });
         let (w, d, pr) = (weights, main.depth, &params);
         match (lanes, side_run) {
-            (4, None) => channels::<4>(main_buf, w, d, pr, quant, out_c, this),
-            (3, None) => channels::<3>(main_buf, w, d, pr, quant, out_c, this),
-            (2, None) => channels::<2>(main_buf, w, d, pr, quant, out_c, this),
-            (_, None) => channels::<1>(main_buf, w, d, pr, quant, out_c, this),
+            (4, None) => channels::<4>(main_buf, w, d, rq, out_c, this),
+            (3, None) => channels::<3>(main_buf, w, d, rq, out_c, this),
+            (2, None) => channels::<2>(main_buf, w, d, rq, out_c, this),
+            (_, None) => channels::<1>(main_buf, w, d, rq, out_c, this),
             (4, Some(s)) => channels_side::<4>(main_buf, w, d, s, pr, quant, out_c, this),
             (3, Some(s)) => channels_side::<3>(main_buf, w, d, s, pr, quant, out_c, this),
             (2, Some(s)) => channels_side::<2>(main_buf, w, d, s, pr, quant, out_c, this),

@@ -138,6 +138,83 @@ impl Requant {
     }
 }
 
+/// Largest accumulator magnitude of a window of `depth` int8 products `(x - zp) * w`:
+/// `|x - zp| <= 255`, `|w| <= 128`.
+#[inline(always)]
+pub const fn max_abs_acc(depth: usize) -> u64 {
+    depth as u64 * 255 * 128
+}
+
+/// One output channel's [`Requant`] with the bias folded into the rounding term, for a hot
+/// loop: `offset = bias * M + 2^(total_shift - 1)`, so an output is one 64-bit
+/// multiply-accumulate (`SMLAL`), an arithmetic shift of the high word and the clamp of
+/// [`Requant`] ([`Rescale::outputs`]).
+///
+/// [`Requant::fold`] makes one only where it is bit-identical to [`Requant::outputs`]: with
+/// `total_shift >= 32` and `|bias| + |acc| <= i32::MAX` for every accumulator the layer can
+/// produce, the kernels' wrapping `bias + acc` is the exact sum, so `(bias + acc) * M + round
+/// = acc * M + offset`; that sum stays below `2^63` in magnitude (`|bias + acc| < 2^31`,
+/// `M < 2^31`, `round <= 2^61`), so the `i64` arithmetic cannot overflow.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Rescale {
+    /// `bias * multiplier + 2^(total_shift - 1)`.
+    pub(crate) offset: i64,
+    pub(crate) multiplier: i32,
+    /// `total_shift - 32`, in `[0, 30]`.
+    pub(crate) e: u32,
+}
+
+/// The part of [`Requant`] shared by a layer's channels: output zero point and int8 clamp.
+#[derive(Clone, Copy, Debug)]
+pub struct OutputClamp {
+    pub(crate) out_zp: i32,
+    pub(crate) lo: i32,
+    pub(crate) hi: i32,
+}
+
+impl Rescale {
+    /// The int8 outputs of `L` accumulators (without the bias) of this channel: the same
+    /// bytes as [`Requant::outputs`] of the [`Requant`] it was folded from.
+    #[inline(always)]
+    pub fn outputs<const L: usize>(&self, acc: [i32; L], clamp: OutputClamp) -> [i8; L] {
+        let (offset, multiplier, e) = (self.offset, self.multiplier as i64, self.e);
+        let OutputClamp { out_zp, lo, hi } = clamp;
+        // `e <= 30` for values `fold` made; the mask keeps the shift total for others.
+        acc.map(|a| {
+            let y = ((a as i64 * multiplier + offset) >> 32) as i32 >> (e & 31);
+            y.saturating_add(out_zp).max(lo).min(hi) as i8
+        })
+    }
+}
+
+impl Requant {
+    /// The [`Rescale`] of this channel for accumulators of magnitude at most `max_abs_acc`
+    /// (see [`max_abs_acc`]), or `None` where it would not be bit-identical (`total_shift <
+    /// 32`, or a bias so large that `bias + acc` could leave the `i32` range).
+    #[inline(always)]
+    pub fn fold(&self, max_abs_acc: u64) -> Option<Rescale> {
+        if self.total_shift < 32 || self.bias.unsigned_abs() as u64 + max_abs_acc > i32::MAX as u64
+        {
+            return None;
+        }
+        Some(Rescale {
+            offset: (self.bias as i64 * self.multiplier as i64).wrapping_add(self.round),
+            multiplier: self.multiplier,
+            e: self.total_shift - 32,
+        })
+    }
+
+    /// The zero point and clamp of the output.
+    #[inline(always)]
+    pub fn clamp(&self) -> OutputClamp {
+        OutputClamp {
+            out_zp: self.out_zp,
+            lo: self.lo,
+            hi: self.hi,
+        }
+    }
+}
+
 /// Converts a real rescale factor `r >= 0` into `(M, shift)` with `r ~= M * 2^(shift - 31)`
 /// and `M` in `[2^30, 2^31)` (TFLite `QuantizeMultiplier`: `frexp`, round the mantissa to
 /// Q31, renormalise if it rounds up to `2^31`).
@@ -213,6 +290,49 @@ mod tests {
         // floor((num + den/2) / den)
         let v = (num + den / 2).div_euclid(den);
         v.clamp(i32::MIN as i128, i32::MAX as i128) as i32
+    }
+
+    /// `Rescale` (bias folded into the rounding term) gives the bytes of `Requant` wherever
+    /// `fold` makes one, and `fold` refuses the shifts and biases where it would not.
+    #[test]
+    fn folded_rescale_equals_requant() {
+        let mut rng = fastrand::Rng::with_seed(0xF01D);
+        let mut folded = 0;
+        for i in 0..200_000 {
+            let depth = rng.usize(1..=4608);
+            let bound = max_abs_acc(depth);
+            let bias = match i % 4 {
+                0 => rng.i32(..),
+                1 => rng.i32(-(1 << 20)..(1 << 20)),
+                2 => [i32::MIN, i32::MAX, 0][rng.usize(0..3)],
+                _ => (i32::MAX as u64 - bound) as i32 * if rng.bool() { 1 } else { -1 },
+            };
+            let multiplier = rng.i32((1 << 30)..=i32::MAX);
+            let shift = rng.i32(SHIFT_MIN..=SHIFT_MAX);
+            let zp = rng.i32(-128..=127);
+            let lo = rng.i32(-128..=127);
+            let hi = rng.i32(lo..=127);
+            let rq = Requant::new(bias, multiplier, shift, zp, (lo, hi));
+            let Some(r) = rq.fold(bound) else {
+                assert!(
+                    rq.total_shift < 32 || bias.unsigned_abs() as u64 + bound > i32::MAX as u64
+                );
+                continue;
+            };
+            folded += 1;
+            let b = bound as i32;
+            let acc: [i32; 4] = core::array::from_fn(|l| match l {
+                0 => b,
+                1 => -b,
+                _ => rng.i32(-b..=b),
+            });
+            assert_eq!(
+                r.outputs(acc, rq.clamp()),
+                rq.outputs(acc),
+                "{rq:?} {acc:?}"
+            );
+        }
+        assert!(folded > 50_000, "{folded}");
     }
 
     #[test]
