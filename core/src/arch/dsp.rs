@@ -25,9 +25,14 @@
 //!    pixels, the im2col buffer once per pixel for all output channels. The weight tail
 //!    (`depth % 8` values) is one more step in Rust (the channel's last 8 weight bytes
 //!    shifted down, zero-filled); runs of 1-3 pixels use the same step in Rust.
-//! 3. **Requantize** every output with `Requant`, prepared once per channel and
-//!    bit-identical to the reference's [`conv_output`] (unit-tested on extreme operands);
-//!    the side-input layer calls [`conv_output`] itself.
+//! 3. **Requantize.** Once per call every channel's [`Rescale`] is prepared (the bias folded
+//!    into the 64-bit rounding term where [`Requant::fold`] shows that exact). For ReLU and
+//!    linear layers with a depth that is a multiple of 8, `mac_requant_4` requantizes the
+//!    four accumulators in the multiply-accumulate's own `asm!` block (`SMLAL`, `ASR`,
+//!    `USAT`/`SSAT`, `ADD`, `SSAT`, `BFI`: 28 instructions for four outputs, the sequence of
+//!    [`insn::requant4`]); other layers use [`Rescale::outputs`] or [`Requant::outputs`].
+//!    All are bit-identical to the reference's [`conv_output`] (unit-tested on extreme
+//!    operands); the side-input layer calls [`conv_output`] itself.
 //!
 //! The split head convolution (side input) gets its own im2col region and its own
 //! accumulators, exactly as in [`crate::nn::reference::conv2d`].
@@ -320,7 +325,7 @@ pub(super) type Folded = [u32; 4];
 
 /// [`Folded`] of `r` with the output zero point `zp`.
 #[inline(always)]
-fn folded(r: &Rescale, zp: i32) -> Folded {
+pub(super) fn folded(r: &Rescale, zp: i32) -> Folded {
     [
         r.offset as u32,
         (r.offset >> 32) as u32,

@@ -6,9 +6,14 @@
 //! * [`insn`]: one DSP instruction per block (`SMLAD`, `SXTB16`, `SXTAB16`), register
 //!   operands only. These blocks do not access memory or the stack and are declared
 //!   `pure, nomem, nostack`.
-//! * [`dsp`]: two loops that **do access memory** through raw pointers taken from slices.
-//!   The multiply-accumulate loop of four output pixels *loads* the weights (`LDR`) and the
-//!   im2col buffer (`LDRD`) and writes only registers (`readonly, nostack`); the im2col
+//! * [`insn::requant4`]: a register-only sequence (the requantization of four outputs),
+//!   declared like the single instructions.
+//! * [`dsp`] and [`stem`]: loops that **do access memory** through raw pointers taken from
+//!   slices. The multiply-accumulate loop of four output pixels *loads* the weights (`LDR`)
+//!   and the im2col buffer (`LDRD`) and writes only registers (`readonly, nostack`); its
+//!   fused form also loads the channel's 16-byte requantization entry after the loop, as the
+//!   stem's fused 5-wide loop does after reading its row windows (`LDR` through a pointer
+//!   table built from the windows just before); the im2col
 //!   widening loop *loads* four int8 inputs per group (`LDR`) and *stores* the two widened
 //!   q15 words into the im2col buffer (`STRD`) (`nostack`). Both run only after the slice
 //!   lengths were checked against the loop count right before the block, so every load and
@@ -19,8 +24,8 @@
 //! | module | what |
 //! |---|---|
 //! | [`insn`] | `SMLAD`, `SXTB16`, `SXTAB16` as register-only `asm!` on Armv7E-M, bit-exact Rust models elsewhere |
-//! | [`dsp`] | CMSIS-NN-style int8 convolution: im2col to q15, one output channel x four pixels per step, `asm!` load/store loops |
-//! | [`stem`] | single-input-channel convolution (the depth stem) without im2col: input rows widened once into q15 pairs, shared by overlapping windows; safe Rust around [`insn::smlad`] |
+//! | [`dsp`] | CMSIS-NN-style int8 convolution: im2col to q15, one output channel x four pixels per step with the requantization in the same `asm!` block, `asm!` load/store loops |
+//! | [`stem`] | single-input-channel convolution (the depth stem) without im2col: input rows widened once into q15 pairs, shared by overlapping windows; a fused `asm!` block for 5-wide stride-2 kernels, safe Rust around [`insn::smlad`] otherwise |
 //! | `x86` (x86_64 only) | AVX2 int8 convolution and residual add for hosts, chosen at run time by CPUID: im2col to i16, `vpmaddwd`, two output channels x four pixels per step, vector requantization; the add's tables gathered eight at a time |
 //!
 //! On x86_64 the `unsafe` is in `x86`: calls of its `#[target_feature(enable = "avx2")]`

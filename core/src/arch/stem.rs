@@ -25,14 +25,23 @@
 //! order. The host tests run it with the instruction models against
 //! [`crate::nn::reference::conv2d`]; the firmware `kernels` binary with the real instruction.
 //!
-//! Everything here is safe Rust on checked slices; the only target instruction is [`smlad`].
+//! **The fused path.** The 5- and 6-wide kernels at stride 2 (both shipped stems) of ReLU or
+//! linear layers whose requantization folds ([`Requant::fold`]) run every channel of a run
+//! in one `asm!` block (`fused_5s2`): all `kernel_h` rows (rows outside the image read a
+//! zero window), 23 instructions per row for 20 MACs, then the four outputs' requantization
+//! of [`super::dsp`]'s fused block, read from the channel's entry right after its weights.
+//! The block reads memory through pointers taken from the row windows and the weight table,
+//! whose lengths are checked before it (its `SAFETY` comment). Everything else here is safe
+//! Rust on checked slices around [`smlad`].
 
-use super::dsp::{channel_params, requant};
+use super::dsp::{self, channel_params, requant};
+#[cfg(not(yopo_arm_dsp))]
+use super::insn;
 use super::insn::smlad;
 use crate::nn::fast::clip;
 use crate::nn::graph::ParamTable;
 use crate::nn::reference::{ConvGeometry, ConvQuant, KernelError, SideOperand};
-use crate::nn::requantize::Requant;
+use crate::nn::requantize::{max_abs_acc, Requant};
 
 /// Widest kernel row this kernel accepts (4 weight pairs).
 pub const MAX_KERNEL_W: usize = 8;
@@ -124,9 +133,27 @@ fn widen_row(row: &[i8], pad_left: usize, zp: i32, lay: &Layout, dst: &mut [u32]
             .map_or(0, |&x| x as i32 - zp)
     };
     for (c, copy) in dst.chunks_exact_mut(lay.row_words).enumerate() {
+        // Words whose two columns are both inside the row: `2k + c >= pad_left` and
+        // `2k + c + 1 < pad_left + row.len()`; they take adjacent input values, pairwise.
+        let first = (pad_left.saturating_sub(c)).div_ceil(2);
+        let start = (2 * first + c).saturating_sub(pad_left);
+        let inner = row.get(start..).unwrap_or(&[]).len() / 2;
+        let inner = inner.min(copy.len().saturating_sub(first));
         for (k, w) in copy.iter_mut().enumerate() {
-            let col = 2 * k + c;
-            *w = pack(q(col), q(col + 1));
+            if k == first {
+                break;
+            }
+            *w = pack(q(2 * k + c), q(2 * k + c + 1));
+        }
+        let src = row.get(start..start + 2 * inner).unwrap_or(&[]);
+        let mid = copy.get_mut(first..first + inner).unwrap_or(&mut []);
+        for (w, xs) in mid.iter_mut().zip(src.chunks_exact(2)) {
+            if let [a, b] = *xs {
+                *w = pack(a as i32 - zp, b as i32 - zp);
+            }
+        }
+        for (k, w) in copy.iter_mut().enumerate().skip(first + inner) {
+            *w = pack(q(2 * k + c), q(2 * k + c + 1));
         }
     }
 }
@@ -262,6 +289,204 @@ fn channels<const W: usize, const S: usize>(
     Ok(())
 }
 
+/// Words per channel of the fused 5-wide, stride-2 path: `kernel_h` rows of 3 weight pairs,
+/// then the channel's [`Folded`] requantization (read by the `asm!` block right after the
+/// weights).
+#[inline(always)]
+fn fused_stride(kernel_h: usize) -> usize {
+    kernel_h * 3 + 4
+}
+
+/// One output channel x four pixels of a 5-wide, stride-2 kernel over all `kernel_h` rows
+/// (rows outside the image read [`ZEROS`]), then the requantization of
+/// [`super::insn::requant4`]: the four int8 outputs packed little-endian. `wf` is the channel's
+/// [`fused_stride`] words.
+#[cfg(not(yopo_arm_dsp))]
+#[inline(always)]
+fn fused_5s2<const RELU: bool>(rows: &RowPtrs<'_>, wf: &[u32]) -> u32 {
+    let rows = rows.rows;
+    let mut acc = [0i32; LANES];
+    let (w, f) = wf.split_at(wf.len().saturating_sub(4));
+    for (x, wr) in rows.iter().zip(w.chunks_exact(3)) {
+        if let Some(wr) = wr.first_chunk::<3>() {
+            row_step::<LANES, 3, 2>(&mut acc, &[x, &ZEROS], wr);
+        }
+    }
+    let [lo, hi, m, ez] = f.first_chunk::<4>().copied().unwrap_or([0; 4]);
+    let offset = ((hi as u64) << 32 | lo as u64) as i64;
+    insn::requant4::<RELU>(acc, offset, m as i32, ez & 0xFF, (ez as i32) >> 8)
+}
+
+/// [`fused_5s2`] as one `asm!` block: per kernel row `LDR` of the row's window pointer,
+/// `LDRD` + `LDR` of the 3 weight pairs, 6 `LDR` of input words, 12 `SMLAD`, `SUBS`, `BNE`
+/// (23 instructions for 20 MACs); then the requantization of `dsp`'s fused block.
+#[cfg(yopo_arm_dsp)]
+#[inline(always)]
+fn fused_5s2<const RELU: bool>(rows: &RowPtrs<'_>, wf: &[u32]) -> u32 {
+    let n = rows.rows.len();
+    if n == 0 || wf.len() != 3 * n + 4 || n > MAX_KERNEL_H {
+        return 0;
+    }
+    let ptrs = &rows.ptrs;
+    let r: u32;
+    macro_rules! fused {
+        ($sat:literal) => {
+            // SAFETY: the loop runs `n >= 1` times (`subs`/`bne`). Iteration `i` reads
+            // `ptrs[i]` (`ldr` post-incremented through `rp`; `n <= MAX_KERNEL_H` entries,
+            // checked above), then 6 words through it (offsets 0..=20): `ptrs[i]` is
+            // `rows[i].as_ptr()` ([`RowPtrs::new`]), a `&[u32; WINDOW]` of 8 words borrowed
+            // for the lifetime of `rows`, so in bounds; and 3 words of `wf` through `wp`
+            // (`ldrd` + `ldr`, post-incremented). After the loop `wp` has advanced `3 * n`
+            // words, and the block reads the 4 words `wf[3n..3n + 4]` (`ldrd` at 0 and 8);
+            // `wf.len() == 3n + 4` is checked above. `wf` is a `u32` slice, 4-aligned as
+            // `ldrd` needs. No memory is written; every register written is a declared
+            // output; no stack; flags clobbered (`subs`, the sticky Q flag).
+            unsafe {
+                core::arch::asm!(
+                    "2:",
+                    "ldr {xp}, [{rp}], #4",
+                    "ldrd {w0}, {w1}, [{wp}], #8",
+                    "ldr {w2}, [{wp}], #4",
+                    "ldr {x}, [{xp}]",
+                    "smlad {a0}, {x}, {w0}, {a0}",
+                    "ldr {x}, [{xp}, #4]",
+                    "smlad {a0}, {x}, {w1}, {a0}",
+                    "smlad {a1}, {x}, {w0}, {a1}",
+                    "ldr {x}, [{xp}, #8]",
+                    "smlad {a0}, {x}, {w2}, {a0}",
+                    "smlad {a1}, {x}, {w1}, {a1}",
+                    "smlad {a2}, {x}, {w0}, {a2}",
+                    "ldr {x}, [{xp}, #12]",
+                    "smlad {a1}, {x}, {w2}, {a1}",
+                    "smlad {a2}, {x}, {w1}, {a2}",
+                    "smlad {a3}, {x}, {w0}, {a3}",
+                    "ldr {x}, [{xp}, #16]",
+                    "smlad {a2}, {x}, {w2}, {a2}",
+                    "smlad {a3}, {x}, {w1}, {a3}",
+                    "ldr {x}, [{xp}, #20]",
+                    "smlad {a3}, {x}, {w2}, {a3}",
+                    "subs {n}, {n}, #1",
+                    "bne 2b",
+                    "ldrd {w0}, {w1}, [{wp}, #8]",
+                    "ldrd {x}, {xp}, [{wp}]",
+                    "smlal {x}, {xp}, {a0}, {w0}",
+                    "asr {xp}, {xp}, {w1}",
+                    $sat,
+                    "add {xp}, {xp}, {w1}, asr #8",
+                    "ssat {a0}, #8, {xp}",
+                    "ldrd {x}, {xp}, [{wp}]",
+                    "smlal {x}, {xp}, {a1}, {w0}",
+                    "asr {xp}, {xp}, {w1}",
+                    $sat,
+                    "add {xp}, {xp}, {w1}, asr #8",
+                    "ssat {xp}, #8, {xp}",
+                    "bfi {a0}, {xp}, #8, #8",
+                    "ldrd {x}, {xp}, [{wp}]",
+                    "smlal {x}, {xp}, {a2}, {w0}",
+                    "asr {xp}, {xp}, {w1}",
+                    $sat,
+                    "add {xp}, {xp}, {w1}, asr #8",
+                    "ssat {xp}, #8, {xp}",
+                    "bfi {a0}, {xp}, #16, #8",
+                    "ldrd {x}, {xp}, [{wp}]",
+                    "smlal {x}, {xp}, {a3}, {w0}",
+                    "asr {xp}, {xp}, {w1}",
+                    $sat,
+                    "add {xp}, {xp}, {w1}, asr #8",
+                    "ssat {xp}, #8, {xp}",
+                    "bfi {a0}, {xp}, #24, #8",
+                    rp = inout(reg) ptrs.as_ptr() => _,
+                    wp = inout(reg) wf.as_ptr() => _,
+                    n = inout(reg) n => _,
+                    xp = out(reg) _,
+                    x = out(reg) _,
+                    w0 = out(reg) _,
+                    w1 = out(reg) _,
+                    w2 = out(reg) _,
+                    a0 = inout(reg) 0i32 => r,
+                    a1 = inout(reg) 0i32 => _,
+                    a2 = inout(reg) 0i32 => _,
+                    a3 = inout(reg) 0i32 => _,
+                    options(readonly, nostack),
+                );
+            }
+        };
+    }
+    if RELU {
+        fused!("usat {xp}, #8, {xp}");
+    } else {
+        fused!("ssat {xp}, #9, {xp}");
+    }
+    r
+}
+
+/// A run's kernel-row windows, with their addresses for the `asm!` block (taken once per
+/// run, from the borrowed windows).
+struct RowPtrs<'a> {
+    rows: &'a [&'a [u32; WINDOW]],
+    #[cfg_attr(not(yopo_arm_dsp), allow(dead_code))]
+    ptrs: [*const u32; MAX_KERNEL_H],
+}
+
+impl<'a> RowPtrs<'a> {
+    fn new(rows: &'a [&'a [u32; WINDOW]]) -> Self {
+        let mut ptrs = [ZEROS.as_ptr(); MAX_KERNEL_H];
+        for (p, r) in ptrs.iter_mut().zip(rows) {
+            *p = r.as_ptr();
+        }
+        RowPtrs { rows, ptrs }
+    }
+}
+
+/// The fused path of a run: every channel of up to four pixels with [`fused_5s2`]. `rows`
+/// are all `kernel_h` rows' windows, `wf` the channels' [`fused_stride`] words.
+#[inline(never)]
+fn channels_fused(
+    rows: &[&[u32; WINDOW]],
+    wf: &[u32],
+    relu: bool,
+    out_c: usize,
+    out: &mut [i8],
+) -> Result<(), KernelError> {
+    let per = fused_stride(rows.len());
+    let rows = &RowPtrs::new(rows);
+    let channels = wf.chunks_exact(per).take(out_c);
+    if out.len() == LANES * out_c {
+        let (r0, rest) = out.split_at_mut(out_c);
+        let (r1, rest) = rest.split_at_mut(out_c);
+        let (r2, r3) = rest.split_at_mut(out_c);
+        let pixels = r0
+            .iter_mut()
+            .zip(r1.iter_mut())
+            .zip(r2.iter_mut())
+            .zip(r3.iter_mut());
+        for (wc, (((y0, y1), y2), y3)) in channels.zip(pixels) {
+            let packed = if relu {
+                fused_5s2::<true>(rows, wc)
+            } else {
+                fused_5s2::<false>(rows, wc)
+            };
+            let [b0, b1, b2, b3] = packed.to_le_bytes();
+            (*y0, *y1, *y2, *y3) = (b0 as i8, b1 as i8, b2 as i8, b3 as i8);
+        }
+    } else {
+        // A short run (the end of an output row): four lanes computed, its own stored.
+        for (co, wc) in channels.enumerate() {
+            let packed = if relu {
+                fused_5s2::<true>(rows, wc)
+            } else {
+                fused_5s2::<false>(rows, wc)
+            };
+            for (lane, b) in packed.to_le_bytes().into_iter().enumerate() {
+                if let Some(slot) = out.get_mut(lane * out_c + co) {
+                    *slot = b as i8;
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
 /// Single-input-channel 2-D convolution; same contract and same output bytes as
 /// [`crate::nn::reference::conv2d`], for the shapes [`supports`] accepts
 /// ([`KernelError::Shape`] for the others).
@@ -279,6 +504,11 @@ pub fn conv2d(
         return Err(KernelError::Shape);
     }
     let lay = layout(g).ok_or(KernelError::Shape)?;
+    if lay.words == 3 && g.stride == 2 {
+        if let Some(r) = run_fused(g, &lay, quant, input, weights, &params, output) {
+            return r;
+        }
+    }
     match lay.words {
         1 => run::<1>(g, &lay, quant, input, weights, &params, output),
         2 => run::<2>(g, &lay, quant, input, weights, &params, output),
@@ -359,6 +589,91 @@ fn run<const W: usize>(
                 channels::<W, 1>(rows, ky_lo, wq, g.kernel_h, rq, run_out)?;
             }
             ox += lanes;
+        }
+    }
+    Ok(())
+}
+
+/// Most words of the fused path's weight table (`out_c * fused_stride(kernel_h)`): 64
+/// channels of 5 x 5 (4 KiB of stack).
+const FUSED_WORDS: usize = 64 * 19;
+
+/// [`conv2d`] of a 5-wide, stride-2 kernel through [`channels_fused`], where the layer is
+/// ReLU or linear and every channel's requantization folds ([`Requant::fold`]); `None`
+/// (nothing written) otherwise.
+fn run_fused(
+    g: &ConvGeometry,
+    lay: &Layout,
+    quant: &ConvQuant,
+    input: &[i8],
+    weights: &[i8],
+    params: &ParamTable<'_>,
+    output: &mut [i8],
+) -> Option<Result<(), KernelError>> {
+    let clamp = requant(&Default::default(), quant).clamp();
+    let relu = match (clamp.lo, clamp.hi) {
+        (lo, 127) if lo == clamp.out_zp => true,
+        (-128, 127) => false,
+        _ => return None,
+    };
+    let per = fused_stride(g.kernel_h);
+    let mut wbuf = [0u32; FUSED_WORDS];
+    let wf = wbuf.get_mut(..g.out_c.checked_mul(per)?)?;
+    let (entries, _) = params.0.as_chunks::<12>();
+    let bound = max_abs_acc(g.kernel_h * g.kernel_w);
+    let kernels = weights.chunks_exact(g.kernel_h * g.kernel_w);
+    for ((dst, src), e) in wf.chunks_exact_mut(per).zip(kernels).zip(entries) {
+        let (w, f) = dst.split_at_mut(per - 4);
+        for (d, krow) in w.chunks_exact_mut(3).zip(src.chunks_exact(g.kernel_w)) {
+            for (j, dw) in d.iter_mut().enumerate() {
+                let at = |i: usize| krow.get(i).map_or(0, |&v| v as i32);
+                *dw = pack(at(2 * j), at(2 * j + 1));
+            }
+        }
+        let r = requant(&channel_params(e), quant).fold(bound)?;
+        f.copy_from_slice(&dsp::folded(&r, clamp.out_zp));
+    }
+    let wf: &[u32] = wf;
+    Some(fused_rows(g, lay, quant, input, wf, relu, output))
+}
+
+/// The output rows of [`run_fused`].
+fn fused_rows(
+    g: &ConvGeometry,
+    lay: &Layout,
+    quant: &ConvQuant,
+    input: &[i8],
+    wf: &[u32],
+    relu: bool,
+    output: &mut [i8],
+) -> Result<(), KernelError> {
+    let mut ring_buf = [0u32; RING_WORDS];
+    let mut ring = Ring {
+        words: &mut ring_buf,
+        tags: [usize::MAX; MAX_KERNEL_H],
+        slot_words: lay.copies * lay.row_words,
+    };
+    let row_len = g.out_w * g.out_c;
+    for (oy, out_row) in output.chunks_exact_mut(row_len).enumerate() {
+        let (ky_lo, ky_hi, start_y) = clip(oy, g.stride, g.pad_top, g.kernel_h, g.in_h);
+        for ky in ky_lo..ky_hi {
+            ring.load(start_y + ky - g.pad_top, g, lay, input, quant.in_zp)?;
+        }
+        let mut ox = 0;
+        for run_out in out_row.chunks_mut(LANES * g.out_c) {
+            let k = ox * g.stride / 2;
+            let mut rows: [&[u32; WINDOW]; MAX_KERNEL_H] = [&ZEROS; MAX_KERNEL_H];
+            for (ky, d) in rows.iter_mut().enumerate().take(g.kernel_h) {
+                if (ky_lo..ky_hi).contains(&ky) {
+                    let slot = (start_y + ky - g.pad_top) % g.kernel_h;
+                    *d = ring
+                        .window(slot, 0, lay.row_words, k)
+                        .ok_or(KernelError::Shape)?;
+                }
+            }
+            let rows = rows.get(..g.kernel_h).ok_or(KernelError::Shape)?;
+            channels_fused(rows, wf, relu, g.out_c, run_out)?;
+            ox += run_out.len() / g.out_c;
         }
     }
     Ok(())
