@@ -27,10 +27,10 @@
 //!    shifted down, zero-filled); runs of 1-3 pixels use the same step in Rust.
 //! 3. **Requantize.** Once per call every channel's [`Rescale`] is prepared (the bias folded
 //!    into the 64-bit rounding term where [`Requant::fold`] shows that exact). For ReLU and
-//!    linear layers with a depth that is a multiple of 8, `mac_requant_4` requantizes the
+//!    linear layers with a depth of `8n` or `8n + 4`, `mac_requant_4` requantizes the
 //!    four accumulators in the multiply-accumulate's own `asm!` block (`SMLAL`, `ASR`,
 //!    `USAT`/`SSAT`, `ADD`, `SSAT`, `BFI`: 28 instructions for four outputs, the sequence of
-//!    [`insn::requant4`]); other layers use [`Rescale::outputs`] or [`Requant::outputs`].
+//!    [`Rescale::packed4`]); other layers use [`Rescale::outputs`] or [`Requant::outputs`].
 //!    All are bit-identical to the reference's [`conv_output`] (unit-tested on extreme
 //!    operands); the side-input layer calls [`conv_output`] itself.
 //!
@@ -60,11 +60,11 @@
 //! are checked against its loop count right before it; their `SAFETY` comments give the
 //! arithmetic. Off DSP targets both loops are plain Rust.
 
-use super::insn::{self, smlad, sxtb16, sxtb16_ror8};
+use super::insn::{smlad, sxtb16, sxtb16_ror8};
 use crate::nn::fast::clip;
 use crate::nn::graph::{ChannelParams, I32Table, ParamTable};
 use crate::nn::reference::{conv_output, ConvGeometry, ConvQuant, KernelError, SideOperand};
-use crate::nn::requantize::{max_abs_acc, OutputClamp, Requant, Rescale};
+use crate::nn::requantize::{max_abs_acc, Activation, OutputClamp, Requant, Rescale};
 
 /// Largest im2col depth per output pixel this kernel accepts: main plus side depth
 /// (`kernel_h * kernel_w * in_c`), each rounded up to a multiple of 8. 4608 = 3 x 3 x 512,
@@ -224,45 +224,42 @@ fn mac_4(x: &Prepared<'_>, w: &[i8]) -> [i32; 4] {
     mac_rust::<4>(x.x, w)
 }
 
+/// Four depth values of the multiply-accumulate loop for four pixels: one weight word, its
+/// two `SXTB16`, and per pixel one `LDRD` of its group and two `SMLAD`.
+#[cfg(yopo_arm_dsp)]
+macro_rules! mac_group {
+    () => {
+        concat!(
+            "ldr {w}, [{wp}], #4\n",
+            "sxtb16 {we}, {w}\n",
+            "sxtb16 {w}, {w}, ror #8\n",
+            "ldrd {xe}, {xo}, [{xp}], #8\n",
+            "smlad {a0}, {xe}, {we}, {a0}\n",
+            "smlad {a0}, {xo}, {w}, {a0}\n",
+            "ldrd {xe}, {xo}, [{xp}], #8\n",
+            "smlad {a1}, {xe}, {we}, {a1}\n",
+            "smlad {a1}, {xo}, {w}, {a1}\n",
+            "ldrd {xe}, {xo}, [{xp}], #8\n",
+            "smlad {a2}, {xe}, {we}, {a2}\n",
+            "smlad {a2}, {xo}, {w}, {a2}\n",
+            "ldrd {xe}, {xo}, [{xp}], #8\n",
+            "smlad {a3}, {xe}, {we}, {a3}\n",
+            "smlad {a3}, {xo}, {w}, {a3}\n",
+        )
+    };
+}
+
 /// The multiply-accumulate loop shared by [`mac_4`] and [`mac_requant_4`]: `{n} >= 1`
-/// iterations of 8 depth values for four pixels (see [`mac_4`]).
+/// iterations of 8 depth values (two [`mac_group!`]s) for four pixels.
 #[cfg(yopo_arm_dsp)]
 macro_rules! mac_loop {
     () => {
         concat!(
             "2:\n",
-            "ldr {w}, [{wp}], #4\n",
-            "sxtb16 {we}, {w}\n",
-            "sxtb16 {w}, {w}, ror #8\n",
-            "ldrd {xe}, {xo}, [{xp}], #8\n",
-            "smlad {a0}, {xe}, {we}, {a0}\n",
-            "smlad {a0}, {xo}, {w}, {a0}\n",
-            "ldrd {xe}, {xo}, [{xp}], #8\n",
-            "smlad {a1}, {xe}, {we}, {a1}\n",
-            "smlad {a1}, {xo}, {w}, {a1}\n",
-            "ldrd {xe}, {xo}, [{xp}], #8\n",
-            "smlad {a2}, {xe}, {we}, {a2}\n",
-            "smlad {a2}, {xo}, {w}, {a2}\n",
-            "ldrd {xe}, {xo}, [{xp}], #8\n",
-            "smlad {a3}, {xe}, {we}, {a3}\n",
-            "smlad {a3}, {xo}, {w}, {a3}\n",
-            "ldr {w}, [{wp}], #4\n",
-            "sxtb16 {we}, {w}\n",
-            "sxtb16 {w}, {w}, ror #8\n",
-            "ldrd {xe}, {xo}, [{xp}], #8\n",
-            "smlad {a0}, {xe}, {we}, {a0}\n",
-            "smlad {a0}, {xo}, {w}, {a0}\n",
-            "ldrd {xe}, {xo}, [{xp}], #8\n",
-            "smlad {a1}, {xe}, {we}, {a1}\n",
-            "smlad {a1}, {xo}, {w}, {a1}\n",
-            "ldrd {xe}, {xo}, [{xp}], #8\n",
-            "smlad {a2}, {xe}, {we}, {a2}\n",
-            "smlad {a2}, {xo}, {w}, {a2}\n",
-            "ldrd {xe}, {xo}, [{xp}], #8\n",
-            "smlad {a3}, {xe}, {we}, {a3}\n",
-            "smlad {a3}, {xo}, {w}, {a3}\n",
+            mac_group!(),
+            mac_group!(),
             "subs {n}, {n}, #1\n",
-            "bne 2b\n",
+            "bne 2b\n"
         )
     };
 }
@@ -318,97 +315,72 @@ fn mac_4(x: &Prepared<'_>, w: &[i8]) -> [i32; 4] {
     acc
 }
 
-/// One folded channel's requantization as [`mac_requant_4`] reads it: the [`Rescale`]
-/// offset (low, high word), the multiplier, and `e | out_zp << 8` (`ASR` by register uses
-/// only the low byte, `ASR #8` of the word is the zero point).
-pub(super) type Folded = [u32; 4];
-
-/// [`Folded`] of `r` with the output zero point `zp`.
+/// One output channel for 4 pixels, multiply-accumulate and requantization of a ReLU
+/// (`RELU`) or linear layer ([`Rescale::packed4`]): the four int8 outputs packed
+/// little-endian. On DSP targets one `asm!` block ([`mac_requant_4_asm`]) where the depth is
+/// `8n` or `8n + 4`.
 #[inline(always)]
-pub(super) fn folded(r: &Rescale, zp: i32) -> Folded {
-    [
-        r.offset as u32,
-        (r.offset >> 32) as u32,
-        r.multiplier as u32,
-        (r.e & 0xFF) | ((zp as u32) << 8),
-    ]
+fn mac_requant_4<const RELU: bool, const FOUR: bool>(
+    x: &Prepared<'_>,
+    w: &[i8],
+    r: &Rescale,
+) -> u32 {
+    #[cfg(yopo_arm_dsp)]
+    if let Some(packed) = mac_requant_4_asm::<RELU, FOUR>(x, w, r) {
+        return packed;
+    }
+    r.packed4::<RELU>(mac_4(x, w))
 }
 
-/// One output channel for 4 pixels, multiply-accumulate and requantization
-/// ([`insn::requant4`]) of a ReLU (`RELU`) or linear layer: the four int8 outputs packed
-/// little-endian.
-#[cfg(not(yopo_arm_dsp))]
-#[inline(always)]
-fn mac_requant_4<const RELU: bool>(x: &Prepared<'_>, w: &[i8], f: &Folded) -> u32 {
-    let [lo, hi, m, ez] = *f;
-    let offset = ((hi as u64) << 32 | lo as u64) as i64;
-    insn::requant4::<RELU>(mac_4(x, w), offset, m as i32, ez & 0xFF, (ez as i32) >> 8)
-}
-
-/// [`mac_requant_4`] as one `asm!` block: the loop of [`mac_4`], then per pixel `LDRD` of
-/// the offset, `SMLAL`, `ASR`, `USAT #8` / `SSAT #9`, `ADD .., ASR #8`, `SSAT #8`, `BFI`
-/// (28 instructions for the four). Channels whose depth is not a multiple of 8 take
-/// [`mac_4`] and [`insn::requant4`].
+/// [`mac_requant_4`] as one `asm!` block: the loop of [`mac_4`], for a depth of `8n + 4`
+/// one more [`mac_group!`], then `requant4_tail!` (28 instructions for the four outputs).
+/// `None` where the depth is not `8n` (`FOUR` false) or `8n + 4` (`FOUR`).
 #[cfg(yopo_arm_dsp)]
 #[inline(always)]
-fn mac_requant_4<const RELU: bool>(x: &Prepared<'_>, w: &[i8], f: &Folded) -> u32 {
+fn mac_requant_4_asm<const RELU: bool, const FOUR: bool>(
+    x: &Prepared<'_>,
+    w: &[i8],
+    r: &Rescale,
+) -> Option<u32> {
     let (w8, tail) = w.as_chunks::<8>();
-    let xb = x.blocks;
     let n = w8.len();
-    if !tail.is_empty() || n == 0 || xb.len() != n {
-        let [lo, hi, m, ez] = *f;
-        let offset = ((hi as u64) << 32 | lo as u64) as i64;
-        return insn::requant4::<RELU>(mac_4(x, w), offset, m as i32, ez & 0xFF, (ez as i32) >> 8);
+    // With a 4-value tail the block reads 4 more weight bytes (the tail, right after `w8`)
+    // and the first 8 words of the next buffer block (`x.tail`, zero-padded to 8 values).
+    let tail_ok = if FOUR {
+        tail.len() == 4 && x.tail.is_some()
+    } else {
+        tail.is_empty()
+    };
+    if n == 0 || x.blocks.len() != n || !tail_ok {
+        return None;
     }
-    let r: u32;
+    let packed: u32;
     macro_rules! fused {
-        ($sat:literal) => {
+        ($sat:literal, $bits:literal, $tail:expr) => {
             // SAFETY: the loop is `mac_4`'s (see its SAFETY comment: `n >= 1` iterations,
-            // reading exactly `n * 8` bytes of `w8` and `n * 64` bytes of `xb`, both checked
-            // above). After it the block reads the 16 bytes of `f` through `t` (`ldrd` at
-            // offsets 0 and 8; `t` is 4-aligned as a `[u32; 4]`), which is in bounds, and
-            // writes no memory. Every register it writes is a declared output; no stack;
-            // flags clobbered (`subs`, and the sticky Q flag of `SSAT`/`USAT`).
+            // reading exactly `n * 8` bytes of `w8` and `n * 64` bytes of `x.blocks`, both
+            // checked above). With `FOUR`, one more group reads the 4 bytes after them
+            // through `wp`, which are `tail` (`w` is `w8` then `tail`, contiguous), and 32
+            // bytes through `xp`: the first 8 words of `x.tail`, the 16-word block right
+            // after `x.blocks` in the same buffer (`Prepared::new`), checked present above.
+            // Then the block reads the 16 bytes of `*r` through `t` (`ldrd` at offsets 0 and
+            // 8; `Rescale` is `repr(C)`, 16 bytes, 8-aligned), and writes no memory. Every
+            // register it writes is a declared output; no stack; flags clobbered (`subs`,
+            // and the sticky Q flag of `SSAT`/`USAT`).
             unsafe {
                 core::arch::asm!(
                     mac_loop!(),
-                    "ldrd {we}, {w}, [{t}, #8]",
-                    "ldrd {xe}, {xo}, [{t}]",
-                    "smlal {xe}, {xo}, {a0}, {we}",
-                    "asr {xo}, {xo}, {w}",
-                    $sat,
-                    "add {xo}, {xo}, {w}, asr #8",
-                    "ssat {a0}, #8, {xo}",
-                    "ldrd {xe}, {xo}, [{t}]",
-                    "smlal {xe}, {xo}, {a1}, {we}",
-                    "asr {xo}, {xo}, {w}",
-                    $sat,
-                    "add {xo}, {xo}, {w}, asr #8",
-                    "ssat {xo}, #8, {xo}",
-                    "bfi {a0}, {xo}, #8, #8",
-                    "ldrd {xe}, {xo}, [{t}]",
-                    "smlal {xe}, {xo}, {a2}, {we}",
-                    "asr {xo}, {xo}, {w}",
-                    $sat,
-                    "add {xo}, {xo}, {w}, asr #8",
-                    "ssat {xo}, #8, {xo}",
-                    "bfi {a0}, {xo}, #16, #8",
-                    "ldrd {xe}, {xo}, [{t}]",
-                    "smlal {xe}, {xo}, {a3}, {we}",
-                    "asr {xo}, {xo}, {w}",
-                    $sat,
-                    "add {xo}, {xo}, {w}, asr #8",
-                    "ssat {xo}, #8, {xo}",
-                    "bfi {a0}, {xo}, #24, #8",
+                    $tail,
+                    requant4_tail!($sat, $bits, "t", "we", "w", "xe", "xo"),
                     wp = inout(reg) w8.as_ptr() => _,
-                    xp = inout(reg) xb.as_ptr() => _,
+                    xp = inout(reg) x.blocks.as_ptr() => _,
                     n = inout(reg) n => _,
-                    t = in(reg) f.as_ptr(),
+                    t = in(reg) core::ptr::from_ref(r),
                     w = out(reg) _,
                     we = out(reg) _,
                     xe = out(reg) _,
                     xo = out(reg) _,
-                    a0 = inout(reg) 0i32 => r,
+                    a0 = inout(reg) 0i32 => packed,
                     a1 = inout(reg) 0i32 => _,
                     a2 = inout(reg) 0i32 => _,
                     a3 = inout(reg) 0i32 => _,
@@ -417,12 +389,13 @@ fn mac_requant_4<const RELU: bool>(x: &Prepared<'_>, w: &[i8], f: &Folded) -> u3
             }
         };
     }
-    if RELU {
-        fused!("usat {xo}, #8, {xo}");
-    } else {
-        fused!("ssat {xo}, #9, {xo}");
+    match (RELU, FOUR) {
+        (true, false) => fused!("usat", "#8", ""),
+        (true, true) => fused!("usat", "#8", mac_group!()),
+        (false, false) => fused!("ssat", "#9", ""),
+        (false, true) => fused!("ssat", "#9", mac_group!()),
     }
-    r
+    Some(packed)
 }
 
 /// One output channel for `L` (1 to 4) pixels: the `asm!` loop for 4, Rust otherwise.
@@ -480,58 +453,15 @@ fn rows<const L: usize>(out: &mut [i8], out_c: usize) -> [&mut [i8]; L] {
 /// else each channel's parameters (prepared per channel and run).
 #[derive(Clone, Copy)]
 enum Outputs<'a> {
-    Folded(&'a [Rescale], OutputClamp, Activation),
-    /// A ReLU (`true`) or linear layer's channels for [`mac_requant_4`].
-    Fused(&'a [Folded], &'a [Rescale], OutputClamp, bool),
+    Folded(&'a [Rescale], OutputClamp),
     Params(&'a ParamTable<'a>, &'a ConvQuant),
 }
 
-/// The activation clamp of a layer, as [`insn::requant4`] computes it.
-#[derive(Clone, Copy, PartialEq, Eq)]
-enum Activation {
-    /// `[out_zp, 127]`.
-    Relu,
-    /// `[-128, 127]`.
-    Linear,
-    /// Any other range: requantized in Rust.
-    Other,
-}
-
-impl Activation {
-    fn of(c: &OutputClamp) -> Self {
-        match (c.lo, c.hi) {
-            (lo, 127) if lo == c.out_zp => Activation::Relu,
-            (-128, 127) => Activation::Linear,
-            _ => Activation::Other,
-        }
-    }
-}
-
-/// The outputs of channel `co` from its `L` accumulators (`None` past the table): four
-/// lanes of a ReLU or linear layer in one [`insn::requant4`], the rest with
-/// [`Rescale::outputs`] or [`Requant::outputs`].
+/// The outputs of channel `co` from its `L` accumulators (`None` past the table).
 #[inline(always)]
 fn outputs<const L: usize>(rq: Outputs<'_>, co: usize, acc: [i32; L]) -> Option<[i8; L]> {
     match rq {
-        Outputs::Folded(table, clamp, act) => {
-            let r = table.get(co)?;
-            if L == MAX_LANES && act != Activation::Other {
-                let a4: [i32; 4] = core::array::from_fn(|i| acc.get(i).copied().unwrap_or(0));
-                let (o, m, e, zp) = (r.offset, r.multiplier, r.e, clamp.out_zp);
-                let packed = if act == Activation::Relu {
-                    insn::requant4::<true>(a4, o, m, e, zp)
-                } else {
-                    insn::requant4::<false>(a4, o, m, e, zp)
-                };
-                let bytes = packed.to_le_bytes();
-                Some(core::array::from_fn(|i| {
-                    bytes.get(i).map_or(0, |&b| b as i8)
-                }))
-            } else {
-                Some(r.outputs(acc, clamp))
-            }
-        }
-        Outputs::Fused(_, table, clamp, _) => table.get(co).map(|r| r.outputs(acc, clamp)),
+        Outputs::Folded(table, clamp) => table.get(co).map(|r| r.outputs(acc, clamp)),
         Outputs::Params(params, quant) => {
             let (entries, _) = params.0.as_chunks::<12>();
             entries
@@ -575,32 +505,60 @@ fn channels<const L: usize>(
     out: &mut [i8],
 ) -> Result<(), KernelError> {
     let x = Prepared::new(main_buf, depth);
-    if L == MAX_LANES {
-        if let Outputs::Fused(fused, _, _, relu) = rq {
-            // The four pixels' rows, zipped with the channels: no index to check per store.
-            let (r0, rest) = out.split_at_mut_checked(out_c).ok_or(KernelError::Shape)?;
-            let (r1, rest) = rest.split_at_mut_checked(out_c).ok_or(KernelError::Shape)?;
-            let (r2, r3) = rest.split_at_mut_checked(out_c).ok_or(KernelError::Shape)?;
-            let channels = weights.chunks_exact(depth).zip(fused);
-            let pixels = r0
-                .iter_mut()
-                .zip(r1.iter_mut())
-                .zip(r2.iter_mut())
-                .zip(r3.iter_mut());
-            for ((wc, f), (((y0, y1), y2), y3)) in channels.zip(pixels) {
-                let packed = if relu {
-                    mac_requant_4::<true>(&x, wc, f)
-                } else {
-                    mac_requant_4::<false>(&x, wc, f)
-                };
-                let [b0, b1, b2, b3] = packed.to_le_bytes();
-                (*y0, *y1, *y2, *y3) = (b0 as i8, b1 as i8, b2 as i8, b3 as i8);
-            }
-            return Ok(());
+    if let (MAX_LANES, Outputs::Folded(table, clamp)) = (L, rq) {
+        let t = (weights, depth, table, out_c, &mut *out);
+        match (clamp.activation(), depth % 8) {
+            (Activation::Relu, 0) => return channels_fused::<true, false>(&x, t),
+            (Activation::Relu, 4) => return channels_fused::<true, true>(&x, t),
+            (Activation::Linear, 0) => return channels_fused::<false, false>(&x, t),
+            (Activation::Linear, 4) => return channels_fused::<false, true>(&x, t),
+            _ => {}
         }
     }
+    channels_rust::<L>(&x, weights, depth, rq, out_c, out)
+}
+
+/// The operands of [`channels_fused`]: weights, depth, the layer's [`Rescale`] table,
+/// `out_c`, the run's four output pixels.
+type FusedRun<'a, 'o> = (&'a [i8], usize, &'a [Rescale], usize, &'o mut [i8]);
+
+/// [`channels`] for four pixels of a ReLU (`RELU`) or linear layer of depth `8n` (`FOUR`
+/// false) or `8n + 4` with every channel folded: [`mac_requant_4`] per channel, stored
+/// through the four pixels' rows zipped with the channels (no index to check per store).
+#[inline(always)]
+fn channels_fused<const RELU: bool, const FOUR: bool>(
+    x: &Prepared<'_>,
+    (weights, depth, table, out_c, out): FusedRun<'_, '_>,
+) -> Result<(), KernelError> {
+    let (r0, rest) = out.split_at_mut_checked(out_c).ok_or(KernelError::Shape)?;
+    let (r1, rest) = rest.split_at_mut_checked(out_c).ok_or(KernelError::Shape)?;
+    let (r2, r3) = rest.split_at_mut_checked(out_c).ok_or(KernelError::Shape)?;
+    let channels = weights.chunks_exact(depth).zip(table);
+    let pixels = r0
+        .iter_mut()
+        .zip(r1.iter_mut())
+        .zip(r2.iter_mut())
+        .zip(r3.iter_mut());
+    for ((wc, r), (((y0, y1), y2), y3)) in channels.zip(pixels) {
+        let [b0, b1, b2, b3] = mac_requant_4::<RELU, FOUR>(x, wc, r).to_le_bytes();
+        (*y0, *y1, *y2, *y3) = (b0 as i8, b1 as i8, b2 as i8, b3 as i8);
+    }
+    Ok(())
+}
+
+/// [`channels`] with [`mac`] and [`outputs`]: runs of 1-3 pixels, layers without a fused
+/// clamp or whose channels did not all fold.
+#[inline(always)]
+fn channels_rust<const L: usize>(
+    x: &Prepared<'_>,
+    weights: &[i8],
+    depth: usize,
+    rq: Outputs<'_>,
+    out_c: usize,
+    out: &mut [i8],
+) -> Result<(), KernelError> {
     for (co, wc) in weights.chunks_exact(depth).take(out_c).enumerate() {
-        let acc = mac::<L>(&x, wc);
+        let acc = mac::<L>(x, wc);
         let ys = outputs(rq, co, acc).ok_or(KernelError::Shape)?;
         // Channel `co` of the `L` pixels: `out[co]`, `out[co + out_c]`, ...
         for (lane, y) in ys.into_iter().enumerate() {
@@ -815,26 +773,13 @@ pub fn conv2d(
     let mut buf = [0u32; BUF_WORDS];
     // 3. (prepared) The requantization of every channel, once per call.
     let mut table = [Rescale::default(); RESCALE_MAX];
-    let mut fused_table: [Folded; RESCALE_MAX] = [[0; 4]; RESCALE_MAX];
-    let rq = match side_op {
-        None => match fold_all(&params, quant, g.out_c, main.depth, &mut table) {
-            Some(t) => {
-                let clamp = requant(&ChannelParams::default(), quant).clamp();
-                let act = Activation::of(&clamp);
-                let packed = fused_table.get_mut(..t.len());
-                match (act, packed) {
-                    (Activation::Relu | Activation::Linear, Some(p)) => {
-                        for (d, r) in p.iter_mut().zip(t) {
-                            *d = folded(r, clamp.out_zp);
-                        }
-                        Outputs::Fused(p, t, clamp, act == Activation::Relu)
-                    }
-                    _ => Outputs::Folded(t, clamp, act),
-                }
-            }
-            None => Outputs::Params(&params, quant),
-        },
-        Some(_) => Outputs::Params(&params, quant),
+    let folded = match side_op {
+        None => fold_all(&params, quant, g.out_c, main.depth, &mut table),
+        Some(_) => None,
+    };
+    let rq = match folded {
+        Some(t) => Outputs::Folded(t, requant(&ChannelParams::default(), quant).clamp()),
+        None => Outputs::Params(&params, quant),
     };
 
     let out_c = g.out_c;

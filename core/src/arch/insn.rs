@@ -57,39 +57,13 @@ pub mod emulated {
     pub fn sxtab16_ror8(off: u32, x: u32) -> u32 {
         sxtab16(off, x.rotate_right(8))
     }
-
-    /// [`super::requant4`]'s sequence per lane: `MOV`, `MOV`, `SMLAL` (modulo `2^64`),
-    /// `ASR` by register (amounts of 32 and more fill with the sign), `USAT #8` (`RELU`) or
-    /// `SSAT #9`, `ADD` (modulo `2^32`), `SSAT #8`; the four bytes packed little-endian
-    /// (`BFI`).
-    #[inline(always)]
-    pub fn requant4<const RELU: bool>(
-        acc: [i32; 4],
-        offset: i64,
-        multiplier: i32,
-        e: u32,
-        zp: i32,
-    ) -> u32 {
-        let lane = |a: i32| -> u32 {
-            let v = (a as i64 * multiplier as i64).wrapping_add(offset);
-            let y = ((v >> 32) as i32) >> (e & 0xFF).min(31);
-            let s = if RELU {
-                y.clamp(0, 255)
-            } else {
-                y.clamp(-256, 255)
-            };
-            s.wrapping_add(zp).clamp(-128, 127) as u8 as u32
-        };
-        let [a0, a1, a2, a3] = acc;
-        lane(a0) | (lane(a1) << 8) | (lane(a2) << 16) | (lane(a3) << 24)
-    }
 }
 
 #[cfg(not(yopo_arm_dsp))]
-pub use emulated::{requant4, smlad, sxtab16, sxtab16_ror8, sxtb16, sxtb16_ror8};
+pub use emulated::{smlad, sxtab16, sxtab16_ror8, sxtb16, sxtb16_ror8};
 
 #[cfg(yopo_arm_dsp)]
-pub use dsp_asm::{requant4, smlad, sxtab16, sxtab16_ror8, sxtb16, sxtb16_ror8};
+pub use dsp_asm::{smlad, sxtab16, sxtab16_ror8, sxtb16, sxtb16_ror8};
 
 /// The instructions themselves. Every block below reads only its register operands and
 /// writes only its output register: no memory access (`nomem`), no stack (`nostack`), no
@@ -168,81 +142,6 @@ mod dsp_asm {
         r
     }
 
-    /// The requantization of four accumulators of one output channel, in registers: see
-    /// [`super::emulated::requant4`] (7 instructions per lane and 3 `BFI`). The block is the
-    /// same register-only arithmetic as the single instructions (`SSAT`/`USAT` may set the
-    /// sticky Q flag, which nothing reads).
-    #[inline(always)]
-    pub fn requant4<const RELU: bool>(
-        acc: [i32; 4],
-        offset: i64,
-        multiplier: i32,
-        e: u32,
-        zp: i32,
-    ) -> u32 {
-        let [a0, a1, a2, a3] = acc;
-        let (ol, oh) = (offset as u32, (offset >> 32) as i32);
-        let r: u32;
-        macro_rules! seq {
-            ($sat:literal) => {
-                // SAFETY: register-only arithmetic (see the module documentation).
-                unsafe {
-                    asm!(
-                        "mov {l}, {ol}",
-                        "mov {h}, {oh}",
-                        "smlal {l}, {h}, {a0}, {m}",
-                        "asr {h}, {h}, {e}",
-                        $sat,
-                        "add {h}, {h}, {zp}",
-                        "ssat {a0}, #8, {h}",
-                        "mov {l}, {ol}",
-                        "mov {h}, {oh}",
-                        "smlal {l}, {h}, {a1}, {m}",
-                        "asr {h}, {h}, {e}",
-                        $sat,
-                        "add {h}, {h}, {zp}",
-                        "ssat {h}, #8, {h}",
-                        "bfi {a0}, {h}, #8, #8",
-                        "mov {l}, {ol}",
-                        "mov {h}, {oh}",
-                        "smlal {l}, {h}, {a2}, {m}",
-                        "asr {h}, {h}, {e}",
-                        $sat,
-                        "add {h}, {h}, {zp}",
-                        "ssat {h}, #8, {h}",
-                        "bfi {a0}, {h}, #16, #8",
-                        "mov {l}, {ol}",
-                        "mov {h}, {oh}",
-                        "smlal {l}, {h}, {a3}, {m}",
-                        "asr {h}, {h}, {e}",
-                        $sat,
-                        "add {h}, {h}, {zp}",
-                        "ssat {h}, #8, {h}",
-                        "bfi {a0}, {h}, #24, #8",
-                        a0 = inout(reg) a0 => r,
-                        a1 = in(reg) a1,
-                        a2 = in(reg) a2,
-                        a3 = in(reg) a3,
-                        ol = in(reg) ol,
-                        oh = in(reg) oh,
-                        m = in(reg) multiplier,
-                        e = in(reg) e,
-                        zp = in(reg) zp,
-                        l = out(reg) _,
-                        h = out(reg) _,
-                        options(pure, nomem, nostack),
-                    );
-                }
-            };
-        }
-        if RELU {
-            seq!("usat {h}, #8, {h}");
-        } else {
-            seq!("ssat {h}, #9, {h}");
-        }
-        r
-    }
-
     /// `SXTAB16 .., ROR #8`: see [`super::emulated::sxtab16_ror8`].
     #[inline(always)]
     pub fn sxtab16_ror8(off: u32, x: u32) -> u32 {
@@ -281,31 +180,5 @@ mod tests {
         let off = 128u32 * 0x1_0001;
         assert_eq!(sxtab16(off, 0x0080_0080), 0);
         assert_eq!(sxtab16_ror8(off, 0x7F00_7F00), 255 * 0x1_0001);
-    }
-
-    /// The saturation pairs of `requant4` are the activation clamps: `USAT #8` then `+ zp`,
-    /// `SSAT #8` is `clamp(y + zp, zp, 127)` (ReLU), `SSAT #9` then `+ zp`, `SSAT #8` is
-    /// `clamp(y + zp, -128, 127)`, for every `y` and zero point.
-    #[test]
-    fn requant4_saturation_is_the_activation_clamp() {
-        let mut rng = fastrand::Rng::with_seed(44);
-        for i in 0..100_000 {
-            let zp = rng.i32(-128..=127);
-            let y = match i % 4 {
-                0 => rng.i32(-600..600),
-                1 => rng.i32(..),
-                2 => [i32::MIN, i32::MAX, 0, -1][rng.usize(0..4)],
-                _ => rng.i32(-300..300),
-            };
-            // An accumulator whose high word, shifted by 0, is `y`: acc 1, multiplier 0,
-            // offset y * 2^32.
-            let off = (y as i64) << 32;
-            let relu = requant4::<true>([1; 4], off, 0, 0, zp);
-            let linear = requant4::<false>([1; 4], off, 0, 0, zp);
-            let want_relu = y.saturating_add(zp).clamp(zp, 127) as u8 as u32;
-            let want_linear = y.saturating_add(zp).clamp(-128, 127) as u8 as u32;
-            assert_eq!(relu, want_relu * 0x0101_0101, "y {y} zp {zp}");
-            assert_eq!(linear, want_linear * 0x0101_0101, "y {y} zp {zp}");
-        }
     }
 }

@@ -6,8 +6,6 @@
 //! * [`insn`]: one DSP instruction per block (`SMLAD`, `SXTB16`, `SXTAB16`), register
 //!   operands only. These blocks do not access memory or the stack and are declared
 //!   `pure, nomem, nostack`.
-//! * [`insn::requant4`]: a register-only sequence (the requantization of four outputs),
-//!   declared like the single instructions.
 //! * [`dsp`] and [`stem`]: loops that **do access memory** through raw pointers taken from
 //!   slices. The multiply-accumulate loop of four output pixels *loads* the weights (`LDR`)
 //!   and the im2col buffer (`LDRD`) and writes only registers (`readonly, nostack`); its
@@ -39,6 +37,109 @@
 //! [`crate::nn::fast::conv2d`] dispatch to [`stem::conv2d`] and [`dsp::conv2d`]; elsewhere
 //! the portable kernel runs and both are compiled with the instruction models, so the host
 //! tests check their logic bit for bit against the reference.
+
+/// The `asm!` text of the Arm kernels' fused blocks, shared by [`dsp`] and [`stem`].
+///
+/// `requant4_tail!(sat, bits, rq, m, sz, lo, hi)` requantizes the four accumulators `{a0}`..
+/// `{a3}` of one channel into four int8 bytes packed in `{a0}`: `{rq}` points to the
+/// channel's [`crate::nn::requantize::Rescale`], `m`, `sz`, `lo`, `hi` name scratch registers
+/// of the block. Per pixel: `LDRD` of the offset, `SMLAL`, `ASR` by the shift byte, `USAT #8`
+/// (`sat = "usat", bits = "#8"`: ReLU) or `SSAT #9` (`"ssat", "#9"`: linear), `ADD` of the
+/// zero point (`ASR #8` of the shift word), `SSAT #8`, `BFI` (28 instructions for the four,
+/// after one `LDRD` of the multiplier and shift word). Its Rust model is
+/// [`crate::nn::requantize::Rescale::packed4`].
+#[cfg(yopo_arm_dsp)]
+macro_rules! requant4_tail {
+    ($sat:literal, $bits:literal, $rq:literal, $m:literal, $sz:literal, $lo:literal, $hi:literal) => {
+        concat!(
+            "ldrd {",
+            $m,
+            "}, {",
+            $sz,
+            "}, [{",
+            $rq,
+            "}, #8]\n",
+            requant4_lane!("a0", $sat, $bits, $rq, $m, $sz, $lo, $hi),
+            "ssat {a0}, #8, {",
+            $hi,
+            "}\n",
+            requant4_lane!("a1", $sat, $bits, $rq, $m, $sz, $lo, $hi),
+            "ssat {",
+            $hi,
+            "}, #8, {",
+            $hi,
+            "}\n",
+            "bfi {a0}, {",
+            $hi,
+            "}, #8, #8\n",
+            requant4_lane!("a2", $sat, $bits, $rq, $m, $sz, $lo, $hi),
+            "ssat {",
+            $hi,
+            "}, #8, {",
+            $hi,
+            "}\n",
+            "bfi {a0}, {",
+            $hi,
+            "}, #16, #8\n",
+            requant4_lane!("a3", $sat, $bits, $rq, $m, $sz, $lo, $hi),
+            "ssat {",
+            $hi,
+            "}, #8, {",
+            $hi,
+            "}\n",
+            "bfi {a0}, {",
+            $hi,
+            "}, #24, #8\n",
+        )
+    };
+}
+
+/// One pixel of [`requant4_tail!`] up to the zero point: the value in `{hi}`.
+#[cfg(yopo_arm_dsp)]
+macro_rules! requant4_lane {
+    ($acc:literal, $sat:literal, $bits:literal, $rq:literal, $m:literal, $sz:literal, $lo:literal, $hi:literal) => {
+        concat!(
+            "ldrd {",
+            $lo,
+            "}, {",
+            $hi,
+            "}, [{",
+            $rq,
+            "}]\n",
+            "smlal {",
+            $lo,
+            "}, {",
+            $hi,
+            "}, {",
+            $acc,
+            "}, {",
+            $m,
+            "}\n",
+            "asr {",
+            $hi,
+            "}, {",
+            $hi,
+            "}, {",
+            $sz,
+            "}\n",
+            $sat,
+            " {",
+            $hi,
+            "}, ",
+            $bits,
+            ", {",
+            $hi,
+            "}\n",
+            "add {",
+            $hi,
+            "}, {",
+            $hi,
+            "}, {",
+            $sz,
+            "}, asr #8\n",
+        )
+    };
+}
 
 pub mod dsp;
 pub mod insn;

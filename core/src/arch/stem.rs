@@ -34,14 +34,12 @@
 //! whose lengths are checked before it (its `SAFETY` comment). Everything else here is safe
 //! Rust on checked slices around [`smlad`].
 
-use super::dsp::{self, channel_params, requant};
-#[cfg(not(yopo_arm_dsp))]
-use super::insn;
+use super::dsp::{channel_params, requant};
 use super::insn::smlad;
 use crate::nn::fast::clip;
 use crate::nn::graph::ParamTable;
 use crate::nn::reference::{ConvGeometry, ConvQuant, KernelError, SideOperand};
-use crate::nn::requantize::{max_abs_acc, Requant};
+use crate::nn::requantize::{max_abs_acc, Activation, Requant};
 
 /// Widest kernel row this kernel accepts (4 weight pairs).
 pub const MAX_KERNEL_W: usize = 8;
@@ -139,10 +137,7 @@ fn widen_row(row: &[i8], pad_left: usize, zp: i32, lay: &Layout, dst: &mut [u32]
         let start = (2 * first + c).saturating_sub(pad_left);
         let inner = row.get(start..).unwrap_or(&[]).len() / 2;
         let inner = inner.min(copy.len().saturating_sub(first));
-        for (k, w) in copy.iter_mut().enumerate() {
-            if k == first {
-                break;
-            }
+        for (k, w) in copy.iter_mut().enumerate().take(first) {
             *w = pack(q(2 * k + c), q(2 * k + c + 1));
         }
         let src = row.get(start..start + 2 * inner).unwrap_or(&[]);
@@ -290,36 +285,34 @@ fn channels<const W: usize, const S: usize>(
 }
 
 /// Words per channel of the fused 5-wide, stride-2 path: `kernel_h` rows of 3 weight pairs,
-/// then the channel's [`Folded`] requantization (read by the `asm!` block right after the
-/// weights).
+/// then the channel's [`crate::nn::requantize::Rescale::words`] (read by the `asm!` block right after the weights).
 #[inline(always)]
 fn fused_stride(kernel_h: usize) -> usize {
     kernel_h * 3 + 4
 }
 
 /// One output channel x four pixels of a 5-wide, stride-2 kernel over all `kernel_h` rows
-/// (rows outside the image read [`ZEROS`]), then the requantization of
-/// [`super::insn::requant4`]: the four int8 outputs packed little-endian. `wf` is the channel's
-/// [`fused_stride`] words.
+/// (rows outside the image read [`ZEROS`]), then
+/// [`crate::nn::requantize::Rescale::packed4`]: the four int8 outputs
+/// packed little-endian. `wf` is the channel's [`fused_stride`] words.
 #[cfg(not(yopo_arm_dsp))]
 #[inline(always)]
 fn fused_5s2<const RELU: bool>(rows: &RowPtrs<'_>, wf: &[u32]) -> u32 {
-    let rows = rows.rows;
     let mut acc = [0i32; LANES];
-    let (w, f) = wf.split_at(wf.len().saturating_sub(4));
-    for (x, wr) in rows.iter().zip(w.chunks_exact(3)) {
+    let (w, r) = wf.split_at(wf.len().saturating_sub(4));
+    for (x, wr) in rows.rows.iter().zip(w.chunks_exact(3)) {
         if let Some(wr) = wr.first_chunk::<3>() {
-            row_step::<LANES, 3, 2>(&mut acc, &[x, &ZEROS], wr);
+            row_step::<LANES, 3, 2>(&mut acc, x, wr);
         }
     }
-    let [lo, hi, m, ez] = f.first_chunk::<4>().copied().unwrap_or([0; 4]);
-    let offset = ((hi as u64) << 32 | lo as u64) as i64;
-    insn::requant4::<RELU>(acc, offset, m as i32, ez & 0xFF, (ez as i32) >> 8)
+    let words = r.first_chunk::<4>().copied().unwrap_or_default();
+    let r = crate::nn::requantize::Rescale::from_words(words);
+    r.packed4::<RELU>(acc)
 }
 
 /// [`fused_5s2`] as one `asm!` block: per kernel row `LDR` of the row's window pointer,
 /// `LDRD` + `LDR` of the 3 weight pairs, 6 `LDR` of input words, 12 `SMLAD`, `SUBS`, `BNE`
-/// (23 instructions for 20 MACs); then the requantization of `dsp`'s fused block.
+/// (23 instructions for 20 MACs); then `requant4_tail!`.
 #[cfg(yopo_arm_dsp)]
 #[inline(always)]
 fn fused_5s2<const RELU: bool>(rows: &RowPtrs<'_>, wf: &[u32]) -> u32 {
@@ -328,16 +321,16 @@ fn fused_5s2<const RELU: bool>(rows: &RowPtrs<'_>, wf: &[u32]) -> u32 {
         return 0;
     }
     let ptrs = &rows.ptrs;
-    let r: u32;
+    let packed: u32;
     macro_rules! fused {
-        ($sat:literal) => {
+        ($sat:literal, $bits:literal) => {
             // SAFETY: the loop runs `n >= 1` times (`subs`/`bne`). Iteration `i` reads
             // `ptrs[i]` (`ldr` post-incremented through `rp`; `n <= MAX_KERNEL_H` entries,
             // checked above), then 6 words through it (offsets 0..=20): `ptrs[i]` is
-            // `rows[i].as_ptr()` ([`RowPtrs::new`]), a `&[u32; WINDOW]` of 8 words borrowed
+            // `rows[i][0].as_ptr()` ([`RowPtrs::new`]), a `&[u32; WINDOW]` of 8 words borrowed
             // for the lifetime of `rows`, so in bounds; and 3 words of `wf` through `wp`
             // (`ldrd` + `ldr`, post-incremented). After the loop `wp` has advanced `3 * n`
-            // words, and the block reads the 4 words `wf[3n..3n + 4]` (`ldrd` at 0 and 8);
+            // words, and the tail reads the 4 words `wf[3n..3n + 4]` (`ldrd` at 0 and 8);
             // `wf.len() == 3n + 4` is checked above. `wf` is a `u32` slice, 4-aligned as
             // `ldrd` needs. No memory is written; every register written is a declared
             // output; no stack; flags clobbered (`subs`, the sticky Q flag).
@@ -367,34 +360,7 @@ fn fused_5s2<const RELU: bool>(rows: &RowPtrs<'_>, wf: &[u32]) -> u32 {
                     "smlad {a3}, {x}, {w2}, {a3}",
                     "subs {n}, {n}, #1",
                     "bne 2b",
-                    "ldrd {w0}, {w1}, [{wp}, #8]",
-                    "ldrd {x}, {xp}, [{wp}]",
-                    "smlal {x}, {xp}, {a0}, {w0}",
-                    "asr {xp}, {xp}, {w1}",
-                    $sat,
-                    "add {xp}, {xp}, {w1}, asr #8",
-                    "ssat {a0}, #8, {xp}",
-                    "ldrd {x}, {xp}, [{wp}]",
-                    "smlal {x}, {xp}, {a1}, {w0}",
-                    "asr {xp}, {xp}, {w1}",
-                    $sat,
-                    "add {xp}, {xp}, {w1}, asr #8",
-                    "ssat {xp}, #8, {xp}",
-                    "bfi {a0}, {xp}, #8, #8",
-                    "ldrd {x}, {xp}, [{wp}]",
-                    "smlal {x}, {xp}, {a2}, {w0}",
-                    "asr {xp}, {xp}, {w1}",
-                    $sat,
-                    "add {xp}, {xp}, {w1}, asr #8",
-                    "ssat {xp}, #8, {xp}",
-                    "bfi {a0}, {xp}, #16, #8",
-                    "ldrd {x}, {xp}, [{wp}]",
-                    "smlal {x}, {xp}, {a3}, {w0}",
-                    "asr {xp}, {xp}, {w1}",
-                    $sat,
-                    "add {xp}, {xp}, {w1}, asr #8",
-                    "ssat {xp}, #8, {xp}",
-                    "bfi {a0}, {xp}, #24, #8",
+                    requant4_tail!($sat, $bits, "wp", "w0", "w1", "x", "xp"),
                     rp = inout(reg) ptrs.as_ptr() => _,
                     wp = inout(reg) wf.as_ptr() => _,
                     n = inout(reg) n => _,
@@ -403,7 +369,7 @@ fn fused_5s2<const RELU: bool>(rows: &RowPtrs<'_>, wf: &[u32]) -> u32 {
                     w0 = out(reg) _,
                     w1 = out(reg) _,
                     w2 = out(reg) _,
-                    a0 = inout(reg) 0i32 => r,
+                    a0 = inout(reg) 0i32 => packed,
                     a1 = inout(reg) 0i32 => _,
                     a2 = inout(reg) 0i32 => _,
                     a3 = inout(reg) 0i32 => _,
@@ -413,36 +379,37 @@ fn fused_5s2<const RELU: bool>(rows: &RowPtrs<'_>, wf: &[u32]) -> u32 {
         };
     }
     if RELU {
-        fused!("usat {xp}, #8, {xp}");
+        fused!("usat", "#8");
     } else {
-        fused!("ssat {xp}, #9, {xp}");
+        fused!("ssat", "#9");
     }
-    r
+    packed
 }
 
 /// A run's kernel-row windows, with their addresses for the `asm!` block (taken once per
 /// run, from the borrowed windows).
 struct RowPtrs<'a> {
-    rows: &'a [&'a [u32; WINDOW]],
+    rows: &'a [RowWords<'a>],
     #[cfg_attr(not(yopo_arm_dsp), allow(dead_code))]
     ptrs: [*const u32; MAX_KERNEL_H],
 }
 
 impl<'a> RowPtrs<'a> {
-    fn new(rows: &'a [&'a [u32; WINDOW]]) -> Self {
+    fn new(rows: &'a [RowWords<'a>]) -> Self {
         let mut ptrs = [ZEROS.as_ptr(); MAX_KERNEL_H];
-        for (p, r) in ptrs.iter_mut().zip(rows) {
-            *p = r.as_ptr();
+        for (p, [copy0, _]) in ptrs.iter_mut().zip(rows) {
+            *p = copy0.as_ptr();
         }
         RowPtrs { rows, ptrs }
     }
 }
 
 /// The fused path of a run: every channel of up to four pixels with [`fused_5s2`]. `rows`
-/// are all `kernel_h` rows' windows, `wf` the channels' [`fused_stride`] words.
+/// are all `kernel_h` rows' windows (copy 0 is read), `wf` the channels' [`fused_stride`]
+/// words.
 #[inline(never)]
 fn channels_fused(
-    rows: &[&[u32; WINDOW]],
+    rows: &[RowWords<'_>],
     wf: &[u32],
     relu: bool,
     out_c: usize,
@@ -450,6 +417,13 @@ fn channels_fused(
 ) -> Result<(), KernelError> {
     let per = fused_stride(rows.len());
     let rows = &RowPtrs::new(rows);
+    let channel = |wc: &[u32]| {
+        if relu {
+            fused_5s2::<true>(rows, wc)
+        } else {
+            fused_5s2::<false>(rows, wc)
+        }
+    };
     let channels = wf.chunks_exact(per).take(out_c);
     if out.len() == LANES * out_c {
         let (r0, rest) = out.split_at_mut(out_c);
@@ -461,23 +435,13 @@ fn channels_fused(
             .zip(r2.iter_mut())
             .zip(r3.iter_mut());
         for (wc, (((y0, y1), y2), y3)) in channels.zip(pixels) {
-            let packed = if relu {
-                fused_5s2::<true>(rows, wc)
-            } else {
-                fused_5s2::<false>(rows, wc)
-            };
-            let [b0, b1, b2, b3] = packed.to_le_bytes();
+            let [b0, b1, b2, b3] = channel(wc).to_le_bytes();
             (*y0, *y1, *y2, *y3) = (b0 as i8, b1 as i8, b2 as i8, b3 as i8);
         }
     } else {
         // A short run (the end of an output row): four lanes computed, its own stored.
         for (co, wc) in channels.enumerate() {
-            let packed = if relu {
-                fused_5s2::<true>(rows, wc)
-            } else {
-                fused_5s2::<false>(rows, wc)
-            };
-            for (lane, b) in packed.to_le_bytes().into_iter().enumerate() {
+            for (lane, b) in channel(wc).to_le_bytes().into_iter().enumerate() {
                 if let Some(slot) = out.get_mut(lane * out_c + co) {
                     *slot = b as i8;
                 }
@@ -532,10 +496,7 @@ fn run<const W: usize>(
     let n_rows = g.out_c * g.kernel_h;
     let wq = wbuf.get_mut(..n_rows).ok_or(KernelError::Shape)?;
     for (dst, src) in wq.iter_mut().zip(weights.chunks_exact(g.kernel_w)) {
-        for (j, d) in dst.iter_mut().enumerate() {
-            let at = |i: usize| src.get(i).map_or(0, |&v| v as i32);
-            *d = pack(at(2 * j), at(2 * j + 1));
-        }
+        pack_row(src, dst);
     }
     let wq: &[[u32; W]] = wq;
     // 3. (prepared) The requantizer of every output channel.
@@ -550,16 +511,57 @@ fn run<const W: usize>(
     }
     let rq: &[Requant] = rq;
 
-    // 1. The ring of widened rows.
+    // 1. The ring of widened rows, 3. output rows in runs of up to four pixels.
+    for_each_run(g, lay, quant, input, output, |run| {
+        let rows = run
+            .rows
+            .get(run.ky_lo..run.ky_hi)
+            .ok_or(KernelError::Shape)?;
+        if g.stride == 2 {
+            channels::<W, 2>(rows, run.ky_lo, wq, g.kernel_h, rq, run.out)
+        } else {
+            channels::<W, 1>(rows, run.ky_lo, wq, g.kernel_h, rq, run.out)
+        }
+    })
+}
+
+/// Packs one kernel row's weights into `dst.len()` q15 pairs `[w(2j), w(2j + 1)]`, the last
+/// padded with a zero weight.
+fn pack_row(krow: &[i8], dst: &mut [u32]) {
+    let at = |i: usize| krow.get(i).map_or(0, |&v| v as i32);
+    for (j, d) in dst.iter_mut().enumerate() {
+        *d = pack(at(2 * j), at(2 * j + 1));
+    }
+}
+
+/// One run of up to [`LANES`] output pixels as [`for_each_run`] hands it out.
+struct Run<'w, 'o> {
+    /// The windows of every kernel row (`kernel_h` entries, copy 0 and 1 from the run's first
+    /// pixel's word on); rows outside the image are [`ZEROS`].
+    rows: &'w [RowWords<'w>],
+    /// The kernel rows inside the image, `ky_lo..ky_hi`.
+    ky_lo: usize,
+    ky_hi: usize,
+    /// The run's `pixels * out_c` outputs.
+    out: &'o mut [i8],
+}
+
+/// Widens the input rows into a ring as the output rows need them and calls `f` for every
+/// run of up to [`LANES`] output pixels.
+fn for_each_run(
+    g: &ConvGeometry,
+    lay: &Layout,
+    quant: &ConvQuant,
+    input: &[i8],
+    output: &mut [i8],
+    mut f: impl FnMut(Run<'_, '_>) -> Result<(), KernelError>,
+) -> Result<(), KernelError> {
     let mut ring_buf = [0u32; RING_WORDS];
-    let slot_words = lay.copies * lay.row_words;
     let mut ring = Ring {
         words: &mut ring_buf,
         tags: [usize::MAX; MAX_KERNEL_H],
-        slot_words,
+        slot_words: lay.copies * lay.row_words,
     };
-
-    // 3. Output rows, runs of up to four pixels.
     let row_len = g.out_w * g.out_c;
     for (oy, out_row) in output.chunks_exact_mut(row_len).enumerate() {
         let (ky_lo, ky_hi, start_y) = clip(oy, g.stride, g.pad_top, g.kernel_h, g.in_h);
@@ -573,21 +575,22 @@ fn run<const W: usize>(
             // `ox * stride % 2` (0: runs start at even `ox` with stride 1).
             let k = ox * g.stride / 2;
             let mut rows: [RowWords<'_>; MAX_KERNEL_H] = [[&ZEROS, &ZEROS]; MAX_KERNEL_H];
-            for (r, ky) in (ky_lo..ky_hi).enumerate() {
+            for ky in ky_lo..ky_hi {
                 let slot = (start_y + ky - g.pad_top) % g.kernel_h;
-                let dst = rows.get_mut(r).ok_or(KernelError::Shape)?;
+                let dst = rows.get_mut(ky).ok_or(KernelError::Shape)?;
                 for (c, d) in dst.iter_mut().enumerate().take(lay.copies) {
                     *d = ring
                         .window(slot, c, lay.row_words, k)
                         .ok_or(KernelError::Shape)?;
                 }
             }
-            let rows = rows.get(..ky_hi - ky_lo).ok_or(KernelError::Shape)?;
-            if g.stride == 2 {
-                channels::<W, 2>(rows, ky_lo, wq, g.kernel_h, rq, run_out)?;
-            } else {
-                channels::<W, 1>(rows, ky_lo, wq, g.kernel_h, rq, run_out)?;
-            }
+            let rows = rows.get(..g.kernel_h).ok_or(KernelError::Shape)?;
+            f(Run {
+                rows,
+                ky_lo,
+                ky_hi,
+                out: run_out,
+            })?;
             ox += lanes;
         }
     }
@@ -610,11 +613,10 @@ fn run_fused(
     params: &ParamTable<'_>,
     output: &mut [i8],
 ) -> Option<Result<(), KernelError>> {
-    let clamp = requant(&Default::default(), quant).clamp();
-    let relu = match (clamp.lo, clamp.hi) {
-        (lo, 127) if lo == clamp.out_zp => true,
-        (-128, 127) => false,
-        _ => return None,
+    let relu = match requant(&Default::default(), quant).clamp().activation() {
+        Activation::Relu => true,
+        Activation::Linear => false,
+        Activation::Other => return None,
     };
     let per = fused_stride(g.kernel_h);
     let mut wbuf = [0u32; FUSED_WORDS];
@@ -623,58 +625,14 @@ fn run_fused(
     let bound = max_abs_acc(g.kernel_h * g.kernel_w);
     let kernels = weights.chunks_exact(g.kernel_h * g.kernel_w);
     for ((dst, src), e) in wf.chunks_exact_mut(per).zip(kernels).zip(entries) {
-        let (w, f) = dst.split_at_mut(per - 4);
+        let (w, r) = dst.split_at_mut(per - 4);
         for (d, krow) in w.chunks_exact_mut(3).zip(src.chunks_exact(g.kernel_w)) {
-            for (j, dw) in d.iter_mut().enumerate() {
-                let at = |i: usize| krow.get(i).map_or(0, |&v| v as i32);
-                *dw = pack(at(2 * j), at(2 * j + 1));
-            }
+            pack_row(krow, d);
         }
-        let r = requant(&channel_params(e), quant).fold(bound)?;
-        f.copy_from_slice(&dsp::folded(&r, clamp.out_zp));
+        r.copy_from_slice(&requant(&channel_params(e), quant).fold(bound)?.words());
     }
     let wf: &[u32] = wf;
-    Some(fused_rows(g, lay, quant, input, wf, relu, output))
-}
-
-/// The output rows of [`run_fused`].
-fn fused_rows(
-    g: &ConvGeometry,
-    lay: &Layout,
-    quant: &ConvQuant,
-    input: &[i8],
-    wf: &[u32],
-    relu: bool,
-    output: &mut [i8],
-) -> Result<(), KernelError> {
-    let mut ring_buf = [0u32; RING_WORDS];
-    let mut ring = Ring {
-        words: &mut ring_buf,
-        tags: [usize::MAX; MAX_KERNEL_H],
-        slot_words: lay.copies * lay.row_words,
-    };
-    let row_len = g.out_w * g.out_c;
-    for (oy, out_row) in output.chunks_exact_mut(row_len).enumerate() {
-        let (ky_lo, ky_hi, start_y) = clip(oy, g.stride, g.pad_top, g.kernel_h, g.in_h);
-        for ky in ky_lo..ky_hi {
-            ring.load(start_y + ky - g.pad_top, g, lay, input, quant.in_zp)?;
-        }
-        let mut ox = 0;
-        for run_out in out_row.chunks_mut(LANES * g.out_c) {
-            let k = ox * g.stride / 2;
-            let mut rows: [&[u32; WINDOW]; MAX_KERNEL_H] = [&ZEROS; MAX_KERNEL_H];
-            for (ky, d) in rows.iter_mut().enumerate().take(g.kernel_h) {
-                if (ky_lo..ky_hi).contains(&ky) {
-                    let slot = (start_y + ky - g.pad_top) % g.kernel_h;
-                    *d = ring
-                        .window(slot, 0, lay.row_words, k)
-                        .ok_or(KernelError::Shape)?;
-                }
-            }
-            let rows = rows.get(..g.kernel_h).ok_or(KernelError::Shape)?;
-            channels_fused(rows, wf, relu, g.out_c, run_out)?;
-            ox += run_out.len() / g.out_c;
-        }
-    }
-    Ok(())
+    Some(for_each_run(g, lay, quant, input, output, |run| {
+        channels_fused(run.rows, wf, relu, g.out_c, run.out)
+    }))
 }

@@ -136,6 +136,33 @@ impl Requant {
             acc.map(|a| finish((product(a) >> s).clamp(i32::MIN as i64, i32::MAX as i64) as i32))
         }
     }
+
+    /// The [`Rescale`] of this channel for accumulators of magnitude at most `max_abs_acc`
+    /// (see [`max_abs_acc`]), or `None` where it would not be bit-identical (`total_shift <
+    /// 32`, a bias so large that `bias + acc` could leave the `i32` range, or a zero point
+    /// outside int8, which [`Rescale`] packs in 24 bits).
+    #[inline(always)]
+    pub fn fold(&self, max_abs_acc: u64) -> Option<Rescale> {
+        let exact_sum = self.bias.unsigned_abs() as u64 + max_abs_acc <= i32::MAX as u64;
+        if self.total_shift < 32 || !exact_sum || !(-128..=127).contains(&self.out_zp) {
+            return None;
+        }
+        Some(Rescale {
+            offset: (self.bias as i64 * self.multiplier as i64).wrapping_add(self.round),
+            multiplier: self.multiplier,
+            shift_zp: (self.total_shift - 32) | ((self.out_zp as u32) << 8),
+        })
+    }
+
+    /// The zero point and clamp of the output.
+    #[inline(always)]
+    pub fn clamp(&self) -> OutputClamp {
+        OutputClamp {
+            out_zp: self.out_zp,
+            lo: self.lo,
+            hi: self.hi,
+        }
+    }
 }
 
 /// Largest accumulator magnitude of a window of `depth` int8 products `(x - zp) * w`:
@@ -147,21 +174,37 @@ pub const fn max_abs_acc(depth: usize) -> u64 {
 
 /// One output channel's [`Requant`] with the bias folded into the rounding term, for a hot
 /// loop: `offset = bias * M + 2^(total_shift - 1)`, so an output is one 64-bit
-/// multiply-accumulate (`SMLAL`), an arithmetic shift of the high word and the clamp of
-/// [`Requant`] ([`Rescale::outputs`]).
+/// multiply-accumulate (`SMLAL`), an arithmetic shift of the high word and the clamp.
 ///
 /// [`Requant::fold`] makes one only where it is bit-identical to [`Requant::outputs`]: with
 /// `total_shift >= 32` and `|bias| + |acc| <= i32::MAX` for every accumulator the layer can
 /// produce, the kernels' wrapping `bias + acc` is the exact sum, so `(bias + acc) * M + round
 /// = acc * M + offset`; that sum stays below `2^63` in magnitude (`|bias + acc| < 2^31`,
 /// `M < 2^31`, `round <= 2^61`), so the `i64` arithmetic cannot overflow.
-#[derive(Clone, Copy, Debug, Default)]
+///
+/// The layout (`repr(C)`, 16 bytes, little-endian on every target the kernels take) is what
+/// the Arm kernels' fused `asm!` blocks read: `LDRD` of the offset's two words, `LDRD` of the
+/// multiplier and `shift_zp`, whose low byte is the shift (`ASR` by register uses only that
+/// byte) and whose `ASR #8` is the output zero point.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct Rescale {
     /// `bias * multiplier + 2^(total_shift - 1)`.
     pub(crate) offset: i64,
     pub(crate) multiplier: i32,
-    /// `total_shift - 32`, in `[0, 30]`.
-    pub(crate) e: u32,
+    /// `total_shift - 32` (in `[0, 30]`) in bits 0..8, the output zero point in bits 8..32.
+    pub(crate) shift_zp: u32,
+}
+
+/// The activation clamp of a layer's outputs, as the fused kernels know it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Activation {
+    /// `[out_zp, 127]`.
+    Relu,
+    /// `[-128, 127]`.
+    Linear,
+    /// Any other range.
+    Other,
 }
 
 /// The part of [`Requant`] shared by a layer's channels: output zero point and int8 clamp.
@@ -172,45 +215,80 @@ pub struct OutputClamp {
     pub(crate) hi: i32,
 }
 
-impl Rescale {
-    /// The int8 outputs of `L` accumulators (without the bias) of this channel: the same
-    /// bytes as [`Requant::outputs`] of the [`Requant`] it was folded from.
-    #[inline(always)]
-    pub fn outputs<const L: usize>(&self, acc: [i32; L], clamp: OutputClamp) -> [i8; L] {
-        let (offset, multiplier, e) = (self.offset, self.multiplier as i64, self.e);
-        let OutputClamp { out_zp, lo, hi } = clamp;
-        // `e <= 30` for values `fold` made; the mask keeps the shift total for others.
-        acc.map(|a| {
-            let y = ((a as i64 * multiplier + offset) >> 32) as i32 >> (e & 31);
-            y.saturating_add(out_zp).max(lo).min(hi) as i8
-        })
+impl OutputClamp {
+    /// Which of the fused kernels' clamps this is.
+    pub fn activation(&self) -> Activation {
+        match (self.lo, self.hi) {
+            (lo, 127) if lo == self.out_zp => Activation::Relu,
+            (-128, 127) => Activation::Linear,
+            _ => Activation::Other,
+        }
     }
 }
 
-impl Requant {
-    /// The [`Rescale`] of this channel for accumulators of magnitude at most `max_abs_acc`
-    /// (see [`max_abs_acc`]), or `None` where it would not be bit-identical (`total_shift <
-    /// 32`, or a bias so large that `bias + acc` could leave the `i32` range).
+impl Rescale {
+    /// `floor((acc * M + offset) / 2^total_shift)`: the high word of the 64-bit sum shifted
+    /// by `total_shift - 32` (a shift amount above 31 fills with the sign, as `ASR` does).
     #[inline(always)]
-    pub fn fold(&self, max_abs_acc: u64) -> Option<Rescale> {
-        if self.total_shift < 32 || self.bias.unsigned_abs() as u64 + max_abs_acc > i32::MAX as u64
-        {
-            return None;
-        }
-        Some(Rescale {
-            offset: (self.bias as i64 * self.multiplier as i64).wrapping_add(self.round),
-            multiplier: self.multiplier,
-            e: self.total_shift - 32,
-        })
+    fn scaled(&self, acc: i32) -> i32 {
+        let v = (acc as i64 * self.multiplier as i64).wrapping_add(self.offset);
+        ((v >> 32) as i32) >> (self.shift_zp & 0xFF).min(31)
     }
 
-    /// The zero point and clamp of the output.
+    /// The output zero point.
     #[inline(always)]
-    pub fn clamp(&self) -> OutputClamp {
-        OutputClamp {
-            out_zp: self.out_zp,
-            lo: self.lo,
-            hi: self.hi,
+    pub fn out_zp(&self) -> i32 {
+        (self.shift_zp as i32) >> 8
+    }
+
+    /// The int8 outputs of `L` accumulators (without the bias) of this channel, clamped to
+    /// `[clamp.lo, clamp.hi]`: the same bytes as [`Requant::outputs`] of the [`Requant`] it
+    /// was folded from.
+    #[inline(always)]
+    pub fn outputs<const L: usize>(&self, acc: [i32; L], clamp: OutputClamp) -> [i8; L] {
+        let (zp, lo, hi) = (self.out_zp(), clamp.lo, clamp.hi);
+        acc.map(|a| self.scaled(a).saturating_add(zp).max(lo).min(hi) as i8)
+    }
+
+    /// The four outputs of a ReLU (`RELU`) or linear layer packed little-endian, by the
+    /// sequence of the fused `asm!` blocks: `USAT #8` (ReLU) or `SSAT #9` of the scaled
+    /// value, add the zero point, `SSAT #8`. Saturating to 8 or 9 bits before the zero point
+    /// and to 8 after is the clamp `[zp, 127]` or `[-128, 127]` of [`Rescale::outputs`] for
+    /// every value (`|zp| <= 128` keeps the sum in range).
+    #[inline(always)]
+    pub fn packed4<const RELU: bool>(&self, acc: [i32; 4]) -> u32 {
+        let zp = self.out_zp();
+        let lane = |a: i32| -> u32 {
+            let y = self.scaled(a);
+            let s = if RELU {
+                y.clamp(0, 255)
+            } else {
+                y.clamp(-256, 255)
+            };
+            s.wrapping_add(zp).clamp(-128, 127) as u8 as u32
+        };
+        let [a0, a1, a2, a3] = acc;
+        lane(a0) | (lane(a1) << 8) | (lane(a2) << 16) | (lane(a3) << 24)
+    }
+
+    /// The four little-endian words of the layout the fused blocks read.
+    #[inline(always)]
+    pub fn words(&self) -> [u32; 4] {
+        [
+            self.offset as u32,
+            (self.offset >> 32) as u32,
+            self.multiplier as u32,
+            self.shift_zp,
+        ]
+    }
+
+    /// The inverse of [`Rescale::words`].
+    #[inline(always)]
+    pub fn from_words([lo, hi, multiplier, shift_zp]: [u32; 4]) -> Self {
+        Rescale {
+            offset: ((hi as u64) << 32 | lo as u64) as i64,
+            multiplier: multiplier as i32,
+            shift_zp,
         }
     }
 }
@@ -331,8 +409,38 @@ mod tests {
                 rq.outputs(acc),
                 "{rq:?} {acc:?}"
             );
+            assert_eq!(Rescale::from_words(r.words()), r);
         }
         assert!(folded > 50_000, "{folded}");
+    }
+
+    /// The fused blocks' saturation pairs are the activation clamps: `packed4::<true>` is
+    /// `clamp(y + zp, zp, 127)` (ReLU), `packed4::<false>` is `clamp(y + zp, -128, 127)`,
+    /// for every scaled value `y` and zero point.
+    #[test]
+    fn packed4_saturation_is_the_activation_clamp() {
+        let mut rng = fastrand::Rng::with_seed(44);
+        for i in 0..100_000 {
+            let zp = rng.i32(-128..=127);
+            let y = match i % 4 {
+                0 => rng.i32(-600..600),
+                1 => rng.i32(..),
+                2 => [i32::MIN, i32::MAX, 0, -1][rng.usize(0..4)],
+                _ => rng.i32(-300..300),
+            };
+            // Scaled value `y` for every accumulator: multiplier 0, offset y * 2^32, shift 0.
+            let r = Rescale {
+                offset: (y as i64) << 32,
+                multiplier: 0,
+                shift_zp: (zp as u32) << 8,
+            };
+            let relu = r.packed4::<true>([1; 4]);
+            let linear = r.packed4::<false>([1; 4]);
+            let want_relu = y.saturating_add(zp).clamp(zp, 127) as u8 as u32;
+            let want_linear = y.saturating_add(zp).clamp(-128, 127) as u8 as u32;
+            assert_eq!(relu, want_relu * 0x0101_0101, "y {y} zp {zp}");
+            assert_eq!(linear, want_linear * 0x0101_0101, "y {y} zp {zp}");
+        }
     }
 
     #[test]

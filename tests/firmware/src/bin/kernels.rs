@@ -150,18 +150,6 @@ fn check_instructions(rng: &mut Rng) -> usize {
         bad += usize::from(insn::sxtb16_ror8(a) != m::sxtb16_ror8(a));
         bad += usize::from(insn::sxtab16(b, a) != m::sxtab16(b, a));
         bad += usize::from(insn::sxtab16_ror8(b, a) != m::sxtab16_ror8(b, a));
-        // requant4 on operands a layer can give (shift amount e <= 30) and on any bits.
-        let acc = [a as i32, b as i32, c, rng.u32() as i32];
-        let offset = ((rng.u32() as u64) << 32 | rng.u32() as u64) as i64;
-        let (e, zp) = (rng.u32() % 31, rng.range(-128, 127) as i32);
-        bad += usize::from(
-            insn::requant4::<true>(acc, offset, c, e, zp)
-                != m::requant4::<true>(acc, offset, c, e, zp),
-        );
-        bad += usize::from(
-            insn::requant4::<false>(acc, offset, c, e, zp)
-                != m::requant4::<false>(acc, offset, c, e, zp),
-        );
     }
     bad
 }
@@ -565,7 +553,7 @@ fn main() -> ! {
 
     let insn_bad = check_instructions(&mut rng);
     hprintln!(
-        "instructions: {} operand sets x 7 instructions, {} disagreements",
+        "instructions: {} operand sets x 5 instructions, {} disagreements",
         INSN_CASES,
         insn_bad
     );
