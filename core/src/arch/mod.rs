@@ -48,95 +48,47 @@
 /// zero point (`ASR #8` of the shift word), `SSAT #8`, `BFI` (28 instructions for the four,
 /// after one `LDRD` of the multiplier and shift word). Its Rust model is
 /// [`crate::nn::requantize::Rescale::packed4`].
+// (rustfmt would put every piece of these `concat!`s on its own line.)
 #[cfg(yopo_arm_dsp)]
+#[rustfmt::skip]
 macro_rules! requant4_tail {
     ($sat:literal, $bits:literal, $rq:literal, $m:literal, $sz:literal, $lo:literal, $hi:literal) => {
         concat!(
-            "ldrd {",
-            $m,
-            "}, {",
-            $sz,
-            "}, [{",
-            $rq,
-            "}, #8]\n",
+            "ldrd {", $m, "}, {", $sz, "}, [{", $rq, "}, #8]\n",
             requant4_lane!("a0", $sat, $bits, $rq, $m, $sz, $lo, $hi),
-            "ssat {a0}, #8, {",
-            $hi,
-            "}\n",
-            requant4_lane!("a1", $sat, $bits, $rq, $m, $sz, $lo, $hi),
-            "ssat {",
-            $hi,
-            "}, #8, {",
-            $hi,
-            "}\n",
-            "bfi {a0}, {",
-            $hi,
-            "}, #8, #8\n",
-            requant4_lane!("a2", $sat, $bits, $rq, $m, $sz, $lo, $hi),
-            "ssat {",
-            $hi,
-            "}, #8, {",
-            $hi,
-            "}\n",
-            "bfi {a0}, {",
-            $hi,
-            "}, #16, #8\n",
-            requant4_lane!("a3", $sat, $bits, $rq, $m, $sz, $lo, $hi),
-            "ssat {",
-            $hi,
-            "}, #8, {",
-            $hi,
-            "}\n",
-            "bfi {a0}, {",
-            $hi,
-            "}, #24, #8\n",
+            "ssat {a0}, #8, {", $hi, "}\n",
+            requant4_insert!("a1", "#8", $sat, $bits, $rq, $m, $sz, $lo, $hi),
+            requant4_insert!("a2", "#16", $sat, $bits, $rq, $m, $sz, $lo, $hi),
+            requant4_insert!("a3", "#24", $sat, $bits, $rq, $m, $sz, $lo, $hi),
+        )
+    };
+}
+
+/// One pixel of [`requant4_tail!`] after the first: its byte inserted into `{a0}` at bit
+/// `$pos`.
+#[cfg(yopo_arm_dsp)]
+#[rustfmt::skip]
+macro_rules! requant4_insert {
+    ($acc:literal, $pos:literal, $sat:literal, $bits:literal, $rq:literal, $m:literal, $sz:literal, $lo:literal, $hi:literal) => {
+        concat!(
+            requant4_lane!($acc, $sat, $bits, $rq, $m, $sz, $lo, $hi),
+            "ssat {", $hi, "}, #8, {", $hi, "}\n",
+            "bfi {a0}, {", $hi, "}, ", $pos, ", #8\n",
         )
     };
 }
 
 /// One pixel of [`requant4_tail!`] up to the zero point: the value in `{hi}`.
 #[cfg(yopo_arm_dsp)]
+#[rustfmt::skip]
 macro_rules! requant4_lane {
     ($acc:literal, $sat:literal, $bits:literal, $rq:literal, $m:literal, $sz:literal, $lo:literal, $hi:literal) => {
         concat!(
-            "ldrd {",
-            $lo,
-            "}, {",
-            $hi,
-            "}, [{",
-            $rq,
-            "}]\n",
-            "smlal {",
-            $lo,
-            "}, {",
-            $hi,
-            "}, {",
-            $acc,
-            "}, {",
-            $m,
-            "}\n",
-            "asr {",
-            $hi,
-            "}, {",
-            $hi,
-            "}, {",
-            $sz,
-            "}\n",
-            $sat,
-            " {",
-            $hi,
-            "}, ",
-            $bits,
-            ", {",
-            $hi,
-            "}\n",
-            "add {",
-            $hi,
-            "}, {",
-            $hi,
-            "}, {",
-            $sz,
-            "}, asr #8\n",
+            "ldrd {", $lo, "}, {", $hi, "}, [{", $rq, "}]\n",
+            "smlal {", $lo, "}, {", $hi, "}, {", $acc, "}, {", $m, "}\n",
+            "asr {", $hi, "}, {", $hi, "}, {", $sz, "}\n",
+            $sat, " {", $hi, "}, ", $bits, ", {", $hi, "}\n",
+            "add {", $hi, "}, {", $hi, "}, {", $sz, "}, asr #8\n",
         )
     };
 }
