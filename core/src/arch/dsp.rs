@@ -506,21 +506,17 @@ fn channels<const L: usize>(
 ) -> Result<(), KernelError> {
     let x = Prepared::new(main_buf, depth);
     if let (MAX_LANES, Outputs::Folded(table, clamp)) = (L, rq) {
-        let t = (weights, depth, table, out_c, &mut *out);
-        match (clamp.activation(), depth % 8) {
-            (Activation::Relu, 0) => return channels_fused::<true, false>(&x, t),
-            (Activation::Relu, 4) => return channels_fused::<true, true>(&x, t),
-            (Activation::Linear, 0) => return channels_fused::<false, false>(&x, t),
-            (Activation::Linear, 4) => return channels_fused::<false, true>(&x, t),
-            _ => {}
-        }
+        let fused = match (clamp.activation(), depth % 8) {
+            (Activation::Relu, 0) => channels_fused::<true, false>,
+            (Activation::Relu, 4) => channels_fused::<true, true>,
+            (Activation::Linear, 0) => channels_fused::<false, false>,
+            (Activation::Linear, 4) => channels_fused::<false, true>,
+            _ => return channels_rust::<L>(&x, weights, depth, rq, out_c, out),
+        };
+        return fused(&x, weights, depth, table, out_c, out);
     }
     channels_rust::<L>(&x, weights, depth, rq, out_c, out)
 }
-
-/// The operands of [`channels_fused`]: weights, depth, the layer's [`Rescale`] table,
-/// `out_c`, the run's four output pixels.
-type FusedRun<'a, 'o> = (&'a [i8], usize, &'a [Rescale], usize, &'o mut [i8]);
 
 /// [`channels`] for four pixels of a ReLU (`RELU`) or linear layer of depth `8n` (`FOUR`
 /// false) or `8n + 4` with every channel folded: [`mac_requant_4`] per channel, stored
@@ -528,7 +524,11 @@ type FusedRun<'a, 'o> = (&'a [i8], usize, &'a [Rescale], usize, &'o mut [i8]);
 #[inline(always)]
 fn channels_fused<const RELU: bool, const FOUR: bool>(
     x: &Prepared<'_>,
-    (weights, depth, table, out_c, out): FusedRun<'_, '_>,
+    weights: &[i8],
+    depth: usize,
+    table: &[Rescale],
+    out_c: usize,
+    out: &mut [i8],
 ) -> Result<(), KernelError> {
     let (r0, rest) = out.split_at_mut_checked(out_c).ok_or(KernelError::Shape)?;
     let (r1, rest) = rest.split_at_mut_checked(out_c).ok_or(KernelError::Shape)?;

@@ -285,7 +285,8 @@ fn channels<const W: usize, const S: usize>(
 }
 
 /// Words per channel of the fused 5-wide, stride-2 path: `kernel_h` rows of 3 weight pairs,
-/// then the channel's [`crate::nn::requantize::Rescale::words`] (read by the `asm!` block right after the weights).
+/// then the channel's [`crate::nn::requantize::Rescale::words`] (read by the `asm!` block
+/// right after the weights).
 #[inline(always)]
 fn fused_stride(kernel_h: usize) -> usize {
     kernel_h * 3 + 4
@@ -294,10 +295,10 @@ fn fused_stride(kernel_h: usize) -> usize {
 /// One output channel x four pixels of a 5-wide, stride-2 kernel over all `kernel_h` rows
 /// (rows outside the image read [`ZEROS`]), then
 /// [`crate::nn::requantize::Rescale::packed4`]: the four int8 outputs
-/// packed little-endian. `wf` is the channel's [`fused_stride`] words.
+/// packed little-endian. `wf` is the channel's [`fused_stride`] words (`None` if it is not).
 #[cfg(not(yopo_arm_dsp))]
 #[inline(always)]
-fn fused_5s2<const RELU: bool>(rows: &RowPtrs<'_>, wf: &[u32]) -> u32 {
+fn fused_5s2<const RELU: bool>(rows: &RowPtrs<'_>, wf: &[u32]) -> Option<u32> {
     let mut acc = [0i32; LANES];
     let (w, r) = wf.split_at(wf.len().saturating_sub(4));
     for (x, wr) in rows.rows.iter().zip(w.chunks_exact(3)) {
@@ -305,9 +306,8 @@ fn fused_5s2<const RELU: bool>(rows: &RowPtrs<'_>, wf: &[u32]) -> u32 {
             row_step::<LANES, 3, 2>(&mut acc, x, wr);
         }
     }
-    let words = r.first_chunk::<4>().copied().unwrap_or_default();
-    let r = crate::nn::requantize::Rescale::from_words(words);
-    r.packed4::<RELU>(acc)
+    let words = r.first_chunk::<4>().copied()?;
+    Some(crate::nn::requantize::Rescale::from_words(words).packed4::<RELU>(acc))
 }
 
 /// [`fused_5s2`] as one `asm!` block: per kernel row `LDR` of the row's window pointer,
@@ -315,10 +315,10 @@ fn fused_5s2<const RELU: bool>(rows: &RowPtrs<'_>, wf: &[u32]) -> u32 {
 /// (23 instructions for 20 MACs); then `requant4_tail!`.
 #[cfg(yopo_arm_dsp)]
 #[inline(always)]
-fn fused_5s2<const RELU: bool>(rows: &RowPtrs<'_>, wf: &[u32]) -> u32 {
+fn fused_5s2<const RELU: bool>(rows: &RowPtrs<'_>, wf: &[u32]) -> Option<u32> {
     let n = rows.rows.len();
     if n == 0 || wf.len() != 3 * n + 4 || n > MAX_KERNEL_H {
-        return 0;
+        return None;
     }
     let ptrs = &rows.ptrs;
     let packed: u32;
@@ -383,7 +383,7 @@ fn fused_5s2<const RELU: bool>(rows: &RowPtrs<'_>, wf: &[u32]) -> u32 {
     } else {
         fused!("ssat", "#9");
     }
-    packed
+    Some(packed)
 }
 
 /// A run's kernel-row windows, with their addresses for the `asm!` block (taken once per
@@ -423,6 +423,7 @@ fn channels_fused(
         } else {
             fused_5s2::<false>(rows, wc)
         }
+        .ok_or(KernelError::Shape)
     };
     let channels = wf.chunks_exact(per).take(out_c);
     if out.len() == LANES * out_c {
@@ -435,13 +436,13 @@ fn channels_fused(
             .zip(r2.iter_mut())
             .zip(r3.iter_mut());
         for (wc, (((y0, y1), y2), y3)) in channels.zip(pixels) {
-            let [b0, b1, b2, b3] = channel(wc).to_le_bytes();
+            let [b0, b1, b2, b3] = channel(wc)?.to_le_bytes();
             (*y0, *y1, *y2, *y3) = (b0 as i8, b1 as i8, b2 as i8, b3 as i8);
         }
     } else {
         // A short run (the end of an output row): four lanes computed, its own stored.
         for (co, wc) in channels.enumerate() {
-            for (lane, b) in channel(wc).to_le_bytes().into_iter().enumerate() {
+            for (lane, b) in channel(wc)?.to_le_bytes().into_iter().enumerate() {
                 if let Some(slot) = out.get_mut(lane * out_c + co) {
                     *slot = b as i8;
                 }
