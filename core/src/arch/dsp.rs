@@ -315,76 +315,122 @@ fn mac_4(x: &Prepared<'_>, w: &[i8]) -> [i32; 4] {
     acc
 }
 
-/// One output channel for 4 pixels, multiply-accumulate and requantization of a ReLU
-/// (`RELU`) or linear layer ([`Rescale::packed4`]): the four int8 outputs packed
-/// little-endian. On DSP targets one `asm!` block ([`mac_requant_4_asm`]) where the depth is
-/// `8n` or `8n + 4`.
+/// Every output channel of a run of four pixels of a ReLU (`RELU`) or linear layer, whose
+/// depth is `8n` (`FOUR` false) or `8n + 4` and whose channels all folded: channel `c`'s four
+/// int8 outputs packed little-endian into `packed[c]` ([`Rescale::packed4`]). `weights` are
+/// the channels' `depth` weights back to back (OHWI), `table` their [`Rescale`]s; `packed`
+/// and `table` are `out_c` long. On DSP targets one `asm!` block for all channels
+/// ([`pack_channels_asm`]).
 #[inline(always)]
-fn mac_requant_4<const RELU: bool, const FOUR: bool>(
+fn pack_channels<const RELU: bool, const FOUR: bool>(
     x: &Prepared<'_>,
-    w: &[i8],
-    r: &Rescale,
-) -> u32 {
+    weights: &[i8],
+    depth: usize,
+    table: &[Rescale],
+    packed: &mut [u32],
+) -> Result<(), KernelError> {
     #[cfg(yopo_arm_dsp)]
-    if let Some(packed) = mac_requant_4_asm::<RELU, FOUR>(x, w, r) {
-        return packed;
+    if pack_channels_asm::<RELU, FOUR>(x, weights, depth, table, packed).is_some() {
+        return Ok(());
     }
-    r.packed4::<RELU>(mac_4(x, w))
+    if packed.len() != table.len() || weights.len() < packed.len() * depth {
+        return Err(KernelError::Shape);
+    }
+    for ((p, wc), r) in packed
+        .iter_mut()
+        .zip(weights.chunks_exact(depth))
+        .zip(table)
+    {
+        *p = r.packed4::<RELU>(mac_4(x, wc));
+    }
+    Ok(())
 }
 
-/// [`mac_requant_4`] as one `asm!` block: the loop of [`mac_4`], for a depth of `8n + 4`
-/// one more [`mac_group!`], then `requant4_tail!` (28 instructions for the four outputs).
-/// `None` where the depth is not `8n` (`FOUR` false) or `8n + 4` (`FOUR`).
+/// [`pack_channels`] as one `asm!` block: per channel the loop of [`mac_4`] (for a depth of
+/// `8n + 4` one more [`mac_group!`]), `requant4_tail!`, one `STR` of the packed outputs and
+/// 12 instructions of channel bookkeeping (the buffer pointer, the depth count, the
+/// requantization pointer and the end are kept in four words of stack). `None` (nothing
+/// written) where the shapes do not fit.
 #[cfg(yopo_arm_dsp)]
 #[inline(always)]
-fn mac_requant_4_asm<const RELU: bool, const FOUR: bool>(
+fn pack_channels_asm<const RELU: bool, const FOUR: bool>(
     x: &Prepared<'_>,
-    w: &[i8],
-    r: &Rescale,
-) -> Option<u32> {
-    let (w8, tail) = w.as_chunks::<8>();
-    let n = w8.len();
-    // With a 4-value tail the block reads 4 more weight bytes (the tail, right after `w8`)
-    // and the first 8 words of the next buffer block (`x.tail`, zero-padded to 8 values).
-    let tail_ok = if FOUR {
-        tail.len() == 4 && x.tail.is_some()
+    weights: &[i8],
+    depth: usize,
+    table: &[Rescale],
+    packed: &mut [u32],
+) -> Option<()> {
+    let n = depth / 8;
+    let out_c = packed.len();
+    // With a 4-value tail each channel reads 4 more weight bytes (its tail, right after its
+    // 8n) and the first 8 words of the buffer block after `x.blocks` (`x.tail`).
+    let depth_ok = if FOUR {
+        depth % 8 == 4 && x.tail.is_some()
     } else {
-        tail.is_empty()
+        depth.is_multiple_of(8)
     };
-    if n == 0 || x.blocks.len() != n || !tail_ok {
+    if n == 0
+        || out_c == 0
+        || x.blocks.len() != n
+        || !depth_ok
+        || table.len() != out_c
+        || weights.len() < out_c.checked_mul(depth)?
+    {
         return None;
     }
-    let packed: u32;
+    let end = packed.as_mut_ptr().wrapping_add(out_c);
     macro_rules! fused {
         ($sat:literal, $bits:literal, $tail:expr) => {
-            // SAFETY: the loop is `mac_4`'s (see its SAFETY comment: `n >= 1` iterations,
-            // reading exactly `n * 8` bytes of `w8` and `n * 64` bytes of `x.blocks`, both
-            // checked above). With `FOUR`, one more group reads the 4 bytes after them
-            // through `wp`, which are `tail` (`w` is `w8` then `tail`, contiguous), and 32
-            // bytes through `xp`: the first 8 words of `x.tail`, the 16-word block right
-            // after `x.blocks` in the same buffer (`Prepared::new`), checked present above.
-            // Then the block reads the 16 bytes of `*r` through `t` (`ldrd` at offsets 0 and
-            // 8; `Rescale` is `repr(C)`, 16 bytes, 8-aligned), and writes no memory. Every
-            // register it writes is a declared output; no stack; flags clobbered (`subs`,
-            // and the sticky Q flag of `SSAT`/`USAT`).
+            // SAFETY: the outer loop runs once per channel, `out_c >= 1` times: it stops when
+            // `op`, advanced by one word per channel from `packed`'s start, reaches `end =
+            // packed + out_c` (checked nonzero above). Channel `c`'s inner loop is `mac_4`'s
+            // (its SAFETY comment): `n >= 1` iterations from the buffer's start (reloaded from
+            // the stack per channel) read `n * 64` bytes of `x.blocks` (`n` blocks, checked),
+            // and `n * 8` bytes through `wp`; with `FOUR` one more group reads 4 bytes through
+            // `wp` and the first 32 bytes of `x.tail` (checked present; the block right after
+            // `x.blocks` in the same buffer). So `wp` advances `depth` bytes per channel, and
+            // over all channels reads `weights[..out_c * depth]` (checked in bounds). The
+            // requantization reads the 16 bytes of `table[c]` (`ldrd` at 0 and 8 through a
+            // pointer advanced 16 bytes per channel from `table`'s start; `Rescale` is
+            // `repr(C)`, 16 bytes, 8-aligned; `table.len() == out_c`, checked). The only stores
+            // are `packed[c]` (`str` post-incremented from `packed`'s start, `out_c` words)
+            // and the block's own 16 bytes below `sp`, which it pops before it ends. Every
+            // register written is a declared output; flags clobbered (`subs`, `cmp`, the
+            // sticky Q flag).
             unsafe {
                 core::arch::asm!(
+                    "str {a0}, [sp, #-16]!",
+                    "str {a1}, [sp, #4]",
+                    "strd {xp}, {n}, [sp, #8]",
+                    "1:",
+                    "ldrd {xp}, {n}, [sp, #8]",
+                    "mov {a0}, #0",
+                    "mov {a1}, #0",
+                    "mov {a2}, #0",
+                    "mov {a3}, #0",
                     mac_loop!(),
                     $tail,
-                    requant4_tail!($sat, $bits, "t", "we", "w", "xe", "xo"),
-                    wp = inout(reg) w8.as_ptr() => _,
+                    "ldr {xp}, [sp, #4]",
+                    requant4_tail!($sat, $bits, "xp", "we", "w", "xe", "xo"),
+                    "add {xp}, {xp}, #16",
+                    "str {xp}, [sp, #4]",
+                    "str {a0}, [{op}], #4",
+                    "ldr {n}, [sp]",
+                    "cmp {op}, {n}",
+                    "bne 1b",
+                    "add sp, sp, #16",
+                    wp = inout(reg) weights.as_ptr() => _,
                     xp = inout(reg) x.blocks.as_ptr() => _,
                     n = inout(reg) n => _,
-                    t = in(reg) core::ptr::from_ref(r),
+                    op = inout(reg) packed.as_mut_ptr() => _,
                     w = out(reg) _,
                     we = out(reg) _,
                     xe = out(reg) _,
                     xo = out(reg) _,
-                    a0 = inout(reg) 0i32 => packed,
-                    a1 = inout(reg) 0i32 => _,
-                    a2 = inout(reg) 0i32 => _,
-                    a3 = inout(reg) 0i32 => _,
-                    options(readonly, nostack),
+                    a0 = inout(reg) end => _,
+                    a1 = inout(reg) table.as_ptr() => _,
+                    a2 = out(reg) _,
+                    a3 = out(reg) _,
                 );
             }
         };
@@ -395,7 +441,49 @@ fn mac_requant_4_asm<const RELU: bool, const FOUR: bool>(
         (false, false) => fused!("ssat", "#9", ""),
         (false, true) => fused!("ssat", "#9", mac_group!()),
     }
-    Some(packed)
+    Some(())
+}
+
+/// Stores `packed[c]` (channel `c`'s outputs of four pixels, pixel `l` in byte `l`) into
+/// the four pixel rows (`out` is `4 * out_c`, `packed` `out_c` long): four channels at a
+/// time as a 4 x 4 byte transpose, one word store per pixel.
+#[inline(always)]
+fn store_packed(packed: &[u32], out: &mut [i8], out_c: usize) -> Result<(), KernelError> {
+    let (r0, rest) = out.split_at_mut_checked(out_c).ok_or(KernelError::Shape)?;
+    let (r1, rest) = rest.split_at_mut_checked(out_c).ok_or(KernelError::Shape)?;
+    let (r2, r3) = rest.split_at_mut_checked(out_c).ok_or(KernelError::Shape)?;
+    if packed.len() != out_c || r3.len() != out_c {
+        return Err(KernelError::Shape);
+    }
+    let (p4, p_rest) = packed.as_chunks::<4>();
+    let (q0, q0_rest) = r0.as_chunks_mut::<4>();
+    let (q1, q1_rest) = r1.as_chunks_mut::<4>();
+    let (q2, q2_rest) = r2.as_chunks_mut::<4>();
+    let (q3, q3_rest) = r3.as_chunks_mut::<4>();
+    let rows = q0
+        .iter_mut()
+        .zip(q1.iter_mut())
+        .zip(q2.iter_mut())
+        .zip(q3.iter_mut());
+    const LO: u32 = 0x00ff_00ff;
+    for (&[c0, c1, c2, c3], (((y0, y1), y2), y3)) in p4.iter().zip(rows) {
+        // Bytes (channel, pixel): t01 = (0,0) (1,0) (0,2) (1,2), u01 = (0,1) (1,1) (0,3) (1,3).
+        let t01 = (c0 & LO) | ((c1 & LO) << 8);
+        let u01 = ((c0 >> 8) & LO) | (c1 & !LO);
+        let t23 = (c2 & LO) | ((c3 & LO) << 8);
+        let u23 = ((c2 >> 8) & LO) | (c3 & !LO);
+        *y0 = bytemuck::must_cast((t01 & 0xffff) | (t23 << 16));
+        *y1 = bytemuck::must_cast((u01 & 0xffff) | (u23 << 16));
+        *y2 = bytemuck::must_cast((t01 >> 16) | (t23 & 0xffff_0000));
+        *y3 = bytemuck::must_cast((u01 >> 16) | (u23 & 0xffff_0000));
+    }
+    let rests = [q0_rest, q1_rest, q2_rest, q3_rest];
+    for (lane, row) in rests.into_iter().enumerate() {
+        for (y, &p) in row.iter_mut().zip(p_rest) {
+            *y = (p >> (8 * lane)) as u8 as i8;
+        }
+    }
+    Ok(())
 }
 
 /// One output channel for `L` (1 to 4) pixels: the `asm!` loop for 4, Rust otherwise.
@@ -503,6 +591,7 @@ fn channels<const L: usize>(
     rq: Outputs<'_>,
     out_c: usize,
     out: &mut [i8],
+    packed: &mut [u32; RESCALE_MAX],
 ) -> Result<(), KernelError> {
     let x = Prepared::new(main_buf, depth);
     if let (MAX_LANES, Outputs::Folded(table, clamp)) = (L, rq) {
@@ -513,14 +602,14 @@ fn channels<const L: usize>(
             (Activation::Linear, 4) => channels_fused::<false, true>,
             _ => return channels_rust::<L>(&x, weights, depth, rq, out_c, out),
         };
-        return fused(&x, weights, depth, table, out_c, out);
+        return fused(&x, weights, depth, table, out_c, out, packed);
     }
     channels_rust::<L>(&x, weights, depth, rq, out_c, out)
 }
 
 /// [`channels`] for four pixels of a ReLU (`RELU`) or linear layer of depth `8n` (`FOUR`
-/// false) or `8n + 4` with every channel folded: [`mac_requant_4`] per channel, stored
-/// through the four pixels' rows zipped with the channels (no index to check per store).
+/// false) or `8n + 4` with every channel folded: [`pack_channels`] into `buf`, then
+/// [`store_packed`].
 #[inline(always)]
 fn channels_fused<const RELU: bool, const FOUR: bool>(
     x: &Prepared<'_>,
@@ -529,21 +618,12 @@ fn channels_fused<const RELU: bool, const FOUR: bool>(
     table: &[Rescale],
     out_c: usize,
     out: &mut [i8],
+    buf: &mut [u32; RESCALE_MAX],
 ) -> Result<(), KernelError> {
-    let (r0, rest) = out.split_at_mut_checked(out_c).ok_or(KernelError::Shape)?;
-    let (r1, rest) = rest.split_at_mut_checked(out_c).ok_or(KernelError::Shape)?;
-    let (r2, r3) = rest.split_at_mut_checked(out_c).ok_or(KernelError::Shape)?;
-    let channels = weights.chunks_exact(depth).zip(table);
-    let pixels = r0
-        .iter_mut()
-        .zip(r1.iter_mut())
-        .zip(r2.iter_mut())
-        .zip(r3.iter_mut());
-    for ((wc, r), (((y0, y1), y2), y3)) in channels.zip(pixels) {
-        let [b0, b1, b2, b3] = mac_requant_4::<RELU, FOUR>(x, wc, r).to_le_bytes();
-        (*y0, *y1, *y2, *y3) = (b0 as i8, b1 as i8, b2 as i8, b3 as i8);
-    }
-    Ok(())
+    let packed = buf.get_mut(..out_c).ok_or(KernelError::Shape)?;
+    let table = table.get(..out_c).ok_or(KernelError::Shape)?;
+    pack_channels::<RELU, FOUR>(x, weights, depth, table, packed)?;
+    store_packed(packed, out, out_c)
 }
 
 /// [`channels`] with [`mac`] and [`outputs`]: runs of 1-3 pixels, layers without a fused
@@ -682,6 +762,142 @@ fn widen_groups_checked(src: &[[i8; 4]], dst: &mut [u32], stride: usize, neg_zp:
     }
 }
 
+/// The first input pixel (`iy * in_w + ix`) of the windows of output pixels `pixel` to
+/// `pixel + 3` where all four lie wholly inside the input (no padded tap), else `None`.
+#[inline(always)]
+fn inner_windows(g: &ConvGeometry, pixel: usize) -> Option<[usize; MAX_LANES]> {
+    let mut firsts = [0; MAX_LANES];
+    for (lane, f) in firsts.iter_mut().enumerate() {
+        let p = pixel + lane;
+        let (oy, ox) = (p / g.out_w, p % g.out_w);
+        let iy = (oy * g.stride).checked_sub(g.pad_top)?;
+        let ix = (ox * g.stride).checked_sub(g.pad_left)?;
+        if iy + g.kernel_h > g.in_h || ix + g.kernel_w > g.in_w {
+            return None;
+        }
+        *f = iy * g.in_w + ix;
+    }
+    Some(firsts)
+}
+
+/// Writes the `x - zp` window of an output pixel whose taps all lie inside the input
+/// (`first`: its first input pixel, from [`inner_windows`]) into lane `lane` of a four-lane
+/// buffer, for `in_c % 4 == 0`: `kernel_h` spans of `kernel_w * in_c` contiguous values,
+/// `in_w * in_c` apart, widened group by group. It writes every word of the lane's `depth / 4`
+/// groups; the depth padding of a depth of `8n + 4` (the second half of the last block) is
+/// left as it is, since no kernel reads it (their 4-value tails read the first half only).
+fn widen_window(
+    g: &ConvGeometry,
+    op: &Operand<'_>,
+    first: usize,
+    lane: usize,
+    buf: &mut [u32],
+) -> Result<(), KernelError> {
+    let span = g.kernel_w * op.in_c;
+    let row = g.in_w * op.in_c;
+    let groups = span / 4;
+    let start = first * op.in_c;
+    let len = g.kernel_h.checked_sub(1).ok_or(KernelError::Shape)? * row + span;
+    let src = op.input.get(start..start + len).ok_or(KernelError::Shape)?;
+    let total = g.kernel_h * groups;
+    if groups == 0 || row < span || total != op.depth / 4 {
+        return Err(KernelError::Shape);
+    }
+    let lane_words = 2 * lane;
+    let dst = buf
+        .get_mut(lane_words..lane_words + (total - 1) * 2 * MAX_LANES + 2)
+        .ok_or(KernelError::Shape)?;
+    let neg_zp = ((-op.zp) as u16 as u32) * 0x1_0001;
+    widen_rows(src, row, groups, g.kernel_h, dst, neg_zp);
+    Ok(())
+}
+
+/// [`widen_window`] after its checks: `rows` spans of `groups` groups, the span of row `r` at
+/// `src[r * row..]`, group `k` of the window (`r * groups + j`) to words `dst[8k]`,
+/// `dst[8k + 1]`. `src` is `(rows - 1) * row + 4 * groups` values, `dst` `8 * (rows *
+/// groups - 1) + 2` words, `rows` and `groups` are at least 1.
+#[cfg(not(yopo_arm_dsp))]
+#[inline(always)]
+fn widen_rows(src: &[i8], row: usize, groups: usize, rows: usize, dst: &mut [u32], neg_zp: u32) {
+    use super::insn::{sxtab16, sxtab16_ror8};
+    let spans = (0..rows).filter_map(|r| src.get(r * row..r * row + 4 * groups));
+    let values = spans.flat_map(|s| s.as_chunks::<4>().0);
+    for (d, v) in dst.chunks_mut(2 * MAX_LANES).zip(values) {
+        let v: u32 = bytemuck::must_cast(*v);
+        if let [even, odd, ..] = d {
+            *even = sxtab16(neg_zp, v);
+            *odd = sxtab16_ror8(neg_zp, v);
+        }
+    }
+}
+
+/// [`widen_rows`] as one `asm!` block: per row one group alone if `groups` is odd, then two
+/// groups per step (2 `LDR`, 4 `SXTAB16`, 2 `STRD`, `SUBS`, `BNE`: 5 instructions per 4
+/// values).
+#[cfg(yopo_arm_dsp)]
+#[inline(always)]
+fn widen_rows(src: &[i8], row: usize, groups: usize, rows: usize, dst: &mut [u32], neg_zp: u32) {
+    if rows == 0
+        || groups == 0
+        || row < 4 * groups
+        || src.len() != (rows - 1) * row + 4 * groups
+        || dst.len() != 2 * MAX_LANES * (rows * groups - 1) + 2
+    {
+        return;
+    }
+    // SAFETY: the outer loop runs `rows >= 1` times, the inner steps `groups >= 1` groups per
+    // row. Row `r` reads the `4 * groups` bytes `src[r * row..r * row + 4 * groups]` (`ldr`
+    // post-incremented by 4; unaligned `ldr` is architectural on Armv7-M; then `s` skips
+    // `row - 4 * groups` bytes to the next row), in bounds as `src.len() == (rows - 1) * row
+    // + 4 * groups` (checked). Group `k` of the window writes `dst[8k]` and `dst[8k + 1]`
+    // (`strd` post-incremented by 32 bytes; `dst` is a `u32` slice, 4-aligned as `strd`
+    // needs); the last, `k = rows * groups - 1`, ends at `dst.len()` (checked). The slices do
+    // not overlap (`&` and `&mut`). Every register written is a declared output; no stack;
+    // flags clobbered (`tst`, `lsrs`, `subs`).
+    unsafe {
+        core::arch::asm!(
+            "1:",
+            "mov {n}, {groups}",
+            "tst {n}, #1",
+            "beq 3f",
+            "ldr {v}, [{s}], #4",
+            "sxtab16 {e}, {off}, {v}",
+            "sxtab16 {o}, {off}, {v}, ror #8",
+            "strd {e}, {o}, [{d}], #32",
+            "3:",
+            "lsrs {n}, {n}, #1",
+            "beq 4f",
+            "2:",
+            "ldr {v}, [{s}], #4",
+            "ldr {v2}, [{s}], #4",
+            "sxtab16 {e}, {off}, {v}",
+            "sxtab16 {o}, {off}, {v}, ror #8",
+            "strd {e}, {o}, [{d}], #32",
+            "sxtab16 {e}, {off}, {v2}",
+            "sxtab16 {o}, {off}, {v2}, ror #8",
+            "strd {e}, {o}, [{d}], #32",
+            "subs {n}, {n}, #1",
+            "bne 2b",
+            "4:",
+            "add {s}, {s}, {skip}",
+            "subs {rows}, {rows}, #1",
+            "bne 1b",
+            s = inout(reg) src.as_ptr() => _,
+            d = inout(reg) dst.as_mut_ptr() => _,
+            rows = inout(reg) rows => _,
+            groups = in(reg) groups,
+            skip = in(reg) row - 4 * groups,
+            off = in(reg) neg_zp,
+            n = out(reg) _,
+            v = out(reg) _,
+            v2 = out(reg) _,
+            e = out(reg) _,
+            o = out(reg) _,
+            options(nostack),
+        );
+    }
+}
+
 /// Writes the reordered `x - zp` window of output pixel `pixel` into lane `lane` of `buf`,
 /// whose groups of four depth values are `2 * lanes` words apart. `buf` must be zeroed
 /// (padded taps are left at 0).
@@ -773,6 +989,8 @@ pub fn conv2d(
     let mut buf = [0u32; BUF_WORDS];
     // 3. (prepared) The requantization of every channel, once per call.
     let mut table = [Rescale::default(); RESCALE_MAX];
+    // The packed outputs of a run's channels (see [`channels_fused`]).
+    let mut packed = [0u32; RESCALE_MAX];
     let folded = match side_op {
         None => fold_all(&params, quant, g.out_c, main.depth, &mut table),
         Some(_) => None,
@@ -782,6 +1000,9 @@ pub fn conv2d(
         None => Outputs::Params(&params, quant),
     };
 
+    // Runs of four pixels whose windows lie inside the input skip the zero fill and widen
+    // whole kernel rows ([`widen_window`]).
+    let inner_ok = side_op.is_none() && main.in_c.is_multiple_of(4) && max_lanes == MAX_LANES;
     let out_c = g.out_c;
     let pixels_total = g.out_h * g.out_w;
     let mut pixel = 0;
@@ -796,14 +1017,25 @@ pub fn conv2d(
         // 1. im2col of the main (and side) operand for `lanes` pixels.
         let used = (main_pad + side_pad) * lanes / 2;
         let region = buf.get_mut(..used).ok_or(KernelError::Shape)?;
-        region.fill(0);
+        let inner = match (lanes, inner_ok) {
+            (MAX_LANES, true) => inner_windows(g, pixel),
+            _ => None,
+        };
         let (main_buf, side_buf) = region
             .split_at_mut_checked(main_pad * lanes / 2)
             .ok_or(KernelError::Shape)?;
-        for lane in 0..lanes {
-            im2col(g, &main, pixel + lane, lane, lanes, main_buf)?;
-            if let Some((s, _, _)) = &side_op {
-                im2col(g, s, pixel + lane, lane, lanes, side_buf)?;
+        if let Some(firsts) = inner {
+            for (lane, first) in firsts.into_iter().enumerate() {
+                widen_window(g, &main, first, lane, main_buf)?;
+            }
+        } else {
+            main_buf.fill(0);
+            side_buf.fill(0);
+            for lane in 0..lanes {
+                im2col(g, &main, pixel + lane, lane, lanes, main_buf)?;
+                if let Some((s, _, _)) = &side_op {
+                    im2col(g, s, pixel + lane, lane, lanes, side_buf)?;
+                }
             }
         }
         let (main_buf, side_buf): (&[u32], &[u32]) = (main_buf, side_buf);
@@ -817,10 +1049,10 @@ pub fn conv2d(
         });
         let (w, d, pr) = (weights, main.depth, &params);
         match (lanes, side_run) {
-            (4, None) => channels::<4>(main_buf, w, d, rq, out_c, this),
-            (3, None) => channels::<3>(main_buf, w, d, rq, out_c, this),
-            (2, None) => channels::<2>(main_buf, w, d, rq, out_c, this),
-            (_, None) => channels::<1>(main_buf, w, d, rq, out_c, this),
+            (4, None) => channels::<4>(main_buf, w, d, rq, out_c, this, &mut packed),
+            (3, None) => channels::<3>(main_buf, w, d, rq, out_c, this, &mut packed),
+            (2, None) => channels::<2>(main_buf, w, d, rq, out_c, this, &mut packed),
+            (_, None) => channels::<1>(main_buf, w, d, rq, out_c, this, &mut packed),
             (4, Some(s)) => channels_side::<4>(main_buf, w, d, s, pr, quant, out_c, this),
             (3, Some(s)) => channels_side::<3>(main_buf, w, d, s, pr, quant, out_c, this),
             (2, Some(s)) => channels_side::<2>(main_buf, w, d, s, pr, quant, out_c, this),
