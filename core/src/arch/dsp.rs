@@ -448,7 +448,11 @@ fn pack_channels_asm<const RELU: bool, const FOUR: bool>(
 /// the four pixel rows (`out` is `4 * out_c`, `packed` `out_c` long): four channels at a
 /// time as a 4 x 4 byte transpose, one word store per pixel.
 #[inline(always)]
-fn store_packed(packed: &[u32], out: &mut [i8], out_c: usize) -> Result<(), KernelError> {
+pub(super) fn store_packed(
+    packed: &[u32],
+    out: &mut [i8],
+    out_c: usize,
+) -> Result<(), KernelError> {
     let (r0, rest) = out.split_at_mut_checked(out_c).ok_or(KernelError::Shape)?;
     let (r1, rest) = rest.split_at_mut_checked(out_c).ok_or(KernelError::Shape)?;
     let (r2, r3) = rest.split_at_mut_checked(out_c).ok_or(KernelError::Shape)?;

@@ -284,96 +284,164 @@ fn channels<const W: usize, const S: usize>(
     Ok(())
 }
 
-/// Words per channel of the fused 5-wide, stride-2 path: `kernel_h` rows of 3 weight pairs,
-/// then the channel's [`crate::nn::requantize::Rescale::words`] (read by the `asm!` block
-/// right after the weights).
-#[inline(always)]
-fn fused_stride(kernel_h: usize) -> usize {
-    kernel_h * 3 + 4
+/// Kernel rows of the fused path.
+const FUSED_KH: usize = 5;
+
+/// Words per channel of the fused path: [`FUSED_KH`] rows of 3 weight pairs, then the
+/// channel's [`crate::nn::requantize::Rescale::words`] (read by the `asm!` block right after
+/// the weights).
+const FUSED_STRIDE: usize = FUSED_KH * 3 + 4;
+
+/// A run's kernel-row windows (copy 0), with their addresses for the `asm!` block.
+struct RowPtrs<'a> {
+    rows: &'a [RowWords<'a>; FUSED_KH],
+    #[cfg_attr(not(yopo_arm_dsp), allow(dead_code))]
+    ptrs: [*const u32; FUSED_KH],
 }
 
-/// One output channel x four pixels of a 5-wide, stride-2 kernel over all `kernel_h` rows
-/// (rows outside the image read [`ZEROS`]), then
-/// [`crate::nn::requantize::Rescale::packed4`]: the four int8 outputs
-/// packed little-endian. `wf` is the channel's [`fused_stride`] words (`None` if it is not).
-#[cfg(not(yopo_arm_dsp))]
-#[inline(always)]
-fn fused_5s2<const RELU: bool>(rows: &RowPtrs<'_>, wf: &[u32]) -> Option<u32> {
-    let mut acc = [0i32; LANES];
-    let (w, r) = wf.split_at(wf.len().saturating_sub(4));
-    for (x, wr) in rows.rows.iter().zip(w.chunks_exact(3)) {
-        if let Some(wr) = wr.first_chunk::<3>() {
-            row_step::<LANES, 3, 2>(&mut acc, x, wr);
+impl<'a> RowPtrs<'a> {
+    fn new(rows: &'a [RowWords<'a>; FUSED_KH]) -> Self {
+        RowPtrs {
+            rows,
+            ptrs: rows.map(|[copy0, _]| copy0.as_ptr()),
         }
     }
-    let words = r.first_chunk::<4>().copied()?;
-    Some(crate::nn::requantize::Rescale::from_words(words).packed4::<RELU>(acc))
 }
 
-/// [`fused_5s2`] as one `asm!` block: per kernel row `LDR` of the row's window pointer,
-/// `LDRD` + `LDR` of the 3 weight pairs, 6 `LDR` of input words, 12 `SMLAD`, `SUBS`, `BNE`
-/// (23 instructions for 20 MACs); then `requant4_tail!`.
+/// Every output channel of a run of four pixels of a 5 x 5 (or 5 x 6), stride-2 kernel of a
+/// ReLU (`RELU`) or linear layer: `packed[c]` = channel `c`'s four int8 outputs packed
+/// little-endian ([`crate::nn::requantize::Rescale::packed4`]). `wf` holds the channels'
+/// [`FUSED_STRIDE`] words back to back, `packed` is `out_c` long. On DSP targets one `asm!`
+/// block ([`pack_channels_asm`]).
+#[inline(always)]
+fn pack_channels<const RELU: bool>(
+    rows: &RowPtrs<'_>,
+    wf: &[u32],
+    packed: &mut [u32],
+) -> Result<(), KernelError> {
+    #[cfg(yopo_arm_dsp)]
+    if pack_channels_asm::<RELU>(rows, wf, packed).is_some() {
+        return Ok(());
+    }
+    if wf.len() < packed.len() * FUSED_STRIDE {
+        return Err(KernelError::Shape);
+    }
+    for (p, wc) in packed.iter_mut().zip(wf.chunks_exact(FUSED_STRIDE)) {
+        let mut acc = [0i32; LANES];
+        let (w, r) = wc.split_at(FUSED_KH * 3);
+        for (x, wr) in rows.rows.iter().zip(w.as_chunks::<3>().0) {
+            row_step::<LANES, 3, 2>(&mut acc, x, wr);
+        }
+        let words = r.first_chunk::<4>().copied().ok_or(KernelError::Shape)?;
+        *p = crate::nn::requantize::Rescale::from_words(words).packed4::<RELU>(acc);
+    }
+    Ok(())
+}
+
+/// One kernel row of [`pack_channels_asm`]: `LDR` of the row's window pointer, `LDRD` +
+/// `LDR` of its 3 weight pairs, 6 `LDR` of input words, 12 multiply-accumulates (the first
+/// row's first product per pixel by `SMUAD`, which starts the accumulator): 20 instructions
+/// for 20 MACs.
+#[cfg(yopo_arm_dsp)]
+#[rustfmt::skip]
+macro_rules! stem_row {
+    ($kind:ident, $ptr:literal) => {
+        concat!(
+            "ldr {xp}, [{rp}, #", $ptr, "]\n",
+            "ldrd {w0}, {w1}, [{wp}], #8\n",
+            "ldr {w2}, [{wp}], #4\n",
+            "ldr {x}, [{xp}]\n",
+            stem_first!($kind, "a0"),
+            "ldr {x}, [{xp}, #4]\n",
+            "smlad {a0}, {x}, {w1}, {a0}\n",
+            stem_first!($kind, "a1"),
+            "ldr {x}, [{xp}, #8]\n",
+            "smlad {a0}, {x}, {w2}, {a0}\n",
+            "smlad {a1}, {x}, {w1}, {a1}\n",
+            stem_first!($kind, "a2"),
+            "ldr {x}, [{xp}, #12]\n",
+            "smlad {a1}, {x}, {w2}, {a1}\n",
+            "smlad {a2}, {x}, {w1}, {a2}\n",
+            stem_first!($kind, "a3"),
+            "ldr {x}, [{xp}, #16]\n",
+            "smlad {a2}, {x}, {w2}, {a2}\n",
+            "smlad {a3}, {x}, {w1}, {a3}\n",
+            "ldr {x}, [{xp}, #20]\n",
+            "smlad {a3}, {x}, {w2}, {a3}\n",
+        )
+    };
+}
+
+/// The first product of a pixel in a kernel row of [`stem_row!`]: `SMUAD` in the first
+/// row (it starts the accumulator), `SMLAD` in the others.
+#[cfg(yopo_arm_dsp)]
+macro_rules! stem_first {
+    (first, $a:literal) => {
+        concat!("smuad {", $a, "}, {x}, {w0}\n")
+    };
+    (next, $a:literal) => {
+        concat!("smlad {", $a, "}, {x}, {w0}, {", $a, "}\n")
+    };
+}
+
+/// [`pack_channels`] as one `asm!` block: per channel five [`stem_row!`]s, `requant4_tail!`,
+/// the `STR` of the packed outputs and 5 instructions of channel bookkeeping (the end pointer
+/// is kept in a word of stack). `None` (nothing written) where the shapes do not fit.
 #[cfg(yopo_arm_dsp)]
 #[inline(always)]
-fn fused_5s2<const RELU: bool>(rows: &RowPtrs<'_>, wf: &[u32]) -> Option<u32> {
-    let n = rows.rows.len();
-    if n == 0 || wf.len() != 3 * n + 4 || n > MAX_KERNEL_H {
+fn pack_channels_asm<const RELU: bool>(
+    rows: &RowPtrs<'_>,
+    wf: &[u32],
+    packed: &mut [u32],
+) -> Option<()> {
+    let out_c = packed.len();
+    if out_c == 0 || wf.len() < out_c.checked_mul(FUSED_STRIDE)? {
         return None;
     }
-    let ptrs = &rows.ptrs;
-    let packed: u32;
+    let end = packed.as_mut_ptr().wrapping_add(out_c);
     macro_rules! fused {
         ($sat:literal, $bits:literal) => {
-            // SAFETY: the loop runs `n >= 1` times (`subs`/`bne`). Iteration `i` reads
-            // `ptrs[i]` (`ldr` post-incremented through `rp`; `n <= MAX_KERNEL_H` entries,
-            // checked above), then 6 words through it (offsets 0..=20): `ptrs[i]` is
-            // `rows[i][0].as_ptr()` ([`RowPtrs::new`]), a `&[u32; WINDOW]` of 8 words borrowed
-            // for the lifetime of `rows`, so in bounds; and 3 words of `wf` through `wp`
-            // (`ldrd` + `ldr`, post-incremented). After the loop `wp` has advanced `3 * n`
-            // words, and the tail reads the 4 words `wf[3n..3n + 4]` (`ldrd` at 0 and 8);
-            // `wf.len() == 3n + 4` is checked above. `wf` is a `u32` slice, 4-aligned as
-            // `ldrd` needs. No memory is written; every register written is a declared
-            // output; no stack; flags clobbered (`subs`, the sticky Q flag).
+            // SAFETY: the loop runs once per channel, `out_c >= 1` times: it stops when `op`,
+            // advanced one word per channel from `packed`'s start, reaches `end = packed +
+            // out_c` (checked nonzero). Each channel reads the 5 row pointers `ptrs[0..5]`
+            // (`ldr` at offsets 0..=16 from `rp`, a `[*const u32; 5]`), then 6 words through
+            // each (offsets 0..=20): `ptrs[r]` is `rows[r][0].as_ptr()` ([`RowPtrs::new`]), a
+            // `&[u32; WINDOW]` of 8 words borrowed for the lifetime of `rows`, so in bounds;
+            // and its `FUSED_STRIDE` words of `wf` through `wp` (15 weight words by `ldrd` +
+            // `ldr` post-incremented, then the 4 requantization words by `ldrd` at 0 and 8,
+            // then `wp` steps over them), so all channels read `wf[..out_c * FUSED_STRIDE]`
+            // (checked in bounds). `wf` is a `u32` slice, 4-aligned as `ldrd` needs. The only
+            // stores are `packed[c]` (`str` post-incremented, `out_c` words) and the block's
+            // own 8 bytes below `sp`, popped before it ends. Every register written is a
+            // declared output; flags clobbered (`cmp`, the sticky Q flag).
             unsafe {
                 core::arch::asm!(
-                    "2:",
-                    "ldr {xp}, [{rp}], #4",
-                    "ldrd {w0}, {w1}, [{wp}], #8",
-                    "ldr {w2}, [{wp}], #4",
-                    "ldr {x}, [{xp}]",
-                    "smlad {a0}, {x}, {w0}, {a0}",
-                    "ldr {x}, [{xp}, #4]",
-                    "smlad {a0}, {x}, {w1}, {a0}",
-                    "smlad {a1}, {x}, {w0}, {a1}",
-                    "ldr {x}, [{xp}, #8]",
-                    "smlad {a0}, {x}, {w2}, {a0}",
-                    "smlad {a1}, {x}, {w1}, {a1}",
-                    "smlad {a2}, {x}, {w0}, {a2}",
-                    "ldr {x}, [{xp}, #12]",
-                    "smlad {a1}, {x}, {w2}, {a1}",
-                    "smlad {a2}, {x}, {w1}, {a2}",
-                    "smlad {a3}, {x}, {w0}, {a3}",
-                    "ldr {x}, [{xp}, #16]",
-                    "smlad {a2}, {x}, {w2}, {a2}",
-                    "smlad {a3}, {x}, {w1}, {a3}",
-                    "ldr {x}, [{xp}, #20]",
-                    "smlad {a3}, {x}, {w2}, {a3}",
-                    "subs {n}, {n}, #1",
-                    "bne 2b",
+                    "str {a0}, [sp, #-8]!",
+                    "1:",
+                    stem_row!(first, "0"),
+                    stem_row!(next, "4"),
+                    stem_row!(next, "8"),
+                    stem_row!(next, "12"),
+                    stem_row!(next, "16"),
                     requant4_tail!($sat, $bits, "wp", "w0", "w1", "x", "xp"),
-                    rp = inout(reg) ptrs.as_ptr() => _,
+                    "add {wp}, {wp}, #16",
+                    "str {a0}, [{op}], #4",
+                    "ldr {x}, [sp]",
+                    "cmp {op}, {x}",
+                    "bne 1b",
+                    "add sp, sp, #8",
+                    rp = in(reg) rows.ptrs.as_ptr(),
                     wp = inout(reg) wf.as_ptr() => _,
-                    n = inout(reg) n => _,
+                    op = inout(reg) packed.as_mut_ptr() => _,
                     xp = out(reg) _,
                     x = out(reg) _,
                     w0 = out(reg) _,
                     w1 = out(reg) _,
                     w2 = out(reg) _,
-                    a0 = inout(reg) 0i32 => packed,
-                    a1 = inout(reg) 0i32 => _,
-                    a2 = inout(reg) 0i32 => _,
-                    a3 = inout(reg) 0i32 => _,
-                    options(readonly, nostack),
+                    a0 = inout(reg) end => _,
+                    a1 = out(reg) _,
+                    a2 = out(reg) _,
+                    a3 = out(reg) _,
                 );
             }
         };
@@ -383,69 +451,29 @@ fn fused_5s2<const RELU: bool>(rows: &RowPtrs<'_>, wf: &[u32]) -> Option<u32> {
     } else {
         fused!("ssat", "#9");
     }
-    Some(packed)
+    Some(())
 }
 
-/// A run's kernel-row windows, with their addresses for the `asm!` block (taken once per
-/// run, from the borrowed windows).
-struct RowPtrs<'a> {
-    rows: &'a [RowWords<'a>],
-    #[cfg_attr(not(yopo_arm_dsp), allow(dead_code))]
-    ptrs: [*const u32; MAX_KERNEL_H],
-}
-
-impl<'a> RowPtrs<'a> {
-    fn new(rows: &'a [RowWords<'a>]) -> Self {
-        let mut ptrs = [ZEROS.as_ptr(); MAX_KERNEL_H];
-        for (p, [copy0, _]) in ptrs.iter_mut().zip(rows) {
-            *p = copy0.as_ptr();
-        }
-        RowPtrs { rows, ptrs }
-    }
-}
-
-/// The fused path of a run: every channel of up to four pixels with [`fused_5s2`]. `rows`
-/// are all `kernel_h` rows' windows (copy 0 is read), `wf` the channels' [`fused_stride`]
-/// words.
+/// The fused path of a run: [`pack_channels`] for all `kernel_h` rows' windows (copy 0 is
+/// read), then the packed outputs into the run's pixels (`out`: `pixels * out_c`; a short
+/// run at the end of an output row computes four lanes and stores its own).
 #[inline(never)]
-fn channels_fused(
+fn channels_fused<const RELU: bool>(
     rows: &[RowWords<'_>],
     wf: &[u32],
-    relu: bool,
-    out_c: usize,
+    packed: &mut [u32],
     out: &mut [i8],
 ) -> Result<(), KernelError> {
-    let per = fused_stride(rows.len());
-    let rows = &RowPtrs::new(rows);
-    let channel = |wc: &[u32]| {
-        if relu {
-            fused_5s2::<true>(rows, wc)
-        } else {
-            fused_5s2::<false>(rows, wc)
-        }
-        .ok_or(KernelError::Shape)
-    };
-    let channels = wf.chunks_exact(per).take(out_c);
+    let rows: &[RowWords<'_>; FUSED_KH] = rows.try_into().map_err(|_| KernelError::Shape)?;
+    pack_channels::<RELU>(&RowPtrs::new(rows), wf, packed)?;
+    let out_c = packed.len();
     if out.len() == LANES * out_c {
-        let (r0, rest) = out.split_at_mut(out_c);
-        let (r1, rest) = rest.split_at_mut(out_c);
-        let (r2, r3) = rest.split_at_mut(out_c);
-        let pixels = r0
-            .iter_mut()
-            .zip(r1.iter_mut())
-            .zip(r2.iter_mut())
-            .zip(r3.iter_mut());
-        for (wc, (((y0, y1), y2), y3)) in channels.zip(pixels) {
-            let [b0, b1, b2, b3] = channel(wc)?.to_le_bytes();
-            (*y0, *y1, *y2, *y3) = (b0 as i8, b1 as i8, b2 as i8, b3 as i8);
-        }
-    } else {
-        // A short run (the end of an output row): four lanes computed, its own stored.
-        for (co, wc) in channels.enumerate() {
-            for (lane, b) in channel(wc)?.to_le_bytes().into_iter().enumerate() {
-                if let Some(slot) = out.get_mut(lane * out_c + co) {
-                    *slot = b as i8;
-                }
+        return super::dsp::store_packed(packed, out, out_c);
+    }
+    for (co, p) in packed.iter().enumerate() {
+        for (lane, b) in p.to_le_bytes().into_iter().enumerate() {
+            if let Some(slot) = out.get_mut(lane * out_c + co) {
+                *slot = b as i8;
             }
         }
     }
@@ -469,7 +497,7 @@ pub fn conv2d(
         return Err(KernelError::Shape);
     }
     let lay = layout(g).ok_or(KernelError::Shape)?;
-    if lay.words == 3 && g.stride == 2 {
+    if lay.words == 3 && g.stride == 2 && g.kernel_h == FUSED_KH {
         if let Some(r) = run_fused(g, &lay, quant, input, weights, &params, output) {
             return r;
         }
@@ -598,13 +626,13 @@ fn for_each_run(
     Ok(())
 }
 
-/// Most words of the fused path's weight table (`out_c * fused_stride(kernel_h)`): 64
-/// channels of 5 x 5 (4 KiB of stack).
-const FUSED_WORDS: usize = 64 * 19;
+/// Most words of the fused path's weight table (`out_c * FUSED_STRIDE`): 64 channels (4.75
+/// KiB of stack).
+const FUSED_WORDS: usize = MAX_OUT_C * FUSED_STRIDE;
 
-/// [`conv2d`] of a 5-wide, stride-2 kernel through [`channels_fused`], where the layer is
-/// ReLU or linear and every channel's requantization folds ([`Requant::fold`]); `None`
-/// (nothing written) otherwise.
+/// [`conv2d`] of a 5 x 5 (or 5 x 6), stride-2 kernel through [`channels_fused`], where the
+/// layer is ReLU or linear and every channel's requantization folds ([`Requant::fold`]);
+/// `None` (nothing written) otherwise.
 fn run_fused(
     g: &ConvGeometry,
     lay: &Layout,
@@ -619,21 +647,29 @@ fn run_fused(
         Activation::Linear => false,
         Activation::Other => return None,
     };
-    let per = fused_stride(g.kernel_h);
+    if g.kernel_h != FUSED_KH {
+        return None;
+    }
     let mut wbuf = [0u32; FUSED_WORDS];
-    let wf = wbuf.get_mut(..g.out_c.checked_mul(per)?)?;
+    let wf = wbuf.get_mut(..g.out_c.checked_mul(FUSED_STRIDE)?)?;
     let (entries, _) = params.0.as_chunks::<12>();
     let bound = max_abs_acc(g.kernel_h * g.kernel_w);
     let kernels = weights.chunks_exact(g.kernel_h * g.kernel_w);
-    for ((dst, src), e) in wf.chunks_exact_mut(per).zip(kernels).zip(entries) {
-        let (w, r) = dst.split_at_mut(per - 4);
+    for ((dst, src), e) in wf.chunks_exact_mut(FUSED_STRIDE).zip(kernels).zip(entries) {
+        let (w, r) = dst.split_at_mut(FUSED_STRIDE - 4);
         for (d, krow) in w.chunks_exact_mut(3).zip(src.chunks_exact(g.kernel_w)) {
             pack_row(krow, d);
         }
         r.copy_from_slice(&requant(&channel_params(e), quant).fold(bound)?.words());
     }
     let wf: &[u32] = wf;
+    let mut pbuf = [0u32; MAX_OUT_C];
+    let packed = pbuf.get_mut(..g.out_c)?;
     Some(for_each_run(g, lay, quant, input, output, |run| {
-        channels_fused(run.rows, wf, relu, g.out_c, run.out)
+        if relu {
+            channels_fused::<true>(run.rows, wf, packed, run.out)
+        } else {
+            channels_fused::<false>(run.rows, wf, packed, run.out)
+        }
     }))
 }
