@@ -224,40 +224,36 @@ fn mac_4(x: &Prepared<'_>, w: &[i8]) -> [i32; 4] {
     mac_rust::<4>(x.x, w)
 }
 
-/// Four depth values of the multiply-accumulate loop for four pixels: one weight word, its
-/// two `SXTB16`, and per pixel one `LDRD` of its group and two `SMLAD`.
+/// Four depth values of the multiply-accumulate loop for the pixels whose accumulators are
+/// named: one weight word, its two `SXTB16`, and per pixel one `LDRD` of its group and two
+/// `SMLAD`.
 #[cfg(yopo_arm_dsp)]
+#[rustfmt::skip]
 macro_rules! mac_group {
-    () => {
+    ($($a:literal),+) => {
         concat!(
             "ldr {w}, [{wp}], #4\n",
             "sxtb16 {we}, {w}\n",
             "sxtb16 {w}, {w}, ror #8\n",
-            "ldrd {xe}, {xo}, [{xp}], #8\n",
-            "smlad {a0}, {xe}, {we}, {a0}\n",
-            "smlad {a0}, {xo}, {w}, {a0}\n",
-            "ldrd {xe}, {xo}, [{xp}], #8\n",
-            "smlad {a1}, {xe}, {we}, {a1}\n",
-            "smlad {a1}, {xo}, {w}, {a1}\n",
-            "ldrd {xe}, {xo}, [{xp}], #8\n",
-            "smlad {a2}, {xe}, {we}, {a2}\n",
-            "smlad {a2}, {xo}, {w}, {a2}\n",
-            "ldrd {xe}, {xo}, [{xp}], #8\n",
-            "smlad {a3}, {xe}, {we}, {a3}\n",
-            "smlad {a3}, {xo}, {w}, {a3}\n",
+            $(
+                "ldrd {xe}, {xo}, [{xp}], #8\n",
+                "smlad {", $a, "}, {xe}, {we}, {", $a, "}\n",
+                "smlad {", $a, "}, {xo}, {w}, {", $a, "}\n",
+            )+
         )
     };
 }
 
-/// The multiply-accumulate loop shared by [`mac_4`] and [`mac_requant_4`]: `{n} >= 1`
-/// iterations of 8 depth values (two [`mac_group!`]s) for four pixels.
+/// The multiply-accumulate loop of [`mac_4`], [`mac_3`] and [`pack_channels_asm`]: `{n} >= 1`
+/// iterations of 8 depth values (two [`mac_group!`]s) for the pixels whose accumulators are
+/// named.
 #[cfg(yopo_arm_dsp)]
 macro_rules! mac_loop {
-    () => {
+    ($($a:literal),+) => {
         concat!(
             "2:\n",
-            mac_group!(),
-            mac_group!(),
+            mac_group!($($a),+),
+            mac_group!($($a),+),
             "subs {n}, {n}, #1\n",
             "bne 2b\n"
         )
@@ -290,7 +286,7 @@ fn mac_4(x: &Prepared<'_>, w: &[i8]) -> [i32; 4] {
         // stack is not used; the flags are clobbered (`subs`), which is the default.
         unsafe {
             core::arch::asm!(
-                mac_loop!(),
+                mac_loop!("a0", "a1", "a2", "a3"),
                 wp = inout(reg) w8.as_ptr() => _,
                 xp = inout(reg) xb.as_ptr() => _,
                 n = inout(reg) n => _,
@@ -408,7 +404,7 @@ fn pack_channels_asm<const RELU: bool, const FOUR: bool>(
                     "mov {a1}, #0",
                     "mov {a2}, #0",
                     "mov {a3}, #0",
-                    mac_loop!(),
+                    mac_loop!("a0", "a1", "a2", "a3"),
                     $tail,
                     "ldr {xp}, [sp, #4]",
                     requant4_tail!($sat, $bits, "xp", "we", "w", "xe", "xo"),
@@ -437,9 +433,9 @@ fn pack_channels_asm<const RELU: bool, const FOUR: bool>(
     }
     match (RELU, FOUR) {
         (true, false) => fused!("usat", "#8", ""),
-        (true, true) => fused!("usat", "#8", mac_group!()),
+        (true, true) => fused!("usat", "#8", mac_group!("a0", "a1", "a2", "a3")),
         (false, false) => fused!("ssat", "#9", ""),
-        (false, true) => fused!("ssat", "#9", mac_group!()),
+        (false, true) => fused!("ssat", "#9", mac_group!("a0", "a1", "a2", "a3")),
     }
     Some(())
 }
@@ -490,15 +486,62 @@ pub(super) fn store_packed(
     Ok(())
 }
 
-/// One output channel for `L` (1 to 4) pixels: the `asm!` loop for 4, Rust otherwise.
+/// One output channel for 3 pixels (the last run of a 15-pixel layer): [`mac_4`]'s loop for
+/// three lanes, 24 MACs in 26 instructions per iteration; the depth tail in Rust.
+#[cfg(yopo_arm_dsp)]
+#[inline(always)]
+fn mac_3(x: &[u32], w: &[i8]) -> [i32; 3] {
+    let (w8, tail) = w.as_chunks::<8>();
+    let (x12, _) = x.as_chunks::<12>();
+    let n = w8.len();
+    let (Some(xb), x_tail) = (x12.get(..n), x12.get(n)) else {
+        return mac_rust::<3>(x, w);
+    };
+    let [mut a0, mut a1, mut a2] = [0i32; 3];
+    if n > 0 {
+        // SAFETY: as `mac_4`'s loop with three pixels: `n >= 1` iterations read exactly
+        // `n * 8` bytes of `w8` through `wp` and `n * 48` bytes (12 words) of `xb` (`n`
+        // chunks of 12 `u32`, checked above) through `xp` (`ldrd`, 4-aligned), and write no
+        // memory; no stack; flags clobbered (`subs`).
+        unsafe {
+            core::arch::asm!(
+                mac_loop!("a0", "a1", "a2"),
+                wp = inout(reg) w8.as_ptr() => _,
+                xp = inout(reg) xb.as_ptr() => _,
+                n = inout(reg) n => _,
+                w = out(reg) _,
+                we = out(reg) _,
+                xe = out(reg) _,
+                xo = out(reg) _,
+                a0 = inout(reg) a0,
+                a1 = inout(reg) a1,
+                a2 = inout(reg) a2,
+                options(readonly, nostack),
+            );
+        }
+    }
+    let mut acc = [a0, a1, a2];
+    if !tail.is_empty() {
+        if let Some(xb) = x_tail {
+            tail_block(&mut acc, xb, tail_words(w, tail), tail.len());
+        }
+    }
+    acc
+}
+
+/// One output channel for `L` (1 to 4) pixels: the `asm!` loops for 4 and 3, Rust otherwise.
 #[inline(always)]
 fn mac<const L: usize>(x: &Prepared<'_>, w: &[i8]) -> [i32; L] {
     if L == MAX_LANES {
         let a = mac_4(x, w);
-        core::array::from_fn(|i| a.get(i).copied().unwrap_or(0))
-    } else {
-        mac_rust::<L>(x.x, w)
+        return core::array::from_fn(|i| a.get(i).copied().unwrap_or(0));
     }
+    #[cfg(yopo_arm_dsp)]
+    if L == 3 {
+        let a = mac_3(x.x, w);
+        return core::array::from_fn(|i| a.get(i).copied().unwrap_or(0));
+    }
+    mac_rust::<L>(x.x, w)
 }
 
 /// One output channel's requantization, prepared once per channel and run of pixels
