@@ -311,18 +311,50 @@ fn mac_4(x: &Prepared<'_>, w: &[i8]) -> [i32; 4] {
     acc
 }
 
+/// What [`pack_channels`] requantizes with.
+#[derive(Clone, Copy)]
+enum Requants<'a> {
+    /// The layer's [`Rescale`] per channel.
+    Folded(&'a [Rescale]),
+    /// A split convolution's records per channel and run: the four pixels' offsets, which
+    /// carry the side input's part ([`Rescale::with_side`]), as 8 little-endian words, then
+    /// the multiplier and the shift word of the channel's [`Rescale`].
+    Lanes(&'a [[u32; 10]]),
+}
+
+impl Requants<'_> {
+    fn len(&self) -> usize {
+        match self {
+            Requants::Folded(t) => t.len(),
+            Requants::Lanes(t) => t.len(),
+        }
+    }
+}
+
+/// [`Rescale::packed4`] of one [`Requants::Lanes`] record: pixel `l` with its own offset.
+#[inline(always)]
+fn lanes_packed4<const RELU: bool>(rec: &[u32; 10], acc: [i32; 4]) -> u32 {
+    let [o0l, o0h, o1l, o1h, o2l, o2h, o3l, o3h, m, sz] = *rec;
+    let offsets = [[o0l, o0h], [o1l, o1h], [o2l, o2h], [o3l, o3h]];
+    let mut packed = 0;
+    for (l, ([lo, hi], a)) in offsets.into_iter().zip(acc).enumerate() {
+        let r = Rescale::from_words([lo, hi, m, sz]);
+        packed |= (r.packed4::<RELU>([a; 4]) & 0xFF) << (8 * l);
+    }
+    packed
+}
+
 /// Every output channel of a run of four pixels of a ReLU (`RELU`) or linear layer, whose
 /// depth is `8n` (`FOUR` false) or `8n + 4` and whose channels all folded: channel `c`'s four
 /// int8 outputs packed little-endian into `packed[c]` ([`Rescale::packed4`]). `weights` are
-/// the channels' `depth` weights back to back (OHWI), `table` their [`Rescale`]s; `packed`
-/// and `table` are `out_c` long. On DSP targets one `asm!` block for all channels
-/// ([`pack_channels_asm`]).
+/// the channels' `depth` weights back to back (OHWI); `packed` and `table` are `out_c` long.
+/// On DSP targets one `asm!` block for all channels ([`pack_channels_asm`]).
 #[inline(always)]
 fn pack_channels<const RELU: bool, const FOUR: bool>(
     x: &Prepared<'_>,
     weights: &[i8],
     depth: usize,
-    table: &[Rescale],
+    table: Requants<'_>,
     packed: &mut [u32],
 ) -> Result<(), KernelError> {
     #[cfg(yopo_arm_dsp)]
@@ -332,12 +364,18 @@ fn pack_channels<const RELU: bool, const FOUR: bool>(
     if packed.len() != table.len() || weights.len() < packed.len() * depth {
         return Err(KernelError::Shape);
     }
-    for ((p, wc), r) in packed
-        .iter_mut()
-        .zip(weights.chunks_exact(depth))
-        .zip(table)
-    {
-        *p = r.packed4::<RELU>(mac_4(x, wc));
+    let channels = packed.iter_mut().zip(weights.chunks_exact(depth));
+    match table {
+        Requants::Folded(t) => {
+            for ((p, wc), r) in channels.zip(t) {
+                *p = r.packed4::<RELU>(mac_4(x, wc));
+            }
+        }
+        Requants::Lanes(t) => {
+            for ((p, wc), rec) in channels.zip(t) {
+                *p = lanes_packed4::<RELU>(rec, mac_4(x, wc));
+            }
+        }
     }
     Ok(())
 }
@@ -345,15 +383,16 @@ fn pack_channels<const RELU: bool, const FOUR: bool>(
 /// [`pack_channels`] as one `asm!` block: per channel the loop of [`mac_4`] (for a depth of
 /// `8n + 4` one more [`mac_group!`]), `requant4_tail!`, one `STR` of the packed outputs and
 /// 12 instructions of channel bookkeeping (the buffer pointer, the depth count, the
-/// requantization pointer and the end are kept in four words of stack). `None` (nothing
-/// written) where the shapes do not fit.
+/// requantization pointer and the end are kept in four words of stack). [`Requants::Lanes`]
+/// records are read with their per-pixel offsets (`requant4_tail_at!`), for a depth of `8n`
+/// only. `None` (nothing written) where the shapes do not fit.
 #[cfg(yopo_arm_dsp)]
 #[inline(always)]
 fn pack_channels_asm<const RELU: bool, const FOUR: bool>(
     x: &Prepared<'_>,
     weights: &[i8],
     depth: usize,
-    table: &[Rescale],
+    table: Requants<'_>,
     packed: &mut [u32],
 ) -> Option<()> {
     let n = depth / 8;
@@ -375,8 +414,16 @@ fn pack_channels_asm<const RELU: bool, const FOUR: bool>(
         return None;
     }
     let end = packed.as_mut_ptr().wrapping_add(out_c);
+    let lanes = matches!(table, Requants::Lanes(_));
+    if lanes && FOUR {
+        return None;
+    }
+    let rq = match table {
+        Requants::Folded(t) => t.as_ptr().cast::<u32>(),
+        Requants::Lanes(t) => t.as_ptr().cast::<u32>(),
+    };
     macro_rules! fused {
-        ($sat:literal, $bits:literal, $tail:expr) => {
+        ($sat:literal, $bits:literal, $tail:expr, $requant:expr, $step:literal) => {
             // SAFETY: the outer loop runs once per channel, `out_c >= 1` times: it stops when
             // `op`, advanced by one word per channel from `packed`'s start, reaches `end =
             // packed + out_c` (checked nonzero above). Channel `c`'s inner loop is `mac_4`'s
@@ -386,9 +433,10 @@ fn pack_channels_asm<const RELU: bool, const FOUR: bool>(
             // `wp` and the first 32 bytes of `x.tail` (checked present; the block right after
             // `x.blocks` in the same buffer). So `wp` advances `depth` bytes per channel, and
             // over all channels reads `weights[..out_c * depth]` (checked in bounds). The
-            // requantization reads the 16 bytes of `table[c]` (`ldrd` at 0 and 8 through a
-            // pointer advanced 16 bytes per channel from `table`'s start; `Rescale` is
-            // `repr(C)`, 16 bytes, 8-aligned; `table.len() == out_c`, checked). The only stores
+            // requantization reads the `$step` bytes of `table[c]` (`ldrd` at offsets below
+            // `$step` through a pointer advanced `$step` bytes per channel from `table`'s
+            // start: `Rescale` is `repr(C)`, 16 bytes, 8-aligned; a `Lanes` record 40 bytes,
+            // 4-aligned, as `ldrd` needs; `table.len() == out_c`, checked). The only stores
             // are `packed[c]` (`str` post-incremented from `packed`'s start, `out_c` words)
             // and the block's own 16 bytes below `sp`, which it pops before it ends. Every
             // register written is a declared output; flags clobbered (`subs`, `cmp`, the
@@ -407,8 +455,8 @@ fn pack_channels_asm<const RELU: bool, const FOUR: bool>(
                     mac_loop!("a0", "a1", "a2", "a3"),
                     $tail,
                     "ldr {xp}, [sp, #4]",
-                    requant4_tail!($sat, $bits, "xp", "we", "w", "xe", "xo"),
-                    "add {xp}, {xp}, #16",
+                    $requant,
+                    concat!("add {xp}, {xp}, #", $step),
                     "str {xp}, [sp, #4]",
                     "str {a0}, [{op}], #4",
                     "ldr {n}, [sp]",
@@ -424,18 +472,44 @@ fn pack_channels_asm<const RELU: bool, const FOUR: bool>(
                     xe = out(reg) _,
                     xo = out(reg) _,
                     a0 = inout(reg) end => _,
-                    a1 = inout(reg) table.as_ptr() => _,
+                    a1 = inout(reg) rq => _,
                     a2 = out(reg) _,
                     a3 = out(reg) _,
                 );
             }
         };
     }
-    match (RELU, FOUR) {
-        (true, false) => fused!("usat", "#8", ""),
-        (true, true) => fused!("usat", "#8", mac_group!("a0", "a1", "a2", "a3")),
-        (false, false) => fused!("ssat", "#9", ""),
-        (false, true) => fused!("ssat", "#9", mac_group!("a0", "a1", "a2", "a3")),
+    macro_rules! folded {
+        ($sat:literal, $bits:literal) => {
+            requant4_tail!($sat, $bits, "xp", "we", "w", "xe", "xo")
+        };
+    }
+    macro_rules! per_lane {
+        ($sat:literal, $bits:literal) => {
+            requant4_tail_at!(
+                $sat, $bits, "xp", "we", "w", "xe", "xo", "#32", "#0", "#8", "#16", "#24"
+            )
+        };
+    }
+    match (RELU, FOUR, lanes) {
+        (true, false, false) => fused!("usat", "#8", "", folded!("usat", "#8"), "16"),
+        (true, true, _) => fused!(
+            "usat",
+            "#8",
+            mac_group!("a0", "a1", "a2", "a3"),
+            folded!("usat", "#8"),
+            "16"
+        ),
+        (false, false, false) => fused!("ssat", "#9", "", folded!("ssat", "#9"), "16"),
+        (false, true, _) => fused!(
+            "ssat",
+            "#9",
+            mac_group!("a0", "a1", "a2", "a3"),
+            folded!("ssat", "#9"),
+            "16"
+        ),
+        (true, false, true) => fused!("usat", "#8", "", per_lane!("usat", "#8"), "40"),
+        (false, false, true) => fused!("ssat", "#9", "", per_lane!("ssat", "#9"), "40"),
     }
     Some(())
 }
@@ -628,6 +702,26 @@ fn fold_all<'t>(
     Some(table)
 }
 
+/// [`fold_all`] for a split convolution: every channel's [`Requant::fold_pair`] for main
+/// windows of `depth` and side windows of `side_depth` values.
+fn fold_all_pair<'t>(
+    params: &ParamTable<'_>,
+    quant: &ConvQuant,
+    out_c: usize,
+    (depth, side_depth): (usize, usize),
+    multipliers: &I32Table<'_>,
+    table: &'t mut [Rescale; RESCALE_MAX],
+) -> Option<&'t [Rescale]> {
+    let (entries, _) = params.0.as_chunks::<12>();
+    let table = table.get_mut(..out_c)?;
+    let (bound, side_bound) = (max_abs_acc(depth), max_abs_acc(side_depth));
+    for (c, (r, e)) in table.iter_mut().zip(entries.get(..out_c)?).enumerate() {
+        let m = multipliers.get(c)?;
+        *r = requant(&channel_params(e), quant).fold_pair(bound, side_bound, m)?;
+    }
+    Some(table)
+}
+
 /// Multiply-accumulate and requantize every output channel of a run of `L` pixels whose
 /// im2col buffer is `main_buf`. `out`: the `L` output pixels, `L * out_c`. (Without a
 /// side input: kept apart from [`channels_side`] so the hot loop stays small.)
@@ -669,7 +763,7 @@ fn channels_fused<const RELU: bool, const FOUR: bool>(
 ) -> Result<(), KernelError> {
     let packed = buf.get_mut(..out_c).ok_or(KernelError::Shape)?;
     let table = table.get(..out_c).ok_or(KernelError::Shape)?;
-    pack_channels::<RELU, FOUR>(x, weights, depth, table, packed)?;
+    pack_channels::<RELU, FOUR>(x, weights, depth, Requants::Folded(table), packed)?;
     store_packed(packed, out, out_c)
 }
 
@@ -697,7 +791,9 @@ fn channels_rust<const L: usize>(
 }
 
 /// [`channels`] for a split convolution: main and side accumulators, one rounding
-/// ([`conv_output`] with the side part).
+/// ([`conv_output`] with the side part). Runs of four pixels of a ReLU or linear layer of
+/// depth `8n` whose channels all folded ([`Requant::fold_pair`]) take
+/// [`channels_side_fused`].
 #[allow(clippy::too_many_arguments)]
 fn channels_side<const L: usize>(
     main_buf: &[u32],
@@ -706,13 +802,29 @@ fn channels_side<const L: usize>(
     side: SideRun<'_>,
     params: &ParamTable<'_>,
     quant: &ConvQuant,
+    rq: Outputs<'_>,
     out_c: usize,
     out: &mut [i8],
+    packed: &mut [u32; RESCALE_MAX],
 ) -> Result<(), KernelError> {
-    let mut rows = rows::<L>(out, out_c);
-    let (entries, _) = params.0.as_chunks::<12>();
     let x = Prepared::new(main_buf, depth);
     let sx = Prepared::new(side.buf, side.depth);
+    if let (MAX_LANES, Outputs::Folded(table, clamp), 0) = (L, rq, depth % 8) {
+        let (w, d) = (weights, depth);
+        match clamp.activation() {
+            Activation::Relu => {
+                return channels_side_fused::<true>(&x, w, d, side, &sx, table, out_c, out, packed);
+            }
+            Activation::Linear => {
+                return channels_side_fused::<false>(
+                    &x, w, d, side, &sx, table, out_c, out, packed,
+                );
+            }
+            Activation::Other => {}
+        }
+    }
+    let mut rows = rows::<L>(out, out_c);
+    let (entries, _) = params.0.as_chunks::<12>();
     let main_w = weights.chunks_exact(depth);
     let side_w = side.weights.chunks_exact(side.depth);
     for (co, ((wc, ws), entry)) in main_w.zip(side_w).zip(entries).enumerate() {
@@ -726,6 +838,59 @@ fn channels_side<const L: usize>(
         }
     }
     Ok(())
+}
+
+/// Channels per [`Requants::Lanes`] batch of [`channels_side_fused`] (2.5 KiB of stack).
+const SIDE_BATCH: usize = 64;
+
+/// [`channels_side`] for four pixels of a ReLU (`RELU`) or linear layer with every channel
+/// folded: per batch of [`SIDE_BATCH`] channels the side accumulators ([`mac`]) become the
+/// pixels' offsets of a [`Requants::Lanes`] record, then [`pack_channels`] runs the main
+/// part with them; [`store_packed`] stores all channels.
+#[allow(clippy::too_many_arguments)]
+fn channels_side_fused<const RELU: bool>(
+    x: &Prepared<'_>,
+    weights: &[i8],
+    depth: usize,
+    side: SideRun<'_>,
+    sx: &Prepared<'_>,
+    table: &[Rescale],
+    out_c: usize,
+    out: &mut [i8],
+    buf: &mut [u32; RESCALE_MAX],
+) -> Result<(), KernelError> {
+    let packed = buf.get_mut(..out_c).ok_or(KernelError::Shape)?;
+    let table = table.get(..out_c).ok_or(KernelError::Shape)?;
+    let mut records = [[0u32; 10]; SIDE_BATCH];
+    let main_w = weights.chunks(SIDE_BATCH * depth);
+    let side_w = side.weights.chunks(SIDE_BATCH * side.depth);
+    let batches = packed.chunks_mut(SIDE_BATCH).zip(table.chunks(SIDE_BATCH));
+    for (b, ((p, t), (wm, ws))) in batches.zip(main_w.zip(side_w)).enumerate() {
+        let recs = records.get_mut(..p.len()).ok_or(KernelError::Shape)?;
+        let channels = recs.iter_mut().zip(t).zip(ws.chunks_exact(side.depth));
+        for (k, ((rec, r), wc)) in channels.enumerate() {
+            let m = side
+                .multipliers
+                .get(b * SIDE_BATCH + k)
+                .ok_or(KernelError::Shape)?;
+            let o = mac::<4>(sx, wc).map(|a| r.with_side(a, m));
+            let [_, _, mw, sz] = r.words();
+            *rec = [
+                o[0] as u32,
+                (o[0] >> 32) as u32,
+                o[1] as u32,
+                (o[1] >> 32) as u32,
+                o[2] as u32,
+                (o[2] >> 32) as u32,
+                o[3] as u32,
+                (o[3] >> 32) as u32,
+                mw,
+                sz,
+            ];
+        }
+        pack_channels::<RELU, false>(x, wm, depth, Requants::Lanes(recs), p)?;
+    }
+    store_packed(packed, out, out_c)
 }
 
 /// One operand of the convolution (main or side input) as the im2col step sees it.
@@ -1040,7 +1205,14 @@ pub fn conv2d(
     let mut packed = [0u32; RESCALE_MAX];
     let folded = match side_op {
         None => fold_all(&params, quant, g.out_c, main.depth, &mut table),
-        Some(_) => None,
+        Some((s, _, m)) => fold_all_pair(
+            &params,
+            quant,
+            g.out_c,
+            (main.depth, s.depth),
+            m,
+            &mut table,
+        ),
     };
     let rq = match folded {
         Some(t) => Outputs::Folded(t, requant(&ChannelParams::default(), quant).clamp()),
@@ -1100,10 +1272,18 @@ pub fn conv2d(
             (3, None) => channels::<3>(main_buf, w, d, rq, out_c, this, &mut packed),
             (2, None) => channels::<2>(main_buf, w, d, rq, out_c, this, &mut packed),
             (_, None) => channels::<1>(main_buf, w, d, rq, out_c, this, &mut packed),
-            (4, Some(s)) => channels_side::<4>(main_buf, w, d, s, pr, quant, out_c, this),
-            (3, Some(s)) => channels_side::<3>(main_buf, w, d, s, pr, quant, out_c, this),
-            (2, Some(s)) => channels_side::<2>(main_buf, w, d, s, pr, quant, out_c, this),
-            (_, Some(s)) => channels_side::<1>(main_buf, w, d, s, pr, quant, out_c, this),
+            (4, Some(s)) => {
+                channels_side::<4>(main_buf, w, d, s, pr, quant, rq, out_c, this, &mut packed)
+            }
+            (3, Some(s)) => {
+                channels_side::<3>(main_buf, w, d, s, pr, quant, rq, out_c, this, &mut packed)
+            }
+            (2, Some(s)) => {
+                channels_side::<2>(main_buf, w, d, s, pr, quant, rq, out_c, this, &mut packed)
+            }
+            (_, Some(s)) => {
+                channels_side::<1>(main_buf, w, d, s, pr, quant, rq, out_c, this, &mut packed)
+            }
         }?;
         pixel += lanes;
     }

@@ -53,13 +53,25 @@
 #[rustfmt::skip]
 macro_rules! requant4_tail {
     ($sat:literal, $bits:literal, $rq:literal, $m:literal, $sz:literal, $lo:literal, $hi:literal) => {
+        requant4_tail_at!($sat, $bits, $rq, $m, $sz, $lo, $hi, "#8", "#0", "#0", "#0", "#0")
+    };
+}
+
+/// [`requant4_tail!`] with the multiplier and shift word at offset `$moff` of `{rq}` and each
+/// pixel's 64-bit offset at its own offset `$o0`..`$o3` (the split convolution's per-pixel
+/// offsets, which carry the side input's part).
+#[cfg(yopo_arm_dsp)]
+#[rustfmt::skip]
+macro_rules! requant4_tail_at {
+    ($sat:literal, $bits:literal, $rq:literal, $m:literal, $sz:literal, $lo:literal, $hi:literal,
+     $moff:literal, $o0:literal, $o1:literal, $o2:literal, $o3:literal) => {
         concat!(
-            "ldrd {", $m, "}, {", $sz, "}, [{", $rq, "}, #8]\n",
-            requant4_lane!("a0", $sat, $bits, $rq, $m, $sz, $lo, $hi),
+            "ldrd {", $m, "}, {", $sz, "}, [{", $rq, "}, ", $moff, "]\n",
+            requant4_lane!("a0", $o0, $sat, $bits, $rq, $m, $sz, $lo, $hi),
             "ssat {a0}, #8, {", $hi, "}\n",
-            requant4_insert!("a1", "#8", $sat, $bits, $rq, $m, $sz, $lo, $hi),
-            requant4_insert!("a2", "#16", $sat, $bits, $rq, $m, $sz, $lo, $hi),
-            requant4_insert!("a3", "#24", $sat, $bits, $rq, $m, $sz, $lo, $hi),
+            requant4_insert!("a1", "#8", $o1, $sat, $bits, $rq, $m, $sz, $lo, $hi),
+            requant4_insert!("a2", "#16", $o2, $sat, $bits, $rq, $m, $sz, $lo, $hi),
+            requant4_insert!("a3", "#24", $o3, $sat, $bits, $rq, $m, $sz, $lo, $hi),
         )
     };
 }
@@ -69,22 +81,23 @@ macro_rules! requant4_tail {
 #[cfg(yopo_arm_dsp)]
 #[rustfmt::skip]
 macro_rules! requant4_insert {
-    ($acc:literal, $pos:literal, $sat:literal, $bits:literal, $rq:literal, $m:literal, $sz:literal, $lo:literal, $hi:literal) => {
+    ($acc:literal, $pos:literal, $off:literal, $sat:literal, $bits:literal, $rq:literal, $m:literal, $sz:literal, $lo:literal, $hi:literal) => {
         concat!(
-            requant4_lane!($acc, $sat, $bits, $rq, $m, $sz, $lo, $hi),
+            requant4_lane!($acc, $off, $sat, $bits, $rq, $m, $sz, $lo, $hi),
             "ssat {", $hi, "}, #8, {", $hi, "}\n",
             "bfi {a0}, {", $hi, "}, ", $pos, ", #8\n",
         )
     };
 }
 
-/// One pixel of [`requant4_tail!`] up to the zero point: the value in `{hi}`.
+/// One pixel of [`requant4_tail!`] up to the zero point: the value in `{hi}`; its offset is
+/// read at `$off` of `{rq}`.
 #[cfg(yopo_arm_dsp)]
 #[rustfmt::skip]
 macro_rules! requant4_lane {
-    ($acc:literal, $sat:literal, $bits:literal, $rq:literal, $m:literal, $sz:literal, $lo:literal, $hi:literal) => {
+    ($acc:literal, $off:literal, $sat:literal, $bits:literal, $rq:literal, $m:literal, $sz:literal, $lo:literal, $hi:literal) => {
         concat!(
-            "ldrd {", $lo, "}, {", $hi, "}, [{", $rq, "}]\n",
+            "ldrd {", $lo, "}, {", $hi, "}, [{", $rq, "}, ", $off, "]\n",
             "smlal {", $lo, "}, {", $hi, "}, {", $acc, "}, {", $m, "}\n",
             "asr {", $hi, "}, {", $hi, "}, {", $sz, "}\n",
             $sat, " {", $hi, "}, ", $bits, ", {", $hi, "}\n",

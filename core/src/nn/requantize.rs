@@ -154,6 +154,23 @@ impl Requant {
         })
     }
 
+    /// The [`Rescale`] of a split convolution's channel (see [`requantize_pair`]), whose main
+    /// accumulators are at most `max_main` and side accumulators at most `max_side` in
+    /// magnitude, with side multiplier `side_multiplier`: `None` where [`Requant::fold`] is, or
+    /// where `|bias + acc| * |M| + |side_acc * side_M| + round` could reach `2^63` (the
+    /// reference's saturating sum would saturate). Where it is `Some`, an output of the pair
+    /// is [`Rescale`]'s of the main accumulator with `offset + side_acc * side_M` as the
+    /// offset ([`Rescale::with_side`]).
+    #[inline(always)]
+    pub fn fold_pair(&self, max_main: u64, max_side: u64, side_multiplier: i32) -> Option<Rescale> {
+        let r = self.fold(max_main)?;
+        let main = (self.bias.unsigned_abs() as u128 + max_main as u128)
+            * self.multiplier.unsigned_abs() as u128;
+        let side = max_side as u128 * side_multiplier.unsigned_abs() as u128;
+        let sum = main + side + self.round.unsigned_abs() as u128;
+        (sum <= i64::MAX as u128).then_some(r)
+    }
+
     /// The zero point and clamp of the output.
     #[inline(always)]
     pub fn clamp(&self) -> OutputClamp {
@@ -269,6 +286,14 @@ impl Rescale {
         };
         let [a0, a1, a2, a3] = acc;
         lane(a0) | (lane(a1) << 8) | (lane(a2) << 16) | (lane(a3) << 24)
+    }
+
+    /// The offset of one pixel of a split convolution, `offset + side_acc * side_multiplier`
+    /// (exact where [`Requant::fold_pair`] made this `Rescale`).
+    #[inline(always)]
+    pub fn with_side(&self, side_acc: i32, side_multiplier: i32) -> i64 {
+        self.offset
+            .wrapping_add(side_acc as i64 * side_multiplier as i64)
     }
 
     /// The four little-endian words of the layout the fused blocks read.
@@ -410,6 +435,65 @@ mod tests {
                 "{rq:?} {acc:?}"
             );
             assert_eq!(Rescale::from_words(r.words()), r);
+        }
+        assert!(folded > 50_000, "{folded}");
+    }
+
+    /// A split convolution's pair folded ([`Requant::fold_pair`], [`Rescale::with_side`])
+    /// against [`requantize_pair`] with the reference's clamp, at the accumulator bounds and
+    /// inside them, for every shift and any side multiplier.
+    #[test]
+    fn folded_pair_equals_requantize_pair() {
+        let mut rng = fastrand::Rng::with_seed(0x5A1D);
+        let mut folded = 0;
+        for i in 0..200_000 {
+            let (main_depth, side_depth) = (rng.usize(1..=4608), rng.usize(1..=512));
+            let (bound, side_bound) = (max_abs_acc(main_depth), max_abs_acc(side_depth));
+            let bias = match i % 3 {
+                0 => rng.i32(..),
+                1 => rng.i32(-(1 << 20)..(1 << 20)),
+                _ => (i32::MAX as u64 - bound) as i32 * if rng.bool() { 1 } else { -1 },
+            };
+            let multiplier = rng.i32((1 << 30)..=i32::MAX);
+            let side_multiplier = match i % 5 {
+                0 => i32::MAX,
+                1 => rng.i32(..),
+                _ => rng.i32((1 << 30)..=i32::MAX),
+            };
+            let shift = rng.i32(SHIFT_MIN..=SHIFT_MAX);
+            let zp = rng.i32(-128..=127);
+            let lo = rng.i32(-128..=127);
+            let hi = rng.i32(lo..=127);
+            let rq = Requant::new(bias, multiplier, shift, zp, (lo, hi));
+            let Some(r) = rq.fold_pair(bound, side_bound, side_multiplier) else {
+                continue;
+            };
+            folded += 1;
+            let (b, sb) = (bound as i32, side_bound.min(i32::MAX as u64) as i32);
+            for l in 0..4 {
+                let acc = [b, -b, rng.i32(-b..=b), 0][l];
+                let side = [sb, -sb, 0, rng.i32(-sb..=sb)][(l + i) % 4];
+                let want = requantize_pair(
+                    bias.wrapping_add(acc),
+                    multiplier,
+                    side,
+                    side_multiplier,
+                    shift,
+                )
+                .saturating_add(zp)
+                .max(lo)
+                .min(hi)
+                .clamp(-128, 127) as i8;
+                let lane = Rescale {
+                    offset: r.with_side(side, side_multiplier),
+                    ..r
+                };
+                assert_eq!(
+                    lane.outputs([acc], rq.clamp()),
+                    [want],
+                    "{rq:?} {acc} {side}"
+                );
+            }
         }
         assert!(folded > 50_000, "{folded}");
     }
