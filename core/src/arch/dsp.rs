@@ -332,6 +332,7 @@ impl Requants<'_> {
 }
 
 /// [`Rescale::packed4`] of one [`Requants::Lanes`] record: pixel `l` with its own offset.
+#[cfg(not(yopo_arm_dsp))]
 #[inline(always)]
 fn lanes_packed4<const RELU: bool>(rec: &[u32; 10], acc: [i32; 4]) -> u32 {
     let [o0l, o0h, o1l, o1h, o2l, o2h, o3l, o3h, m, sz] = *rec;
@@ -357,10 +358,24 @@ fn pack_channels<const RELU: bool, const FOUR: bool>(
     table: Requants<'_>,
     packed: &mut [u32],
 ) -> Result<(), KernelError> {
+    // The callers route only shapes the block takes (a depth of at least 8, tables of
+    // `out_c`); anything else is a shape error, not a slower path.
     #[cfg(yopo_arm_dsp)]
-    if pack_channels_asm::<RELU, FOUR>(x, weights, depth, table, packed).is_some() {
-        return Ok(());
-    }
+    return pack_channels_asm::<RELU, FOUR>(x, weights, depth, table, packed)
+        .ok_or(KernelError::Shape);
+    #[cfg(not(yopo_arm_dsp))]
+    pack_channels_rust::<RELU>(x, weights, depth, table, packed)
+}
+
+/// [`pack_channels`] in Rust, with the instruction models (the host's path).
+#[cfg(not(yopo_arm_dsp))]
+fn pack_channels_rust<const RELU: bool>(
+    x: &Prepared<'_>,
+    weights: &[i8],
+    depth: usize,
+    table: Requants<'_>,
+    packed: &mut [u32],
+) -> Result<(), KernelError> {
     if packed.len() != table.len() || weights.len() < packed.len() * depth {
         return Err(KernelError::Shape);
     }
@@ -516,8 +531,9 @@ fn pack_channels_asm<const RELU: bool, const FOUR: bool>(
 
 /// Stores `packed[c]` (channel `c`'s outputs of four pixels, pixel `l` in byte `l`) into
 /// the four pixel rows (`out` is `4 * out_c`, `packed` `out_c` long): four channels at a
-/// time as a 4 x 4 byte transpose, one word store per pixel.
-#[inline(always)]
+/// time as a 4 x 4 byte transpose, one word store per pixel. (Out of line: one copy for
+/// every caller.)
+#[inline(never)]
 pub(super) fn store_packed(
     packed: &[u32],
     out: &mut [i8],
@@ -735,7 +751,8 @@ fn channels<const L: usize>(
     packed: &mut [u32; RESCALE_MAX],
 ) -> Result<(), KernelError> {
     let x = Prepared::new(main_buf, depth);
-    if let (MAX_LANES, Outputs::Folded(table, clamp)) = (L, rq) {
+    // The fused blocks take a depth of at least 8 ([`pack_channels`]).
+    if let (MAX_LANES, Outputs::Folded(table, clamp), true) = (L, rq, depth >= 8) {
         let fused = match (clamp.activation(), depth % 8) {
             (Activation::Relu, 0) => channels_fused::<true, false>,
             (Activation::Relu, 4) => channels_fused::<true, true>,
@@ -809,18 +826,15 @@ fn channels_side<const L: usize>(
 ) -> Result<(), KernelError> {
     let x = Prepared::new(main_buf, depth);
     let sx = Prepared::new(side.buf, side.depth);
-    if let (MAX_LANES, Outputs::Folded(table, clamp), 0) = (L, rq, depth % 8) {
-        let (w, d) = (weights, depth);
-        match clamp.activation() {
-            Activation::Relu => {
-                return channels_side_fused::<true>(&x, w, d, side, &sx, table, out_c, out, packed);
-            }
-            Activation::Linear => {
-                return channels_side_fused::<false>(
-                    &x, w, d, side, &sx, table, out_c, out, packed,
-                );
-            }
-            Activation::Other => {}
+    if let (MAX_LANES, Outputs::Folded(table, clamp), 0, true) = (L, rq, depth % 8, depth >= 8) {
+        let relu = match clamp.activation() {
+            Activation::Relu => Some(true),
+            Activation::Linear => Some(false),
+            Activation::Other => None,
+        };
+        if let Some(relu) = relu {
+            let (w, d) = (weights, depth);
+            return channels_side_fused(&x, w, d, side, &sx, table, relu, out_c, out, packed);
         }
     }
     let mut rows = rows::<L>(out, out_c);
@@ -843,18 +857,19 @@ fn channels_side<const L: usize>(
 /// Channels per [`Requants::Lanes`] batch of [`channels_side_fused`] (2.5 KiB of stack).
 const SIDE_BATCH: usize = 64;
 
-/// [`channels_side`] for four pixels of a ReLU (`RELU`) or linear layer with every channel
+/// [`channels_side`] for four pixels of a ReLU (`relu`) or linear layer with every channel
 /// folded: per batch of [`SIDE_BATCH`] channels the side accumulators ([`mac`]) become the
 /// pixels' offsets of a [`Requants::Lanes`] record, then [`pack_channels`] runs the main
 /// part with them; [`store_packed`] stores all channels.
 #[allow(clippy::too_many_arguments)]
-fn channels_side_fused<const RELU: bool>(
+fn channels_side_fused(
     x: &Prepared<'_>,
     weights: &[i8],
     depth: usize,
     side: SideRun<'_>,
     sx: &Prepared<'_>,
     table: &[Rescale],
+    relu: bool,
     out_c: usize,
     out: &mut [i8],
     buf: &mut [u32; RESCALE_MAX],
@@ -888,7 +903,12 @@ fn channels_side_fused<const RELU: bool>(
                 sz,
             ];
         }
-        pack_channels::<RELU, false>(x, wm, depth, Requants::Lanes(recs), p)?;
+        let recs = Requants::Lanes(recs);
+        if relu {
+            pack_channels::<true, false>(x, wm, depth, recs, p)?;
+        } else {
+            pack_channels::<false, false>(x, wm, depth, recs, p)?;
+        }
     }
     store_packed(packed, out, out_c)
 }

@@ -294,6 +294,7 @@ const FUSED_STRIDE: usize = FUSED_KH * 3 + 4;
 
 /// A run's kernel-row windows (copy 0), with their addresses for the `asm!` block.
 struct RowPtrs<'a> {
+    #[cfg_attr(yopo_arm_dsp, allow(dead_code))]
     rows: &'a [RowWords<'a>; FUSED_KH],
     #[cfg_attr(not(yopo_arm_dsp), allow(dead_code))]
     ptrs: [*const u32; FUSED_KH],
@@ -319,10 +320,21 @@ fn pack_channels<const RELU: bool>(
     wf: &[u32],
     packed: &mut [u32],
 ) -> Result<(), KernelError> {
+    // [`run_fused`] routes only shapes the block takes (at least one channel, the weight table
+    // of all of them).
     #[cfg(yopo_arm_dsp)]
-    if pack_channels_asm::<RELU>(rows, wf, packed).is_some() {
-        return Ok(());
-    }
+    return pack_channels_asm::<RELU>(rows, wf, packed).ok_or(KernelError::Shape);
+    #[cfg(not(yopo_arm_dsp))]
+    pack_channels_rust::<RELU>(rows, wf, packed)
+}
+
+/// [`pack_channels`] in Rust, with the instruction models (the host's path).
+#[cfg(not(yopo_arm_dsp))]
+fn pack_channels_rust<const RELU: bool>(
+    rows: &RowPtrs<'_>,
+    wf: &[u32],
+    packed: &mut [u32],
+) -> Result<(), KernelError> {
     if wf.len() < packed.len() * FUSED_STRIDE {
         return Err(KernelError::Shape);
     }
@@ -647,7 +659,7 @@ fn run_fused(
         Activation::Linear => false,
         Activation::Other => return None,
     };
-    if g.kernel_h != FUSED_KH {
+    if g.kernel_h != FUSED_KH || g.out_c == 0 {
         return None;
     }
     let mut wbuf = [0u32; FUSED_WORDS];
