@@ -17,25 +17,31 @@
 //!    other channel counts (the 1-channel stem, the 9-channel observation) go value by value.
 //!    The pixels are interleaved group by group, `[p0 even, p0 odd, p1 even, p1 odd, ..]`,
 //!    so the inner loop walks one buffer pointer with `LDRD`. The depth is zero-padded to a
-//!    multiple of 8.
+//!    multiple of 8. Runs of four pixels whose windows lie inside the input skip the zero
+//!    fill and widen whole kernel rows (`widen_window`).
 //! 2. **1 channel x 4 pixels multiply-accumulate**, one `asm!` loop ([`BUF_WORDS`] bounds the
 //!    run length: 4 pixels up to depth 1152, 2 up to 2304, 1 up to [`MAX_DEPTH`]). Per 8
 //!    depth values: 2 weight words, 4 `SXTB16`, 8 `LDRD`, 16 `SMLAD` and the loop's
 //!    `SUBS`/`BNE` = 32 instructions for 32 MACs. The weights are widened once per four
 //!    pixels, the im2col buffer once per pixel for all output channels. The weight tail
 //!    (`depth % 8` values) is one more step in Rust (the channel's last 8 weight bytes
-//!    shifted down, zero-filled); runs of 1-3 pixels use the same step in Rust.
+//!    shifted down, zero-filled); runs of 1-2 pixels use the same step in Rust, runs of 3 a
+//!    three-lane `asm!` loop.
 //! 3. **Requantize.** Once per call every channel's [`Rescale`] is prepared (the bias folded
 //!    into the 64-bit rounding term where [`Requant::fold`] shows that exact). For ReLU and
-//!    linear layers with a depth of `8n` or `8n + 4`, `mac_requant_4` requantizes the
-//!    four accumulators in the multiply-accumulate's own `asm!` block (`SMLAL`, `ASR`,
-//!    `USAT`/`SSAT`, `ADD`, `SSAT`, `BFI`: 28 instructions for four outputs, the sequence of
-//!    [`Rescale::packed4`]); other layers use [`Rescale::outputs`] or [`Requant::outputs`].
-//!    All are bit-identical to the reference's [`conv_output`] (unit-tested on extreme
-//!    operands); the side-input layer calls [`conv_output`] itself.
+//!    linear layers with a depth of `8n` or `8n + 4` (`pack_channels`) one `asm!` block
+//!    runs every output channel of a four-pixel run: the multiply-accumulate loop, the four
+//!    accumulators' requantization (`SMLAL`, `ASR`, `USAT`/`SSAT`, `ADD`, `SSAT`, `BFI`: 28
+//!    instructions for four outputs, the sequence of [`Rescale::packed4`]) and one store of
+//!    the packed outputs per channel, which `store_packed` then transposes into the pixel
+//!    rows; other layers use [`Rescale::outputs`] or [`Requant::outputs`]. All are
+//!    bit-identical to the reference's [`conv_output`] (unit-tested on extreme operands).
 //!
 //! The split head convolution (side input) gets its own im2col region and its own
-//! accumulators, exactly as in [`crate::nn::reference::conv2d`].
+//! accumulators, as in [`crate::nn::reference::conv2d`]. Where [`Requant::fold_pair`] shows
+//! it exact, the side accumulators become each pixel's offset ([`Rescale::with_side`]) and
+//! the main part runs through the same block (`channels_side_fused`); otherwise it calls
+//! [`conv_output`] itself.
 //!
 //! # Why it is exact
 //!
@@ -1240,7 +1246,7 @@ pub fn conv2d(
     };
 
     // Runs of four pixels whose windows lie inside the input skip the zero fill and widen
-    // whole kernel rows ([`widen_window`]).
+    // whole kernel rows (`widen_window`).
     let inner_ok = side_op.is_none() && main.in_c.is_multiple_of(4) && max_lanes == MAX_LANES;
     let out_c = g.out_c;
     let pixels_total = g.out_h * g.out_w;

@@ -7,23 +7,25 @@
 //!   operands only. These blocks do not access memory or the stack and are declared
 //!   `pure, nomem, nostack`.
 //! * [`dsp`] and [`stem`]: loops that **do access memory** through raw pointers taken from
-//!   slices. The multiply-accumulate loop of four output pixels *loads* the weights (`LDR`)
-//!   and the im2col buffer (`LDRD`) and writes only registers (`readonly, nostack`); its
-//!   fused form also loads the channel's 16-byte requantization entry after the loop, as the
-//!   stem's fused 5-wide loop does after reading its row windows (`LDR` through a pointer
-//!   table built from the windows just before); the im2col
-//!   widening loop *loads* four int8 inputs per group (`LDR`) and *stores* the two widened
-//!   q15 words into the im2col buffer (`STRD`) (`nostack`). Both run only after the slice
-//!   lengths were checked against the loop count right before the block, so every load and
-//!   store stays inside those slices; everything else in the kernels (im2col of other
-//!   channel counts, the depth tail, runs of fewer than four pixels, requantization) is
-//!   plain Rust on checked slices.
+//!   slices. The multiply-accumulate loops of four (or three) output pixels *load* the
+//!   weights (`LDR`) and the im2col buffer (`LDRD`) and write only registers (`readonly,
+//!   nostack`). The all-channel blocks (`pack_channels_asm` in both modules) run every output
+//!   channel of a four-pixel run: they load the weights, the buffer or the row windows (`LDR`
+//!   through a pointer table built from the windows just before) and each channel's
+//!   requantization entry, *store* one packed word per channel into a caller's buffer, and
+//!   keep their loop state in 16 or 8 bytes of stack that they pop before they end. The
+//!   widening loops *load* four int8 inputs per group (`LDR`) and *store* the two widened q15
+//!   words into the im2col buffer (`STRD`, `nostack`). All run only after the slice lengths
+//!   were checked against their loop counts right before the block, so every load and store
+//!   stays inside those slices; everything else in the kernels (im2col of other channel
+//!   counts, the depth tail, runs of one or two pixels, other requantizations, the transposed
+//!   store of the packed words) is plain Rust on checked slices.
 //!
 //! | module | what |
 //! |---|---|
 //! | [`insn`] | `SMLAD`, `SXTB16`, `SXTAB16` as register-only `asm!` on Armv7E-M, bit-exact Rust models elsewhere |
-//! | [`dsp`] | CMSIS-NN-style int8 convolution: im2col to q15, one output channel x four pixels per step with the requantization in the same `asm!` block, `asm!` load/store loops |
-//! | [`stem`] | single-input-channel convolution (the depth stem) without im2col: input rows widened once into q15 pairs, shared by overlapping windows; a fused `asm!` block for 5-wide stride-2 kernels, safe Rust around [`insn::smlad`] otherwise |
+//! | [`dsp`] | CMSIS-NN-style int8 convolution: im2col to q15 (whole kernel rows for windows inside the input), one output channel x four pixels per step, every channel of a run with its requantization in one `asm!` block, `asm!` load/store loops |
+//! | [`stem`] | single-input-channel convolution (the depth stem) without im2col: input rows widened once into q15 pairs, shared by overlapping windows; one `asm!` block for every channel of a run of 5 x 5 stride-2 kernels, safe Rust around [`insn::smlad`] otherwise |
 //! | `x86` (x86_64 only) | AVX2 int8 convolution and residual add for hosts, chosen at run time by CPUID: im2col to i16, `vpmaddwd`, two output channels x four pixels per step, vector requantization; the add's tables gathered eight at a time |
 //!
 //! On x86_64 the `unsafe` is in `x86`: calls of its `#[target_feature(enable = "avx2")]`

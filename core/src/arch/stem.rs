@@ -25,14 +25,15 @@
 //! order. The host tests run it with the instruction models against
 //! [`crate::nn::reference::conv2d`]; the firmware `kernels` binary with the real instruction.
 //!
-//! **The fused path.** The 5- and 6-wide kernels at stride 2 (both shipped stems) of ReLU or
-//! linear layers whose requantization folds ([`Requant::fold`]) run every channel of a run
-//! in one `asm!` block (`fused_5s2`): all `kernel_h` rows (rows outside the image read a
-//! zero window), 23 instructions per row for 20 MACs, then the four outputs' requantization
-//! of [`super::dsp`]'s fused block, read from the channel's entry right after its weights.
-//! The block reads memory through pointers taken from the row windows and the weight table,
-//! whose lengths are checked before it (its `SAFETY` comment). Everything else here is safe
-//! Rust on checked slices around [`smlad`].
+//! **The fused path.** 5 x 5 (and 5 x 6) kernels at stride 2 (both shipped stems) of ReLU or
+//! linear layers whose requantization folds ([`Requant::fold`]) run every channel of a
+//! four-pixel run in one `asm!` block (`pack_channels_asm`): five unrolled kernel rows (rows
+//! outside the image read a zero window), 20 instructions per row for 20 MACs, then the four
+//! outputs' requantization of [`super::dsp`]'s fused block, read from the channel's entry
+//! right after its weights, and one store of the packed outputs per channel. The block reads
+//! memory through pointers taken from the row windows and the weight table, whose lengths are
+//! checked before it, and stores only the packed words (its `SAFETY` comment). Everything
+//! else here is safe Rust on checked slices around [`smlad`].
 
 use super::dsp::{channel_params, requant};
 use super::insn::smlad;
