@@ -36,11 +36,31 @@ fn fly_firmware(name: &str, args: &[&str]) -> (std::path::PathBuf, serde_json::V
 fn the_image_flies_an_episode_and_every_plan_is_the_host_cores() {
     let (out, s) = fly_firmware("first", &["--episodes", "1", "--max-flight-s", "3"]);
     let plans = s["plans"].as_u64().unwrap();
-    // 3 s at one plan every 4th 30 Hz frame: about 22 plans.
-    assert!((15..=30).contains(&plans), "{plans} plans");
+    // 3 s at one plan per `ceil(compute / 33.3 ms)` 30 Hz frames, compute from the measured
+    // worst case (`weights/timing/compact.json`, 480 MHz, CPI 1): within a third of that.
+    let timing = std::fs::read_to_string(repo_path("weights/timing/compact.json")).unwrap();
+    let timing: serde_json::Value = serde_json::from_str(&timing).unwrap();
+    let compute_s = timing["inference_max"].as_f64().unwrap() / 480e6;
+    let frames_per_plan = (compute_s * 30.0).ceil();
+    let expected = 3.0 * 30.0 / frames_per_plan;
+    let (lo, hi) = (
+        (expected * 2.0 / 3.0) as u64,
+        (expected * 4.0 / 3.0).ceil() as u64,
+    );
+    assert!(
+        (lo..=hi).contains(&plans),
+        "{plans} plans, expected about {expected}"
+    );
     assert_eq!(s["mismatches"].as_u64(), Some(0));
     assert_eq!(s["images"].as_u64(), Some(1));
-    assert!(s["heartbeats"].as_u64().unwrap() >= plans);
+    // Heartbeats (due every 100 ms of the image's instruction clock) go out while the image
+    // waits for a frame's state, between plans: with plans of at least 66.7 ms (two frames
+    // apart) one is due at least every second wait.
+    let heartbeats = s["heartbeats"].as_u64().unwrap();
+    assert!(
+        heartbeats + 1 >= plans / 2,
+        "{heartbeats} heartbeats, {plans} plans"
+    );
     for key in ["mean_vs_model_pct", "max_vs_model_pct"] {
         let pct = s[key].as_f64().unwrap();
         assert!(pct.abs() < 5.0, "{key} = {pct} %");
