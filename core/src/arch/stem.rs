@@ -296,16 +296,16 @@ const FUSED_STRIDE: usize = FUSED_KH * 3 + 4;
 /// A run's kernel-row windows (copy 0), with their addresses for the `asm!` block.
 struct RowPtrs<'a> {
     #[cfg_attr(yopo_arm_dsp, allow(dead_code))]
-    rows: &'a [RowWords<'a>; FUSED_KH],
+    rows: [&'a [u32; WINDOW]; FUSED_KH],
     #[cfg_attr(not(yopo_arm_dsp), allow(dead_code))]
     ptrs: [*const u32; FUSED_KH],
 }
 
 impl<'a> RowPtrs<'a> {
-    fn new(rows: &'a [RowWords<'a>; FUSED_KH]) -> Self {
+    fn new(rows: [&'a [u32; WINDOW]; FUSED_KH]) -> Self {
         RowPtrs {
             rows,
-            ptrs: rows.map(|[copy0, _]| copy0.as_ptr()),
+            ptrs: rows.map(|w| w.as_ptr()),
         }
     }
 }
@@ -342,8 +342,8 @@ fn pack_channels_rust<const RELU: bool>(
     for (p, wc) in packed.iter_mut().zip(wf.chunks_exact(FUSED_STRIDE)) {
         let mut acc = [0i32; LANES];
         let (w, r) = wc.split_at(FUSED_KH * 3);
-        for (x, wr) in rows.rows.iter().zip(w.as_chunks::<3>().0) {
-            row_step::<LANES, 3, 2>(&mut acc, x, wr);
+        for (&x, wr) in rows.rows.iter().zip(w.as_chunks::<3>().0) {
+            row_step::<LANES, 3, 2>(&mut acc, &[x, &ZEROS], wr);
         }
         let words = r.first_chunk::<4>().copied().ok_or(KernelError::Shape)?;
         *p = crate::nn::requantize::Rescale::from_words(words).packed4::<RELU>(acc);
@@ -467,18 +467,17 @@ fn pack_channels_asm<const RELU: bool>(
     Some(())
 }
 
-/// The fused path of a run: [`pack_channels`] for all `kernel_h` rows' windows (copy 0 is
-/// read), then the packed outputs into the run's pixels (`out`: `pixels * out_c`; a short
-/// run at the end of an output row computes four lanes and stores its own).
-#[inline(never)]
+/// The fused path of a run: [`pack_channels`] for the run's five kernel-row windows, then the
+/// packed outputs into the run's pixels (`out`: `pixels * out_c`; a short run at the end of
+/// an output row computes four lanes and stores its own).
+#[inline(always)]
 fn channels_fused<const RELU: bool>(
-    rows: &[RowWords<'_>],
+    rows: &RowPtrs<'_>,
     wf: &[u32],
     packed: &mut [u32],
     out: &mut [i8],
 ) -> Result<(), KernelError> {
-    let rows: &[RowWords<'_>; FUSED_KH] = rows.try_into().map_err(|_| KernelError::Shape)?;
-    pack_channels::<RELU>(&RowPtrs::new(rows), wf, packed)?;
+    pack_channels::<RELU>(rows, wf, packed)?;
     let out_c = packed.len();
     if out.len() == LANES * out_c {
         return super::dsp::store_packed(packed, out, out_c);
@@ -488,6 +487,58 @@ fn channels_fused<const RELU: bool>(
             if let Some(slot) = out.get_mut(lane * out_c + co) {
                 *slot = b as i8;
             }
+        }
+    }
+    Ok(())
+}
+
+/// The output rows of the fused path: the ring of widened rows as [`for_each_run`] keeps it,
+/// but each output row's five kernel rows taken once as whole copies (rows outside the image
+/// as `zero_row`), so a run only slices its windows from them.
+#[allow(clippy::too_many_arguments)]
+fn fused_rows<const RELU: bool>(
+    g: &ConvGeometry,
+    lay: &Layout,
+    quant: &ConvQuant,
+    input: &[i8],
+    wf: &[u32],
+    packed: &mut [u32],
+    output: &mut [i8],
+) -> Result<(), KernelError> {
+    let mut ring_buf = [0u32; RING_WORDS];
+    let mut ring = Ring {
+        words: &mut ring_buf,
+        tags: [usize::MAX; MAX_KERNEL_H],
+        slot_words: lay.copies * lay.row_words,
+    };
+    let zero_buf = [0u32; RING_WORDS / FUSED_KH];
+    let zero_row = zero_buf.get(..lay.row_words).ok_or(KernelError::Shape)?;
+    let row_len = g.out_w * g.out_c;
+    for (oy, out_row) in output.chunks_exact_mut(row_len).enumerate() {
+        let (ky_lo, ky_hi, start_y) = clip(oy, g.stride, g.pad_top, g.kernel_h, g.in_h);
+        for ky in ky_lo..ky_hi {
+            ring.load(start_y + ky - g.pad_top, g, lay, input, quant.in_zp)?;
+        }
+        let mut rows = [zero_row; FUSED_KH];
+        for (ky, row) in rows.iter_mut().enumerate().take(ky_hi).skip(ky_lo) {
+            let slot = (start_y + ky - g.pad_top) % g.kernel_h;
+            let s = slot * ring.slot_words;
+            *row = ring
+                .words
+                .get(s..s + lay.row_words)
+                .ok_or(KernelError::Shape)?;
+        }
+        // Run `r` starts at output column `4r`, word `4r` of each row (stride 2).
+        for (r, run_out) in out_row.chunks_mut(LANES * g.out_c).enumerate() {
+            let k = r * LANES;
+            let mut windows = [&ZEROS; FUSED_KH];
+            for (w, row) in windows.iter_mut().zip(rows) {
+                *w = row
+                    .get(k..)
+                    .and_then(|x| x.first_chunk::<WINDOW>())
+                    .ok_or(KernelError::Shape)?;
+            }
+            channels_fused::<RELU>(&RowPtrs::new(windows), wf, packed, run_out)?;
         }
     }
     Ok(())
@@ -660,7 +711,7 @@ fn run_fused(
         Activation::Linear => false,
         Activation::Other => return None,
     };
-    if g.kernel_h != FUSED_KH || g.out_c == 0 {
+    if g.kernel_h != FUSED_KH || g.stride != 2 || g.out_c == 0 {
         return None;
     }
     let mut wbuf = [0u32; FUSED_WORDS];
@@ -678,11 +729,9 @@ fn run_fused(
     let wf: &[u32] = wf;
     let mut pbuf = [0u32; MAX_OUT_C];
     let packed = pbuf.get_mut(..g.out_c)?;
-    Some(for_each_run(g, lay, quant, input, output, |run| {
-        if relu {
-            channels_fused::<true>(run.rows, wf, packed, run.out)
-        } else {
-            channels_fused::<false>(run.rows, wf, packed, run.out)
-        }
-    }))
+    Some(if relu {
+        fused_rows::<true>(g, lay, quant, input, wf, packed, output)
+    } else {
+        fused_rows::<false>(g, lay, quant, input, wf, packed, output)
+    })
 }
