@@ -838,6 +838,12 @@ fn scan_fill<T: Sample>(out: &mut [T], valid: &[u32; MASK_WORDS]) {
         .enumerate()
     {
         let base = y * INPUT_WIDTH;
+        // A row without holes has nothing to fill (and has valid pixels).
+        let words = valid.get(y * ROW_WORDS..(y + 1) * ROW_WORDS);
+        if words.is_some_and(|w| w.iter().all(|&m| m == u32::MAX)) {
+            *ok = true;
+            continue;
+        }
         let mut left: [Option<u8>; INPUT_WIDTH] = [None; INPUT_WIDTH];
         let mut right: [Option<u8>; INPUT_WIDTH] = [None; INPUT_WIDTH];
         let mut last = None;
