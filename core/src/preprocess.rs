@@ -938,7 +938,12 @@ fn run<T: Sample>(
         && min_raw > 0
         && config.resample == Resample::Nearest
         && frame.encoding == DepthEncoding::Mono16Mm;
+    // The same for `32FC1` frames (any sample type): nearest samples straight to the output.
+    let fast_float = fast
+        && config.resample == Resample::Nearest
+        && frame.encoding == DepthEncoding::Float32M;
     let normalise = |d: f32| convert(d.min(config.max_depth) / config.max_depth);
+    let valid_m = |m: f32| m.is_finite() && m >= config.min_valid_depth;
     for (v, row) in out.chunks_exact_mut(INPUT_WIDTH).enumerate() {
         if !cols_of.is_some_and(|r| reproj.same_columns(r, v)) {
             reproj.column_spans(v, &mut cols);
@@ -970,6 +975,38 @@ fn run<T: Sample>(
                     Some(px) => nearest_word(line, at, px, min_raw, l, u16::from_le_bytes),
                     None => 0,
                 };
+                *mask = word;
+                invalid += 32 - word.count_ones();
+            }
+            out_of_view_pixels += cols_out_of_view;
+            continue;
+        }
+        if fast_float && span.in_view() {
+            // As `sample_row` and the conversion below for a `32FC1` row, 32 pixels (one mask
+            // word) at a time.
+            let line = frame_row(frame, step, span.nearest);
+            let words = valid
+                .get_mut(v * ROW_WORDS..(v + 1) * ROW_WORDS)
+                .unwrap_or(&mut []);
+            for ((mask, px), at) in words
+                .iter_mut()
+                .zip(row.chunks_exact_mut(32))
+                .zip(columns.chunks_exact(32))
+            {
+                let mut word = 0u32;
+                for (b, (slot, &c)) in px.iter_mut().zip(at).enumerate() {
+                    let m = (c != u16::MAX)
+                        .then(|| float32_at(line, usize::from(c), frame.big_endian))
+                        .flatten()
+                        .filter(|&m| valid_m(m));
+                    match m {
+                        Some(m) => {
+                            *slot = normalise(scale.map_or(m, |k| m * k));
+                            word |= 1 << b;
+                        }
+                        None => *slot = empty,
+                    }
+                }
                 *mask = word;
                 invalid += 32 - word.count_ones();
             }
@@ -1720,6 +1757,37 @@ mod tests {
                 let sb = fast.reference().run(&f, &mut b).unwrap();
                 assert_eq!(sa, sb, "camera {i} be {be}");
                 assert_eq!(a, b, "camera {i} be {be}");
+                // `32FC1`: holes (0, NaN, infinities), too-near and far values, both sample
+                // types.
+                let data: Vec<u8> = (0..n)
+                    .flat_map(|_| {
+                        let m = match rng.u8(0..12) {
+                            0 => 0.0,
+                            1 => f32::NAN,
+                            2 => [f32::INFINITY, f32::NEG_INFINITY][rng.usize(0..2)],
+                            3 => rng.f32() * 0.3,
+                            4 => 15.0 + rng.f32() * 20.0,
+                            _ => 0.2 + rng.f32() * 15.0,
+                        };
+                        if be {
+                            m.to_be_bytes()
+                        } else {
+                            m.to_le_bytes()
+                        }
+                    })
+                    .collect();
+                let mut f = frame(cam.width, cam.height, DepthEncoding::Float32M, &data);
+                f.big_endian = be;
+                let sa = fast.run(&f, &mut a).unwrap();
+                let sb = fast.reference().run(&f, &mut b).unwrap();
+                assert_eq!(sa, sb, "32FC1 camera {i} be {be}");
+                assert_eq!(a, b, "32FC1 camera {i} be {be}");
+                let (mut fa, mut fb) = (vec![0f32; INPUT_PIXELS], vec![0f32; INPUT_PIXELS]);
+                let sa = run(&f, &r, &cfg, None, true, &mut fa, |d| d, || {}).unwrap();
+                let sb = run(&f, &r, &cfg, None, false, &mut fb, |d| d, || {}).unwrap();
+                assert_eq!(sa, sb, "32FC1 f32 camera {i} be {be}");
+                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&fa), bits(&fb), "32FC1 f32 camera {i} be {be}");
             }
         }
     }
