@@ -532,10 +532,18 @@ fn nearest_word(
     // Each pixel's bit enters at the top and moves down: after 32 pixels, pixel b is bit b.
     let mut word = 0u32;
     let last_invalid = min_raw as i32 - 1;
+    // `DepthLut::convert` with the table's fields in locals (the loop has few registers).
+    let (top, shift, bucket) = (lut.top, u32::from(lut.shift), &lut.bucket);
     for (slot, &x) in px.iter_mut().zip(at) {
         let raw = line.get(usize::from(x)).copied().map_or(0, decode);
         word = (word >> 1) | ((last_invalid - i32::from(raw)) as u32 & 0x8000_0000);
-        *slot = lut.convert(raw);
+        let r = raw.min(top);
+        let w = bucket
+            .get(usize::from(r.wrapping_shr(shift)) & (LUT_LEN - 1))
+            .copied()
+            .unwrap_or(0);
+        let from_step = ((w & 0xffff) as i32 - i32::from(r)) >> 31;
+        *slot = ((w >> 16) ^ ((w >> 24) & from_step as u32)) as u8 as i8;
     }
     word
 }
@@ -690,6 +698,39 @@ fn fill_hole<T: Sample>(out: &mut [T], i: usize, [up, left, right, down]: [bool;
     }
 }
 
+/// [`fill_hole`] for pixel `x` of a row (`here`) with the rows above and below, the neighbour
+/// masks' bit `b` saying which neighbours are valid: the same sum in the same order.
+#[inline(always)]
+fn fill_row_hole<T: Sample>(
+    here: &mut [T; INPUT_WIDTH],
+    up: Option<&[T; INPUT_WIDTH]>,
+    down: Option<&[T; INPUT_WIDTH]>,
+    x: usize,
+    masks: [u32; 4],
+    b: usize,
+) {
+    let [has_up, has_left, has_right, has_down] = masks.map(|m| (m >> b) & 1 != 0);
+    let mut sum = T::ZERO;
+    let mut n = 0;
+    let mut take = |v: Option<&T>| {
+        if let Some(&v) = v {
+            sum = T::add(sum, v);
+            n += 1;
+        }
+    };
+    take(up.filter(|_| has_up).and_then(|r| r.get(x)));
+    take(
+        x.checked_sub(1)
+            .filter(|_| has_left)
+            .and_then(|l| here.get(l)),
+    );
+    take(here.get(x + 1).filter(|_| has_right));
+    take(down.filter(|_| has_down).and_then(|r| r.get(x)));
+    if let (Some(slot), true) = (here.get_mut(x), n > 0) {
+        *slot = T::mean_of(sum, n);
+    }
+}
+
 /// One pass of hole filling, the reference: every invalid pixel with a valid 4-neighbour takes
 /// the mean of its valid neighbours, all read from the pixels valid before the pass. Returns the
 /// pixels filled, which are valid from then on.
@@ -761,6 +802,15 @@ fn fill_pass<T: Sample>(
             .get((y + 1) * ROW_WORDS..(y + 2) * ROW_WORDS)
             .and_then(|r| r.try_into().ok())
             .unwrap_or([0; ROW_WORDS]);
+        // The row and its neighbours as fixed-size rows (a missing neighbour row is never
+        // read: its mask bits are 0).
+        let (before, rest) = out.split_at_mut(y * INPUT_WIDTH);
+        let (here_px, after) = rest.split_at_mut(INPUT_WIDTH.min(rest.len()));
+        let Ok(here_px) = <&mut [T; INPUT_WIDTH]>::try_from(here_px) else {
+            break;
+        };
+        let up_px = before.last_chunk::<INPUT_WIDTH>();
+        let down_px = after.first_chunk::<INPUT_WIDTH>();
         // Bit b of word c is pixel x = 32 c + b: its left neighbour is bit b - 1 (bit 31 of
         // the previous word), its right neighbour bit b + 1 (bit 0 of the next word).
         let mut prev = 0u32;
@@ -783,10 +833,10 @@ fn fill_pass<T: Sample>(
             }
             let mut holes = front;
             while holes != 0 {
-                let b = holes.trailing_zeros() as usize;
+                let b = (holes.trailing_zeros() & 31) as usize;
                 holes &= holes - 1;
-                let has = [up, left, right, down].map(|m| (m >> b) & 1 != 0);
-                fill_hole(out, y * INPUT_WIDTH + 32 * c + b, has);
+                let x = 32 * c + b;
+                fill_row_hole(here_px, up_px, down_px, x, [up, left, right, down], b);
                 row_count += 1;
             }
             if let Some(slot) = valid.get_mut(y * ROW_WORDS + c) {
@@ -939,9 +989,8 @@ fn run<T: Sample>(
         && config.resample == Resample::Nearest
         && frame.encoding == DepthEncoding::Mono16Mm;
     // The same for `32FC1` frames (any sample type): nearest samples straight to the output.
-    let fast_float = fast
-        && config.resample == Resample::Nearest
-        && frame.encoding == DepthEncoding::Float32M;
+    let fast_float =
+        fast && config.resample == Resample::Nearest && frame.encoding == DepthEncoding::Float32M;
     let normalise = |d: f32| convert(d.min(config.max_depth) / config.max_depth);
     let valid_m = |m: f32| m.is_finite() && m >= config.min_valid_depth;
     for (v, row) in out.chunks_exact_mut(INPUT_WIDTH).enumerate() {
@@ -1716,6 +1765,21 @@ mod tests {
                 }
                 assert!(checked as u32 + st.out_of_view_pixels == INPUT_PIXELS as u32);
                 assert!(checked > INPUT_PIXELS / 2, "{name}: {checked}");
+            }
+        }
+    }
+
+    /// The i8 mean of 1 to 4 samples rounds half up (`floor(sum / n + 1/2)`, in exact rational
+    /// arithmetic) for every sum they can have.
+    #[test]
+    fn the_i8_mean_rounds_half_up() {
+        for n in 1..=4usize {
+            let k = n as i32;
+            for sum in -128 * k..=127 * k {
+                let want = (f64::from(sum) / f64::from(k) + 0.5)
+                    .floor()
+                    .clamp(-128.0, 127.0) as i8;
+                assert_eq!(<i8 as Sample>::mean_of(sum, n), want, "sum {sum} n {n}");
             }
         }
     }

@@ -556,6 +556,22 @@ pub(super) fn store_packed(
     let (q1, q1_rest) = r1.as_chunks_mut::<4>();
     let (q2, q2_rest) = r2.as_chunks_mut::<4>();
     let (q3, q3_rest) = r3.as_chunks_mut::<4>();
+    transpose4(p4, [q0, q1, q2, q3]);
+    let rests = [q0_rest, q1_rest, q2_rest, q3_rest];
+    for (lane, row) in rests.into_iter().enumerate() {
+        for (y, &p) in row.iter_mut().zip(p_rest) {
+            *y = (p >> (8 * lane)) as u8 as i8;
+        }
+    }
+    Ok(())
+}
+
+/// The four-channel groups of [`store_packed`]: group `g` of `p4` (channels `4g..4g + 4`,
+/// pixel `l` in byte `l` of each) to `rows[l][g]` (pixel `l`'s four channels).
+#[cfg(not(yopo_arm_dsp))]
+#[inline(always)]
+fn transpose4(p4: &[[u32; 4]], rows: [&mut [[i8; 4]]; 4]) {
+    let [q0, q1, q2, q3] = rows;
     let rows = q0
         .iter_mut()
         .zip(q1.iter_mut())
@@ -573,13 +589,77 @@ pub(super) fn store_packed(
         *y2 = bytemuck::must_cast((t01 >> 16) | (t23 & 0xffff_0000));
         *y3 = bytemuck::must_cast((u01 >> 16) | (u23 & 0xffff_0000));
     }
-    let rests = [q0_rest, q1_rest, q2_rest, q3_rest];
-    for (lane, row) in rests.into_iter().enumerate() {
-        for (y, &p) in row.iter_mut().zip(p_rest) {
-            *y = (p >> (8 * lane)) as u8 as i8;
+}
+
+/// [`transpose4`] as one `asm!` loop: per group 2 `LDRD`, the byte transpose in 12 `AND`/
+/// `BIC`/`ORR` and 4 `PKHBT`/`PKHTB`, 4 `STR` (unaligned `STR` is architectural on Armv7-M).
+#[cfg(yopo_arm_dsp)]
+#[inline(always)]
+fn transpose4(p4: &[[u32; 4]], rows: [&mut [[i8; 4]]; 4]) {
+    let [q0, q1, q2, q3] = rows;
+    let n = p4.len();
+    if n == 0 || q0.len() < n || q1.len() < n || q2.len() < n || q3.len() < n {
+        return transpose4_short(p4, [q0, q1, q2, q3]);
+    }
+    // SAFETY: the loop runs `n >= 1` times; iteration `g` reads the 16 bytes `p4[g]` (`ldrd`
+    // twice, post-incremented; `p4` is a `u32` array slice, 4-aligned as `ldrd` needs) and
+    // writes 4 bytes to each of `q0[g]`..`q3[g]` (`str` post-incremented by 4); every row
+    // holds at least `n` groups (checked above), and the five slices do not overlap (`&` and
+    // four disjoint `&mut`). Registers written are declared outputs; no stack; flags clobbered
+    // (`subs`).
+    unsafe {
+        core::arch::asm!(
+            "2:",
+            "ldrd {c0}, {c1}, [{p}], #8",
+            "ldrd {c2}, {c3}, [{p}], #8",
+            "and {t}, {c0}, #0x00ff00ff",
+            "and {u}, {c1}, #0x00ff00ff",
+            "orr {t}, {t}, {u}, lsl #8",
+            "and {c0}, {c0}, #0xff00ff00",
+            "bic {c1}, {c1}, #0x00ff00ff",
+            "orr {c1}, {c1}, {c0}, lsr #8",
+            "and {c0}, {c2}, #0x00ff00ff",
+            "and {u}, {c3}, #0x00ff00ff",
+            "orr {c0}, {c0}, {u}, lsl #8",
+            "and {c2}, {c2}, #0xff00ff00",
+            "bic {c3}, {c3}, #0x00ff00ff",
+            "orr {c3}, {c3}, {c2}, lsr #8",
+            "pkhbt {u}, {t}, {c0}, lsl #16",
+            "str {u}, [{o0}], #4",
+            "pkhbt {u}, {c1}, {c3}, lsl #16",
+            "str {u}, [{o1}], #4",
+            "pkhtb {u}, {c0}, {t}, asr #16",
+            "str {u}, [{o2}], #4",
+            "pkhtb {u}, {c3}, {c1}, asr #16",
+            "str {u}, [{o3}], #4",
+            "subs {n}, {n}, #1",
+            "bne 2b",
+            p = inout(reg) p4.as_ptr() => _,
+            o0 = inout(reg) q0.as_mut_ptr() => _,
+            o1 = inout(reg) q1.as_mut_ptr() => _,
+            o2 = inout(reg) q2.as_mut_ptr() => _,
+            o3 = inout(reg) q3.as_mut_ptr() => _,
+            n = inout(reg) n => _,
+            c0 = out(reg) _,
+            c1 = out(reg) _,
+            c2 = out(reg) _,
+            c3 = out(reg) _,
+            t = out(reg) _,
+            u = out(reg) _,
+            options(nostack),
+        );
+    }
+}
+
+/// [`transpose4`] byte by byte (on DSP targets only for rows shorter than the groups, which
+/// [`store_packed`] never passes).
+#[cfg(yopo_arm_dsp)]
+fn transpose4_short(p4: &[[u32; 4]], rows: [&mut [[i8; 4]]; 4]) {
+    for (lane, row) in rows.into_iter().enumerate() {
+        for (y, g) in row.iter_mut().zip(p4) {
+            *y = g.map(|p| (p >> (8 * lane)) as u8 as i8);
         }
     }
-    Ok(())
 }
 
 /// One output channel for 3 pixels (the last run of a 15-pixel layer): [`mac_4`]'s loop for

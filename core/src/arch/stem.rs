@@ -143,14 +143,71 @@ fn widen_row(row: &[i8], pad_left: usize, zp: i32, lay: &Layout, dst: &mut [u32]
         }
         let src = row.get(start..start + 2 * inner).unwrap_or(&[]);
         let mid = copy.get_mut(first..first + inner).unwrap_or(&mut []);
-        for (w, xs) in mid.iter_mut().zip(src.chunks_exact(2)) {
-            if let [a, b] = *xs {
-                *w = pack(a as i32 - zp, b as i32 - zp);
-            }
-        }
-        for (k, w) in copy.iter_mut().enumerate().skip(first + inner) {
+        widen_pairs(src, mid, zp);
+        // Then the word that straddles the row's end, if any, and zeros: every later word's
+        // two columns are past the row (`2k + c >= pad_left + row.len()`).
+        let zeros = (pad_left + row.len()).saturating_sub(c).div_ceil(2);
+        let zeros = zeros.clamp(first + inner, copy.len());
+        for (k, w) in copy.iter_mut().enumerate().take(zeros).skip(first + inner) {
             *w = pack(q(2 * k + c), q(2 * k + c + 1));
         }
+        copy.get_mut(zeros..).unwrap_or(&mut []).fill(0);
+    }
+}
+
+/// Word `k` of `dst` = `[src(2k) - zp, src(2k + 1) - zp]` (`src` is `2 * dst.len()` values).
+#[cfg(not(yopo_arm_dsp))]
+#[inline(always)]
+fn widen_pairs(src: &[i8], dst: &mut [u32], zp: i32) {
+    for (w, xs) in dst.iter_mut().zip(src.chunks_exact(2)) {
+        if let [a, b] = *xs {
+            *w = pack(a as i32 - zp, b as i32 - zp);
+        }
+    }
+}
+
+/// [`widen_pairs`] with one `asm!` loop for two words at a time (`LDR` of four values, two
+/// `SXTAB16` with `-zp`, `PKHBT`/`PKHTB` back into adjacent pairs, `STRD`: 8 instructions for
+/// two words); an odd last word in Rust.
+#[cfg(yopo_arm_dsp)]
+#[inline(always)]
+fn widen_pairs(src: &[i8], dst: &mut [u32], zp: i32) {
+    let (d2, d_rest) = dst.as_chunks_mut::<2>();
+    let (s4, s_rest) = src.as_chunks::<4>();
+    let n = d2.len();
+    if n > 0 && s4.len() >= n {
+        let neg_zp = ((-zp) as u16 as u32) * 0x1_0001;
+        // SAFETY: the loop runs `n >= 1` times; iteration `i` reads the 4 bytes `s4[i]`
+        // (`ldr` post-incremented; unaligned `ldr` is architectural on Armv7-M) and writes the
+        // two words `d2[i]` (`strd` post-incremented by 8; `d2` is a `u32` slice, 4-aligned as
+        // `strd` needs). `s4.len() >= n == d2.len()` is checked above; the slices do not
+        // overlap (`&` and `&mut`). Registers written are declared outputs; no stack; flags
+        // clobbered (`subs`).
+        unsafe {
+            core::arch::asm!(
+                "2:",
+                "ldr {v}, [{s}], #4",
+                "sxtab16 {e}, {off}, {v}",
+                "sxtab16 {o}, {off}, {v}, ror #8",
+                "pkhbt {v}, {e}, {o}, lsl #16",
+                "pkhtb {o}, {o}, {e}, asr #16",
+                "strd {v}, {o}, [{d}], #8",
+                "subs {n}, {n}, #1",
+                "bne 2b",
+                s = inout(reg) s4.as_ptr() => _,
+                d = inout(reg) d2.as_mut_ptr() => _,
+                n = inout(reg) n => _,
+                off = in(reg) neg_zp,
+                v = out(reg) _,
+                e = out(reg) _,
+                o = out(reg) _,
+                options(nostack),
+            );
+        }
+    }
+    // The odd last word: values `4n` and `4n + 1`.
+    if let ([w], [a, b, ..]) = (d_rest, s_rest) {
+        *w = pack(*a as i32 - zp, *b as i32 - zp);
     }
 }
 
