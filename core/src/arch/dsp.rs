@@ -1268,6 +1268,93 @@ fn im2col(
     Ok(())
 }
 
+/// The residual add's loop on DSP targets, for a ReLU or linear output of a requantization
+/// with `total_shift >= 32`: the same bytes as [`crate::nn::fast::add`]'s Rust loop (each
+/// element `out.output(ta[a].saturating_add(tb[b]))`). `false` (nothing written) for other
+/// requantizations or unequal lengths.
+///
+/// The requantization without the 64-bit product: with `e = total_shift - 32 >= 1`,
+/// `floor((s * M + 2^(total_shift - 1)) / 2^32) = floor(s * M / 2^32) + 2^(e - 1)`, which is
+/// `SMMLA` with `2^(e - 1)` as the accumulator, then `ASR #e`; with `e = 0` it is `SMMLAR` (the
+/// rounding high word) with 0.
+/// The clamp is the fused blocks' `USAT #8` / `SSAT #9`, add the zero point, `SSAT #8`.
+/// 15 instructions per element.
+#[cfg(yopo_arm_dsp)]
+pub fn add(
+    ta: &[i32; 256],
+    tb: &[i32; 256],
+    out: &Requant,
+    a: &[i8],
+    b: &[i8],
+    output: &mut [i8],
+) -> bool {
+    let n = output.len();
+    if n == 0 || a.len() != n || b.len() != n || out.total_shift < 32 || out.bias != 0 {
+        return false;
+    }
+    let relu = match out.clamp().activation() {
+        Activation::Relu => true,
+        Activation::Linear => false,
+        Activation::Other => return false,
+    };
+    // Both tables in one, `tb` 1024 bytes after `ta`.
+    let mut table = [0i32; 512];
+    let (t0, t1) = table.split_at_mut(256);
+    t0.copy_from_slice(ta);
+    t1.copy_from_slice(tb);
+    let e = out.total_shift - 32;
+    let r = if e == 0 { 0 } else { 1i32 << (e - 1) };
+    macro_rules! add_loop {
+        ($sat:literal, $bits:literal, $scale:literal) => {
+            // SAFETY: the loop runs `n >= 1` times; iteration `i` reads `a[i]` and `b[i]`
+            // (`ldrb` post-incremented; `a.len() == b.len() == n`, checked) and the table words
+            // `table[a[i] as u8]` and `table[256 + b[i] as u8]` (byte indices, so below 512:
+            // the table is 512 words), and writes `output[i]` (`strb` post-incremented;
+            // `output.len() == n`). The slices do not overlap (`&` and `&mut`). Registers
+            // written are declared outputs; no stack; flags clobbered (`subs`, the sticky Q
+            // flag of `QADD`/`SSAT`/`USAT`).
+            unsafe {
+                core::arch::asm!(
+                    "2:",
+                    "ldrb {x}, [{pa}], #1",
+                    "ldrb {y}, [{pb}], #1",
+                    "ldr {x}, [{t}, {x}, lsl #2]",
+                    "add {y}, {t}, {y}, lsl #2",
+                    "ldr {y}, [{y}, #1024]",
+                    "qadd {x}, {x}, {y}",
+                    $scale,
+                    "asr {x}, {x}, {e}",
+                    concat!($sat, " {x}, ", $bits, ", {x}"),
+                    "add {x}, {x}, {zp}",
+                    "ssat {x}, #8, {x}",
+                    "strb {x}, [{po}], #1",
+                    "subs {n}, {n}, #1",
+                    "bne 2b",
+                    pa = inout(reg) a.as_ptr() => _,
+                    pb = inout(reg) b.as_ptr() => _,
+                    po = inout(reg) output.as_mut_ptr() => _,
+                    n = inout(reg) n => _,
+                    t = in(reg) table.as_ptr(),
+                    m = in(reg) out.multiplier,
+                    r = in(reg) r,
+                    e = in(reg) e,
+                    zp = in(reg) out.out_zp,
+                    x = out(reg) _,
+                    y = out(reg) _,
+                    options(nostack),
+                );
+            }
+        };
+    }
+    match (relu, e == 0) {
+        (true, false) => add_loop!("usat", "#8", "smmla {x}, {x}, {m}, {r}"),
+        (true, true) => add_loop!("usat", "#8", "smmlar {x}, {x}, {m}, {r}"),
+        (false, false) => add_loop!("ssat", "#9", "smmla {x}, {x}, {m}, {r}"),
+        (false, true) => add_loop!("ssat", "#9", "smmlar {x}, {x}, {m}, {r}"),
+    }
+    true
+}
+
 /// DSP 2-D convolution; same contract and same output bytes as
 /// [`crate::nn::reference::conv2d`]. Returns [`KernelError::Shape`] also when the window is
 /// deeper than [`MAX_DEPTH`] (see [`supports`]).

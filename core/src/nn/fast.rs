@@ -266,6 +266,10 @@ pub fn add(q: &AddQuant, a: &[i8], b: &[i8], output: &mut [i8]) -> Result<(), Ke
     if crate::arch::x86::add(&ta, &tb, &out, a, b, output) {
         return Ok(());
     }
+    #[cfg(yopo_arm_dsp)]
+    if crate::arch::dsp::add(&ta, &tb, &out, a, b, output) {
+        return Ok(());
+    }
     for ((o, &x), &y) in output.iter_mut().zip(a).zip(b) {
         *o = out.output(at(&ta, x).saturating_add(at(&tb, y)));
     }
