@@ -24,7 +24,7 @@ use yopo_core::arch::{dsp, insn, stem, DSP_ENABLED};
 use yopo_core::blob::Model;
 use yopo_core::nn::exec::Kernels;
 use yopo_core::nn::graph::{ChannelParams, I32Table, Op, ParamTable};
-use yopo_core::nn::reference::{ConvGeometry, ConvQuant, KernelError, SideOperand};
+use yopo_core::nn::reference::{AddQuant, ConvGeometry, ConvQuant, KernelError, SideOperand};
 use yopo_core::nn::requantize::{SHIFT_MAX, SHIFT_MIN};
 use yopo_core::nn::{fast, reference};
 use yopo_fw::board::{self, Counter};
@@ -37,6 +37,8 @@ static BLOB: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/kernels.blob"));
 const RANDOM_CASES: usize = 600;
 /// Random operand triples of part 1.
 const INSN_CASES: usize = 20_000;
+/// Random residual adds checked against the reference.
+const ADD_CASES: usize = 300;
 
 const ACT: usize = 64 * 1024;
 const WTS: usize = 64 * 1024;
@@ -204,6 +206,60 @@ fn compare(
 }
 
 /// Part 2: random shapes. Returns `(cases, failures)`.
+/// Random residual adds: `fast::add` (on the M7 the DSP loop where it applies: ReLU and linear
+/// clamps, `total_shift >= 32`, including its `SMMLAR` case `total_shift = 32`) against
+/// `reference::add`, byte for byte. Zero points at the ends and inside, the multipliers and
+/// shifts of TFLite adds and beyond, other clamps (the portable loop), lengths 1 to 4096.
+/// Returns the mismatching cases.
+fn random_adds(ops: &mut Operands, out: &mut Outputs, rng: &mut Rng) -> usize {
+    let mut bad = 0;
+    for case in 0..ADD_CASES {
+        let n = rng.usize(1, 4096);
+        let (Some(a), Some(b)) = (ops.input.get_mut(..n), ops.weights.get_mut(..n)) else {
+            return ADD_CASES;
+        };
+        rng.fill(a, -128);
+        rng.fill(b, -128);
+        let out_zp = rng.zp();
+        let (act_min, act_max) = match case % 3 {
+            0 => (out_zp, 127),
+            1 => (-128, 127),
+            _ => {
+                let lo = rng.range(-128, 100) as i32;
+                (lo, rng.range(lo as i64, 127) as i32)
+            }
+        };
+        let mult = |rng: &mut Rng| rng.range(1 << 30, i32::MAX as i64) as i32;
+        let out_shift = match case % 5 {
+            0 => -1, // total_shift 32
+            1 => 0,  // total_shift 31: the portable loop
+            _ => rng.range(-30, -2) as i32,
+        };
+        let q = AddQuant {
+            a_zp: rng.zp(),
+            b_zp: rng.zp(),
+            out_zp,
+            a: (mult(rng), rng.range(-12, 0) as i32),
+            b: (mult(rng), rng.range(-12, 0) as i32),
+            out: (mult(rng), out_shift),
+            act_min,
+            act_max,
+        };
+        let (Some(r), Some(d)) = (out.reference.get_mut(..n), out.dsp.get_mut(..n)) else {
+            return ADD_CASES;
+        };
+        let (a, b): (&[i8], &[i8]) = (a, b);
+        let same = reference::add(&q, a, b, r).is_ok() && fast::add(&q, a, b, d).is_ok() && r == d;
+        if !same {
+            bad += 1;
+            if bad <= 3 {
+                hprintln!("MISMATCH add case {}: {:?}, {} elements", case, q, n);
+            }
+        }
+    }
+    bad
+}
+
 fn random_shapes(
     counter: &Counter,
     ops: &mut Operands,
@@ -558,12 +614,19 @@ fn main() -> ! {
         insn_bad
     );
     let (_, shapes_bad) = random_shapes(&counter, ops, out, &mut rng);
+    let adds_bad = random_adds(ops, out, &mut rng);
+    hprintln!("random adds: {} cases, {} failures", ADD_CASES, adds_bad);
     let layers_bad = model_layers(&counter, ops, out, &mut rng);
-    let ok = DSP_ENABLED && insn_bad == 0 && shapes_bad == 0 && layers_bad == 0;
+    let ok = DSP_ENABLED && insn_bad == 0 && shapes_bad == 0 && adds_bad == 0 && layers_bad == 0;
     hprintln!(
         "FW kernels_random_shapes {} {}",
         RANDOM_CASES,
         if shapes_bad == 0 { "equal" } else { "MISMATCH" }
+    );
+    hprintln!(
+        "FW kernels_random_adds {} {}",
+        ADD_CASES,
+        if adds_bad == 0 { "equal" } else { "MISMATCH" }
     );
     hprintln!("kernels: {}", if ok { "PASS" } else { "FAIL" });
     board::exit(ok)
