@@ -1080,26 +1080,31 @@ fn widen_groups_checked(src: &[[i8; 4]], dst: &mut [u32], stride: usize, neg_zp:
     }
 }
 
-/// The first input pixel (`iy * in_w + ix`) of the windows of output pixels `pixel` to
-/// `pixel + 3` where all four lie wholly inside the input (no padded tap), else `None`.
+/// The first input pixel (`iy * in_w + ix`) of output pixel `pixel`'s window where it lies
+/// wholly inside the input (no padded tap), else `None`.
 #[inline(always)]
-fn inner_windows(g: &ConvGeometry, pixel: usize) -> Option<[usize; MAX_LANES]> {
-    let mut firsts = [0; MAX_LANES];
-    for (lane, f) in firsts.iter_mut().enumerate() {
-        let p = pixel + lane;
-        let (oy, ox) = (p / g.out_w, p % g.out_w);
-        let iy = (oy * g.stride).checked_sub(g.pad_top)?;
-        let ix = (ox * g.stride).checked_sub(g.pad_left)?;
-        if iy + g.kernel_h > g.in_h || ix + g.kernel_w > g.in_w {
-            return None;
-        }
-        *f = iy * g.in_w + ix;
+fn inner_window(g: &ConvGeometry, pixel: usize) -> Option<usize> {
+    let (oy, ox) = (pixel / g.out_w, pixel % g.out_w);
+    let iy = (oy * g.stride).checked_sub(g.pad_top)?;
+    let ix = (ox * g.stride).checked_sub(g.pad_left)?;
+    if iy + g.kernel_h > g.in_h || ix + g.kernel_w > g.in_w {
+        return None;
     }
-    Some(firsts)
+    Some(iy * g.in_w + ix)
+}
+
+/// Zeros lane `lane` of a four-lane buffer: both words of every group.
+#[inline(always)]
+fn zero_lane(buf: &mut [u32], lane: usize) {
+    for group in buf.chunks_exact_mut(2 * MAX_LANES) {
+        if let Some(pair) = group.get_mut(2 * lane..2 * lane + 2) {
+            pair.fill(0);
+        }
+    }
 }
 
 /// Writes the `x - zp` window of an output pixel whose taps all lie inside the input
-/// (`first`: its first input pixel, from [`inner_windows`]) into lane `lane` of a four-lane
+/// (`first`: its first input pixel, from [`inner_window`]) into lane `lane` of a four-lane
 /// buffer, for `in_c % 4 == 0`: `kernel_h` spans of `kernel_w * in_c` contiguous values,
 /// `in_w * in_c` apart, widened group by group. It writes every word of the lane's `depth / 4`
 /// groups; the depth padding of a depth of `8n + 4` (the second half of the last block) is
@@ -1429,16 +1434,20 @@ pub fn conv2d(
         // 1. im2col of the main (and side) operand for `lanes` pixels.
         let used = (main_pad + side_pad) * lanes / 2;
         let region = buf.get_mut(..used).ok_or(KernelError::Shape)?;
-        let inner = match (lanes, inner_ok) {
-            (MAX_LANES, true) => inner_windows(g, pixel),
-            _ => None,
-        };
         let (main_buf, side_buf) = region
             .split_at_mut_checked(main_pad * lanes / 2)
             .ok_or(KernelError::Shape)?;
-        if let Some(firsts) = inner {
-            for (lane, first) in firsts.into_iter().enumerate() {
-                widen_window(g, &main, first, lane, main_buf)?;
+        if lanes == MAX_LANES && inner_ok {
+            // Pixels whose windows lie inside the input widen whole rows; the others (at the
+            // image's border) zero their lane and gather their taps.
+            for lane in 0..MAX_LANES {
+                match inner_window(g, pixel + lane) {
+                    Some(first) => widen_window(g, &main, first, lane, main_buf)?,
+                    None => {
+                        zero_lane(main_buf, lane);
+                        im2col(g, &main, pixel + lane, lane, lanes, main_buf)?;
+                    }
+                }
             }
         } else {
             main_buf.fill(0);
