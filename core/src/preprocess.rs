@@ -1816,11 +1816,14 @@ mod tests {
                 f.big_endian = be;
                 let cfg = PreprocessConfig::UPSTREAM;
                 let fast = Preprocessor::new(r, cfg, Q).unwrap();
-                let (mut a, mut b) = (vec![0i8; INPUT_PIXELS], vec![0i8; INPUT_PIXELS]);
-                let sa = fast.run(&f, &mut a).unwrap();
-                let sb = fast.reference().run(&f, &mut b).unwrap();
-                assert_eq!(sa, sb, "camera {i} be {be}");
-                assert_eq!(a, b, "camera {i} be {be}");
+                // The one-loop row against the general path, statistics and every byte.
+                let same_i8 = |f: &DepthFrame<'_>, what: &str| {
+                    let (mut a, mut b) = (vec![0i8; INPUT_PIXELS], vec![0i8; INPUT_PIXELS]);
+                    let sa = fast.run(f, &mut a).unwrap();
+                    let sb = fast.reference().run(f, &mut b).unwrap();
+                    assert_eq!((sa, a), (sb, b), "{what} camera {i} be {be}");
+                };
+                same_i8(&f, "16UC1");
                 // `32FC1`: holes (0, NaN, infinities), too-near and far values, both sample
                 // types.
                 let data: Vec<u8> = (0..n)
@@ -1842,10 +1845,7 @@ mod tests {
                     .collect();
                 let mut f = frame(cam.width, cam.height, DepthEncoding::Float32M, &data);
                 f.big_endian = be;
-                let sa = fast.run(&f, &mut a).unwrap();
-                let sb = fast.reference().run(&f, &mut b).unwrap();
-                assert_eq!(sa, sb, "32FC1 camera {i} be {be}");
-                assert_eq!(a, b, "32FC1 camera {i} be {be}");
+                same_i8(&f, "32FC1");
                 let (mut fa, mut fb) = (vec![0f32; INPUT_PIXELS], vec![0f32; INPUT_PIXELS]);
                 let sa = run(&f, &r, &cfg, None, true, &mut fa, |d| d, || {}).unwrap();
                 let sb = run(&f, &r, &cfg, None, false, &mut fb, |d| d, || {}).unwrap();
