@@ -70,7 +70,7 @@ use super::insn::{smlad, sxtb16, sxtb16_ror8};
 use crate::nn::fast::clip;
 use crate::nn::graph::{ChannelParams, I32Table, ParamTable};
 use crate::nn::reference::{conv_output, ConvGeometry, ConvQuant, KernelError, SideOperand};
-use crate::nn::requantize::{max_abs_acc, Activation, OutputClamp, Requant, Rescale};
+use crate::nn::requantize::{max_abs_acc, OutputClamp, Requant, Rescale};
 
 /// Largest im2col depth per output pixel this kernel accepts: main plus side depth
 /// (`kernel_h * kernel_w * in_c`), each rounded up to a multiple of 8. 4608 = 3 x 3 x 512,
@@ -250,25 +250,37 @@ macro_rules! mac_group {
     };
 }
 
-/// The multiply-accumulate loop of [`mac_4`], [`mac_3`] and [`pack_channels_asm`]: `{n} >= 1`
-/// iterations of 8 depth values (two [`mac_group!`]s) for the pixels whose accumulators are
-/// named.
+/// The multiply-accumulate loop of [`mac_4`], [`mac_3`] and [`pack_channels_asm`] over `{n}`
+/// blocks of 8 depth values for the pixels whose accumulators are named: the loop body takes
+/// two blocks (four [`mac_group!`]s), so `SUBS`/`BNE` cost 2 instructions per 16 values; an
+/// odd block runs first. `LSRS` halves the count and moves the odd bit into the carry; no
+/// instruction of the groups sets the flags, so `BEQ` after the odd block still sees the
+/// halved count (zero: the loop is skipped). 3 instructions per call.
 #[cfg(yopo_arm_dsp)]
 macro_rules! mac_loop {
     ($($a:literal),+) => {
         concat!(
+            "lsrs {n}, {n}, #1\n",
+            "bcc 3f\n",
+            mac_group!($($a),+),
+            mac_group!($($a),+),
+            "3:\n",
+            "beq 4f\n",
             "2:\n",
             mac_group!($($a),+),
             mac_group!($($a),+),
+            mac_group!($($a),+),
+            mac_group!($($a),+),
             "subs {n}, {n}, #1\n",
-            "bne 2b\n"
+            "bne 2b\n",
+            "4:\n"
         )
     };
 }
 
-/// One output channel for 4 pixels: the hot loop as one `asm!` block, 32 MACs in 32
-/// instructions per iteration (per 8 depth values: 2 x [`LDR` weights, 2 `SXTB16`,
-/// 4 `LDRD` of the four pixels' groups, 8 `SMLAD`], `SUBS`, `BNE`).
+/// One output channel for 4 pixels: the hot loop as one `asm!` block ([`mac_loop!`]), 64
+/// MACs in 62 instructions per iteration (per 4 depth values: `LDR` of the weights, 2
+/// `SXTB16`, 4 `LDRD` of the four pixels' groups, 8 `SMLAD`; then `SUBS`, `BNE`).
 #[cfg(yopo_arm_dsp)]
 #[inline(always)]
 fn mac_4(x: &Prepared<'_>, w: &[i8]) -> [i32; 4] {
@@ -282,14 +294,15 @@ fn mac_4(x: &Prepared<'_>, w: &[i8]) -> [i32; 4] {
     let mut acc = [0i32; 4];
     if n > 0 {
         let [mut a0, mut a1, mut a2, mut a3] = acc;
-        // SAFETY: the loop runs `n >= 1` times (`subs`/`bne` on a nonzero count). Each
-        // iteration reads 8 bytes through `wp` (`ldr` post-incremented by 4, twice; unaligned
+        // SAFETY: `mac_loop!` runs `n >= 1` blocks (the odd one, then `n / 2` iterations of
+        // two; `subs`/`bne` on a nonzero count, skipped when it is zero). Each
+        // block reads 8 bytes through `wp` (`ldr` post-incremented by 4, twice; unaligned
         // `ldr` is architectural on Armv7-M) and 64 bytes through `xp` (`ldrd` post-
         // incremented by 8, eight times; `xp` is 4-aligned as a `u32` slice, which `ldrd`
         // needs). So it reads exactly `n * 8` bytes of `w8` (n chunks of 8 `i8`) and `n * 64`
         // bytes of `xb` (n chunks of 16 `u32`), both in bounds, and writes no memory. The
         // pointer, count and temporary registers are declared as clobbered outputs; the
-        // stack is not used; the flags are clobbered (`subs`), which is the default.
+        // stack is not used; the flags are clobbered (`lsrs`, `subs`), which is the default.
         unsafe {
             core::arch::asm!(
                 mac_loop!("a0", "a1", "a2", "a3"),
@@ -340,24 +353,25 @@ impl Requants<'_> {
 /// [`Rescale::packed4`] of one [`Requants::Lanes`] record: pixel `l` with its own offset.
 #[cfg(not(yopo_arm_dsp))]
 #[inline(always)]
-fn lanes_packed4<const RELU: bool>(rec: &[u32; 10], acc: [i32; 4]) -> u32 {
+fn lanes_packed4(rec: &[u32; 10], acc: [i32; 4]) -> u32 {
     let [o0l, o0h, o1l, o1h, o2l, o2h, o3l, o3h, m, sz] = *rec;
     let offsets = [[o0l, o0h], [o1l, o1h], [o2l, o2h], [o3l, o3h]];
     let mut packed = 0;
     for (l, ([lo, hi], a)) in offsets.into_iter().zip(acc).enumerate() {
         let r = Rescale::from_words([lo, hi, m, sz]);
-        packed |= (r.packed4::<RELU>([a; 4]) & 0xFF) << (8 * l);
+        packed |= (r.packed4([a; 4]) & 0xFF) << (8 * l);
     }
     packed
 }
 
-/// Every output channel of a run of four pixels of a ReLU (`RELU`) or linear layer, whose
-/// depth is `8n` (`FOUR` false) or `8n + 4` and whose channels all folded: channel `c`'s four
+/// Every output channel of a run of four pixels of a layer with the full int8 clamp
+/// ([`OutputClamp::is_full`]), whose depth is `8n` (`FOUR` false) or `8n + 4` and whose
+/// channels all folded: channel `c`'s four
 /// int8 outputs packed little-endian into `packed[c]` ([`Rescale::packed4`]). `weights` are
 /// the channels' `depth` weights back to back (OHWI); `packed` and `table` are `out_c` long.
 /// On DSP targets one `asm!` block for all channels ([`pack_channels_asm`]).
 #[inline(always)]
-fn pack_channels<const RELU: bool, const FOUR: bool>(
+fn pack_channels<const FOUR: bool>(
     x: &Prepared<'_>,
     weights: &[i8],
     depth: usize,
@@ -367,15 +381,14 @@ fn pack_channels<const RELU: bool, const FOUR: bool>(
     // The callers route only shapes the block takes (a depth of at least 8, tables of
     // `out_c`); anything else is a shape error, not a slower path.
     #[cfg(yopo_arm_dsp)]
-    return pack_channels_asm::<RELU, FOUR>(x, weights, depth, table, packed)
-        .ok_or(KernelError::Shape);
+    return pack_channels_asm::<FOUR>(x, weights, depth, table, packed).ok_or(KernelError::Shape);
     #[cfg(not(yopo_arm_dsp))]
-    pack_channels_rust::<RELU>(x, weights, depth, table, packed)
+    pack_channels_rust(x, weights, depth, table, packed)
 }
 
 /// [`pack_channels`] in Rust, with the instruction models (the host's path).
 #[cfg(not(yopo_arm_dsp))]
-fn pack_channels_rust<const RELU: bool>(
+fn pack_channels_rust(
     x: &Prepared<'_>,
     weights: &[i8],
     depth: usize,
@@ -389,12 +402,12 @@ fn pack_channels_rust<const RELU: bool>(
     match table {
         Requants::Folded(t) => {
             for ((p, wc), r) in channels.zip(t) {
-                *p = r.packed4::<RELU>(mac_4(x, wc));
+                *p = r.packed4(mac_4(x, wc));
             }
         }
         Requants::Lanes(t) => {
             for ((p, wc), rec) in channels.zip(t) {
-                *p = lanes_packed4::<RELU>(rec, mac_4(x, wc));
+                *p = lanes_packed4(rec, mac_4(x, wc));
             }
         }
     }
@@ -409,7 +422,7 @@ fn pack_channels_rust<const RELU: bool>(
 /// only. `None` (nothing written) where the shapes do not fit.
 #[cfg(yopo_arm_dsp)]
 #[inline(always)]
-fn pack_channels_asm<const RELU: bool, const FOUR: bool>(
+fn pack_channels_asm<const FOUR: bool>(
     x: &Prepared<'_>,
     weights: &[i8],
     depth: usize,
@@ -444,11 +457,11 @@ fn pack_channels_asm<const RELU: bool, const FOUR: bool>(
         Requants::Lanes(t) => t.as_ptr().cast::<u32>(),
     };
     macro_rules! fused {
-        ($sat:literal, $bits:literal, $tail:expr, $requant:expr, $step:literal) => {
+        ($tail:expr, $requant:expr, $step:literal) => {
             // SAFETY: the outer loop runs once per channel, `out_c >= 1` times: it stops when
             // `op`, advanced by one word per channel from `packed`'s start, reaches `end =
             // packed + out_c` (checked nonzero above). Channel `c`'s inner loop is `mac_4`'s
-            // (its SAFETY comment): `n >= 1` iterations from the buffer's start (reloaded from
+            // (its SAFETY comment): `n >= 1` blocks from the buffer's start (reloaded from
             // the stack per channel) read `n * 64` bytes of `x.blocks` (`n` blocks, checked),
             // and `n * 8` bytes through `wp`; with `FOUR` one more group reads 4 bytes through
             // `wp` and the first 32 bytes of `x.tail` (checked present; the block right after
@@ -460,7 +473,7 @@ fn pack_channels_asm<const RELU: bool, const FOUR: bool>(
             // 4-aligned, as `ldrd` needs; `table.len() == out_c`, checked). The only stores
             // are `packed[c]` (`str` post-incremented from `packed`'s start, `out_c` words)
             // and the block's own 16 bytes below `sp`, which it pops before it ends. Every
-            // register written is a declared output; flags clobbered (`subs`, `cmp`, the
+            // register written is a declared output; flags clobbered (`lsrs`, `subs`, `cmp`, the
             // sticky Q flag).
             unsafe {
                 core::arch::asm!(
@@ -500,37 +513,18 @@ fn pack_channels_asm<const RELU: bool, const FOUR: bool>(
             }
         };
     }
-    macro_rules! folded {
-        ($sat:literal, $bits:literal) => {
-            requant4_tail!($sat, $bits, "xp", "we", "w", "xe", "xo")
-        };
-    }
-    macro_rules! per_lane {
-        ($sat:literal, $bits:literal) => {
-            requant4_tail_at!(
-                $sat, $bits, "xp", "we", "w", "xe", "xo", "#32", "#0", "#8", "#16", "#24"
-            )
-        };
-    }
-    match (RELU, FOUR, lanes) {
-        (true, false, false) => fused!("usat", "#8", "", folded!("usat", "#8"), "16"),
-        (true, true, _) => fused!(
-            "usat",
-            "#8",
+    match (FOUR, lanes) {
+        (false, false) => fused!("", requant4_tail!("xp", "we", "w", "xe", "xo"), "16"),
+        (true, _) => fused!(
             mac_group!("a0", "a1", "a2", "a3"),
-            folded!("usat", "#8"),
+            requant4_tail!("xp", "we", "w", "xe", "xo"),
             "16"
         ),
-        (false, false, false) => fused!("ssat", "#9", "", folded!("ssat", "#9"), "16"),
-        (false, true, _) => fused!(
-            "ssat",
-            "#9",
-            mac_group!("a0", "a1", "a2", "a3"),
-            folded!("ssat", "#9"),
-            "16"
+        (false, true) => fused!(
+            "",
+            requant4_tail_at!("xp", "we", "w", "xe", "xo", "#32", "#0", "#8", "#16", "#24"),
+            "40"
         ),
-        (true, false, true) => fused!("usat", "#8", "", per_lane!("usat", "#8"), "40"),
-        (false, false, true) => fused!("ssat", "#9", "", per_lane!("ssat", "#9"), "40"),
     }
     Some(())
 }
@@ -675,10 +669,10 @@ fn mac_3(x: &[u32], w: &[i8]) -> [i32; 3] {
     };
     let [mut a0, mut a1, mut a2] = [0i32; 3];
     if n > 0 {
-        // SAFETY: as `mac_4`'s loop with three pixels: `n >= 1` iterations read exactly
+        // SAFETY: as `mac_4`'s loop with three pixels: `n >= 1` blocks read exactly
         // `n * 8` bytes of `w8` through `wp` and `n * 48` bytes (12 words) of `xb` (`n`
         // chunks of 12 `u32`, checked above) through `xp` (`ldrd`, 4-aligned), and write no
-        // memory; no stack; flags clobbered (`subs`).
+        // memory; no stack; flags clobbered (`lsrs`, `subs`).
         unsafe {
             core::arch::asm!(
                 mac_loop!("a0", "a1", "a2"),
@@ -839,23 +833,22 @@ fn channels<const L: usize>(
     let x = Prepared::new(main_buf, depth);
     // The fused blocks take a depth of at least 8 ([`pack_channels`]).
     if let (MAX_LANES, Outputs::Folded(table, clamp), true) = (L, rq, depth >= 8) {
-        let fused = match (clamp.activation(), depth % 8) {
-            (Activation::Relu, 0) => channels_fused::<true, false>,
-            (Activation::Relu, 4) => channels_fused::<true, true>,
-            (Activation::Linear, 0) => channels_fused::<false, false>,
-            (Activation::Linear, 4) => channels_fused::<false, true>,
-            _ => return channels_rust::<L>(&x, weights, depth, rq, out_c, out),
-        };
-        return fused(&x, weights, depth, table, out_c, out, packed);
+        if clamp.is_full() {
+            match depth % 8 {
+                0 => return channels_fused::<false>(&x, weights, depth, table, out_c, out, packed),
+                4 => return channels_fused::<true>(&x, weights, depth, table, out_c, out, packed),
+                _ => {}
+            }
+        }
     }
     channels_rust::<L>(&x, weights, depth, rq, out_c, out)
 }
 
-/// [`channels`] for four pixels of a ReLU (`RELU`) or linear layer of depth `8n` (`FOUR`
-/// false) or `8n + 4` with every channel folded: [`pack_channels`] into `buf`, then
+/// [`channels`] for four pixels of a layer with the full int8 clamp and a depth of `8n`
+/// (`FOUR` false) or `8n + 4`, every channel folded: [`pack_channels`] into `buf`, then
 /// [`store_packed`].
 #[inline(always)]
-fn channels_fused<const RELU: bool, const FOUR: bool>(
+fn channels_fused<const FOUR: bool>(
     x: &Prepared<'_>,
     weights: &[i8],
     depth: usize,
@@ -866,7 +859,7 @@ fn channels_fused<const RELU: bool, const FOUR: bool>(
 ) -> Result<(), KernelError> {
     let packed = buf.get_mut(..out_c).ok_or(KernelError::Shape)?;
     let table = table.get(..out_c).ok_or(KernelError::Shape)?;
-    pack_channels::<RELU, FOUR>(x, weights, depth, Requants::Folded(table), packed)?;
+    pack_channels::<FOUR>(x, weights, depth, Requants::Folded(table), packed)?;
     store_packed(packed, out, out_c)
 }
 
@@ -894,8 +887,8 @@ fn channels_rust<const L: usize>(
 }
 
 /// [`channels`] for a split convolution: main and side accumulators, one rounding
-/// ([`conv_output`] with the side part). Runs of four pixels of a ReLU or linear layer of
-/// depth `8n` whose channels all folded ([`Requant::fold_pair`]) take
+/// ([`conv_output`] with the side part). Runs of four pixels of a layer with the full int8
+/// clamp and a depth of `8n` whose channels all folded ([`Requant::fold_pair`]) take
 /// [`channels_side_fused`].
 #[allow(clippy::too_many_arguments)]
 fn channels_side<const L: usize>(
@@ -913,14 +906,9 @@ fn channels_side<const L: usize>(
     let x = Prepared::new(main_buf, depth);
     let sx = Prepared::new(side.buf, side.depth);
     if let (MAX_LANES, Outputs::Folded(table, clamp), 0, true) = (L, rq, depth % 8, depth >= 8) {
-        let relu = match clamp.activation() {
-            Activation::Relu => Some(true),
-            Activation::Linear => Some(false),
-            Activation::Other => None,
-        };
-        if let Some(relu) = relu {
+        if clamp.is_full() {
             let (w, d) = (weights, depth);
-            return channels_side_fused(&x, w, d, side, &sx, table, relu, out_c, out, packed);
+            return channels_side_fused(&x, w, d, side, &sx, table, out_c, out, packed);
         }
     }
     let mut rows = rows::<L>(out, out_c);
@@ -943,7 +931,7 @@ fn channels_side<const L: usize>(
 /// Channels per [`Requants::Lanes`] batch of [`channels_side_fused`] (2.5 KiB of stack).
 const SIDE_BATCH: usize = 64;
 
-/// [`channels_side`] for four pixels of a ReLU (`relu`) or linear layer with every channel
+/// [`channels_side`] for four pixels of a layer with the full int8 clamp, every channel
 /// folded: per batch of [`SIDE_BATCH`] channels the side accumulators ([`mac`]) become the
 /// pixels' offsets of a [`Requants::Lanes`] record, then [`pack_channels`] runs the main
 /// part with them; [`store_packed`] stores all channels.
@@ -955,7 +943,6 @@ fn channels_side_fused(
     side: SideRun<'_>,
     sx: &Prepared<'_>,
     table: &[Rescale],
-    relu: bool,
     out_c: usize,
     out: &mut [i8],
     buf: &mut [u32; RESCALE_MAX],
@@ -989,12 +976,7 @@ fn channels_side_fused(
                 sz,
             ];
         }
-        let recs = Requants::Lanes(recs);
-        if relu {
-            pack_channels::<true, false>(x, wm, depth, recs, p)?;
-        } else {
-            pack_channels::<false, false>(x, wm, depth, recs, p)?;
-        }
+        pack_channels::<false>(x, wm, depth, Requants::Lanes(recs), p)?;
     }
     store_packed(packed, out, out_c)
 }
@@ -1297,6 +1279,7 @@ pub fn add(
     if n == 0 || a.len() != n || b.len() != n || out.total_shift < 32 || out.bias != 0 {
         return false;
     }
+    use crate::nn::requantize::Activation;
     let relu = match out.clamp().activation() {
         Activation::Relu => true,
         Activation::Linear => false,

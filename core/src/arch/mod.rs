@@ -42,20 +42,19 @@
 
 /// The `asm!` text of the Arm kernels' fused blocks, shared by [`dsp`] and [`stem`].
 ///
-/// `requant4_tail!(sat, bits, rq, m, sz, lo, hi)` requantizes the four accumulators `{a0}`..
-/// `{a3}` of one channel into four int8 bytes packed in `{a0}`: `{rq}` points to the
-/// channel's [`crate::nn::requantize::Rescale`], `m`, `sz`, `lo`, `hi` name scratch registers
-/// of the block. Per pixel: `LDRD` of the offset, `SMLAL`, `ASR` by the shift byte, `USAT #8`
-/// (`sat = "usat", bits = "#8"`: ReLU) or `SSAT #9` (`"ssat", "#9"`: linear), `ADD` of the
-/// zero point (`ASR #8` of the shift word), `SSAT #8`, `BFI` (28 instructions for the four,
-/// after one `LDRD` of the multiplier and shift word). Its Rust model is
-/// [`crate::nn::requantize::Rescale::packed4`].
+/// `requant4_tail!(rq, m, sz, lo, hi)` requantizes the four accumulators `{a0}`..`{a3}` of
+/// one channel into four int8 bytes packed in `{a0}`: `{rq}` points to the channel's
+/// [`crate::nn::requantize::Rescale`] (whose offset carries the bias, the rounding and the
+/// output zero point), `m`, `sz`, `lo`, `hi` name scratch registers of the block. Per pixel:
+/// `LDRD` of the offset, `SMLAL`, `ASR` by the shift word, `SSAT #8` (the full int8 clamp),
+/// `BFI` (19 instructions for the four, after one `LDRD` of the multiplier and shift word).
+/// Its Rust model is [`crate::nn::requantize::Rescale::packed4`].
 // (rustfmt would put every piece of these `concat!`s on its own line.)
 #[cfg(yopo_arm_dsp)]
 #[rustfmt::skip]
 macro_rules! requant4_tail {
-    ($sat:literal, $bits:literal, $rq:literal, $m:literal, $sz:literal, $lo:literal, $hi:literal) => {
-        requant4_tail_at!($sat, $bits, $rq, $m, $sz, $lo, $hi, "#8", "#0", "#0", "#0", "#0")
+    ($rq:literal, $m:literal, $sz:literal, $lo:literal, $hi:literal) => {
+        requant4_tail_at!($rq, $m, $sz, $lo, $hi, "#8", "#0", "#0", "#0", "#0")
     };
 }
 
@@ -65,15 +64,15 @@ macro_rules! requant4_tail {
 #[cfg(yopo_arm_dsp)]
 #[rustfmt::skip]
 macro_rules! requant4_tail_at {
-    ($sat:literal, $bits:literal, $rq:literal, $m:literal, $sz:literal, $lo:literal, $hi:literal,
+    ($rq:literal, $m:literal, $sz:literal, $lo:literal, $hi:literal,
      $moff:literal, $o0:literal, $o1:literal, $o2:literal, $o3:literal) => {
         concat!(
             "ldrd {", $m, "}, {", $sz, "}, [{", $rq, "}, ", $moff, "]\n",
-            requant4_lane!("a0", $o0, $sat, $bits, $rq, $m, $sz, $lo, $hi),
+            requant4_lane!("a0", $o0, $rq, $m, $sz, $lo, $hi),
             "ssat {a0}, #8, {", $hi, "}\n",
-            requant4_insert!("a1", "#8", $o1, $sat, $bits, $rq, $m, $sz, $lo, $hi),
-            requant4_insert!("a2", "#16", $o2, $sat, $bits, $rq, $m, $sz, $lo, $hi),
-            requant4_insert!("a3", "#24", $o3, $sat, $bits, $rq, $m, $sz, $lo, $hi),
+            requant4_insert!("a1", "#8", $o1, $rq, $m, $sz, $lo, $hi),
+            requant4_insert!("a2", "#16", $o2, $rq, $m, $sz, $lo, $hi),
+            requant4_insert!("a3", "#24", $o3, $rq, $m, $sz, $lo, $hi),
         )
     };
 }
@@ -83,27 +82,25 @@ macro_rules! requant4_tail_at {
 #[cfg(yopo_arm_dsp)]
 #[rustfmt::skip]
 macro_rules! requant4_insert {
-    ($acc:literal, $pos:literal, $off:literal, $sat:literal, $bits:literal, $rq:literal, $m:literal, $sz:literal, $lo:literal, $hi:literal) => {
+    ($acc:literal, $pos:literal, $off:literal, $rq:literal, $m:literal, $sz:literal, $lo:literal, $hi:literal) => {
         concat!(
-            requant4_lane!($acc, $off, $sat, $bits, $rq, $m, $sz, $lo, $hi),
+            requant4_lane!($acc, $off, $rq, $m, $sz, $lo, $hi),
             "ssat {", $hi, "}, #8, {", $hi, "}\n",
             "bfi {a0}, {", $hi, "}, ", $pos, ", #8\n",
         )
     };
 }
 
-/// One pixel of [`requant4_tail!`] up to the zero point: the value in `{hi}`; its offset is
-/// read at `$off` of `{rq}`.
+/// One pixel of [`requant4_tail!`] up to the clamp: the scaled value (zero point included)
+/// in `{hi}`; its offset is read at `$off` of `{rq}`.
 #[cfg(yopo_arm_dsp)]
 #[rustfmt::skip]
 macro_rules! requant4_lane {
-    ($acc:literal, $off:literal, $sat:literal, $bits:literal, $rq:literal, $m:literal, $sz:literal, $lo:literal, $hi:literal) => {
+    ($acc:literal, $off:literal, $rq:literal, $m:literal, $sz:literal, $lo:literal, $hi:literal) => {
         concat!(
             "ldrd {", $lo, "}, {", $hi, "}, [{", $rq, "}, ", $off, "]\n",
             "smlal {", $lo, "}, {", $hi, "}, {", $acc, "}, {", $m, "}\n",
             "asr {", $hi, "}, {", $hi, "}, {", $sz, "}\n",
-            $sat, " {", $hi, "}, ", $bits, ", {", $hi, "}\n",
-            "add {", $hi, "}, {", $hi, "}, {", $sz, "}, asr #8\n",
         )
     };
 }

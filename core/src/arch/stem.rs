@@ -40,7 +40,7 @@ use super::insn::smlad;
 use crate::nn::fast::clip;
 use crate::nn::graph::ParamTable;
 use crate::nn::reference::{ConvGeometry, ConvQuant, KernelError, SideOperand};
-use crate::nn::requantize::{max_abs_acc, Activation, Requant};
+use crate::nn::requantize::{max_abs_acc, Requant};
 
 /// Widest kernel row this kernel accepts (4 weight pairs).
 pub const MAX_KERNEL_W: usize = 8;
@@ -373,22 +373,18 @@ impl<'a> RowPtrs<'a> {
 /// [`FUSED_STRIDE`] words back to back, `packed` is `out_c` long. On DSP targets one `asm!`
 /// block ([`pack_channels_asm`]).
 #[inline(always)]
-fn pack_channels<const RELU: bool>(
-    rows: &RowPtrs<'_>,
-    wf: &[u32],
-    packed: &mut [u32],
-) -> Result<(), KernelError> {
+fn pack_channels(rows: &RowPtrs<'_>, wf: &[u32], packed: &mut [u32]) -> Result<(), KernelError> {
     // [`run_fused`] routes only shapes the block takes (at least one channel, the weight table
     // of all of them).
     #[cfg(yopo_arm_dsp)]
-    return pack_channels_asm::<RELU>(rows, wf, packed).ok_or(KernelError::Shape);
+    return pack_channels_asm(rows, wf, packed).ok_or(KernelError::Shape);
     #[cfg(not(yopo_arm_dsp))]
-    pack_channels_rust::<RELU>(rows, wf, packed)
+    pack_channels_rust(rows, wf, packed)
 }
 
 /// [`pack_channels`] in Rust, with the instruction models (the host's path).
 #[cfg(not(yopo_arm_dsp))]
-fn pack_channels_rust<const RELU: bool>(
+fn pack_channels_rust(
     rows: &RowPtrs<'_>,
     wf: &[u32],
     packed: &mut [u32],
@@ -403,7 +399,7 @@ fn pack_channels_rust<const RELU: bool>(
             row_step::<LANES, 3, 2>(&mut acc, &[x, &ZEROS], wr);
         }
         let words = r.first_chunk::<4>().copied().ok_or(KernelError::Shape)?;
-        *p = crate::nn::requantize::Rescale::from_words(words).packed4::<RELU>(acc);
+        *p = crate::nn::requantize::Rescale::from_words(words).packed4(acc);
     }
     Ok(())
 }
@@ -459,67 +455,54 @@ macro_rules! stem_first {
 /// is kept in a word of stack). `None` (nothing written) where the shapes do not fit.
 #[cfg(yopo_arm_dsp)]
 #[inline(always)]
-fn pack_channels_asm<const RELU: bool>(
-    rows: &RowPtrs<'_>,
-    wf: &[u32],
-    packed: &mut [u32],
-) -> Option<()> {
+fn pack_channels_asm(rows: &RowPtrs<'_>, wf: &[u32], packed: &mut [u32]) -> Option<()> {
     let out_c = packed.len();
     if out_c == 0 || wf.len() < out_c.checked_mul(FUSED_STRIDE)? {
         return None;
     }
     let end = packed.as_mut_ptr().wrapping_add(out_c);
-    macro_rules! fused {
-        ($sat:literal, $bits:literal) => {
-            // SAFETY: the loop runs once per channel, `out_c >= 1` times: it stops when `op`,
-            // advanced one word per channel from `packed`'s start, reaches `end = packed +
-            // out_c` (checked nonzero). Each channel reads the 5 row pointers `ptrs[0..5]`
-            // (`ldr` at offsets 0..=16 from `rp`, a `[*const u32; 5]`), then 6 words through
-            // each (offsets 0..=20): `ptrs[r]` is `rows[r][0].as_ptr()` ([`RowPtrs::new`]), a
-            // `&[u32; WINDOW]` of 8 words borrowed for the lifetime of `rows`, so in bounds;
-            // and its `FUSED_STRIDE` words of `wf` through `wp` (15 weight words by `ldrd` +
-            // `ldr` post-incremented, then the 4 requantization words by `ldrd` at 0 and 8,
-            // then `wp` steps over them), so all channels read `wf[..out_c * FUSED_STRIDE]`
-            // (checked in bounds). `wf` is a `u32` slice, 4-aligned as `ldrd` needs. The only
-            // stores are `packed[c]` (`str` post-incremented, `out_c` words) and the block's
-            // own 8 bytes below `sp`, popped before it ends. Every register written is a
-            // declared output; flags clobbered (`cmp`, the sticky Q flag).
-            unsafe {
-                core::arch::asm!(
-                    "str {a0}, [sp, #-8]!",
-                    "1:",
-                    stem_row!(first, "0"),
-                    stem_row!(next, "4"),
-                    stem_row!(next, "8"),
-                    stem_row!(next, "12"),
-                    stem_row!(next, "16"),
-                    requant4_tail!($sat, $bits, "wp", "w0", "w1", "x", "xp"),
-                    "add {wp}, {wp}, #16",
-                    "str {a0}, [{op}], #4",
-                    "ldr {x}, [sp]",
-                    "cmp {op}, {x}",
-                    "bne 1b",
-                    "add sp, sp, #8",
-                    rp = in(reg) rows.ptrs.as_ptr(),
-                    wp = inout(reg) wf.as_ptr() => _,
-                    op = inout(reg) packed.as_mut_ptr() => _,
-                    xp = out(reg) _,
-                    x = out(reg) _,
-                    w0 = out(reg) _,
-                    w1 = out(reg) _,
-                    w2 = out(reg) _,
-                    a0 = inout(reg) end => _,
-                    a1 = out(reg) _,
-                    a2 = out(reg) _,
-                    a3 = out(reg) _,
-                );
-            }
-        };
-    }
-    if RELU {
-        fused!("usat", "#8");
-    } else {
-        fused!("ssat", "#9");
+    // SAFETY: the loop runs once per channel, `out_c >= 1` times: it stops when `op`,
+    // advanced one word per channel from `packed`'s start, reaches `end = packed +
+    // out_c` (checked nonzero). Each channel reads the 5 row pointers `ptrs[0..5]`
+    // (`ldr` at offsets 0..=16 from `rp`, a `[*const u32; 5]`), then 6 words through
+    // each (offsets 0..=20): `ptrs[r]` is `rows[r][0].as_ptr()` ([`RowPtrs::new`]), a
+    // `&[u32; WINDOW]` of 8 words borrowed for the lifetime of `rows`, so in bounds;
+    // and its `FUSED_STRIDE` words of `wf` through `wp` (15 weight words by `ldrd` +
+    // `ldr` post-incremented, then the 4 requantization words by `ldrd` at 0 and 8,
+    // then `wp` steps over them), so all channels read `wf[..out_c * FUSED_STRIDE]`
+    // (checked in bounds). `wf` is a `u32` slice, 4-aligned as `ldrd` needs. The only
+    // stores are `packed[c]` (`str` post-incremented, `out_c` words) and the block's
+    // own 8 bytes below `sp`, popped before it ends. Every register written is a
+    // declared output; flags clobbered (`cmp`, the sticky Q flag).
+    unsafe {
+        core::arch::asm!(
+            "str {a0}, [sp, #-8]!",
+            "1:",
+            stem_row!(first, "0"),
+            stem_row!(next, "4"),
+            stem_row!(next, "8"),
+            stem_row!(next, "12"),
+            stem_row!(next, "16"),
+            requant4_tail!("wp", "w0", "w1", "x", "xp"),
+            "add {wp}, {wp}, #16",
+            "str {a0}, [{op}], #4",
+            "ldr {x}, [sp]",
+            "cmp {op}, {x}",
+            "bne 1b",
+            "add sp, sp, #8",
+            rp = in(reg) rows.ptrs.as_ptr(),
+            wp = inout(reg) wf.as_ptr() => _,
+            op = inout(reg) packed.as_mut_ptr() => _,
+            xp = out(reg) _,
+            x = out(reg) _,
+            w0 = out(reg) _,
+            w1 = out(reg) _,
+            w2 = out(reg) _,
+            a0 = inout(reg) end => _,
+            a1 = out(reg) _,
+            a2 = out(reg) _,
+            a3 = out(reg) _,
+        );
     }
     Some(())
 }
@@ -528,13 +511,13 @@ fn pack_channels_asm<const RELU: bool>(
 /// packed outputs into the run's pixels (`out`: `pixels * out_c`; a short run at the end of
 /// an output row computes four lanes and stores its own).
 #[inline(always)]
-fn channels_fused<const RELU: bool>(
+fn channels_fused(
     rows: &RowPtrs<'_>,
     wf: &[u32],
     packed: &mut [u32],
     out: &mut [i8],
 ) -> Result<(), KernelError> {
-    pack_channels::<RELU>(rows, wf, packed)?;
+    pack_channels(rows, wf, packed)?;
     let out_c = packed.len();
     if out.len() == LANES * out_c {
         return super::dsp::store_packed(packed, out, out_c);
@@ -553,7 +536,7 @@ fn channels_fused<const RELU: bool>(
 /// but each output row's five kernel rows taken once as whole copies (rows outside the image
 /// as `zero_row`), so a run only slices its windows from them.
 #[allow(clippy::too_many_arguments)]
-fn fused_rows<const RELU: bool>(
+fn fused_rows(
     g: &ConvGeometry,
     lay: &Layout,
     quant: &ConvQuant,
@@ -595,7 +578,7 @@ fn fused_rows<const RELU: bool>(
                     .and_then(|x| x.first_chunk::<WINDOW>())
                     .ok_or(KernelError::Shape)?;
             }
-            channels_fused::<RELU>(&RowPtrs::new(windows), wf, packed, run_out)?;
+            channels_fused(&RowPtrs::new(windows), wf, packed, run_out)?;
         }
     }
     Ok(())
@@ -763,11 +746,9 @@ fn run_fused(
     params: &ParamTable<'_>,
     output: &mut [i8],
 ) -> Option<Result<(), KernelError>> {
-    let relu = match requant(&Default::default(), quant).clamp().activation() {
-        Activation::Relu => true,
-        Activation::Linear => false,
-        Activation::Other => return None,
-    };
+    if !requant(&Default::default(), quant).clamp().is_full() {
+        return None;
+    }
     if g.kernel_h != FUSED_KH || g.stride != 2 || g.out_c == 0 {
         return None;
     }
@@ -786,9 +767,5 @@ fn run_fused(
     let wf: &[u32] = wf;
     let mut pbuf = [0u32; MAX_OUT_C];
     let packed = pbuf.get_mut(..g.out_c)?;
-    Some(if relu {
-        fused_rows::<true>(g, lay, quant, input, wf, packed, output)
-    } else {
-        fused_rows::<false>(g, lay, quant, input, wf, packed, output)
-    })
+    Some(fused_rows(g, lay, quant, input, wf, packed, output))
 }

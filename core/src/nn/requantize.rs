@@ -139,36 +139,64 @@ impl Requant {
 
     /// The [`Rescale`] of this channel for accumulators of magnitude at most `max_abs_acc`
     /// (see [`max_abs_acc`]), or `None` where it would not be bit-identical (`total_shift <
-    /// 32`, a bias so large that `bias + acc` could leave the `i32` range, or a zero point
-    /// outside int8, which [`Rescale`] packs in 24 bits).
+    /// 32`, a bias so large that `bias + acc` could leave the `i32` range, a zero point
+    /// outside int8, or a 64-bit sum that could overflow: see [`Requant::fold_sum`]).
     #[inline(always)]
     pub fn fold(&self, max_abs_acc: u64) -> Option<Rescale> {
+        self.fold_sum(max_abs_acc, Some(0))
+    }
+
+    /// [`Requant::fold`] where the 64-bit sum carries `extra` more in magnitude (a split
+    /// convolution's side part; `None`: it overflowed): `None` unless the sum of `(|bias| +
+    /// max_abs_acc) * |M|`, `round`, `extra` and `|zp| * 2^total_shift` is at most
+    /// `i64::MAX`. (In `u64` with checked steps: it runs once per channel and call on the
+    /// target.)
+    #[inline(always)]
+    fn fold_sum(&self, max_abs_acc: u64, extra: Option<u64>) -> Option<Rescale> {
         let exact_sum = self.bias.unsigned_abs() as u64 + max_abs_acc <= i32::MAX as u64;
         if self.total_shift < 32 || !exact_sum || !(-128..=127).contains(&self.out_zp) {
             return None;
         }
+        // `|bias| + max_abs_acc < 2^31` and `|M| <= 2^31`: the product is below `2^62`.
+        let main =
+            (self.bias.unsigned_abs() as u64 + max_abs_acc) * self.multiplier.unsigned_abs() as u64;
+        // `zp * 2^total_shift` is `zp * 2^e` in the high word (`e = total_shift - 32 <= 30`,
+        // so `|zp * 2^e| < 2^38`); it must stay below `2^31` there.
+        let e = self.total_shift - 32;
+        let zp_hi = (self.out_zp as i64) << e;
+        if zp_hi.unsigned_abs() >= 1 << 31 {
+            return None;
+        }
+        let zp_term = (zp_hi << 32).unsigned_abs();
+        let sum = main
+            .checked_add(extra?)?
+            .checked_add(self.round.unsigned_abs())?
+            .checked_add(zp_term)?;
+        if sum > i64::MAX as u64 {
+            return None;
+        }
+        // Each term and the sum are within `i64` (checked above), so these are exact.
+        let offset = (self.bias as i64 * self.multiplier as i64)
+            .wrapping_add(self.round)
+            .wrapping_add(zp_hi << 32);
         Some(Rescale {
-            offset: (self.bias as i64 * self.multiplier as i64).wrapping_add(self.round),
+            offset,
             multiplier: self.multiplier,
-            shift_zp: (self.total_shift - 32) | ((self.out_zp as u32) << 8),
+            shift: e,
         })
     }
 
     /// The [`Rescale`] of a split convolution's channel (see [`requantize_pair`]), whose main
     /// accumulators are at most `max_main` and side accumulators at most `max_side` in
     /// magnitude, with side multiplier `side_multiplier`: `None` where [`Requant::fold`] is, or
-    /// where `|bias + acc| * |M| + |side_acc * side_M| + round` could reach `2^63` (the
-    /// reference's saturating sum would saturate). Where it is `Some`, an output of the pair
+    /// where `|bias + acc| * |M| + |side_acc * side_M| + round + |zp| * 2^total_shift` could
+    /// exceed `i64::MAX` (the reference's saturating sum would saturate). Where it is `Some`, an output of the pair
     /// is [`Rescale`]'s of the main accumulator with `offset + side_acc * side_M` as the
     /// offset ([`Rescale::with_side`]).
     #[inline(always)]
     pub fn fold_pair(&self, max_main: u64, max_side: u64, side_multiplier: i32) -> Option<Rescale> {
-        let r = self.fold(max_main)?;
-        let main = (self.bias.unsigned_abs() as u128 + max_main as u128)
-            * self.multiplier.unsigned_abs() as u128;
-        let side = max_side as u128 * side_multiplier.unsigned_abs() as u128;
-        let sum = main + side + self.round.unsigned_abs() as u128;
-        (sum <= i64::MAX as u128).then_some(r)
+        let side = max_side.checked_mul(side_multiplier.unsigned_abs() as u64);
+        self.fold_sum(max_main, side)
     }
 
     /// The zero point and clamp of the output.
@@ -189,28 +217,30 @@ pub const fn max_abs_acc(depth: usize) -> u64 {
     depth as u64 * 255 * 128
 }
 
-/// One output channel's [`Requant`] with the bias folded into the rounding term, for a hot
-/// loop: `offset = bias * M + 2^(total_shift - 1)`, so an output is one 64-bit
-/// multiply-accumulate (`SMLAL`), an arithmetic shift of the high word and the clamp.
+/// One output channel's [`Requant`] with the bias and the output zero point folded into the
+/// rounding term, for a hot loop: `offset = bias * M + 2^(s - 1) + zp * 2^s` (`s` =
+/// `total_shift`), so an output is one 64-bit multiply-accumulate (`SMLAL`), an arithmetic
+/// shift of the high word and the clamp.
 ///
 /// [`Requant::fold`] makes one only where it is bit-identical to [`Requant::outputs`]: with
 /// `total_shift >= 32` and `|bias| + |acc| <= i32::MAX` for every accumulator the layer can
-/// produce, the kernels' wrapping `bias + acc` is the exact sum, so `(bias + acc) * M + round
-/// = acc * M + offset`; that sum stays below `2^63` in magnitude (`|bias + acc| < 2^31`,
-/// `M < 2^31`, `round <= 2^61`), so the `i64` arithmetic cannot overflow.
+/// produce, the kernels' wrapping `bias + acc` is the exact sum, so `(bias + acc) * M +
+/// round + zp * 2^s = acc * M + offset`; `fold` checks that this sum cannot exceed `i64::MAX` in
+/// magnitude, so the `i64` arithmetic does not overflow. `zp * 2^s` is a multiple of `2^s`,
+/// so `floor(sum / 2^s)` is the reference's scaled value plus `zp`, exactly (and that value
+/// is far inside `i32`, so the reference's saturating add of `zp` never saturates).
 ///
 /// The layout (`repr(C)`, 16 bytes, little-endian on every target the kernels take) is what
 /// the Arm kernels' fused `asm!` blocks read: `LDRD` of the offset's two words, `LDRD` of the
-/// multiplier and `shift_zp`, whose low byte is the shift (`ASR` by register uses only that
-/// byte) and whose `ASR #8` is the output zero point.
+/// multiplier and the shift (`ASR` by register).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct Rescale {
-    /// `bias * multiplier + 2^(total_shift - 1)`.
+    /// `bias * multiplier + 2^(total_shift - 1) + out_zp * 2^total_shift`.
     pub(crate) offset: i64,
     pub(crate) multiplier: i32,
-    /// `total_shift - 32` (in `[0, 30]`) in bits 0..8, the output zero point in bits 8..32.
-    pub(crate) shift_zp: u32,
+    /// `total_shift - 32`, in `[0, 30]`.
+    pub(crate) shift: u32,
 }
 
 /// The activation clamp of a layer's outputs, as the fused kernels know it.
@@ -233,6 +263,13 @@ pub struct OutputClamp {
 }
 
 impl OutputClamp {
+    /// Whether the clamp is the whole int8 range `[-128, 127]`: linear layers, and ReLU
+    /// layers whose output zero point is -128 (every ReLU calibrated from 0). The fused
+    /// convolution blocks take these ([`Rescale::packed4`]).
+    pub fn is_full(&self) -> bool {
+        (self.lo, self.hi) == (-128, 127)
+    }
+
     /// Which of the fused kernels' clamps this is.
     pub fn activation(&self) -> Activation {
         match (self.lo, self.hi) {
@@ -244,18 +281,13 @@ impl OutputClamp {
 }
 
 impl Rescale {
-    /// `floor((acc * M + offset) / 2^total_shift)`: the high word of the 64-bit sum shifted
-    /// by `total_shift - 32` (a shift amount above 31 fills with the sign, as `ASR` does).
+    /// `floor((acc * M + offset) / 2^total_shift)`, the zero point included: the high word
+    /// of the 64-bit sum shifted by `total_shift - 32` (a shift amount above 31 fills with the
+    /// sign, as `ASR` does).
     #[inline(always)]
     fn scaled(&self, acc: i32) -> i32 {
         let v = (acc as i64 * self.multiplier as i64).wrapping_add(self.offset);
-        ((v >> 32) as i32) >> (self.shift_zp & 0xFF).min(31)
-    }
-
-    /// The output zero point.
-    #[inline(always)]
-    pub fn out_zp(&self) -> i32 {
-        (self.shift_zp as i32) >> 8
+        ((v >> 32) as i32) >> (self.shift & 0xFF).min(31)
     }
 
     /// The int8 outputs of `L` accumulators (without the bias) of this channel, clamped to
@@ -263,27 +295,16 @@ impl Rescale {
     /// was folded from.
     #[inline(always)]
     pub fn outputs<const L: usize>(&self, acc: [i32; L], clamp: OutputClamp) -> [i8; L] {
-        let (zp, lo, hi) = (self.out_zp(), clamp.lo, clamp.hi);
-        acc.map(|a| self.scaled(a).saturating_add(zp).max(lo).min(hi) as i8)
+        let (lo, hi) = (clamp.lo, clamp.hi);
+        acc.map(|a| self.scaled(a).max(lo).min(hi) as i8)
     }
 
-    /// The four outputs of a ReLU (`RELU`) or linear layer packed little-endian, by the
-    /// sequence of the fused `asm!` blocks: `USAT #8` (ReLU) or `SSAT #9` of the scaled
-    /// value, add the zero point, `SSAT #8`. Saturating to 8 or 9 bits before the zero point
-    /// and to 8 after is the clamp `[zp, 127]` or `[-128, 127]` of [`Rescale::outputs`] for
-    /// every value (`|zp| <= 128` keeps the sum in range).
+    /// The four outputs of a layer whose clamp is the whole int8 range
+    /// ([`OutputClamp::is_full`]) packed little-endian, by the sequence of the fused `asm!`
+    /// blocks: `SSAT #8` of the scaled value.
     #[inline(always)]
-    pub fn packed4<const RELU: bool>(&self, acc: [i32; 4]) -> u32 {
-        let zp = self.out_zp();
-        let lane = |a: i32| -> u32 {
-            let y = self.scaled(a);
-            let s = if RELU {
-                y.clamp(0, 255)
-            } else {
-                y.clamp(-256, 255)
-            };
-            s.wrapping_add(zp).clamp(-128, 127) as u8 as u32
-        };
+    pub fn packed4(&self, acc: [i32; 4]) -> u32 {
+        let lane = |a: i32| -> u32 { self.scaled(a).clamp(-128, 127) as u8 as u32 };
         let [a0, a1, a2, a3] = acc;
         lane(a0) | (lane(a1) << 8) | (lane(a2) << 16) | (lane(a3) << 24)
     }
@@ -303,17 +324,17 @@ impl Rescale {
             self.offset as u32,
             (self.offset >> 32) as u32,
             self.multiplier as u32,
-            self.shift_zp,
+            self.shift,
         ]
     }
 
     /// The inverse of [`Rescale::words`].
     #[inline(always)]
-    pub fn from_words([lo, hi, multiplier, shift_zp]: [u32; 4]) -> Self {
+    pub fn from_words([lo, hi, multiplier, shift]: [u32; 4]) -> Self {
         Rescale {
             offset: ((hi as u64) << 32 | lo as u64) as i64,
             multiplier: multiplier as i32,
-            shift_zp,
+            shift,
         }
     }
 }
@@ -417,8 +438,16 @@ mod tests {
             let hi = rng.i32(lo..=127);
             let rq = Requant::new(bias, multiplier, shift, zp, (lo, hi));
             let Some(r) = rq.fold(bound) else {
+                // Refused only for a small shift, a bias too large, or a 64-bit sum that
+                // could overflow (with the zero point's `zp * 2^s`).
+                let sum = (bias.unsigned_abs() as u128 + bound as u128) * multiplier as u128
+                    + rq.round as u128
+                    + ((zp.unsigned_abs() as u128) << rq.total_shift);
                 assert!(
-                    rq.total_shift < 32 || bias.unsigned_abs() as u64 + bound > i32::MAX as u64
+                    rq.total_shift < 32
+                        || bias.unsigned_abs() as u64 + bound > i32::MAX as u64
+                        || sum > i64::MAX as u128,
+                    "{rq:?}"
                 );
                 continue;
             };
@@ -498,32 +527,33 @@ mod tests {
         assert!(folded > 50_000, "{folded}");
     }
 
-    /// The fused blocks' saturation pairs are the activation clamps: `packed4::<true>` is
-    /// `clamp(y + zp, zp, 127)` (ReLU), `packed4::<false>` is `clamp(y + zp, -128, 127)`,
-    /// for every scaled value `y` and zero point.
+    /// The fused blocks' `SSAT #8` is the full clamp: `packed4` is `clamp(y, -128, 127)` of
+    /// the scaled value `y` (the zero point already in it) for every `y`.
     #[test]
-    fn packed4_saturation_is_the_activation_clamp() {
+    fn packed4_saturation_is_the_full_clamp() {
         let mut rng = fastrand::Rng::with_seed(44);
         for i in 0..100_000 {
-            let zp = rng.i32(-128..=127);
             let y = match i % 4 {
                 0 => rng.i32(-600..600),
                 1 => rng.i32(..),
-                2 => [i32::MIN, i32::MAX, 0, -1][rng.usize(0..4)],
+                2 => [i32::MIN, i32::MAX, 0, -1, -128, -129, 127, 128][rng.usize(0..8)],
                 _ => rng.i32(-300..300),
             };
             // Scaled value `y` for every accumulator: multiplier 0, offset y * 2^32, shift 0.
             let r = Rescale {
                 offset: (y as i64) << 32,
                 multiplier: 0,
-                shift_zp: (zp as u32) << 8,
+                shift: 0,
             };
-            let relu = r.packed4::<true>([1; 4]);
-            let linear = r.packed4::<false>([1; 4]);
-            let want_relu = y.saturating_add(zp).clamp(zp, 127) as u8 as u32;
-            let want_linear = y.saturating_add(zp).clamp(-128, 127) as u8 as u32;
-            assert_eq!(relu, want_relu * 0x0101_0101, "y {y} zp {zp}");
-            assert_eq!(linear, want_linear * 0x0101_0101, "y {y} zp {zp}");
+            let want = y.clamp(-128, 127) as u8 as u32;
+            assert_eq!(r.packed4([1; 4]), want * 0x0101_0101, "y {y}");
+            let full = OutputClamp {
+                out_zp: 0,
+                lo: -128,
+                hi: 127,
+            };
+            assert!(full.is_full());
+            assert_eq!(r.outputs([1], full), [want as u8 as i8]);
         }
     }
 
