@@ -250,6 +250,24 @@ macro_rules! mac_group {
     };
 }
 
+/// [`mac_group!`] that starts the accumulators: the first product pair by `SMUAD`.
+#[cfg(yopo_arm_dsp)]
+#[rustfmt::skip]
+macro_rules! mac_group_first {
+    ($($a:literal),+) => {
+        concat!(
+            "ldr {w}, [{wp}], #4\n",
+            "sxtb16 {we}, {w}\n",
+            "sxtb16 {w}, {w}, ror #8\n",
+            $(
+                "ldrd {xe}, {xo}, [{xp}], #8\n",
+                "smuad {", $a, "}, {xe}, {we}\n",
+                "smlad {", $a, "}, {xo}, {w}, {", $a, "}\n",
+            )+
+        )
+    };
+}
+
 /// The multiply-accumulate loop of [`mac_4`], [`mac_3`] and [`pack_channels_asm`] over `{n}`
 /// blocks of 8 depth values for the pixels whose accumulators are named: the loop body takes
 /// two blocks (four [`mac_group!`]s), so `SUBS`/`BNE` cost 2 instructions per 16 values; an
@@ -452,29 +470,36 @@ fn pack_channels_asm<const FOUR: bool>(
     if lanes && FOUR {
         return None;
     }
-    let rq = match table {
-        Requants::Folded(t) => t.as_ptr().cast::<u32>(),
-        Requants::Lanes(t) => t.as_ptr().cast::<u32>(),
+    // The requantization pointer's stack word: a `Folded` entry is found from the output
+    // pointer (`rq + 16 c = k + 4 op` for `op = packed + 4 c`, so `k = rq - 4 packed`, modulo
+    // `2^32`), a `Lanes` record pointer is stepped 40 bytes per channel.
+    let rq_word = match table {
+        Requants::Folded(t) => {
+            (t.as_ptr() as usize).wrapping_sub((packed.as_ptr() as usize).wrapping_mul(4))
+        }
+        Requants::Lanes(t) => t.as_ptr() as usize,
     };
     macro_rules! fused {
-        ($tail:expr, $requant:expr, $step:literal) => {
+        ($tail:expr, $rq_at:expr, $requant:expr, $rq_next:expr) => {
             // SAFETY: the outer loop runs once per channel, `out_c >= 1` times: it stops when
             // `op`, advanced by one word per channel from `packed`'s start, reaches `end =
-            // packed + out_c` (checked nonzero above). Channel `c`'s inner loop is `mac_4`'s
-            // (its SAFETY comment): `n >= 1` blocks from the buffer's start (reloaded from
-            // the stack per channel) read `n * 64` bytes of `x.blocks` (`n` blocks, checked),
-            // and `n * 8` bytes through `wp`; with `FOUR` one more group reads 4 bytes through
-            // `wp` and the first 32 bytes of `x.tail` (checked present; the block right after
-            // `x.blocks` in the same buffer). So `wp` advances `depth` bytes per channel, and
-            // over all channels reads `weights[..out_c * depth]` (checked in bounds). The
-            // requantization reads the `$step` bytes of `table[c]` (`ldrd` at offsets below
-            // `$step` through a pointer advanced `$step` bytes per channel from `table`'s
-            // start: `Rescale` is `repr(C)`, 16 bytes, 8-aligned; a `Lanes` record 40 bytes,
-            // 4-aligned, as `ldrd` needs; `table.len() == out_c`, checked). The only stores
-            // are `packed[c]` (`str` post-incremented from `packed`'s start, `out_c` words)
-            // and the block's own 16 bytes below `sp`, which it pops before it ends. Every
-            // register written is a declared output; flags clobbered (`lsrs`, `subs`, `cmp`, the
-            // sticky Q flag).
+            // packed + out_c` (checked nonzero above). Channel `c`'s multiply-accumulate is
+            // `mac_4`'s loop (its SAFETY comment) after one block of two groups (the first by
+            // `SMUAD`, which starts the accumulators): `n >= 1` blocks from the buffer's start
+            // (reloaded from the stack per channel with the count `n - 1` of the loop) read
+            // `n * 64` bytes of `x.blocks` (`n` blocks, checked), and `n * 8` bytes through
+            // `wp`; with `FOUR` one more group reads 4 bytes through `wp` and the first 32
+            // bytes of `x.tail` (checked present; the block right after `x.blocks` in the same
+            // buffer). So `wp` advances `depth` bytes per channel, and over all channels reads
+            // `weights[..out_c * depth]` (checked in bounds). The requantization reads
+            // `table[c]` (`ldrd` at offsets below its size; `Rescale` is `repr(C)`, 16 bytes,
+            // 8-aligned; a `Lanes` record 40 bytes, 4-aligned, as `ldrd` needs; `table.len()
+            // == out_c`, checked) through `xp`: for `Folded` the stack word plus `4 * op`,
+            // which is `table + 16 c` (`rq_word` above); for `Lanes` the stack word, stepped
+            // 40 bytes per channel from `table`'s start. The only stores are `packed[c]`
+            // (`str` post-incremented from `packed`'s start, `out_c` words) and the block's
+            // own 16 bytes below `sp`, which it pops before it ends. Every register written is
+            // a declared output; flags clobbered (`lsrs`, `subs`, `cmp`, the sticky Q flag).
             unsafe {
                 core::arch::asm!(
                     "str {a0}, [sp, #-16]!",
@@ -482,16 +507,14 @@ fn pack_channels_asm<const FOUR: bool>(
                     "strd {xp}, {n}, [sp, #8]",
                     "1:",
                     "ldrd {xp}, {n}, [sp, #8]",
-                    "mov {a0}, #0",
-                    "mov {a1}, #0",
-                    "mov {a2}, #0",
-                    "mov {a3}, #0",
+                    mac_group_first!("a0", "a1", "a2", "a3"),
+                    mac_group!("a0", "a1", "a2", "a3"),
                     mac_loop!("a0", "a1", "a2", "a3"),
                     $tail,
                     "ldr {xp}, [sp, #4]",
+                    $rq_at,
                     $requant,
-                    concat!("add {xp}, {xp}, #", $step),
-                    "str {xp}, [sp, #4]",
+                    $rq_next,
                     "str {a0}, [{op}], #4",
                     "ldr {n}, [sp]",
                     "cmp {op}, {n}",
@@ -499,14 +522,14 @@ fn pack_channels_asm<const FOUR: bool>(
                     "add sp, sp, #16",
                     wp = inout(reg) weights.as_ptr() => _,
                     xp = inout(reg) x.blocks.as_ptr() => _,
-                    n = inout(reg) n => _,
+                    n = inout(reg) n - 1 => _,
                     op = inout(reg) packed.as_mut_ptr() => _,
                     w = out(reg) _,
                     we = out(reg) _,
                     xe = out(reg) _,
                     xo = out(reg) _,
                     a0 = inout(reg) end => _,
-                    a1 = inout(reg) rq => _,
+                    a1 = inout(reg) rq_word => _,
                     a2 = out(reg) _,
                     a3 = out(reg) _,
                 );
@@ -514,16 +537,25 @@ fn pack_channels_asm<const FOUR: bool>(
         };
     }
     match (FOUR, lanes) {
-        (false, false) => fused!("", requant4_tail!("xp", "we", "w", "xe", "xo"), "16"),
+        (false, false) => fused!(
+            "",
+            "add {xp}, {xp}, {op}, lsl #2",
+            requant4_tail!("{xp}", "{we}", "{w}", "{xe}", "{xo}"),
+            ""
+        ),
         (true, _) => fused!(
             mac_group!("a0", "a1", "a2", "a3"),
-            requant4_tail!("xp", "we", "w", "xe", "xo"),
-            "16"
+            "add {xp}, {xp}, {op}, lsl #2",
+            requant4_tail!("{xp}", "{we}", "{w}", "{xe}", "{xo}"),
+            ""
         ),
         (false, true) => fused!(
             "",
-            requant4_tail_at!("xp", "we", "w", "xe", "xo", "#32", "#0", "#8", "#16", "#24"),
-            "40"
+            "",
+            requant4_tail_at!(
+                "{xp}", "{we}", "{w}", "{xe}", "{xo}", "#32", "#0", "#8", "#16", "#24"
+            ),
+            "add {xp}, {xp}, #40\nstr {xp}, [sp, #4]"
         ),
     }
     Some(())

@@ -43,9 +43,10 @@
 /// The `asm!` text of the Arm kernels' fused blocks, shared by [`dsp`] and [`stem`].
 ///
 /// `requant4_tail!(rq, m, sz, lo, hi)` requantizes the four accumulators `{a0}`..`{a3}` of
-/// one channel into four int8 bytes packed in `{a0}`: `{rq}` points to the channel's
+/// one channel into four int8 bytes packed in `{a0}`: register `rq` (operand text such as
+/// `"{xp}"` or `"r0"`) points to the channel's
 /// [`crate::nn::requantize::Rescale`] (whose offset carries the bias, the rounding and the
-/// output zero point), `m`, `sz`, `lo`, `hi` name scratch registers of the block. Per pixel:
+/// output zero point), `m`, `sz`, `lo`, `hi` are scratch registers of the block. Per pixel:
 /// `LDRD` of the offset, `SMLAL`, `ASR` by the shift word, `SSAT #8` (the full int8 clamp),
 /// `BFI` (19 instructions for the four, after one `LDRD` of the multiplier and shift word).
 /// Its Rust model is [`crate::nn::requantize::Rescale::packed4`].
@@ -67,9 +68,9 @@ macro_rules! requant4_tail_at {
     ($rq:literal, $m:literal, $sz:literal, $lo:literal, $hi:literal,
      $moff:literal, $o0:literal, $o1:literal, $o2:literal, $o3:literal) => {
         concat!(
-            "ldrd {", $m, "}, {", $sz, "}, [{", $rq, "}, ", $moff, "]\n",
+            "ldrd ", $m, ", ", $sz, ", [", $rq, ", ", $moff, "]\n",
             requant4_lane!("a0", $o0, $rq, $m, $sz, $lo, $hi),
-            "ssat {a0}, #8, {", $hi, "}\n",
+            "ssat {a0}, #8, ", $hi, "\n",
             requant4_insert!("a1", "#8", $o1, $rq, $m, $sz, $lo, $hi),
             requant4_insert!("a2", "#16", $o2, $rq, $m, $sz, $lo, $hi),
             requant4_insert!("a3", "#24", $o3, $rq, $m, $sz, $lo, $hi),
@@ -85,8 +86,8 @@ macro_rules! requant4_insert {
     ($acc:literal, $pos:literal, $off:literal, $rq:literal, $m:literal, $sz:literal, $lo:literal, $hi:literal) => {
         concat!(
             requant4_lane!($acc, $off, $rq, $m, $sz, $lo, $hi),
-            "ssat {", $hi, "}, #8, {", $hi, "}\n",
-            "bfi {a0}, {", $hi, "}, ", $pos, ", #8\n",
+            "ssat ", $hi, ", #8, ", $hi, "\n",
+            "bfi {a0}, ", $hi, ", ", $pos, ", #8\n",
         )
     };
 }
@@ -98,9 +99,9 @@ macro_rules! requant4_insert {
 macro_rules! requant4_lane {
     ($acc:literal, $off:literal, $rq:literal, $m:literal, $sz:literal, $lo:literal, $hi:literal) => {
         concat!(
-            "ldrd {", $lo, "}, {", $hi, "}, [{", $rq, "}, ", $off, "]\n",
-            "smlal {", $lo, "}, {", $hi, "}, {", $acc, "}, {", $m, "}\n",
-            "asr {", $hi, "}, {", $hi, "}, {", $sz, "}\n",
+            "ldrd ", $lo, ", ", $hi, ", [", $rq, ", ", $off, "]\n",
+            "smlal ", $lo, ", ", $hi, ", {", $acc, "}, ", $m, "\n",
+            "asr ", $hi, ", ", $hi, ", ", $sz, "\n",
         )
     };
 }

@@ -350,52 +350,65 @@ const FUSED_KH: usize = 5;
 /// the weights).
 const FUSED_STRIDE: usize = FUSED_KH * 3 + 4;
 
-/// A run's kernel-row windows (copy 0), with their addresses for the `asm!` block.
-struct RowPtrs<'a> {
-    #[cfg_attr(yopo_arm_dsp, allow(dead_code))]
-    rows: [&'a [u32; WINDOW]; FUSED_KH],
-    #[cfg_attr(not(yopo_arm_dsp), allow(dead_code))]
-    ptrs: [*const u32; FUSED_KH],
-}
+/// Words per slot of the fused path's ring: widened rows of at most this many words (input
+/// rows up to 170 values at stride 2). The `asm!` block reads kernel row `r` at byte offset
+/// `r * 4 * SLOT_WORDS` from the run's first word, as immediates ([`stem_row!`]).
+const SLOT_WORDS: usize = 96;
+const _: () = assert!(
+    SLOT_WORDS * 4 == 384,
+    "stem_row! offsets assume 384-byte slots"
+);
 
-impl<'a> RowPtrs<'a> {
-    fn new(rows: [&'a [u32; WINDOW]; FUSED_KH]) -> Self {
-        RowPtrs {
-            rows,
-            ptrs: rows.map(|w| w.as_ptr()),
-        }
-    }
-}
+/// The fused path's ring of widened rows: [`FUSED_KH`] slots, each row stored twice (slots `s`
+/// and `s + FUSED_KH`), so that the five kernel rows of every output row are five consecutive
+/// slots (3.75 KiB of stack).
+const FUSED_RING_WORDS: usize = 2 * FUSED_KH * SLOT_WORDS;
+
+/// The words of the ring one run reads: from the run's first word in its first kernel row's
+/// slot to the end of its window in the fifth.
+const RUN_SPAN: usize = (FUSED_KH - 1) * SLOT_WORDS + WINDOW;
 
 /// Every output channel of a run of four pixels of a 5 x 5 (or 5 x 6), stride-2 kernel of a
-/// ReLU (`RELU`) or linear layer: `packed[c]` = channel `c`'s four int8 outputs packed
-/// little-endian ([`crate::nn::requantize::Rescale::packed4`]). `wf` holds the channels'
+/// layer with the full int8 clamp: `packed[c]` = channel `c`'s four int8 outputs packed
+/// little-endian ([`crate::nn::requantize::Rescale::packed4`]). `span` is the ring from the
+/// run's first word on (kernel row `r`'s window at `r * SLOT_WORDS`), `wf` holds the channels'
 /// [`FUSED_STRIDE`] words back to back, `packed` is `out_c` long. On DSP targets one `asm!`
 /// block ([`pack_channels_asm`]).
 #[inline(always)]
-fn pack_channels(rows: &RowPtrs<'_>, wf: &[u32], packed: &mut [u32]) -> Result<(), KernelError> {
+fn pack_channels(
+    span: &[u32; RUN_SPAN],
+    wf: &[u32],
+    packed: &mut [u32],
+) -> Result<(), KernelError> {
     // [`run_fused`] routes only shapes the block takes (at least one channel, the weight table
     // of all of them).
     #[cfg(yopo_arm_dsp)]
-    return pack_channels_asm(rows, wf, packed).ok_or(KernelError::Shape);
+    return pack_channels_asm(span, wf, packed).ok_or(KernelError::Shape);
     #[cfg(not(yopo_arm_dsp))]
-    pack_channels_rust(rows, wf, packed)
+    pack_channels_rust(span, wf, packed)
 }
 
 /// [`pack_channels`] in Rust, with the instruction models (the host's path).
 #[cfg(not(yopo_arm_dsp))]
 fn pack_channels_rust(
-    rows: &RowPtrs<'_>,
+    span: &[u32; RUN_SPAN],
     wf: &[u32],
     packed: &mut [u32],
 ) -> Result<(), KernelError> {
     if wf.len() < packed.len() * FUSED_STRIDE {
         return Err(KernelError::Shape);
     }
+    let mut rows = [&ZEROS; FUSED_KH];
+    for (r, row) in rows.iter_mut().enumerate() {
+        *row = span
+            .get(r * SLOT_WORDS..)
+            .and_then(|w| w.first_chunk::<WINDOW>())
+            .ok_or(KernelError::Shape)?;
+    }
     for (p, wc) in packed.iter_mut().zip(wf.chunks_exact(FUSED_STRIDE)) {
         let mut acc = [0i32; LANES];
         let (w, r) = wc.split_at(FUSED_KH * 3);
-        for (&x, wr) in rows.rows.iter().zip(w.as_chunks::<3>().0) {
+        for (&x, wr) in rows.iter().zip(w.as_chunks::<3>().0) {
             row_step::<LANES, 3, 2>(&mut acc, &[x, &ZEROS], wr);
         }
         let words = r.first_chunk::<4>().copied().ok_or(KernelError::Shape)?;
@@ -404,36 +417,34 @@ fn pack_channels_rust(
     Ok(())
 }
 
-/// One kernel row of [`pack_channels_asm`]: `LDR` of the row's window pointer, `LDRD` +
-/// `LDR` of its 3 weight pairs, 6 `LDR` of input words, 12 multiply-accumulates (the first
-/// row's first product per pixel by `SMUAD`, which starts the accumulator): 20 instructions
-/// for 20 MACs.
+/// One kernel row of [`pack_channels_asm`]: `LDM` of its 3 weight pairs into `r0`-`r2`, 6
+/// `LDR` of input words at the row's byte offsets `$o0`..`$o5` from `{xp}`, 12
+/// multiply-accumulates (the first row's first product per pixel by `SMUAD`, which starts
+/// the accumulator): 19 instructions for 20 MACs.
 #[cfg(yopo_arm_dsp)]
 #[rustfmt::skip]
 macro_rules! stem_row {
-    ($kind:ident, $ptr:literal) => {
+    ($kind:ident, $o0:literal, $o1:literal, $o2:literal, $o3:literal, $o4:literal, $o5:literal) => {
         concat!(
-            "ldr {xp}, [{rp}, #", $ptr, "]\n",
-            "ldrd {w0}, {w1}, [{wp}], #8\n",
-            "ldr {w2}, [{wp}], #4\n",
-            "ldr {x}, [{xp}]\n",
+            "ldmia {wp}!, {{r0, r1, r2}}\n",
+            "ldr {x}, [{xp}, #", $o0, "]\n",
             stem_first!($kind, "a0"),
-            "ldr {x}, [{xp}, #4]\n",
-            "smlad {a0}, {x}, {w1}, {a0}\n",
+            "ldr {x}, [{xp}, #", $o1, "]\n",
+            "smlad {a0}, {x}, r1, {a0}\n",
             stem_first!($kind, "a1"),
-            "ldr {x}, [{xp}, #8]\n",
-            "smlad {a0}, {x}, {w2}, {a0}\n",
-            "smlad {a1}, {x}, {w1}, {a1}\n",
+            "ldr {x}, [{xp}, #", $o2, "]\n",
+            "smlad {a0}, {x}, r2, {a0}\n",
+            "smlad {a1}, {x}, r1, {a1}\n",
             stem_first!($kind, "a2"),
-            "ldr {x}, [{xp}, #12]\n",
-            "smlad {a1}, {x}, {w2}, {a1}\n",
-            "smlad {a2}, {x}, {w1}, {a2}\n",
+            "ldr {x}, [{xp}, #", $o3, "]\n",
+            "smlad {a1}, {x}, r2, {a1}\n",
+            "smlad {a2}, {x}, r1, {a2}\n",
             stem_first!($kind, "a3"),
-            "ldr {x}, [{xp}, #16]\n",
-            "smlad {a2}, {x}, {w2}, {a2}\n",
-            "smlad {a3}, {x}, {w1}, {a3}\n",
-            "ldr {x}, [{xp}, #20]\n",
-            "smlad {a3}, {x}, {w2}, {a3}\n",
+            "ldr {x}, [{xp}, #", $o4, "]\n",
+            "smlad {a2}, {x}, r2, {a2}\n",
+            "smlad {a3}, {x}, r1, {a3}\n",
+            "ldr {x}, [{xp}, #", $o5, "]\n",
+            "smlad {a3}, {x}, r2, {a3}\n",
         )
     };
 }
@@ -443,81 +454,78 @@ macro_rules! stem_row {
 #[cfg(yopo_arm_dsp)]
 macro_rules! stem_first {
     (first, $a:literal) => {
-        concat!("smuad {", $a, "}, {x}, {w0}\n")
+        concat!("smuad {", $a, "}, {x}, r0\n")
     };
     (next, $a:literal) => {
-        concat!("smlad {", $a, "}, {x}, {w0}, {", $a, "}\n")
+        concat!("smlad {", $a, "}, {x}, r0, {", $a, "}\n")
     };
 }
 
 /// [`pack_channels`] as one `asm!` block: per channel five [`stem_row!`]s, `requant4_tail!`,
-/// the `STR` of the packed outputs and 5 instructions of channel bookkeeping (the end pointer
-/// is kept in a word of stack). `None` (nothing written) where the shapes do not fit.
+/// the `STR` of the packed outputs and 3 instructions of channel bookkeeping. `None`
+/// (nothing written) where the shapes do not fit.
 #[cfg(yopo_arm_dsp)]
 #[inline(always)]
-fn pack_channels_asm(rows: &RowPtrs<'_>, wf: &[u32], packed: &mut [u32]) -> Option<()> {
+fn pack_channels_asm(span: &[u32; RUN_SPAN], wf: &[u32], packed: &mut [u32]) -> Option<()> {
     let out_c = packed.len();
     if out_c == 0 || wf.len() < out_c.checked_mul(FUSED_STRIDE)? {
         return None;
     }
     let end = packed.as_mut_ptr().wrapping_add(out_c);
-    // SAFETY: the loop runs once per channel, `out_c >= 1` times: it stops when `op`,
-    // advanced one word per channel from `packed`'s start, reaches `end = packed +
-    // out_c` (checked nonzero). Each channel reads the 5 row pointers `ptrs[0..5]`
-    // (`ldr` at offsets 0..=16 from `rp`, a `[*const u32; 5]`), then 6 words through
-    // each (offsets 0..=20): `ptrs[r]` is `rows[r][0].as_ptr()` ([`RowPtrs::new`]), a
-    // `&[u32; WINDOW]` of 8 words borrowed for the lifetime of `rows`, so in bounds;
-    // and its `FUSED_STRIDE` words of `wf` through `wp` (15 weight words by `ldrd` +
-    // `ldr` post-incremented, then the 4 requantization words by `ldrd` at 0 and 8,
-    // then `wp` steps over them), so all channels read `wf[..out_c * FUSED_STRIDE]`
-    // (checked in bounds). `wf` is a `u32` slice, 4-aligned as `ldrd` needs. The only
-    // stores are `packed[c]` (`str` post-incremented, `out_c` words) and the block's
-    // own 8 bytes below `sp`, popped before it ends. Every register written is a
-    // declared output; flags clobbered (`cmp`, the sticky Q flag).
+    // SAFETY: the loop runs once per channel, `out_c >= 1` times: it stops when `op`, advanced
+    // one word per channel from `packed`'s start, reaches `end = packed + out_c` (checked
+    // nonzero). Each channel reads through `xp = span` 6 words of each of the 5 kernel rows,
+    // at byte offsets `384 r + 4 j` (`r < 5`, `j < 6`): at most word 390 of `span`, a `&[u32;
+    // RUN_SPAN]` of 392 words (`SLOT_WORDS` is 96, asserted at compile time); and its
+    // `FUSED_STRIDE` words of `wf` through `wp` (15 weight words by `ldmia` post-incremented,
+    // then the 4 requantization words by `ldrd` at 0 and 8, then `wp` steps over them), so all
+    // channels read `wf[..out_c * FUSED_STRIDE]` (checked in bounds). `wf` is a `u32` slice,
+    // 4-aligned as `ldrd` and `ldmia` need. The only stores are `packed[c]` (`str`
+    // post-incremented, `out_c` words). Every register written is a declared output (`r0`-`r2`
+    // explicitly, for `ldmia`'s ascending register list); no stack; flags clobbered (`cmp`, the
+    // sticky Q flag).
     unsafe {
         core::arch::asm!(
-            "str {a0}, [sp, #-8]!",
             "1:",
-            stem_row!(first, "0"),
-            stem_row!(next, "4"),
-            stem_row!(next, "8"),
-            stem_row!(next, "12"),
-            stem_row!(next, "16"),
-            requant4_tail!("wp", "w0", "w1", "x", "xp"),
+            stem_row!(first, "0", "4", "8", "12", "16", "20"),
+            stem_row!(next, "384", "388", "392", "396", "400", "404"),
+            stem_row!(next, "768", "772", "776", "780", "784", "788"),
+            stem_row!(next, "1152", "1156", "1160", "1164", "1168", "1172"),
+            stem_row!(next, "1536", "1540", "1544", "1548", "1552", "1556"),
+            requant4_tail!("{wp}", "r0", "r1", "r2", "{x}"),
             "add {wp}, {wp}, #16",
             "str {a0}, [{op}], #4",
-            "ldr {x}, [sp]",
-            "cmp {op}, {x}",
+            "cmp {op}, {end}",
             "bne 1b",
-            "add sp, sp, #8",
-            rp = in(reg) rows.ptrs.as_ptr(),
+            xp = in(reg) span.as_ptr(),
             wp = inout(reg) wf.as_ptr() => _,
             op = inout(reg) packed.as_mut_ptr() => _,
-            xp = out(reg) _,
+            end = in(reg) end,
             x = out(reg) _,
-            w0 = out(reg) _,
-            w1 = out(reg) _,
-            w2 = out(reg) _,
-            a0 = inout(reg) end => _,
+            a0 = out(reg) _,
             a1 = out(reg) _,
             a2 = out(reg) _,
             a3 = out(reg) _,
+            out("r0") _,
+            out("r1") _,
+            out("r2") _,
+            options(nostack),
         );
     }
     Some(())
 }
 
-/// The fused path of a run: [`pack_channels`] for the run's five kernel-row windows, then the
-/// packed outputs into the run's pixels (`out`: `pixels * out_c`; a short run at the end of
-/// an output row computes four lanes and stores its own).
+/// The fused path of a run: [`pack_channels`] for the run's span of the ring, then the packed
+/// outputs into the run's pixels (`out`: `pixels * out_c`; a short run at the end of an
+/// output row computes four lanes and stores its own).
 #[inline(always)]
 fn channels_fused(
-    rows: &RowPtrs<'_>,
+    span: &[u32; RUN_SPAN],
     wf: &[u32],
     packed: &mut [u32],
     out: &mut [i8],
 ) -> Result<(), KernelError> {
-    pack_channels(rows, wf, packed)?;
+    pack_channels(span, wf, packed)?;
     let out_c = packed.len();
     if out.len() == LANES * out_c {
         return super::dsp::store_packed(packed, out, out_c);
@@ -532,10 +540,10 @@ fn channels_fused(
     Ok(())
 }
 
-/// The output rows of the fused path: the ring of widened rows as [`for_each_run`] keeps it,
-/// but each output row's five kernel rows taken once as whole copies (rows outside the image
-/// as `zero_row`), so a run only slices its windows from them.
-#[allow(clippy::too_many_arguments)]
+/// The output rows of the fused path. Padded input row `v` (input row `v - pad_top`, or a
+/// zero row in the padding) is widened once, into slot `v % 5` and again into slot `v % 5 +
+/// 5` of the ring; output row `oy` reads rows `2 oy .. 2 oy + 5`, which are then the five
+/// consecutive slots from `(2 oy) % 5` on, so a run's windows are one span of the ring.
 fn fused_rows(
     g: &ConvGeometry,
     lay: &Layout,
@@ -545,40 +553,45 @@ fn fused_rows(
     packed: &mut [u32],
     output: &mut [i8],
 ) -> Result<(), KernelError> {
-    let mut ring_buf = [0u32; RING_WORDS];
-    let mut ring = Ring {
-        words: &mut ring_buf,
-        tags: [usize::MAX; MAX_KERNEL_H],
-        slot_words: lay.copies * lay.row_words,
-    };
-    let zero_buf = [0u32; RING_WORDS / FUSED_KH];
-    let zero_row = zero_buf.get(..lay.row_words).ok_or(KernelError::Shape)?;
+    let mut ring = [0u32; FUSED_RING_WORDS];
+    let row_words = lay.row_words;
     let row_len = g.out_w * g.out_c;
+    // The next padded row to widen: rows below it are in the ring.
+    let mut next = 0;
     for (oy, out_row) in output.chunks_exact_mut(row_len).enumerate() {
-        let (ky_lo, ky_hi, start_y) = clip(oy, g.stride, g.pad_top, g.kernel_h, g.in_h);
-        for ky in ky_lo..ky_hi {
-            ring.load(start_y + ky - g.pad_top, g, lay, input, quant.in_zp)?;
+        let v0 = oy * g.stride;
+        while next < v0 + FUSED_KH {
+            let s = (next % FUSED_KH) * SLOT_WORDS;
+            let (first, second) = ring.split_at_mut(s + FUSED_KH * SLOT_WORDS);
+            let dst = first.get_mut(s..s + row_words).ok_or(KernelError::Shape)?;
+            match next.checked_sub(g.pad_top).filter(|&iy| iy < g.in_h) {
+                Some(iy) => {
+                    let row = input
+                        .get(iy * g.in_w..(iy + 1) * g.in_w)
+                        .ok_or(KernelError::Shape)?;
+                    widen_row(row, g.pad_left, quant.in_zp, lay, dst);
+                }
+                None => dst.fill(0),
+            }
+            // Copied eight words at a time (`LDM`/`STM` pairs, where `memcpy` takes a word
+            // per step); the odd rest word by word.
+            let copy = second.get_mut(..row_words).ok_or(KernelError::Shape)?;
+            let (c8, c_rest) = copy.as_chunks_mut::<8>();
+            let (d8, d_rest) = dst.as_chunks::<8>();
+            for (c, d) in c8.iter_mut().zip(d8) {
+                *c = *d;
+            }
+            c_rest.copy_from_slice(d_rest);
+            next += 1;
         }
-        let mut rows = [zero_row; FUSED_KH];
-        for (ky, row) in rows.iter_mut().enumerate().take(ky_hi).skip(ky_lo) {
-            let slot = (start_y + ky - g.pad_top) % g.kernel_h;
-            let s = slot * ring.slot_words;
-            *row = ring
-                .words
-                .get(s..s + lay.row_words)
-                .ok_or(KernelError::Shape)?;
-        }
+        let base = (v0 % FUSED_KH) * SLOT_WORDS;
         // Run `r` starts at output column `4r`, word `4r` of each row (stride 2).
         for (r, run_out) in out_row.chunks_mut(LANES * g.out_c).enumerate() {
-            let k = r * LANES;
-            let mut windows = [&ZEROS; FUSED_KH];
-            for (w, row) in windows.iter_mut().zip(rows) {
-                *w = row
-                    .get(k..)
-                    .and_then(|x| x.first_chunk::<WINDOW>())
-                    .ok_or(KernelError::Shape)?;
-            }
-            channels_fused(&RowPtrs::new(windows), wf, packed, run_out)?;
+            let span = ring
+                .get(base + r * LANES..)
+                .and_then(|w| w.first_chunk::<RUN_SPAN>())
+                .ok_or(KernelError::Shape)?;
+            channels_fused(span, wf, packed, run_out)?;
         }
     }
     Ok(())
@@ -749,7 +762,12 @@ fn run_fused(
     if !requant(&Default::default(), quant).clamp().is_full() {
         return None;
     }
-    if g.kernel_h != FUSED_KH || g.stride != 2 || g.out_c == 0 {
+    if g.kernel_h != FUSED_KH
+        || g.stride != 2
+        || g.out_c == 0
+        || lay.copies != 1
+        || lay.row_words > SLOT_WORDS
+    {
         return None;
     }
     let mut wbuf = [0u32; FUSED_WORDS];
