@@ -66,11 +66,13 @@
 //! are checked against its loop count right before it; their `SAFETY` comments give the
 //! arithmetic. Off DSP targets both loops are plain Rust.
 
+use super::init_prefix;
 use super::insn::{smlad, sxtb16, sxtb16_ror8};
 use crate::nn::fast::clip;
 use crate::nn::graph::{ChannelParams, I32Table, ParamTable};
 use crate::nn::reference::{conv_output, ConvGeometry, ConvQuant, KernelError, SideOperand};
 use crate::nn::requantize::{max_abs_acc, OutputClamp, Requant, Rescale};
+use core::mem::MaybeUninit;
 
 /// Largest im2col depth per output pixel this kernel accepts: main plus side depth
 /// (`kernel_h * kernel_w * in_c`), each rounded up to a multiple of 8. 4608 = 3 x 3 x 512,
@@ -353,10 +355,8 @@ fn mac_4(x: &Prepared<'_>, w: &[i8]) -> [i32; 4] {
 enum Requants<'a> {
     /// The layer's [`Rescale`] per channel.
     Folded(&'a [Rescale]),
-    /// A split convolution's records per channel and run: the four pixels' offsets, which
-    /// carry the side input's part ([`Rescale::with_side`]), as 8 little-endian words, then
-    /// the multiplier and the shift word of the channel's [`Rescale`].
-    Lanes(&'a [[u32; 10]]),
+    /// A split convolution's [`SideRecord`]s, the four pixels' offsets filled for this run.
+    Lanes(&'a [SideRecord]),
 }
 
 impl Requants<'_> {
@@ -371,8 +371,8 @@ impl Requants<'_> {
 /// [`Rescale::packed4`] of one [`Requants::Lanes`] record: pixel `l` with its own offset.
 #[cfg(not(yopo_arm_dsp))]
 #[inline(always)]
-fn lanes_packed4(rec: &[u32; 10], acc: [i32; 4]) -> u32 {
-    let [o0l, o0h, o1l, o1h, o2l, o2h, o3l, o3h, m, sz] = *rec;
+fn lanes_packed4(rec: &SideRecord, acc: [i32; 4]) -> u32 {
+    let [o0l, o0h, o1l, o1h, o2l, o2h, o3l, o3h, m, sz, ..] = *rec;
     let offsets = [[o0l, o0h], [o1l, o1h], [o2l, o2h], [o3l, o3h]];
     let mut packed = 0;
     for (l, ([lo, hi], a)) in offsets.into_iter().zip(acc).enumerate() {
@@ -472,7 +472,7 @@ fn pack_channels_asm<const FOUR: bool>(
     }
     // The requantization pointer's stack word: a `Folded` entry is found from the output
     // pointer (`rq + 16 c = k + 4 op` for `op = packed + 4 c`, so `k = rq - 4 packed`, modulo
-    // `2^32`), a `Lanes` record pointer is stepped 40 bytes per channel.
+    // `2^32`), a `Lanes` record pointer is stepped 52 bytes per channel.
     let rq_word = match table {
         Requants::Folded(t) => {
             (t.as_ptr() as usize).wrapping_sub((packed.as_ptr() as usize).wrapping_mul(4))
@@ -493,10 +493,10 @@ fn pack_channels_asm<const FOUR: bool>(
             // buffer). So `wp` advances `depth` bytes per channel, and over all channels reads
             // `weights[..out_c * depth]` (checked in bounds). The requantization reads
             // `table[c]` (`ldrd` at offsets below its size; `Rescale` is `repr(C)`, 16 bytes,
-            // 8-aligned; a `Lanes` record 40 bytes, 4-aligned, as `ldrd` needs; `table.len()
+            // 8-aligned; a `Lanes` record 52 bytes, 4-aligned, as `ldrd` needs; `table.len()
             // == out_c`, checked) through `xp`: for `Folded` the stack word plus `4 * op`,
             // which is `table + 16 c` (`rq_word` above); for `Lanes` the stack word, stepped
-            // 40 bytes per channel from `table`'s start. The only stores are `packed[c]`
+            // 52 bytes per channel from `table`'s start. The only stores are `packed[c]`
             // (`str` post-incremented from `packed`'s start, `out_c` words) and the block's
             // own 16 bytes below `sp`, which it pops before it ends. Every register written is
             // a declared output; flags clobbered (`lsrs`, `subs`, `cmp`, the sticky Q flag).
@@ -555,7 +555,7 @@ fn pack_channels_asm<const FOUR: bool>(
             requant4_tail_at!(
                 "{xp}", "{we}", "{w}", "{xe}", "{xo}", "#32", "#0", "#8", "#16", "#24"
             ),
-            "add {xp}, {xp}, #40\nstr {xp}, [sp, #4]"
+            "add {xp}, {xp}, #52\nstr {xp}, [sp, #4]"
         ),
     }
     Some(())
@@ -819,7 +819,7 @@ fn fold_all<'t>(
     quant: &ConvQuant,
     out_c: usize,
     depth: usize,
-    table: &'t mut [Rescale; RESCALE_MAX],
+    table: &'t mut [Rescale],
 ) -> Option<&'t [Rescale]> {
     let (entries, _) = params.0.as_chunks::<12>();
     let table = table.get_mut(..out_c)?;
@@ -838,7 +838,7 @@ fn fold_all_pair<'t>(
     out_c: usize,
     (depth, side_depth): (usize, usize),
     multipliers: &I32Table<'_>,
-    table: &'t mut [Rescale; RESCALE_MAX],
+    table: &'t mut [Rescale],
 ) -> Option<&'t [Rescale]> {
     let (entries, _) = params.0.as_chunks::<12>();
     let table = table.get_mut(..out_c)?;
@@ -860,7 +860,7 @@ fn channels<const L: usize>(
     rq: Outputs<'_>,
     out_c: usize,
     out: &mut [i8],
-    packed: &mut [u32; RESCALE_MAX],
+    packed: &mut [u32],
 ) -> Result<(), KernelError> {
     let x = Prepared::new(main_buf, depth);
     // The fused blocks take a depth of at least 8 ([`pack_channels`]).
@@ -887,7 +887,7 @@ fn channels_fused<const FOUR: bool>(
     table: &[Rescale],
     out_c: usize,
     out: &mut [i8],
-    buf: &mut [u32; RESCALE_MAX],
+    buf: &mut [u32],
 ) -> Result<(), KernelError> {
     let packed = buf.get_mut(..out_c).ok_or(KernelError::Shape)?;
     let table = table.get(..out_c).ok_or(KernelError::Shape)?;
@@ -933,14 +933,15 @@ fn channels_side<const L: usize>(
     rq: Outputs<'_>,
     out_c: usize,
     out: &mut [i8],
-    packed: &mut [u32; RESCALE_MAX],
+    packed: &mut [u32],
+    records: &mut [SideRecord],
 ) -> Result<(), KernelError> {
     let x = Prepared::new(main_buf, depth);
     let sx = Prepared::new(side.buf, side.depth);
-    if let (MAX_LANES, Outputs::Folded(table, clamp), 0, true) = (L, rq, depth % 8, depth >= 8) {
-        if clamp.is_full() {
+    if let (MAX_LANES, Outputs::Folded(_, clamp), 0, true) = (L, rq, depth % 8, depth >= 8) {
+        if clamp.is_full() && records.len() == out_c {
             let (w, d) = (weights, depth);
-            return channels_side_fused(&x, w, d, side, &sx, table, out_c, out, packed);
+            return channels_side_fused(&x, w, d, side, &sx, records, out, packed);
         }
     }
     let mut rows = rows::<L>(out, out_c);
@@ -960,13 +961,161 @@ fn channels_side<const L: usize>(
     Ok(())
 }
 
-/// Channels per [`Requants::Lanes`] batch of [`channels_side_fused`] (2.5 KiB of stack).
-const SIDE_BATCH: usize = 64;
+/// A split convolution's per-channel record for the fused block ([`Requants::Lanes`]): words
+/// 0..8 the four pixels' offsets of the current run (little-endian `i64`s, the side input's
+/// part included: [`Rescale::with_side`]), 8 and 9 the multiplier and shift of the channel's
+/// [`Rescale`], 10 and 11 its offset, 12 the side multiplier. Words 8..13 are prepared once
+/// per call ([`side_records`]), words 0..8 per run ([`side_offsets`]).
+type SideRecord = [u32; 13];
+
+/// Fills words 8..13 of every channel's [`SideRecord`] from the folded table and the side
+/// multipliers (`None` where a multiplier is missing).
+fn side_records(
+    table: &[Rescale],
+    multipliers: &I32Table<'_>,
+    records: &mut [SideRecord],
+) -> Option<()> {
+    for (c, (rec, r)) in records.iter_mut().zip(table).enumerate() {
+        let [lo, hi, m, sz] = r.words();
+        let side_m = multipliers.get(c)? as u32;
+        let [.., w8, w9, w10, w11, w12] = rec;
+        (*w8, *w9, *w10, *w11, *w12) = (m, sz, lo, hi, side_m);
+    }
+    Some(())
+}
+
+/// The four pixels' offsets of one channel from its side accumulators (words 0..8 of its
+/// record).
+#[inline(always)]
+fn record_offsets(rec: &mut SideRecord, side_acc: [i32; 4]) {
+    let [.., m, sz, lo, hi, side_m] = *rec;
+    let r = Rescale::from_words([lo, hi, m, sz]);
+    let (offsets, _) = rec.as_chunks_mut::<2>();
+    for (o, a) in offsets.iter_mut().zip(side_acc) {
+        let v = r.with_side(a, side_m as i32);
+        *o = [v as u32, (v >> 32) as u32];
+    }
+}
+
+/// Words 0..8 of every channel's record for this run: the side accumulators of the four
+/// pixels (`sx`, side depth `side_depth`, weights `side_weights` back to back) as offsets. On
+/// DSP targets one `asm!` block ([`side_offsets_asm`]) for the channels whose last block of
+/// weights lies inside `side_weights`; the rest (the last channel or so) here.
+fn side_offsets(
+    sx: &Prepared<'_>,
+    side_buf: &[u32],
+    side_weights: &[i8],
+    side_depth: usize,
+    records: &mut [SideRecord],
+) -> Result<(), KernelError> {
+    #[cfg(yopo_arm_dsp)]
+    let done = side_offsets_asm(side_buf, side_weights, side_depth, records).unwrap_or(0);
+    #[cfg(not(yopo_arm_dsp))]
+    let done = {
+        let _ = side_buf;
+        0
+    };
+    let rest = records.get_mut(done..).ok_or(KernelError::Shape)?;
+    let weights = side_weights.get(done * side_depth..).unwrap_or(&[]);
+    if weights.len() < rest.len() * side_depth {
+        return Err(KernelError::Shape);
+    }
+    for (rec, wc) in rest.iter_mut().zip(weights.chunks_exact(side_depth)) {
+        record_offsets(rec, mac::<4>(sx, wc));
+    }
+    Ok(())
+}
+
+/// [`side_offsets`] as one `asm!` block for the first channels: per channel `nb = pad8(depth)
+/// / 8` blocks of the side buffer (zero past the depth, so the weight bytes read past the
+/// channel's own, which belong to the next channel, add nothing), the weight pointer stepped
+/// back to the next channel, then per pixel `LDRD` of the channel's offset, `SMLAL` with the
+/// side multiplier, `STRD`: 53 instructions per channel for a depth of 9. Returns how many
+/// channels it did: those whose `8 nb` weight bytes lie inside `side_weights`; `None` where
+/// the buffer has fewer than `nb` blocks.
+#[cfg(yopo_arm_dsp)]
+#[inline(always)]
+fn side_offsets_asm(
+    side_buf: &[u32],
+    side_weights: &[i8],
+    side_depth: usize,
+    records: &mut [SideRecord],
+) -> Option<usize> {
+    let nb = pad8(side_depth) / 8;
+    let read = nb * 8;
+    let blocks = side_buf.as_chunks::<16>().0.get(..nb)?;
+    if nb == 0 || side_weights.len() < read {
+        return None;
+    }
+    let k = ((side_weights.len() - read) / side_depth + 1).min(records.len());
+    let recs = records.get_mut(..k)?;
+    if recs.is_empty() {
+        return Some(0);
+    }
+    let end = recs.as_mut_ptr().wrapping_add(k);
+    let rewind = read - side_depth;
+    // SAFETY: the loop runs once per record, `k >= 1` times: it stops when `rp`, advanced 52
+    // bytes (one `SideRecord`) per channel from `recs`' start, reaches `end = recs + k`.
+    // Channel `c` reads `nb` blocks of 64 bytes from `blocks`' start (reloaded from the stack;
+    // `blocks` has `nb` blocks, checked; 4-aligned for `ldrd`) and `8 nb` weight bytes through
+    // `wp` (`ldr` post-incremented), which then steps back `rewind` bytes: so channel `c` reads
+    // `side_weights[c d .. c d + 8 nb]`, inside the slice for `c < k` by the choice of `k`.
+    // It reads words 10..13 of `recs[c]` (`ldrd` at 40, `ldr` at 48) and writes words 0..8
+    // (`strd` at 0, 8, 16, 24); records are `[u32; 13]`, 4-aligned. The block's own 16 bytes
+    // below `sp` hold the end, `rewind`, the buffer pointer and the loop count, popped before
+    // it ends. Every register written is a declared output; flags clobbered (`lsrs`, `subs`,
+    // `cmp`, the sticky Q flag).
+    unsafe {
+        core::arch::asm!(
+            "str {a0}, [sp, #-16]!",
+            "str {a1}, [sp, #4]",
+            "strd {xp}, {n}, [sp, #8]",
+            "1:",
+            "ldrd {xp}, {n}, [sp, #8]",
+            mac_group_first!("a0", "a1", "a2", "a3"),
+            mac_group!("a0", "a1", "a2", "a3"),
+            mac_loop!("a0", "a1", "a2", "a3"),
+            "ldr {w}, [sp, #4]",
+            "sub {wp}, {wp}, {w}",
+            "ldr {xo}, [{rp}, #48]",
+            "ldrd {w}, {we}, [{rp}, #40]",
+            "smlal {w}, {we}, {a0}, {xo}",
+            "strd {w}, {we}, [{rp}, #0]",
+            "ldrd {w}, {we}, [{rp}, #40]",
+            "smlal {w}, {we}, {a1}, {xo}",
+            "strd {w}, {we}, [{rp}, #8]",
+            "ldrd {w}, {we}, [{rp}, #40]",
+            "smlal {w}, {we}, {a2}, {xo}",
+            "strd {w}, {we}, [{rp}, #16]",
+            "ldrd {w}, {we}, [{rp}, #40]",
+            "smlal {w}, {we}, {a3}, {xo}",
+            "strd {w}, {we}, [{rp}, #24]",
+            "add {rp}, {rp}, #52",
+            "ldr {w}, [sp]",
+            "cmp {rp}, {w}",
+            "bne 1b",
+            "add sp, sp, #16",
+            wp = inout(reg) side_weights.as_ptr() => _,
+            xp = inout(reg) blocks.as_ptr() => _,
+            n = inout(reg) nb - 1 => _,
+            rp = inout(reg) recs.as_mut_ptr() => _,
+            w = out(reg) _,
+            we = out(reg) _,
+            xe = out(reg) _,
+            xo = out(reg) _,
+            a0 = inout(reg) end => _,
+            a1 = inout(reg) rewind => _,
+            a2 = out(reg) _,
+            a3 = out(reg) _,
+        );
+    }
+    Some(k)
+}
 
 /// [`channels_side`] for four pixels of a layer with the full int8 clamp, every channel
-/// folded: per batch of [`SIDE_BATCH`] channels the side accumulators ([`mac`]) become the
-/// pixels' offsets of a [`Requants::Lanes`] record, then [`pack_channels`] runs the main
-/// part with them; [`store_packed`] stores all channels.
+/// folded: the side accumulators become the pixels' offsets in the channels' records
+/// ([`side_offsets`]), then [`pack_channels`] runs the main part with them;
+/// [`store_packed`] stores all channels.
 #[allow(clippy::too_many_arguments)]
 fn channels_side_fused(
     x: &Prepared<'_>,
@@ -974,42 +1123,14 @@ fn channels_side_fused(
     depth: usize,
     side: SideRun<'_>,
     sx: &Prepared<'_>,
-    table: &[Rescale],
-    out_c: usize,
+    records: &mut [SideRecord],
     out: &mut [i8],
-    buf: &mut [u32; RESCALE_MAX],
+    buf: &mut [u32],
 ) -> Result<(), KernelError> {
+    let out_c = records.len();
     let packed = buf.get_mut(..out_c).ok_or(KernelError::Shape)?;
-    let table = table.get(..out_c).ok_or(KernelError::Shape)?;
-    let mut records = [[0u32; 10]; SIDE_BATCH];
-    let main_w = weights.chunks(SIDE_BATCH * depth);
-    let side_w = side.weights.chunks(SIDE_BATCH * side.depth);
-    let batches = packed.chunks_mut(SIDE_BATCH).zip(table.chunks(SIDE_BATCH));
-    for (b, ((p, t), (wm, ws))) in batches.zip(main_w.zip(side_w)).enumerate() {
-        let recs = records.get_mut(..p.len()).ok_or(KernelError::Shape)?;
-        let channels = recs.iter_mut().zip(t).zip(ws.chunks_exact(side.depth));
-        for (k, ((rec, r), wc)) in channels.enumerate() {
-            let m = side
-                .multipliers
-                .get(b * SIDE_BATCH + k)
-                .ok_or(KernelError::Shape)?;
-            let o = mac::<4>(sx, wc).map(|a| r.with_side(a, m));
-            let [_, _, mw, sz] = r.words();
-            *rec = [
-                o[0] as u32,
-                (o[0] >> 32) as u32,
-                o[1] as u32,
-                (o[1] >> 32) as u32,
-                o[2] as u32,
-                (o[2] >> 32) as u32,
-                o[3] as u32,
-                (o[3] >> 32) as u32,
-                mw,
-                sz,
-            ];
-        }
-        pack_channels::<false>(x, wm, depth, Requants::Lanes(recs), p)?;
-    }
+    side_offsets(sx, side.buf, side.weights, side.depth, records)?;
+    pack_channels::<false>(x, weights, depth, Requants::Lanes(records), packed)?;
     store_packed(packed, out, out_c)
 }
 
@@ -1411,25 +1532,36 @@ pub fn conv2d(
     let main_pad = pad8(main.depth);
     let side_pad = side_op.map_or(0, |(s, _, _)| pad8(s.depth));
     let max_lanes = lanes_for(main_pad + side_pad);
-    let mut buf = [0u32; BUF_WORDS];
-    // 3. (prepared) The requantization of every channel, once per call.
-    let mut table = [Rescale::default(); RESCALE_MAX];
+    // The stack buffers are sized for the largest layer; only what this layer uses is
+    // initialized (`init_prefix`), once per call.
+    let mut buf_mem = [const { MaybeUninit::<u32>::uninit() }; BUF_WORDS];
+    let used_max = (main_pad + side_pad) * max_lanes / 2;
+    let buf = init_prefix(&mut buf_mem, used_max, 0).ok_or(KernelError::Shape)?;
+    // 3. (prepared) The requantization of every channel, once per call (layers wider than
+    // the table requantize from their parameters).
+    let mut table_mem = [const { MaybeUninit::<Rescale>::uninit() }; RESCALE_MAX];
+    let kept = g.out_c.min(RESCALE_MAX);
+    let table = init_prefix(&mut table_mem, kept, Rescale::default()).ok_or(KernelError::Shape)?;
     // The packed outputs of a run's channels (see [`channels_fused`]).
-    let mut packed = [0u32; RESCALE_MAX];
+    let mut packed_mem = [const { MaybeUninit::<u32>::uninit() }; RESCALE_MAX];
+    let packed = init_prefix(&mut packed_mem, kept, 0).ok_or(KernelError::Shape)?;
     let folded = match side_op {
-        None => fold_all(&params, quant, g.out_c, main.depth, &mut table),
-        Some((s, _, m)) => fold_all_pair(
-            &params,
-            quant,
-            g.out_c,
-            (main.depth, s.depth),
-            m,
-            &mut table,
-        ),
+        None => fold_all(&params, quant, g.out_c, main.depth, table),
+        Some((s, _, m)) => fold_all_pair(&params, quant, g.out_c, (main.depth, s.depth), m, table),
     };
     let rq = match folded {
         Some(t) => Outputs::Folded(t, requant(&ChannelParams::default(), quant).clamp()),
         None => Outputs::Params(&params, quant),
+    };
+    // A folded split convolution's records, prepared once per call (13 KiB of stack).
+    let mut rec_mem = [const { MaybeUninit::<SideRecord>::uninit() }; RESCALE_MAX];
+    let records: &mut [SideRecord] = match (rq, side_op) {
+        (Outputs::Folded(t, _), Some((_, _, m))) => {
+            let r = init_prefix(&mut rec_mem, t.len(), [0; 13]).ok_or(KernelError::Shape)?;
+            side_records(t, m, r).ok_or(KernelError::Shape)?;
+            r
+        }
+        _ => &mut [],
     };
 
     // Runs of four pixels whose windows lie inside the input skip the zero fill and widen
@@ -1485,22 +1617,22 @@ pub fn conv2d(
         });
         let (w, d, pr) = (weights, main.depth, &params);
         match (lanes, side_run) {
-            (4, None) => channels::<4>(main_buf, w, d, rq, out_c, this, &mut packed),
-            (3, None) => channels::<3>(main_buf, w, d, rq, out_c, this, &mut packed),
-            (2, None) => channels::<2>(main_buf, w, d, rq, out_c, this, &mut packed),
-            (_, None) => channels::<1>(main_buf, w, d, rq, out_c, this, &mut packed),
-            (4, Some(s)) => {
-                channels_side::<4>(main_buf, w, d, s, pr, quant, rq, out_c, this, &mut packed)
-            }
-            (3, Some(s)) => {
-                channels_side::<3>(main_buf, w, d, s, pr, quant, rq, out_c, this, &mut packed)
-            }
-            (2, Some(s)) => {
-                channels_side::<2>(main_buf, w, d, s, pr, quant, rq, out_c, this, &mut packed)
-            }
-            (_, Some(s)) => {
-                channels_side::<1>(main_buf, w, d, s, pr, quant, rq, out_c, this, &mut packed)
-            }
+            (4, None) => channels::<4>(main_buf, w, d, rq, out_c, this, packed),
+            (3, None) => channels::<3>(main_buf, w, d, rq, out_c, this, packed),
+            (2, None) => channels::<2>(main_buf, w, d, rq, out_c, this, packed),
+            (_, None) => channels::<1>(main_buf, w, d, rq, out_c, this, packed),
+            (4, Some(s)) => channels_side::<4>(
+                main_buf, w, d, s, pr, quant, rq, out_c, this, packed, records,
+            ),
+            (3, Some(s)) => channels_side::<3>(
+                main_buf, w, d, s, pr, quant, rq, out_c, this, packed, records,
+            ),
+            (2, Some(s)) => channels_side::<2>(
+                main_buf, w, d, s, pr, quant, rq, out_c, this, packed, records,
+            ),
+            (_, Some(s)) => channels_side::<1>(
+                main_buf, w, d, s, pr, quant, rq, out_c, this, packed, records,
+            ),
         }?;
         pixel += lanes;
     }

@@ -106,6 +106,25 @@ macro_rules! requant4_lane {
     };
 }
 
+/// The first `len` elements of a buffer, initialized to `value`; `None` past its end. The
+/// kernels' stack buffers are sized for the largest layer, and initializing all of them on
+/// every call costs more than a small layer's own work.
+#[inline(always)]
+pub(crate) fn init_prefix<T: Copy, const N: usize>(
+    buf: &mut [core::mem::MaybeUninit<T>; N],
+    len: usize,
+    value: T,
+) -> Option<&mut [T]> {
+    let region = buf.get_mut(..len)?;
+    for slot in region.iter_mut() {
+        slot.write(value);
+    }
+    // SAFETY: every element of `region` was initialized just above; `MaybeUninit<T>` has the
+    // size, alignment and layout of `T`, so the slice of one is a slice of the other; the
+    // returned borrow is `region`'s (it keeps `buf` borrowed).
+    Some(unsafe { &mut *(region as *mut [core::mem::MaybeUninit<T>] as *mut [T]) })
+}
+
 pub mod dsp;
 pub mod insn;
 pub mod stem;

@@ -162,12 +162,14 @@ impl Requant {
             (self.bias.unsigned_abs() as u64 + max_abs_acc) * self.multiplier.unsigned_abs() as u64;
         // `zp * 2^total_shift` is `zp * 2^e` in the high word (`e = total_shift - 32 <= 30`,
         // so `|zp * 2^e| < 2^38`); it must stay below `2^31` there.
+        // (A multiply by `2^e`, not a 64-bit shift by a variable amount: this runs per
+        // channel on the target.)
         let e = self.total_shift - 32;
-        let zp_hi = (self.out_zp as i64) << e;
+        let zp_hi = self.out_zp as i64 * (1u32 << e) as i64;
         if zp_hi.unsigned_abs() >= 1 << 31 {
             return None;
         }
-        let zp_term = (zp_hi << 32).unsigned_abs();
+        let zp_term = zp_hi.unsigned_abs() << 32;
         let sum = main
             .checked_add(extra?)?
             .checked_add(self.round.unsigned_abs())?
