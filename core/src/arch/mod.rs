@@ -1,7 +1,7 @@
 //! Target-specific kernels: the one module of the core where `unsafe` is allowed.
 //!
-//! On Arm the only `unsafe` is `core::arch::asm!`, in two kinds of blocks; each documents why
-//! it is sound in its `SAFETY` comment:
+//! On Arm the `unsafe` is `core::arch::asm!`, in two kinds of blocks, plus one cast on every
+//! target; each documents why it is sound in its `SAFETY` comment:
 //!
 //! * [`insn`]: one DSP instruction per block (`SMLAD`, `SXTB16`, `SXTAB16`), register
 //!   operands only. These blocks do not access memory or the stack and are declared
@@ -10,16 +10,21 @@
 //!   slices. The multiply-accumulate loops of four (or three) output pixels *load* the
 //!   weights (`LDR`) and the im2col buffer (`LDRD`) and write only registers (`readonly,
 //!   nostack`). The all-channel blocks (`pack_channels_asm` in both modules) run every output
-//!   channel of a four-pixel run: they load the weights, the buffer or the row windows (`LDR`
-//!   through a pointer table built from the windows just before) and each channel's
-//!   requantization entry, *store* one packed word per channel into a caller's buffer, and
-//!   keep their loop state in 16 or 8 bytes of stack that they pop before they end. The
-//!   widening loops *load* four int8 inputs per group (`LDR`) and *store* the two widened q15
-//!   words into the im2col buffer (`STRD`, `nostack`). All run only after the slice lengths
-//!   were checked against their loop counts right before the block, so every load and store
-//!   stays inside those slices; everything else in the kernels (im2col of other channel
-//!   counts, the depth tail, runs of one or two pixels, other requantizations, the transposed
-//!   store of the packed words) is plain Rust on checked slices.
+//!   channel of a four-pixel run: they load the weights, the buffer or the ring of widened
+//!   rows (immediate offsets from one pointer) and each channel's requantization entry,
+//!   *store* one packed word per channel into a caller's buffer, and (in [`dsp`]) keep their
+//!   loop state in 16 bytes of stack that they pop before they end. The split convolution's
+//!   side pass (`side_offsets_asm`) loads the side buffer and weights and *stores* each
+//!   channel's four offsets into its record. The widening loops *load* four int8 inputs per
+//!   group (`LDR`) and *store* the two widened q15 words into the im2col buffer (`STRD`,
+//!   `nostack`). All run only after the slice lengths were checked against their loop counts
+//!   right before the block, so every load and store stays inside those slices; everything
+//!   else in the kernels (im2col of other channel counts, the depth tail, runs of one or two
+//!   pixels, other requantizations, the transposed store of the packed words) is plain Rust
+//!   on checked slices.
+//! * `init_prefix` (all targets): the kernels' stack buffers are `MaybeUninit` arrays sized
+//!   for the largest layer; it initializes the prefix a layer uses and casts that prefix to
+//!   a slice of `T` (same layout).
 //!
 //! | module | what |
 //! |---|---|
