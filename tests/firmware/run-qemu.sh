@@ -194,7 +194,8 @@ paste -d' ' <(layers "$log") <(layers "$plog" | awk '{ print $6 }') | awk '{
 # kernels are data-independent), preprocessing and decode by the golden image (they do not
 # depend on the model). Flash and RAM: yopo-fw's, with this blob and this arena in place of the
 # golden image's (derived, not a separate image). The targets are the real-time budgets; they
-# are printed, and fail the run only with ENFORCE_RT_BUDGETS=1.
+# are printed and enforced: a model or kernel change that breaks one fails the run
+# (RT_BUDGETS=report only prints them, for experiments).
 rlog="$LOGDIR/kernels-$RT_ARCH.log"
 rt_net=$(num "$(fw kernels_inference_instructions "$rlog")")
 rt_macs=$(num "$(fw kernels_inference_macs "$rlog")")
@@ -227,7 +228,7 @@ printf '%-58s %14s\n' "  est. latency @${CLOCK_MHZ} MHz, ${CPI} cycles/instructi
 printf '%-58s %14s\n' "    replanning with a 30 Hz depth camera" "$(replan "$rt_infer")"
 echo "  per layer (DSP kernels, random activations):"
 grep -E '^op ' "$rlog" | awk '{ printf "    %s\n", $0 }'
-if [ -n "${ENFORCE_RT_BUDGETS:-}" ]; then
+if [ "${RT_BUDGETS:-enforce}" != report ]; then
   for s in "$s_rt_plan" "$s_rt_mac" "$s_rt_ram" "$s_rt_flash"; do
     [ "$s" = ok ] || { echo "FAIL: the real-time model is over a budget"; fail=1; break; }
   done

@@ -20,28 +20,36 @@
 //!    multiple of 8. Runs of four pixels whose windows lie inside the input skip the zero
 //!    fill and widen whole kernel rows (`widen_window`).
 //! 2. **1 channel x 4 pixels multiply-accumulate**, one `asm!` loop ([`BUF_WORDS`] bounds the
-//!    run length: 4 pixels up to depth 1152, 2 up to 2304, 1 up to [`MAX_DEPTH`]). Per 8
-//!    depth values: 2 weight words, 4 `SXTB16`, 8 `LDRD`, 16 `SMLAD` and the loop's
-//!    `SUBS`/`BNE` = 32 instructions for 32 MACs. The weights are widened once per four
+//!    run length: 4 pixels up to depth 1152, 2 up to 2304, 1 up to [`MAX_DEPTH`]). Per 4
+//!    depth values: 1 weight word, 2 `SXTB16`, 4 `LDRD`, 8 `SMLAD`; the loop takes 16 values
+//!    per iteration, so with its `SUBS`/`BNE` it is 62 instructions for 64 MACs (an odd
+//!    8-value block runs first). The weights are widened once per four
 //!    pixels, the im2col buffer once per pixel for all output channels. The weight tail
 //!    (`depth % 8` values) is one more step in Rust (the channel's last 8 weight bytes
 //!    shifted down, zero-filled); runs of 1-2 pixels use the same step in Rust, runs of 3 a
 //!    three-lane `asm!` loop.
-//! 3. **Requantize.** Once per call every channel's [`Rescale`] is prepared (the bias folded
-//!    into the 64-bit rounding term where [`Requant::fold`] shows that exact). For ReLU and
-//!    linear layers with a depth of `8n` or `8n + 4` (`pack_channels`) one `asm!` block
-//!    runs every output channel of a four-pixel run: the multiply-accumulate loop, the four
-//!    accumulators' requantization (`SMLAL`, `ASR`, `USAT`/`SSAT`, `ADD`, `SSAT`, `BFI`: 28
-//!    instructions for four outputs, the sequence of [`Rescale::packed4`]) and one store of
+//! 3. **Requantize.** Once per call every channel's [`Rescale`] is prepared (the bias and
+//!    the output zero point folded into the 64-bit rounding term where [`Requant::fold`]
+//!    shows that exact). For layers whose clamp is the whole int8 range (linear, and ReLU
+//!    with zero point -128: every shipped layer) with a depth of `8n` or `8n + 4`
+//!    (`pack_channels`) one `asm!` block runs every output channel of a four-pixel run: the
+//!    multiply-accumulate loop (its first group by `SMUAD`, which starts the accumulators),
+//!    the four accumulators' requantization (`SMLAL`, `ASR`, `SSAT`, `BFI`: 20 instructions
+//!    for four outputs, the sequence of [`Rescale::packed4`]) and one store of
 //!    the packed outputs per channel, which `store_packed` then transposes into the pixel
 //!    rows; other layers use [`Rescale::outputs`] or [`Requant::outputs`]. All are
 //!    bit-identical to the reference's [`conv_output`] (unit-tested on extreme operands).
 //!
 //! The split head convolution (side input) gets its own im2col region and its own
 //! accumulators, as in [`crate::nn::reference::conv2d`]. Where [`Requant::fold_pair`] shows
-//! it exact, the side accumulators become each pixel's offset ([`Rescale::with_side`]) and
-//! the main part runs through the same block (`channels_side_fused`); otherwise it calls
+//! it exact, the side accumulators become each pixel's offset ([`Rescale::with_side`]) in
+//! per-channel records prepared once per call (one `asm!` block per run, `side_offsets_asm`)
+//! and the main part runs through the same block (`channels_side_fused`); otherwise it calls
 //! [`conv_output`] itself.
+//!
+//! The stack buffers (im2col, rescale table, packed outputs, side records) are sized for the
+//! largest layer; only the part a layer uses is initialized, once per call
+//! (`init_prefix` of [`super`]).
 //!
 //! # Why it is exact
 //!
@@ -58,11 +66,13 @@
 //!
 //! [`ConvGeometry::check`] validates all slices once; afterwards every access is a checked
 //! slice, an iterator or a fixed-size chunk (`as_chunks`), so no index can go out of bounds.
-//! The two `asm!` loops (DSP targets only) read and write memory themselves, through
-//! pointers taken from slices: the multiply-accumulate loop *loads* weights (`LDR`) and
-//! im2col words (`LDRD`) and stores nothing (`options(readonly, nostack)`); the im2col
-//! widening loop *loads* int8 input groups (`LDR`) and *stores* the widened words into the
-//! im2col buffer (`STRD`, `options(nostack)`). Each accesses only the slices whose lengths
+//! The `asm!` blocks (DSP targets only) read and write memory themselves, through pointers
+//! taken from slices: the multiply-accumulate loops *load* weights (`LDR`) and im2col words
+//! (`LDRD`) and store nothing (`options(readonly, nostack)`); the all-channel blocks also
+//! load each channel's requantization entry and *store* one packed word per channel; the
+//! side pass *stores* each channel's offsets into its record; the im2col widening loops
+//! *load* int8 input groups (`LDR`) and *store* the widened words into the im2col buffer
+//! (`STRD`, `options(nostack)`). Each accesses only the slices whose lengths
 //! are checked against its loop count right before it; their `SAFETY` comments give the
 //! arithmetic. Off DSP targets both loops are plain Rust.
 

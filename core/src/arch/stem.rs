@@ -25,15 +25,18 @@
 //! order. The host tests run it with the instruction models against
 //! [`crate::nn::reference::conv2d`]; the firmware `kernels` binary with the real instruction.
 //!
-//! **The fused path.** 5 x 5 (and 5 x 6) kernels at stride 2 (both shipped stems) of ReLU or
-//! linear layers whose requantization folds ([`Requant::fold`]) run every channel of a
-//! four-pixel run in one `asm!` block (`pack_channels_asm`): five unrolled kernel rows (rows
-//! outside the image read a zero window), 20 instructions per row for 20 MACs, then the four
-//! outputs' requantization of [`super::dsp`]'s fused block, read from the channel's entry
-//! right after its weights, and one store of the packed outputs per channel. The block reads
-//! memory through pointers taken from the row windows and the weight table, whose lengths are
-//! checked before it, and stores only the packed words (its `SAFETY` comment). Everything
-//! else here is safe Rust on checked slices around [`smlad`].
+//! **The fused path.** 5 x 5 (and 5 x 6) kernels at stride 2 (both shipped stems) of layers
+//! with the full int8 clamp whose requantization folds ([`Requant::fold`]) run every channel
+//! of a four-pixel run in one `asm!` block (`pack_channels_asm`). Each padded input row is
+//! widened once into a ring of 96-word slots, twice (slots `v % 5` and `v % 5 + 5`), so the
+//! five kernel rows of an output row are five consecutive slots and a run's windows are one
+//! span of the ring: the block reads every row at immediate offsets from one pointer. Per
+//! kernel row one `LDM` of the 3 weight pairs, 6 input words, 12 `SMLAD` (19 instructions
+//! for 20 MACs), then the four outputs' requantization of [`super::dsp`]'s fused block, read
+//! from the channel's entry right after its weights, and one store of the packed outputs per
+//! channel. The block reads memory through pointers taken from the ring span and the weight
+//! table, whose lengths are checked before it, and stores only the packed words (its
+//! `SAFETY` comment). Everything else here is safe Rust on checked slices around [`smlad`].
 
 use super::dsp::{channel_params, requant};
 use super::insn::smlad;
