@@ -308,6 +308,28 @@ macro_rules! mac_loop {
     };
 }
 
+/// The start of the all-channel blocks' channel loop (`pack_channels_asm`,
+/// `side_offsets_asm`): `{a0}` and `{a1}` (the end and one more word of the block's), the
+/// buffer start `{xp}` and the loop count `{n}` (the channel's blocks after the first) pushed
+/// as 16 bytes of stack; then per channel (label `1`) the buffer pointer and count reloaded
+/// and [`mac_4`]'s multiply-accumulate over all blocks, the first group by `SMUAD`, which
+/// starts the accumulators.
+#[cfg(yopo_arm_dsp)]
+macro_rules! channel_mac_head {
+    () => {
+        concat!(
+            "str {a0}, [sp, #-16]!\n",
+            "str {a1}, [sp, #4]\n",
+            "strd {xp}, {n}, [sp, #8]\n",
+            "1:\n",
+            "ldrd {xp}, {n}, [sp, #8]\n",
+            mac_group_first!("a0", "a1", "a2", "a3"),
+            mac_group!("a0", "a1", "a2", "a3"),
+            mac_loop!("a0", "a1", "a2", "a3"),
+        )
+    };
+}
+
 /// One output channel for 4 pixels: the hot loop as one `asm!` block ([`mac_loop!`]), 64
 /// MACs in 62 instructions per iteration (per 4 depth values: `LDR` of the weights, 2
 /// `SXTB16`, 4 `LDRD` of the four pixels' groups, 8 `SMLAD`; then `SUBS`, `BNE`).
@@ -512,14 +534,7 @@ fn pack_channels_asm<const FOUR: bool>(
             // a declared output; flags clobbered (`lsrs`, `subs`, `cmp`, the sticky Q flag).
             unsafe {
                 core::arch::asm!(
-                    "str {a0}, [sp, #-16]!",
-                    "str {a1}, [sp, #4]",
-                    "strd {xp}, {n}, [sp, #8]",
-                    "1:",
-                    "ldrd {xp}, {n}, [sp, #8]",
-                    mac_group_first!("a0", "a1", "a2", "a3"),
-                    mac_group!("a0", "a1", "a2", "a3"),
-                    mac_loop!("a0", "a1", "a2", "a3"),
+                    channel_mac_head!(),
                     $tail,
                     "ldr {xp}, [sp, #4]",
                     $rq_at,
@@ -1077,14 +1092,7 @@ fn side_offsets_asm(
     // `cmp`, the sticky Q flag).
     unsafe {
         core::arch::asm!(
-            "str {a0}, [sp, #-16]!",
-            "str {a1}, [sp, #4]",
-            "strd {xp}, {n}, [sp, #8]",
-            "1:",
-            "ldrd {xp}, {n}, [sp, #8]",
-            mac_group_first!("a0", "a1", "a2", "a3"),
-            mac_group!("a0", "a1", "a2", "a3"),
-            mac_loop!("a0", "a1", "a2", "a3"),
+            channel_mac_head!(),
             "ldr {w}, [sp, #4]",
             "sub {wp}, {wp}, {w}",
             "ldr {xo}, [{rp}, #48]",
