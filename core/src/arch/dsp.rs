@@ -617,6 +617,24 @@ pub(super) fn store_packed(
     Ok(())
 }
 
+/// [`store_packed`] for a run of fewer than four pixels (`out` is `pixels * out_c`): byte `l`
+/// of every packed word into pixel `l`, for the run's own pixels.
+pub(super) fn store_packed_short(
+    packed: &[u32],
+    out: &mut [i8],
+    out_c: usize,
+) -> Result<(), KernelError> {
+    if packed.len() != out_c || out_c == 0 || out.len() > MAX_LANES * out_c {
+        return Err(KernelError::Shape);
+    }
+    for (lane, row) in out.chunks_exact_mut(out_c).enumerate() {
+        for (y, &p) in row.iter_mut().zip(packed) {
+            *y = (p >> (8 * lane)) as u8 as i8;
+        }
+    }
+    Ok(())
+}
+
 /// The four-channel groups of [`store_packed`]: group `g` of `p4` (channels `4g..4g + 4`,
 /// pixel `l` in byte `l` of each) to `rows[l][g]` (pixel `l`'s four channels).
 #[cfg(not(yopo_arm_dsp))]
@@ -1149,7 +1167,11 @@ fn channels_side_fused(
     let packed = buf.get_mut(..out_c).ok_or(KernelError::Shape)?;
     side_offsets(sx, side.buf, side.weights, side.depth, records)?;
     pack_channels::<false>(x, weights, depth, Requants::Lanes(records), packed)?;
-    store_packed(packed, out, out_c)
+    if out.len() == MAX_LANES * out_c {
+        store_packed(packed, out, out_c)
+    } else {
+        store_packed_short(packed, out, out_c)
+    }
 }
 
 /// One operand of the convolution (main or side input) as the im2col step sees it.
@@ -1581,6 +1603,18 @@ pub fn conv2d(
         }
         _ => &mut [],
     };
+    // Whether a split convolution's four-pixel runs take the fused block
+    // ([`channels_side`]'s condition).
+    let split_fused = match rq {
+        Outputs::Folded(_, clamp) => {
+            !records.is_empty()
+                && clamp.is_full()
+                && max_lanes == MAX_LANES
+                && main.depth >= 8
+                && main.depth.is_multiple_of(8)
+        }
+        Outputs::Params(..) => false,
+    };
 
     // Runs of four pixels whose windows lie inside the input skip the zero fill and widen
     // whole kernel rows (`widen_window`).
@@ -1590,13 +1624,21 @@ pub fn conv2d(
     let mut pixel = 0;
     let mut rest: &mut [i8] = output;
     while pixel < pixels_total {
-        let lanes = max_lanes.min(pixels_total - pixel);
+        let pixels = max_lanes.min(pixels_total - pixel);
         let (this, tail) = rest
-            .split_at_mut_checked(lanes * out_c)
+            .split_at_mut_checked(pixels * out_c)
             .ok_or(KernelError::Shape)?;
         rest = tail;
+        // A folded split convolution's short run (the last three pixels of a 3 x 5 head)
+        // goes through the four-pixel block with an empty lane: its side pass and
+        // requantization cost less than the per-output Rust path saves in MACs.
+        let lanes = if pixels == 3 && split_fused {
+            MAX_LANES
+        } else {
+            pixels
+        };
 
-        // 1. im2col of the main (and side) operand for `lanes` pixels.
+        // 1. im2col of the main (and side) operand for `pixels` pixels in `lanes` lanes.
         let used = (main_pad + side_pad) * lanes / 2;
         let region = buf.get_mut(..used).ok_or(KernelError::Shape)?;
         let (main_buf, side_buf) = region
@@ -1617,7 +1659,7 @@ pub fn conv2d(
         } else {
             main_buf.fill(0);
             side_buf.fill(0);
-            for lane in 0..lanes {
+            for lane in 0..pixels {
                 im2col(g, &main, pixel + lane, lane, lanes, main_buf)?;
                 if let Some((s, _, _)) = &side_op {
                     im2col(g, s, pixel + lane, lane, lanes, side_buf)?;
@@ -1652,7 +1694,7 @@ pub fn conv2d(
                 main_buf, w, d, s, pr, quant, rq, out_c, this, packed, records,
             ),
         }?;
-        pixel += lanes;
+        pixel += pixels;
     }
     Ok(())
 }

@@ -531,16 +531,10 @@ fn channels_fused(
     pack_channels(span, wf, packed)?;
     let out_c = packed.len();
     if out.len() == LANES * out_c {
-        return super::dsp::store_packed(packed, out, out_c);
+        super::dsp::store_packed(packed, out, out_c)
+    } else {
+        super::dsp::store_packed_short(packed, out, out_c)
     }
-    for (co, p) in packed.iter().enumerate() {
-        for (lane, b) in p.to_le_bytes().into_iter().enumerate() {
-            if let Some(slot) = out.get_mut(lane * out_c + co) {
-                *slot = b as i8;
-            }
-        }
-    }
-    Ok(())
 }
 
 /// The output rows of the fused path. Padded input row `v` (input row `v - pad_top`, or a

@@ -570,3 +570,68 @@ fn stem_refuses_what_it_does_not_take() {
     c.input.pop();
     assert_eq!(run(&c, stem::conv2d), Err(KernelError::Shape));
 }
+
+/// The split head convolution of a 3 x 5 grid (15 pixels: three runs of four, one of three),
+/// as both shipped networks have it: with the full clamp the short run goes through the
+/// four-pixel block with an empty lane, with a ReLU of another zero point through the Rust
+/// path; both equal the reference byte for byte, for random weights and zero points.
+#[test]
+fn split_head_short_run_equals_reference() {
+    let mut rng = fastrand::Rng::with_seed(0x5B17);
+    for case in 0..24 {
+        let (in_c, out_c, sc) = ([64usize, 96][case % 2], [35usize, 192, 5][case % 3], 9);
+        let g = ConvGeometry {
+            in_h: 3,
+            in_w: 5,
+            in_c,
+            out_h: 3,
+            out_w: 5,
+            out_c,
+            kernel_h: 1,
+            kernel_w: 1,
+            stride: 1,
+            pad_top: 0,
+            pad_left: 0,
+        };
+        let out_zp = if case % 4 == 3 { 7 } else { zp(&mut rng) };
+        let relu = case % 4 != 0;
+        let q = ConvQuant {
+            in_zp: zp(&mut rng),
+            out_zp,
+            act_min: if relu && case % 4 == 3 { out_zp } else { -128 },
+            act_max: 127,
+        };
+        let mut params = Vec::new();
+        for _ in 0..out_c {
+            let p = ChannelParams {
+                bias: rng.i32(-(1 << 16)..(1 << 16)),
+                multiplier: rng.i32((1 << 30)..=i32::MAX),
+                shift: rng.i32(-12..=-1),
+            };
+            params.extend_from_slice(&p.to_le_bytes());
+        }
+        let c = Case {
+            input: bytes(&mut rng, 15 * in_c, -128),
+            weights: bytes(&mut rng, out_c * in_c, -127),
+            g,
+            q,
+            params,
+            side: Some((
+                bytes(&mut rng, 15 * sc, -128),
+                sc,
+                zp(&mut rng),
+                bytes(&mut rng, out_c * sc, -127),
+                (0..out_c)
+                    .flat_map(|_| rng.i32(1 << 20..1 << 28).to_le_bytes())
+                    .collect(),
+            )),
+        };
+        let want = run(&c, reference::conv2d).unwrap();
+        assert_eq!(run(&c, dsp::conv2d).unwrap(), want, "case {case}");
+        assert_eq!(
+            run(&c, crate::nn::fast::conv2d).unwrap(),
+            want,
+            "case {case}"
+        );
+    }
+}
