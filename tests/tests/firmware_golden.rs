@@ -10,7 +10,7 @@
 //! ```
 //!
 //! Inputs: simulator frames (four maze kinds, both encodings, big endian with row padding, a
-//! degraded frame) and the three real PCL frames of `tests/data/pcl/`, the
+//! degraded frame, two with the D435-like errors the simulator flies with) and the three real PCL frames of `tests/data/pcl/`, the
 //! latter decimated to 160 x 96 at exactly the pixels the planner's nearest resampling reads
 //! from 640 x 480 (`decimated_real_frames_plan_like_native` proves the plans are identical).
 
@@ -34,6 +34,7 @@ use yopo_core::preprocess::{DepthEncoding, DepthFrame};
 use yopo_host::model::arch::repo_path;
 use yopo_host::recording::tiff::read_depth_tiff;
 use yopo_host::recording::Depth;
+use yopo_host::sim::sensing::d435_noise;
 use yopo_host::world::camera::{DepthCamera, Intrinsics, NoiseModel};
 use yopo_host::world::{MazeKind, World, WorldParams, START};
 
@@ -153,6 +154,39 @@ fn sim_case(
         acc: state.1,
         goal: state.2,
         data,
+        camera: None,
+    }
+}
+
+/// An upstream-camera frame with the D435-like errors `yopo sim` flies with (its realistic
+/// sensing: noise, edge and thin-structure holes, no return beyond 10 m), as `16UC1`: the
+/// wide no-return regions of open scenes are the hole filling's most expensive input.
+fn sim_d435_case(
+    name: &str,
+    kind: MazeKind,
+    seed: u64,
+    state: ([f32; 3], [f32; 3], [f32; 3]),
+) -> OwnedCase {
+    let world = World::generate(&WorldParams::new(kind, seed));
+    let mut cam = DepthCamera::upstream();
+    cam.noise = Some(d435_noise(seed));
+    let raw = cam.render_frame(&world, START, Quat::IDENTITY, 0);
+    OwnedCase {
+        name: name.to_string(),
+        reset: true,
+        width: raw.width as u16,
+        height: raw.height as u16,
+        encoding: 0,
+        big_endian: false,
+        step: 0,
+        vel: state.0,
+        acc: state.1,
+        goal: state.2,
+        data: raw
+            .millimetres
+            .iter()
+            .flat_map(|v| v.to_le_bytes())
+            .collect(),
         camera: None,
     }
 }
@@ -303,6 +337,18 @@ fn build_cases() -> Vec<OwnedCase> {
             0.02,
             true,
             ([2.5, 0.0, -0.2], [-0.3, 0.0, 0.0], [12.0, 2.0, 0.5]),
+        ),
+        sim_d435_case(
+            "sim/forest-0/d435-sensing",
+            MazeKind::Forest,
+            0,
+            ([3.0, 0.0, 0.0], [0.0; 3], [20.0, 0.0, 0.0]),
+        ),
+        sim_d435_case(
+            "sim/columns-2/d435-sensing",
+            MazeKind::Columns,
+            2,
+            ([3.0, 0.3, 0.0], [0.0; 3], [20.0, -2.0, 0.0]),
         ),
     ];
     for (i, file) in PCL_FRAMES.iter().enumerate() {
