@@ -71,6 +71,31 @@ struct OwnedCase {
 }
 
 impl OwnedCase {
+    /// A little-endian `16UC1` frame without row padding.
+    fn mono16(
+        name: &str,
+        reset: bool,
+        (width, height): (usize, usize),
+        state: ([f32; 3], [f32; 3], [f32; 3]),
+        data: Vec<u8>,
+        camera: Option<CaseCamera>,
+    ) -> OwnedCase {
+        OwnedCase {
+            name: name.to_string(),
+            reset,
+            width: width as u16,
+            height: height as u16,
+            encoding: 0,
+            big_endian: false,
+            step: 0,
+            vel: state.0,
+            acc: state.1,
+            goal: state.2,
+            data,
+            camera,
+        }
+    }
+
     fn case(&self) -> Case<'_> {
         Case {
             name: &self.name,
@@ -171,24 +196,12 @@ fn sim_d435_case(
     let mut cam = DepthCamera::upstream();
     cam.noise = Some(d435_noise(seed));
     let raw = cam.render_frame(&world, START, Quat::IDENTITY, 0);
-    OwnedCase {
-        name: name.to_string(),
-        reset: true,
-        width: raw.width as u16,
-        height: raw.height as u16,
-        encoding: 0,
-        big_endian: false,
-        step: 0,
-        vel: state.0,
-        acc: state.1,
-        goal: state.2,
-        data: raw
-            .millimetres
-            .iter()
-            .flat_map(|v| v.to_le_bytes())
-            .collect(),
-        camera: None,
-    }
+    let data = raw
+        .millimetres
+        .iter()
+        .flat_map(|v| v.to_le_bytes())
+        .collect();
+    OwnedCase::mono16(name, true, (raw.width, raw.height), state, data, None)
 }
 
 /// A frame of `intrinsics` (pitched down by `pitch`), with the simulator's default sensor
@@ -227,19 +240,13 @@ fn camera_case(
         })
         .collect();
     let k = intrinsics.scaled(usize::from(upscale), 1);
-    OwnedCase {
-        name: name.to_string(),
+    OwnedCase::mono16(
+        name,
         reset,
-        width: raw.width as u16,
-        height: raw.height as u16,
-        encoding: 0,
-        big_endian: false,
-        step: 0,
-        vel: state.0,
-        acc: state.1,
-        goal: state.2,
+        (raw.width, raw.height),
+        state,
         data,
-        camera: Some(CaseCamera {
+        Some(CaseCamera {
             fx: k.fx,
             fy: k.fy,
             cx: k.cx,
@@ -249,7 +256,7 @@ fn camera_case(
             min_depth,
             upscale,
         }),
-    }
+    )
 }
 
 /// A PCL 640 x 480 frame as millimetres.
