@@ -591,11 +591,7 @@ fn pack_channels_asm<const FOUR: bool>(
 /// time as a 4 x 4 byte transpose, one word store per pixel. (Out of line: one copy for
 /// every caller.)
 #[inline(never)]
-pub(super) fn store_packed(
-    packed: &[u32],
-    out: &mut [i8],
-    out_c: usize,
-) -> Result<(), KernelError> {
+fn store_packed(packed: &[u32], out: &mut [i8], out_c: usize) -> Result<(), KernelError> {
     let (r0, rest) = out.split_at_mut_checked(out_c).ok_or(KernelError::Shape)?;
     let (r1, rest) = rest.split_at_mut_checked(out_c).ok_or(KernelError::Shape)?;
     let (r2, r3) = rest.split_at_mut_checked(out_c).ok_or(KernelError::Shape)?;
@@ -617,13 +613,20 @@ pub(super) fn store_packed(
     Ok(())
 }
 
+/// Stores a run's packed words into its pixels (`out` is `pixels * out_c`, up to four
+/// pixels): [`store_packed`] for four, [`store_packed_short`] for a shorter run (the end of
+/// a row, or a short run computed in four lanes).
+pub(super) fn store_run(packed: &[u32], out: &mut [i8], out_c: usize) -> Result<(), KernelError> {
+    if out.len() == MAX_LANES * out_c {
+        store_packed(packed, out, out_c)
+    } else {
+        store_packed_short(packed, out, out_c)
+    }
+}
+
 /// [`store_packed`] for a run of fewer than four pixels (`out` is `pixels * out_c`): byte `l`
 /// of every packed word into pixel `l`, for the run's own pixels.
-pub(super) fn store_packed_short(
-    packed: &[u32],
-    out: &mut [i8],
-    out_c: usize,
-) -> Result<(), KernelError> {
+fn store_packed_short(packed: &[u32], out: &mut [i8], out_c: usize) -> Result<(), KernelError> {
     if packed.len() != out_c || out_c == 0 || out.len() > MAX_LANES * out_c {
         return Err(KernelError::Shape);
     }
@@ -962,9 +965,9 @@ fn channels_rust<const L: usize>(
 }
 
 /// [`channels`] for a split convolution: main and side accumulators, one rounding
-/// ([`conv_output`] with the side part). Runs of four pixels of a layer with the full int8
-/// clamp and a depth of `8n` whose channels all folded ([`Requant::fold_pair`]) take
-/// [`channels_side_fused`].
+/// ([`conv_output`] with the side part). Runs of four pixels take [`channels_side_fused`]
+/// where [`conv2d`] prepared the channels' records (`records`, else empty: see
+/// [`split_records`]).
 #[allow(clippy::too_many_arguments)]
 fn channels_side<const L: usize>(
     main_buf: &[u32],
@@ -973,7 +976,6 @@ fn channels_side<const L: usize>(
     side: SideRun<'_>,
     params: &ParamTable<'_>,
     quant: &ConvQuant,
-    rq: Outputs<'_>,
     out_c: usize,
     out: &mut [i8],
     packed: &mut [u32],
@@ -981,11 +983,9 @@ fn channels_side<const L: usize>(
 ) -> Result<(), KernelError> {
     let x = Prepared::new(main_buf, depth);
     let sx = Prepared::new(side.buf, side.depth);
-    if let (MAX_LANES, Outputs::Folded(_, clamp), 0, true) = (L, rq, depth % 8, depth >= 8) {
-        if clamp.is_full() && records.len() == out_c {
-            let (w, d) = (weights, depth);
-            return channels_side_fused(&x, w, d, side, &sx, records, out, packed);
-        }
+    if L == MAX_LANES && !records.is_empty() && records.len() == out_c {
+        let (w, d) = (weights, depth);
+        return channels_side_fused(&x, w, d, side, &sx, records, out, packed);
     }
     let mut rows = rows::<L>(out, out_c);
     let (entries, _) = params.0.as_chunks::<12>();
@@ -1010,6 +1010,27 @@ fn channels_side<const L: usize>(
 /// [`Rescale`], 10 and 11 its offset, 12 the side multiplier. Words 8..13 are prepared once
 /// per call ([`side_records`]), words 0..8 per run ([`side_offsets`]).
 type SideRecord = [u32; 13];
+
+/// The [`SideRecord`]s of a split convolution (side multipliers `multipliers`) whose
+/// four-pixel runs take the fused block: every channel folded, the full int8 clamp, a main
+/// depth of `8n` and four-pixel runs; an empty slice for every other convolution.
+fn split_records<'r>(
+    mem: &'r mut [MaybeUninit<SideRecord>; RESCALE_MAX],
+    rq: Outputs<'_>,
+    multipliers: Option<&I32Table<'_>>,
+    depth: usize,
+    max_lanes: usize,
+) -> Result<&'r mut [SideRecord], KernelError> {
+    let (Outputs::Folded(table, clamp), Some(m)) = (rq, multipliers) else {
+        return Ok(&mut []);
+    };
+    if !clamp.is_full() || depth < 8 || !depth.is_multiple_of(8) || max_lanes != MAX_LANES {
+        return Ok(&mut []);
+    }
+    let records = init_prefix(mem, table.len(), [0; 13]).ok_or(KernelError::Shape)?;
+    side_records(table, m, records).ok_or(KernelError::Shape)?;
+    Ok(records)
+}
 
 /// Fills words 8..13 of every channel's [`SideRecord`] from the folded table and the side
 /// multipliers (`None` where a multiplier is missing).
@@ -1167,11 +1188,7 @@ fn channels_side_fused(
     let packed = buf.get_mut(..out_c).ok_or(KernelError::Shape)?;
     side_offsets(sx, side.buf, side.weights, side.depth, records)?;
     pack_channels::<false>(x, weights, depth, Requants::Lanes(records), packed)?;
-    if out.len() == MAX_LANES * out_c {
-        store_packed(packed, out, out_c)
-    } else {
-        store_packed_short(packed, out, out_c)
-    }
+    store_run(packed, out, out_c)
 }
 
 /// One operand of the convolution (main or side input) as the im2col step sees it.
@@ -1593,28 +1610,17 @@ pub fn conv2d(
         Some(t) => Outputs::Folded(t, requant(&ChannelParams::default(), quant).clamp()),
         None => Outputs::Params(&params, quant),
     };
-    // A folded split convolution's records, prepared once per call (13 KiB of stack).
+    // A split convolution's records where its four-pixel runs take the fused block (13 KiB
+    // of stack); empty otherwise.
     let mut rec_mem = [const { MaybeUninit::<SideRecord>::uninit() }; RESCALE_MAX];
-    let records: &mut [SideRecord] = match (rq, side_op) {
-        (Outputs::Folded(t, _), Some((_, _, m))) => {
-            let r = init_prefix(&mut rec_mem, t.len(), [0; 13]).ok_or(KernelError::Shape)?;
-            side_records(t, m, r).ok_or(KernelError::Shape)?;
-            r
-        }
-        _ => &mut [],
-    };
-    // Whether a split convolution's four-pixel runs take the fused block
-    // ([`channels_side`]'s condition).
-    let split_fused = match rq {
-        Outputs::Folded(_, clamp) => {
-            !records.is_empty()
-                && clamp.is_full()
-                && max_lanes == MAX_LANES
-                && main.depth >= 8
-                && main.depth.is_multiple_of(8)
-        }
-        Outputs::Params(..) => false,
-    };
+    let records = split_records(
+        &mut rec_mem,
+        rq,
+        side_op.map(|(_, _, m)| m),
+        main.depth,
+        max_lanes,
+    )?;
+    let split_fused = !records.is_empty();
 
     // Runs of four pixels whose windows lie inside the input skip the zero fill and widen
     // whole kernel rows (`widen_window`).
@@ -1681,18 +1687,18 @@ pub fn conv2d(
             (3, None) => channels::<3>(main_buf, w, d, rq, out_c, this, packed),
             (2, None) => channels::<2>(main_buf, w, d, rq, out_c, this, packed),
             (_, None) => channels::<1>(main_buf, w, d, rq, out_c, this, packed),
-            (4, Some(s)) => channels_side::<4>(
-                main_buf, w, d, s, pr, quant, rq, out_c, this, packed, records,
-            ),
-            (3, Some(s)) => channels_side::<3>(
-                main_buf, w, d, s, pr, quant, rq, out_c, this, packed, records,
-            ),
-            (2, Some(s)) => channels_side::<2>(
-                main_buf, w, d, s, pr, quant, rq, out_c, this, packed, records,
-            ),
-            (_, Some(s)) => channels_side::<1>(
-                main_buf, w, d, s, pr, quant, rq, out_c, this, packed, records,
-            ),
+            (4, Some(s)) => {
+                channels_side::<4>(main_buf, w, d, s, pr, quant, out_c, this, packed, records)
+            }
+            (3, Some(s)) => {
+                channels_side::<3>(main_buf, w, d, s, pr, quant, out_c, this, packed, records)
+            }
+            (2, Some(s)) => {
+                channels_side::<2>(main_buf, w, d, s, pr, quant, out_c, this, packed, records)
+            }
+            (_, Some(s)) => {
+                channels_side::<1>(main_buf, w, d, s, pr, quant, out_c, this, packed, records)
+            }
         }?;
         pixel += pixels;
     }

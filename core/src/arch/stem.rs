@@ -529,12 +529,7 @@ fn channels_fused(
     out: &mut [i8],
 ) -> Result<(), KernelError> {
     pack_channels(span, wf, packed)?;
-    let out_c = packed.len();
-    if out.len() == LANES * out_c {
-        super::dsp::store_packed(packed, out, out_c)
-    } else {
-        super::dsp::store_packed_short(packed, out, out_c)
-    }
+    super::dsp::store_run(packed, out, packed.len())
 }
 
 /// The output rows of the fused path. Padded input row `v` (input row `v - pad_top`, or a

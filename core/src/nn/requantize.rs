@@ -192,9 +192,9 @@ impl Requant {
     /// accumulators are at most `max_main` and side accumulators at most `max_side` in
     /// magnitude, with side multiplier `side_multiplier`: `None` where [`Requant::fold`] is, or
     /// where `|bias + acc| * |M| + |side_acc * side_M| + round + |zp| * 2^total_shift` could
-    /// exceed `i64::MAX` (the reference's saturating sum would saturate). Where it is `Some`, an output of the pair
-    /// is [`Rescale`]'s of the main accumulator with `offset + side_acc * side_M` as the
-    /// offset ([`Rescale::with_side`]).
+    /// exceed `i64::MAX` (the reference's saturating sum would saturate). Where it is `Some`,
+    /// an output of the pair is [`Rescale`]'s of the main accumulator with `offset + side_acc
+    /// * side_M` as the offset ([`Rescale::with_side`]).
     #[inline(always)]
     pub fn fold_pair(&self, max_main: u64, max_side: u64, side_multiplier: i32) -> Option<Rescale> {
         let side = max_side.checked_mul(side_multiplier.unsigned_abs() as u64);
@@ -227,8 +227,8 @@ pub const fn max_abs_acc(depth: usize) -> u64 {
 /// [`Requant::fold`] makes one only where it is bit-identical to [`Requant::outputs`]: with
 /// `total_shift >= 32` and `|bias| + |acc| <= i32::MAX` for every accumulator the layer can
 /// produce, the kernels' wrapping `bias + acc` is the exact sum, so `(bias + acc) * M +
-/// round + zp * 2^s = acc * M + offset`; `fold` checks that this sum cannot exceed `i64::MAX` in
-/// magnitude, so the `i64` arithmetic does not overflow. `zp * 2^s` is a multiple of `2^s`,
+/// round + zp * 2^s = acc * M + offset`; `fold` checks that this sum cannot exceed
+/// `i64::MAX` in magnitude, so the `i64` arithmetic does not overflow. `zp * 2^s` is a multiple of `2^s`,
 /// so `floor(sum / 2^s)` is the reference's scaled value plus `zp`, exactly (and that value
 /// is far inside `i32`, so the reference's saturating add of `zp` never saturates).
 ///
@@ -289,7 +289,7 @@ impl Rescale {
     #[inline(always)]
     fn scaled(&self, acc: i32) -> i32 {
         let v = (acc as i64 * self.multiplier as i64).wrapping_add(self.offset);
-        ((v >> 32) as i32) >> (self.shift & 0xFF).min(31)
+        ((v >> 32) as i32) >> self.shift.min(31)
     }
 
     /// The int8 outputs of `L` accumulators (without the bias) of this channel, clamped to
