@@ -9,8 +9,8 @@ use clap::Parser;
 use yopo_host::cli::Cli;
 use yopo_host::model::arch::repo_path;
 
-/// Runs `yopo sim --planner firmware` with the shipped weights, one thread, no pictures and
-/// `args`, into a fresh directory; the run itself fails on any plan mismatch, bench failure or
+/// Runs `yopo sim --planner firmware` with the shipped `compact` weights (the image's default
+/// model), one thread, no pictures and `args`, into a fresh directory; the run itself fails on any plan mismatch, bench failure or
 /// QEMU error. Returns the directory and the image's figures (`firmware.json`).
 fn fly_firmware(name: &str, args: &[&str]) -> (std::path::PathBuf, serde_json::Value) {
     let out = std::env::temp_dir().join(format!("yopo-fil-{name}-{}", std::process::id()));
@@ -23,6 +23,8 @@ fn fly_firmware(name: &str, args: &[&str]) -> (std::path::PathBuf, serde_json::V
         "firmware",
         "--weights-dir",
         &weights,
+        "--model",
+        "compact",
     ];
     argv.extend_from_slice(args);
     argv.extend_from_slice(&["--threads", "1", "--no-pictures", "--out", &out_s]);

@@ -6,7 +6,7 @@
 //!
 //! * `compact`: datasets 0, 1 and 3; chosen on world seeds 0-9.
 //! * `rt-wide`: datasets 0, 1 and 3 (40 % near goals); the architecture chosen against
-//!   `rt-deep` on world seeds 300-303.
+//!   `rt-deep` on world seeds 300-303, and its deploy-speed gain on the same seeds.
 //!
 //! Regenerate after a training run: `UPDATE_CARD=1 cargo test -p yopo-tests --test model_card`.
 
@@ -22,18 +22,30 @@ struct Shipped {
     model: &'static str,
     training_data: &'static [(u64, usize)],
     selection_seeds: std::ops::Range<u64>,
+    /// Deploy-speed gain, chosen on the selection seeds.
+    speed_gain: f32,
 }
+
+/// `compact` flies its deploy speed as it is: 1.25 tied 1.0 (163 of 192 on seeds 300-303) and
+/// 1.5 lost (151).
+const COMPACT_GAIN: f32 = 1.0;
+/// `rt-wide`'s trajectories are slower than `compact`'s at the same deploy speed (2.2 against
+/// 3.3 m/s mean at 6 m/s): on seeds 300-303 (192 episodes) gains 1.0, 1.25, 1.5 and 1.75 gave
+/// 156, 159, 164 and 162 arrivals.
+const RT_WIDE_GAIN: f32 = 1.5;
 
 const SHIPPED: [Shipped; 2] = [
     Shipped {
         model: "compact",
         training_data: &[(0, 8), (1, 8), (3, 8)],
         selection_seeds: 0..10,
+        speed_gain: COMPACT_GAIN,
     },
     Shipped {
         model: "rt-wide",
         training_data: &[(0, 8), (1, 8), (3, 8)],
         selection_seeds: 300..304,
+        speed_gain: RT_WIDE_GAIN,
     },
 ];
 
@@ -47,6 +59,7 @@ fn expected(m: &Shipped) -> ModelSeeds {
         model: m.model.into(),
         train_world_seeds,
         selection_world_seeds: m.selection_seeds.clone().collect(),
+        speed_gain: m.speed_gain,
     }
 }
 

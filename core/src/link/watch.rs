@@ -44,7 +44,8 @@ pub struct WatchConfig {
     pub missed_heartbeats: u32,
     /// Longest inference the planner accepts of itself (µs); a longer one is reported
     /// ([`InferenceWatch`]). 150 ms: the compact model's worst case on a 480 MHz Cortex-M7 is
-    /// 122 ms, a plan every fourth frame of a 30 Hz camera (133 ms) plus margin.
+    /// 91.5 ms, a plan every third frame of a 30 Hz camera (100 ms), with margin for slower
+    /// memory than the budget table's one cycle per instruction.
     pub inference_budget_us: u64,
 }
 

@@ -24,7 +24,7 @@ use crate::sim::planner::Planner;
 use crate::sim::planners::{load_blob, random_models, FloatPlanner, Int8Planner};
 use crate::sim::report::{Report, Run};
 use crate::sim::sensing::Sensing;
-use crate::sim::split::{check_report_seeds, ModelSeeds};
+use crate::sim::split::{check_report_seeds, check_speed_gain, ModelSeeds};
 use crate::sim::suite::{run_suite, MapWorld, Route, Scenario, SuiteResult, SuiteSpec};
 use crate::sim::timing::{Coprocessor, FirmwareBudget, Timing};
 use crate::world::camera::Intrinsics;
@@ -33,6 +33,7 @@ use crate::world::MazeKind;
 use clap::{Args, ValueEnum};
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
+use yopo_core::config::PlannerConfig;
 use yopo_core::preprocess::Resample;
 use yopo_core::recovery::RecoveryConfig;
 
@@ -55,6 +56,14 @@ pub enum PlannerChoice {
 }
 
 impl PlannerChoice {
+    /// Flies a trained model (and so its deploy-speed gain).
+    fn is_learned(self) -> bool {
+        matches!(
+            self,
+            PlannerChoice::Int8 | PlannerChoice::Float | PlannerChoice::Firmware
+        )
+    }
+
     fn name(self) -> &'static str {
         match self {
             PlannerChoice::Auto => "auto",
@@ -87,8 +96,8 @@ pub struct SimArgs {
     pub weights: Option<PathBuf>,
     /// The shipped model the learned planners fly (`<weights-dir>/<model>.blob`, `.safetensors`,
     /// `arch/<model>.json`, `../timing/<model>.json`): `compact` (38.6 M MACs, a plan every
-    /// fourth 30 Hz frame on the Cortex-M7) or `rt-wide` (the real-time network, 11.9 M MACs,
-    /// every second frame).
+    /// third 30 Hz frame on the Cortex-M7) or `rt-wide` (the real-time network, 11.9 M MACs,
+    /// every frame).
     #[arg(long, default_value = DEFAULT_MODEL)]
     pub model: String,
     /// Architecture of `--weights` / `--random-weights` (default: the `--model`'s).
@@ -117,6 +126,12 @@ pub struct SimArgs {
     /// a tuning run, not a report.
     #[arg(long)]
     pub tuning: bool,
+    /// Deploy-speed gain of the learned planners: at an episode speed of `v` they are
+    /// configured with `deploy_speed = gain * v` (the baseline flies `v`). Default: the model
+    /// card's `speed_gain` (`weights/<model>.card.json`), else 1. For calibrating a model on
+    /// tuning seeds.
+    #[arg(long)]
+    pub speed_gain: Option<f32>,
     /// Deploy speeds (m/s, comma-separated).
     #[arg(long, value_delimiter = ',', default_values_t = vec![3.0, 6.0])]
     pub speeds: Vec<f32>,
@@ -270,7 +285,7 @@ fn map_world(args: &SimArgs, path: &Path) -> anyhow::Result<MapWorld> {
 }
 
 /// The model `yopo sim` flies when no `--model` is given.
-pub const DEFAULT_MODEL: &str = "compact";
+pub const DEFAULT_MODEL: &str = "rt-wide";
 
 impl SimArgs {
     /// The architecture file flown: `--arch`, else the `--model`'s.
@@ -302,6 +317,8 @@ struct Models {
     float: Option<(FloatModel, String)>,
     /// The model cards (seen world seeds) of the loaded files, where they have one.
     cards: Vec<ModelSeeds>,
+    /// Deploy-speed gain of the learned planners (`--speed-gain`, else the card's).
+    speed_gain: f32,
 }
 
 impl Models {
@@ -312,7 +329,10 @@ impl Models {
             choices.contains(&PlannerChoice::Int8) || choices.contains(&PlannerChoice::Firmware),
             choices.contains(&PlannerChoice::Float),
         );
-        let mut m = Models::default();
+        let mut m = Models {
+            speed_gain: 1.0,
+            ..Models::default()
+        };
         if !(need_int8 || need_float) {
             return Ok(m);
         }
@@ -361,6 +381,13 @@ impl Models {
             m.float = Some((FloatModel::load(&arch, &path)?, path.display().to_string()));
             m.card(&path)?;
         }
+        m.speed_gain = match args.speed_gain {
+            Some(g) => {
+                check_speed_gain(g).map_err(|e| anyhow::anyhow!("--speed-gain: {e}"))?;
+                g
+            }
+            None => m.cards.first().map_or(1.0, |c| c.speed_gain),
+        };
         Ok(m)
     }
 
@@ -579,7 +606,7 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
             _ => None,
         };
         eprintln!(
-            "flying {n} episodes ({} x {} seeds x {} scenarios x {} speeds x {} densities) with the {} planner{}{} on {} threads",
+            "flying {n} episodes ({} x {} seeds x {} scenarios x {} speeds x {} densities) with the {} planner{}{}{} on {} threads",
             spec.map
                 .as_ref()
                 .map_or_else(|| format!("{worlds} maze types"), |m| format!("map {}", m.name)),
@@ -589,6 +616,11 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
             densities,
             choice.name(),
             weights.map(|w| format!(" ({w})")).unwrap_or_default(),
+            if choice.is_learned() && models.speed_gain != 1.0 {
+                format!(", deploy speed {} x the episode's", models.speed_gain)
+            } else {
+                String::new()
+            },
             match spec.sim.fc {
                 FcLink::Native => String::new(),
                 FcLink::Mavlink { baud, signed } => format!(
@@ -790,7 +822,21 @@ fn fly_suite(
     let float = models.float.as_ref().map(|f| &f.0);
     // The upstream camera is resized as upstream does; any other is reprojected.
     let camera = (spec.camera != Intrinsics::UPSTREAM).then(|| spec.camera.core_camera());
-    let make = move |config| -> anyhow::Result<Box<dyn Planner + '_>> {
+    let gain = models.speed_gain;
+    let make = move |config: PlannerConfig| -> anyhow::Result<Box<dyn Planner + '_>> {
+        let episode_speed = config.deploy_speed;
+        let config = if choice.is_learned() {
+            let c = PlannerConfig {
+                deploy_speed: gain * episode_speed,
+                ..config
+            };
+            c.validate().map_err(|e| {
+                anyhow::anyhow!("speed {episode_speed} m/s x speed gain {gain}: {e}")
+            })?;
+            c
+        } else {
+            config
+        };
         Ok(match choice {
             PlannerChoice::Int8 => Box::new(
                 Int8Planner::new(
@@ -982,6 +1028,13 @@ mod tests {
         let a = Cli::parse_from(["yopo", "--model", "nonexistent", "--planner", "int8"]).sim;
         let e = run(a).unwrap_err().to_string();
         assert!(e.contains("model `nonexistent`"), "{e}");
+    }
+
+    #[test]
+    fn a_speed_gain_outside_its_range_is_refused() {
+        let a = Cli::parse_from(["yopo", "--planner", "int8", "--speed-gain", "9"]).sim;
+        let e = run(a).unwrap_err().to_string();
+        assert!(e.contains("--speed-gain: speed gain 9 is outside"), "{e}");
     }
 
     #[test]

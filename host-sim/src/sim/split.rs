@@ -22,9 +22,10 @@ pub fn is_eval_seed(seed: u64) -> bool {
     EVAL_SEEDS.contains(&seed)
 }
 
-/// The world seeds a shipped model has seen: the worlds of its training data and the suites it
-/// was chosen on. Read from the model card's metadata (`weights/<name>.card.json`).
-#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+/// The world seeds a shipped model has seen (the worlds of its training data and the suites it
+/// was chosen on), and its deploy-speed calibration. Read from the model card's metadata
+/// (`weights/<name>.card.json`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ModelSeeds {
     /// Model name (the blob / safetensors stem).
     pub model: String,
@@ -32,6 +33,27 @@ pub struct ModelSeeds {
     pub train_world_seeds: BTreeSet<u64>,
     /// World seeds of the suites used to choose stages, calibrations and thresholds.
     pub selection_world_seeds: BTreeSet<u64>,
+    /// Deploy-speed gain: to fly at `v` m/s the learned planners are configured with
+    /// `deploy_speed = speed_gain * v`. A model whose trajectories are slower than its deploy
+    /// speed (the network chooses the piece durations) is calibrated by it; chosen on the
+    /// selection seeds. 1 when the card has none.
+    #[serde(default = "unit_gain")]
+    pub speed_gain: f32,
+}
+
+fn unit_gain() -> f32 {
+    1.0
+}
+
+impl Default for ModelSeeds {
+    fn default() -> Self {
+        ModelSeeds {
+            model: String::new(),
+            train_world_seeds: BTreeSet::new(),
+            selection_world_seeds: BTreeSet::new(),
+            speed_gain: 1.0,
+        }
+    }
 }
 
 impl ModelSeeds {
@@ -48,8 +70,11 @@ impl ModelSeeds {
     pub fn load(path: &Path) -> Result<ModelSeeds> {
         let text = std::fs::read_to_string(path)
             .with_context(|| format!("reading the model card metadata {}", path.display()))?;
-        serde_json::from_str(&text)
-            .with_context(|| format!("parsing the model card metadata {}", path.display()))
+        let card: ModelSeeds = serde_json::from_str(&text)
+            .with_context(|| format!("parsing the model card metadata {}", path.display()))?;
+        check_speed_gain(card.speed_gain)
+            .with_context(|| format!("the model card metadata {}", path.display()))?;
+        Ok(card)
     }
 
     /// Every seed the model has seen.
@@ -59,6 +84,14 @@ impl ModelSeeds {
             .copied()
             .collect()
     }
+}
+
+/// Speed gains the simulator accepts: finite, 0.25 to 4.
+pub fn check_speed_gain(gain: f32) -> Result<()> {
+    if !(0.25..=4.0).contains(&gain) {
+        bail!("speed gain {gain} is outside 0.25-4");
+    }
+    Ok(())
 }
 
 /// Checks that a suite over `seeds` may be reported for a model that has seen `seen`: every
@@ -117,6 +150,7 @@ mod tests {
             model: "m".into(),
             train_world_seeds: BTreeSet::from([12_345]),
             selection_world_seeds: BTreeSet::from([0, 1]),
+            speed_gain: 1.0,
         };
         assert!(check_report_seeds(&[10_000, 10_001], Some(&card), false).is_ok());
         let e = check_report_seeds(&[0, 10_000], Some(&card), false).unwrap_err();
@@ -127,6 +161,23 @@ mod tests {
         assert!(check_report_seeds(&[10_000], None, false).is_ok());
         assert!(check_training_seeds([5, 1 << 40]).is_ok());
         assert!(check_training_seeds([10_000]).is_err());
+    }
+
+    #[test]
+    fn a_card_without_a_speed_gain_has_one_and_a_bad_gain_is_refused() {
+        let dir = std::env::temp_dir().join(format!("yopo-card-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("m.card.json");
+        let card = r#"{"model": "m", "train_world_seeds": [1], "selection_world_seeds": [2]"#;
+        std::fs::write(&path, format!("{card}}}")).unwrap();
+        assert_eq!(ModelSeeds::load(&path).unwrap().speed_gain, 1.0);
+        std::fs::write(&path, format!("{card}, \"speed_gain\": 1.5}}")).unwrap();
+        assert_eq!(ModelSeeds::load(&path).unwrap().speed_gain, 1.5);
+        std::fs::write(&path, format!("{card}, \"speed_gain\": 40}}")).unwrap();
+        let e = format!("{:#}", ModelSeeds::load(&path).unwrap_err());
+        assert!(e.contains("speed gain 40 is outside"), "{e}");
+        assert!(check_speed_gain(f32::NAN).is_err());
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
