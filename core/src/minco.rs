@@ -318,11 +318,21 @@ impl Trajectory {
         }
         let speed = libm::sqrtf(dot(head.v, head.v));
         let t = (2.0 * speed / acc_max).max(t_min).min(MAX_DURATION);
+        let stop =
+            map3(|i| at(&head.p, i) + at(&head.v, i) * (0.5 * t) + at(&head.a, i) * (t * t / 12.0));
+        Trajectory::to_rest_at(head, stop, t)
+    }
+
+    /// A trajectory that brings `head` to rest at `target` (m, the same frame) after `t`
+    /// seconds: the single minimum-jerk quintic between them, split into two equal pieces. It
+    /// ignores obstacles.
+    pub fn to_rest_at(head: &Pva, target: [f32; 3], t: f32) -> Result<Trajectory, MincoError> {
+        if !(head.is_finite() && target.iter().all(|x| x.is_finite())) {
+            return Err(MincoError::NonFinite);
+        }
         if !duration_ok(0.5 * t) {
             return Err(MincoError::Duration);
         }
-        let stop =
-            map3(|i| at(&head.p, i) + at(&head.v, i) * (0.5 * t) + at(&head.a, i) * (t * t / 12.0));
         // The single quintic satisfies every continuity condition, so it is the MINCO solution
         // through its own midpoint: build it whole and solve through its midpoint.
         let mid = map3(|i| {
@@ -331,7 +341,7 @@ impl Trajectory {
                     at(&head.p, i),
                     at(&head.v, i),
                     at(&head.a, i),
-                    at(&stop, i),
+                    at(&target, i),
                     0.0,
                     0.0,
                     t,
@@ -339,7 +349,7 @@ impl Trajectory {
                 0.5,
             )
         });
-        Trajectory::solve(head, mid, &Pva::at_rest(stop), [0.5 * t, 0.5 * t])
+        Trajectory::solve(head, mid, &Pva::at_rest(target), [0.5 * t, 0.5 * t])
     }
 
     /// Total duration `T0 + T1` (s).

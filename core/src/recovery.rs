@@ -31,6 +31,15 @@
 //!    stop in place ([`Manoeuvre::GiveUp`]) until the goal changes; the caller reports
 //!    [`crate::link::FaultCode::NoWayOn`].
 //!
+//! **Arrival.** The network's pieces are seconds long, and a network can circle a goal a metre
+//! or two away without ever coming within reach of it. While tracking within
+//! [`RecoveryConfig::arrive_m`] of the goal, once a plan has some candidate admitted, the plan
+//! becomes a minimum-jerk stop *at* the goal ([`crate::minco::Trajectory::to_rest_at`], at
+//! most half the deployed speed limit, [`Recovery::arriving`]) and stays so until the goal is
+//! `arrive_m + 1` m away or changes. It keeps [`Guidance::TRACK`] and has no anchor. The last
+//! `arrive_m` metres are flown on that straight-line quintic, obstacle-blind: a goal is a place
+//! the drone can be.
+//!
 //! The recovery never flies where the camera has not looked: a scan turns in place, and a
 //! detour flies only the network's candidates, inside the field of view that the lean keeps
 //! around the flight direction.
@@ -99,6 +108,8 @@ pub struct RecoveryConfig {
     pub near_goal_m: f32,
     /// A goal distance jump beyond the flown distance by more than this is a new goal (m).
     pub new_goal_m: f32,
+    /// Within this of the goal the plan becomes a stop at the goal (m; 0: never).
+    pub arrive_m: f32,
 }
 
 impl RecoveryConfig {
@@ -118,6 +129,7 @@ impl RecoveryConfig {
         side_memory_s: 5.0,
         near_goal_m: 1.5,
         new_goal_m: 2.0,
+        arrive_m: 2.5,
     };
 
     /// Checks every field (finite, positive, and the lean inside the field of view of
@@ -137,6 +149,7 @@ impl RecoveryConfig {
             (self.side_memory_s, "side_memory_s"),
             (self.near_goal_m, "near_goal_m"),
             (self.new_goal_m, "new_goal_m"),
+            (self.arrive_m, "arrive_m"),
         ];
         for (v, name) in fields {
             // Also bounds the conversions to microseconds (an hour at most).
@@ -253,6 +266,8 @@ pub struct Recovery {
     last_side: Option<(i8, u64)>,
     /// The last state's goal distance and time, for new-goal detection.
     last_goal: Option<(f32, u64)>,
+    /// Stopping at the goal (see the module docs, "Arrival").
+    arriving: bool,
 }
 
 /// `a` wrapped into `[-pi, pi]` (rad).
@@ -307,6 +322,7 @@ impl Recovery {
             tried: 0,
             last_side: None,
             last_goal: None,
+            arriving: false,
         }
     }
 
@@ -323,6 +339,11 @@ impl Recovery {
     /// Where the recovery is.
     pub fn phase(&self) -> Phase {
         self.phase
+    }
+
+    /// Whether the plans are the stop at the goal (module docs, "Arrival").
+    pub fn arriving(&self) -> bool {
+        self.arriving
     }
 
     /// The memory: sector `i` covers bearings from `-pi + i * 2 pi / BEARING_BINS` (rad from
@@ -436,6 +457,29 @@ impl Recovery {
         }
     }
 
+    /// The stop at the goal `dist` metres away from `state` (body frame): at rest on the goal
+    /// after `T = max(1.875 dist / (vel_max / 2), 2 |v| / acc_max, 2 x the shortest piece)`, so
+    /// the quintic's peak speed from rest is half the deployed limit.
+    fn arrival(planner: &PlannerConfig, state: &State, plan: &Plan, dist: f32) -> Option<Plan> {
+        let head = Pva {
+            p: [0.0; 3],
+            v: state.vel,
+            a: state.acc,
+        };
+        let speed = libm::sqrtf(state.vel.iter().map(|v| v * v).sum());
+        let t = (1.875 * dist / (0.5 * planner.vel_max()))
+            .max(2.0 * speed / planner.acc_max())
+            .max(2.0 * planner.min_piece_duration_deployed());
+        let trajectory = crate::minco::Trajectory::to_rest_at(&head, state.goal, t).ok()?;
+        Some(Plan {
+            anchor: crate::plan::NO_ANCHOR,
+            trajectory,
+            score: 0.0,
+            guidance: Guidance::TRACK,
+            ..*plan
+        })
+    }
+
     /// Takes the plan made from [`Recovery::steer`]`(state)` and the report's admission mask
     /// at `now_us` (the state's time): updates the memory and the phase, and returns the plan
     /// to send. `state` is the unsteered state (body goal).
@@ -465,6 +509,19 @@ impl Recovery {
         self.observe(now_us, planner, psi_g, admitted);
         if dist < self.config.near_goal_m {
             self.back_to_track(now_us);
+        }
+        if dist >= self.config.arrive_m + 1.0 {
+            self.arriving = false;
+        } else if dist < self.config.arrive_m
+            && self.phase == Phase::Track
+            && (admitted != 0 || self.arriving)
+        {
+            if let Some(p) = Recovery::arrival(planner, state, plan, dist) {
+                self.arriving = true;
+                return p;
+            }
+        }
+        if dist < self.config.near_goal_m {
             return *plan;
         }
         // The camera's bearing from the goal, and the body heading of the horizontal motion.
@@ -837,6 +894,57 @@ mod tests {
         }
     }
 
+    #[test]
+    fn near_the_goal_it_stops_on_the_goal_once_a_candidate_is_admitted() {
+        let mut rec = Recovery::new(RecoveryConfig::DEFAULT, &CFG).unwrap();
+        let moving = |dist: f32| State {
+            vel: [0.5, 1.5, 0.0],
+            ..state(0.3, dist)
+        };
+        // Nothing admitted yet: the network's plan passes through.
+        let p = rec.update(0, &CFG, &moving(2.0), &network_plan(0), 0);
+        assert_eq!(p, network_plan(0));
+        assert!(!rec.arriving());
+        // A candidate admitted: the plan is a stop at the goal, tracked, without an anchor.
+        let st = moving(2.0);
+        let p = rec.update(100_000, &CFG, &st, &network_plan(ALL), ALL);
+        assert!(rec.arriving());
+        assert_eq!(p.guidance, Guidance::TRACK);
+        assert_eq!(p.anchor, NO_ANCHOR);
+        assert_eq!(p.flags, network_plan(ALL).flags);
+        let (start, _) = p.sample(0.0);
+        let (end, _) = p.sample(p.duration());
+        assert_eq!(start.v, st.vel);
+        for i in 0..3 {
+            assert!((end.p[i] - st.goal[i]).abs() < 1e-4, "{:?}", end.p);
+            assert!(end.v[i].abs() < 1e-4 && end.a[i].abs() < 1e-3, "{end:?}");
+        }
+        // Once arriving, a plan with nothing admitted is still the stop at the goal ...
+        let p = rec.update(200_000, &CFG, &moving(1.8), &network_plan(0), 0);
+        assert!(rec.arriving() && p.anchor == NO_ANCHOR && p.duration() > 0.0);
+        // ... beyond `arrive_m` the network flies again, and `arrive_m + 1` m away it ends.
+        let p = rec.update(300_000, &CFG, &moving(3.0), &network_plan(ALL), ALL);
+        assert_eq!(p, network_plan(ALL));
+        assert!(rec.arriving());
+        rec.update(400_000, &CFG, &moving(3.6), &network_plan(ALL), ALL);
+        assert!(!rec.arriving());
+        // From rest, the stop peaks at half the deployed speed limit.
+        let mut rec = Recovery::new(RecoveryConfig::DEFAULT, &CFG).unwrap();
+        let p = rec.update(0, &CFG, &state(0.0, 2.4), &network_plan(ALL), ALL);
+        let peak = p.trajectory.max_speed();
+        assert!(peak <= 0.5 * CFG.vel_max() * 1.01, "{peak}");
+        assert!(peak >= 0.5 * CFG.vel_max() * 0.9, "{peak}");
+        // `arrive_m = 0` never arrives.
+        let never = RecoveryConfig {
+            arrive_m: 0.0,
+            ..RecoveryConfig::DEFAULT
+        };
+        let mut rec = Recovery::new(never, &CFG).unwrap();
+        let p = rec.update(0, &CFG, &state(0.0, 2.0), &network_plan(ALL), ALL);
+        assert_eq!(p, network_plan(ALL));
+        assert!(!rec.arriving());
+    }
+
     /// Random views, goals, clocks (backwards too) and states: never a panic, the memory
     /// stays the same size, every detour keeps its flight bearing in the field of view,
     /// and every scan or give-up is a stop.
@@ -874,6 +982,14 @@ mod tests {
                     Manoeuvre::Scan | Manoeuvre::GiveUp => {
                         assert!(p.flags.braking);
                         assert_eq!(p.anchor, NO_ANCHOR);
+                    }
+                    Manoeuvre::Track if p != network_plan(m) => {
+                        // Only the stop at the goal changes a tracked plan.
+                        assert!(rec.arriving());
+                        let (end, _) = p.sample(p.duration());
+                        for i in 0..3 {
+                            assert!((end.p[i] - st.goal[i]).abs() < 1e-3, "{end:?}");
+                        }
                     }
                     Manoeuvre::Track => {}
                 }

@@ -32,7 +32,7 @@ fn config(r: &mut Reader<'_>) -> RecoveryConfig {
     let selector = r.u8();
     let mut c = RecoveryConfig::DEFAULT;
     if selector & 1 == 1 {
-        let fields: [&mut f32; 13] = [
+        let fields: [&mut f32; 14] = [
             &mut c.stall_s,
             &mut c.scan_deg,
             &mut c.scan_step_s,
@@ -46,6 +46,7 @@ fn config(r: &mut Reader<'_>) -> RecoveryConfig {
             &mut c.side_memory_s,
             &mut c.near_goal_m,
             &mut c.new_goal_m,
+            &mut c.arrive_m,
         ];
         for f in fields {
             *f *= f32::from(r.u8()) / 32.0;
@@ -117,7 +118,16 @@ pub fn check(data: &[u8]) {
         let out = rec.update(now, &planner, &state, &input, admitted);
         assert_eq!(rec.sightings().len(), BEARING_BINS);
         match out.guidance.manoeuvre {
-            Manoeuvre::Track => assert!(out == input),
+            Manoeuvre::Track if out != input => {
+                // Only the stop at the goal changes a tracked plan: at rest on the goal.
+                assert!(rec.arriving());
+                let (end, _) = out.sample(out.duration());
+                for i in 0..3 {
+                    assert!((end.p[i] - state.goal[i]).abs() <= 1e-3, "{end:?}");
+                    assert!(end.v[i].abs() <= 1e-3, "{end:?}");
+                }
+            }
+            Manoeuvre::Track => {}
             Manoeuvre::Scan | Manoeuvre::GiveUp => {
                 assert!(out.flags.braking && !out.flags.all_invalid);
                 assert_eq!(out.anchor, NO_ANCHOR);

@@ -315,7 +315,8 @@ fn run(counter: &Counter, arena: &mut [u8], frame_buf: &mut [u8]) -> bool {
 /// The dead-end recovery's cost per plan (`Recovery::steer` + `Recovery::update`), worst case
 /// over a scripted flight that visits every phase: tracking, a stall, a scan that turns the
 /// camera (following the plans' yaw at 90 deg/s, a plan every 100 ms), a detour along an
-/// opening on the right, back to tracking, and a dead end that gives up.
+/// opening on the right, back to tracking, a dead end that gives up, and then a new goal
+/// 2 m away that it stops on (the arrival's MINCO solve).
 fn recovery_cost(counter: &Counter, config: &PlannerConfig) -> bool {
     use yopo_core::config::{GRID_COLS, GRID_ROWS};
     use yopo_core::plan::{Manoeuvre, Plan, PlanFlags};
@@ -371,6 +372,29 @@ fn recovery_cost(counter: &Counter, config: &PlannerConfig) -> bool {
         if let Some(y) = out.guidance.yaw_target() {
             heading += y.clamp(-9.0 * deg, 9.0 * deg);
         }
+    }
+    // A new goal 2 m away, every candidate admitted, the drone moving: the stop at the goal.
+    let mut arrived = 0;
+    for i in 0..10u64 {
+        let state = State {
+            vel: [1.0, 0.5, 0.0],
+            acc: [0.0; 3],
+            goal: [2.0 - 0.1 * i as f32, 0.3, -0.2],
+        };
+        let plan = Plan::stop(config, &yopo_core::minco::Pva::default(), PlanFlags::NONE);
+        let t0 = counter.instructions();
+        let steered = rec.steer(&state);
+        let out = rec.update((400 + i) * 100_000, config, &state, &plan, 0x7fff);
+        worst = worst.max(counter.instructions() - t0);
+        core::hint::black_box(steered);
+        arrived += usize::from(rec.arriving() && out.trajectory != plan.trajectory);
+    }
+    if arrived != 10 {
+        hprintln!(
+            "recovery: {} of 10 plans near the goal stopped on it",
+            arrived
+        );
+        return false;
     }
     hprintln!("FW recovery_instructions_max {}", worst);
     hprintln!("FW recovery_bytes {}", core::mem::size_of::<Recovery>());
