@@ -40,9 +40,9 @@
 //! `arrive_m` metres are flown on that straight-line quintic, obstacle-blind: a goal is a place
 //! the drone can be.
 //!
-//! The recovery never flies where the camera has not looked: a scan turns in place, and a
-//! detour flies only the network's candidates, inside the field of view that the lean keeps
-//! around the flight direction.
+//! Short of the arrival's last metres, the recovery never flies where the camera has not
+//! looked: a scan turns in place, and a detour flies only the network's candidates, inside the
+//! field of view that the lean keeps around the flight direction.
 //!
 //! ## Bearings and memory
 //!
