@@ -175,8 +175,8 @@ pub struct SimArgs {
     pub fc: Vec<String>,
     /// The dead-end recovery around the learned planners (comma-separated, each flies the same
     /// episodes): `on` (the firmware's behaviour: scan and detour when no candidate has been
-    /// admitted for a while) or `off` (the bare planner, labelled `-norecovery`). The baseline
-    /// always flies bare.
+    /// admitted for a while, stop on the goal within 2.5 m of it) or `off` (the bare planner,
+    /// labelled `-norecovery`). The baseline always flies bare.
     #[arg(long, value_delimiter = ',', default_value = "on", value_parser = ["on", "off"])]
     pub recovery: Vec<String>,
     /// `--fc mavlink`: both ends sign their frames (MAVLink 2 signing, a simulator key).
