@@ -457,20 +457,22 @@ impl Recovery {
         }
     }
 
-    /// The stop at the goal `dist` metres away from `state` (body frame): at rest on the goal
-    /// after `T = max(1.875 dist / (vel_max / 2), 2 |v| / acc_max, 2 x the shortest piece)`, so
-    /// the quintic's peak speed from rest is half the deployed limit.
-    fn arrival(planner: &PlannerConfig, state: &State, plan: &Plan, dist: f32) -> Option<Plan> {
-        let head = Pva {
-            p: [0.0; 3],
-            v: state.vel,
-            a: state.acc,
-        };
-        let speed = libm::sqrtf(state.vel.iter().map(|v| v * v).sum());
+    /// The stop at the goal, `goal` (body frame) `dist` metres from `head` moving at `speed`
+    /// (module docs, "Arrival"): at rest on the goal after
+    /// `T = max(1.875 dist / (vel_max / 2), 2 |v| / acc_max, 2 x the shortest piece)`, so the
+    /// quintic's peak speed from rest is half the deployed limit.
+    fn arrival(
+        planner: &PlannerConfig,
+        head: &Pva,
+        speed: f32,
+        goal: [f32; 3],
+        dist: f32,
+        plan: &Plan,
+    ) -> Option<Plan> {
         let t = (1.875 * dist / (0.5 * planner.vel_max()))
             .max(2.0 * speed / planner.acc_max())
             .max(2.0 * planner.min_piece_duration_deployed());
-        let trajectory = crate::minco::Trajectory::to_rest_at(&head, state.goal, t).ok()?;
+        let trajectory = crate::minco::Trajectory::to_rest_at(head, goal, t).ok()?;
         Some(Plan {
             anchor: crate::plan::NO_ANCHOR,
             trajectory,
@@ -507,7 +509,13 @@ impl Recovery {
         self.last_goal = Some((dist, now_us));
         let psi_g = libm::atan2f(gy, gx);
         self.observe(now_us, planner, psi_g, admitted);
-        if dist < self.config.near_goal_m {
+        let head = Pva {
+            p: [0.0; 3],
+            v: state.vel,
+            a: state.acc,
+        };
+        let near = dist < self.config.near_goal_m;
+        if near {
             self.back_to_track(now_us);
         }
         if dist >= self.config.arrive_m + 1.0 {
@@ -516,12 +524,12 @@ impl Recovery {
             && self.phase == Phase::Track
             && (admitted != 0 || self.arriving)
         {
-            if let Some(p) = Recovery::arrival(planner, state, plan, dist) {
+            if let Some(p) = Recovery::arrival(planner, &head, speed, state.goal, dist, plan) {
                 self.arriving = true;
                 return p;
             }
         }
-        if dist < self.config.near_goal_m {
+        if near {
             return *plan;
         }
         // The camera's bearing from the goal, and the body heading of the horizontal motion.
@@ -619,11 +627,6 @@ impl Recovery {
             }
             Phase::GiveUp => {}
         }
-        let head = Pva {
-            p: [0.0; 3],
-            v: state.vel,
-            a: state.acc,
-        };
         // A stop in place is a deliberate one: `braking` (and the caller's `degraded_input`)
         // only, so that no flight controller takes it for a planner failure.
         let stop_flags = PlanFlags {

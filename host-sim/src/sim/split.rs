@@ -45,17 +45,6 @@ fn unit_gain() -> f32 {
     1.0
 }
 
-impl Default for ModelSeeds {
-    fn default() -> Self {
-        ModelSeeds {
-            model: String::new(),
-            train_world_seeds: BTreeSet::new(),
-            selection_world_seeds: BTreeSet::new(),
-            speed_gain: 1.0,
-        }
-    }
-}
-
 impl ModelSeeds {
     /// The card file beside a blob or safetensors file: `<dir>/<stem>.card.json`.
     pub fn card_path(weights: &Path) -> std::path::PathBuf {
