@@ -24,12 +24,19 @@
 //!    Observations older than [`RecoveryConfig::memory_s`] are forgotten, so the bearing
 //!    closes towards the goal as soon as a gap shows.
 //! 4. **Back to track** as soon as a bearing within [`RecoveryConfig::direct_deg`] of the goal
-//!    is seen free. A side that shows nothing free for `stall_s`, or is flown for longer than
-//!    [`RecoveryConfig::side_s`], is given up for the other one; a stall soon after a detour
-//!    goes back to the same side without a scan.
-//! 5. **Give up.** When both sides have failed, or the scan saw nothing free, the plan is a
-//!    stop in place ([`Manoeuvre::GiveUp`]) until the goal changes; the caller reports
-//!    [`crate::link::FaultCode::NoWayOn`].
+//!    is seen free. A side that shows nothing free for [`RecoveryConfig::side_stall_s`], or
+//!    is flown for longer than its leg time, is given up for the other one. The first leg may
+//!    last [`RecoveryConfig::side_s`], each later one [`RecoveryConfig::side_growth`] times
+//!    the one before, so that a search that turns back (over ground already seen) reaches
+//!    farther along the obstacle every time; a stall soon after a detour goes back to the
+//!    same side without a scan.
+//! 5. **Give up.** When [`RecoveryConfig::side_legs`] sides have failed, or the scan saw
+//!    nothing free, the plan is a stop in place ([`Manoeuvre::GiveUp`]) until the goal
+//!    changes; the caller reports [`crate::link::FaultCode::NoWayOn`].
+//!
+//! The stall that starts the search is short (0.3 s): until then the flight controller keeps
+//! flying the last admitted plan (upstream's rule for a braking plan), towards what the
+//! camera now shows blocked, and the scan's first act is a stop.
 //!
 //! **Arrival.** The network's pieces are seconds long, and a network can circle a goal a metre
 //! or two away without ever coming within reach of it. While tracking within
@@ -79,6 +86,8 @@ const BIN_RAD: f32 = 2.0 * PI / BEARING_BINS as f32;
 pub struct RecoveryConfig {
     /// No admitted candidate for this long starts the recovery (s).
     pub stall_s: f32,
+    /// A detour side that shows nothing free for this long is given up (s).
+    pub side_stall_s: f32,
     /// The scan looks this far to each side of the goal bearing (deg).
     pub scan_deg: f32,
     /// Scan both sides before choosing one; otherwise the first side is taken when the scan
@@ -100,8 +109,13 @@ pub struct RecoveryConfig {
     pub view_deg: f32,
     /// Speed from which the motion's heading counts (m/s).
     pub moving_mps: f32,
-    /// A detour side is given up after this long (s).
+    /// The first detour side is given up after this long (s); each later one after
+    /// [`RecoveryConfig::side_growth`] times as long as the one before.
     pub side_s: f32,
+    /// How much longer each detour side may be flown than the one before.
+    pub side_growth: f32,
+    /// Detour sides flown, alternating, before the search gives up.
+    pub side_legs: u8,
     /// A stall within this long after a detour goes back to its side without a scan (s).
     pub side_memory_s: f32,
     /// No recovery nearer to the goal than this (m).
@@ -115,7 +129,8 @@ pub struct RecoveryConfig {
 impl RecoveryConfig {
     /// The shipped defaults.
     pub const DEFAULT: RecoveryConfig = RecoveryConfig {
-        stall_s: 1.0,
+        stall_s: 0.3,
+        side_stall_s: 1.0,
         scan_deg: 85.0,
         scan_both: false,
         scan_step_s: 2.5,
@@ -126,6 +141,8 @@ impl RecoveryConfig {
         view_deg: 35.0,
         moving_mps: 0.5,
         side_s: 12.0,
+        side_growth: 2.0,
+        side_legs: 4,
         side_memory_s: 5.0,
         near_goal_m: 1.5,
         new_goal_m: 2.0,
@@ -137,6 +154,7 @@ impl RecoveryConfig {
     pub fn validate(&self, planner: &PlannerConfig) -> Result<(), RecoveryError> {
         let fields = [
             (self.stall_s, "stall_s"),
+            (self.side_stall_s, "side_stall_s"),
             (self.scan_deg, "scan_deg"),
             (self.scan_step_s, "scan_step_s"),
             (self.aligned_deg, "aligned_deg"),
@@ -146,6 +164,7 @@ impl RecoveryConfig {
             (self.view_deg, "view_deg"),
             (self.moving_mps, "moving_mps"),
             (self.side_s, "side_s"),
+            (self.side_growth, "side_growth"),
             (self.side_memory_s, "side_memory_s"),
             (self.near_goal_m, "near_goal_m"),
             (self.new_goal_m, "new_goal_m"),
@@ -167,6 +186,9 @@ impl RecoveryConfig {
             if v > 180.0 {
                 return Err(RecoveryError::OutOfRange(name));
             }
+        }
+        if self.side_legs == 0 {
+            return Err(RecoveryError::OutOfRange("side_legs"));
         }
         let half_column = 0.5 * planner.camera_hfov_deg / GRID_COLS as f32;
         if self.lean_deg >= 0.5 * planner.camera_hfov_deg - half_column {
@@ -260,8 +282,10 @@ pub struct Recovery {
     /// Detour: the flight bearing from the goal (rad) and when a free one was last seen.
     flight: f32,
     flight_seen_us: u64,
-    /// Sides tried in this search: bit 0 left, bit 1 right.
-    tried: u8,
+    /// Detour sides started in this search.
+    legs: u8,
+    /// How long the current side may be flown (µs).
+    leg_us: u64,
     /// The last detour's side and when it ended (a stall soon after goes back to it).
     last_side: Option<(i8, u64)>,
     /// The last state's goal distance and time, for new-goal detection.
@@ -290,14 +314,6 @@ pub fn bin_centre(i: usize) -> f32 {
     -PI + BIN_RAD * (i as f32 + 0.5)
 }
 
-fn side_bit(side: i8) -> u8 {
-    if side > 0 {
-        1
-    } else {
-        2
-    }
-}
-
 impl Recovery {
     /// A recovery with `config`, validated against the planner's configuration.
     pub fn new(config: RecoveryConfig, planner: &PlannerConfig) -> Result<Self, RecoveryError> {
@@ -319,7 +335,8 @@ impl Recovery {
             search_since_us: 0,
             flight: 0.0,
             flight_seen_us: 0,
-            tried: 0,
+            legs: 0,
+            leg_us: 0,
             last_side: None,
             last_goal: None,
             arriving: false,
@@ -433,11 +450,19 @@ impl Recovery {
         }
         self.phase = Phase::Track;
         self.last_free_us = Some(now_us);
-        self.tried = 0;
+        self.legs = 0;
     }
 
+    /// Starts the next detour leg, on `side`.
     fn start_side(&mut self, now_us: u64, side: i8) {
-        self.tried |= side_bit(side);
+        // The first leg flies `side_s`, each later one `side_growth` times the one before
+        // (at most an hour, so the products stay finite).
+        let mut leg = self.config.side_s;
+        for _ in 0..self.legs {
+            leg = (leg * self.config.side_growth).min(3600.0);
+        }
+        self.leg_us = us(leg);
+        self.legs = self.legs.saturating_add(1);
         self.phase = Phase::Detour {
             side,
             since_us: now_us,
@@ -448,9 +473,9 @@ impl Recovery {
         self.flight_seen_us = now_us;
     }
 
-    /// Gives up `side` for the other one, or the search when both have been tried.
+    /// Gives up `side` for the other one, or the search when `side_legs` sides have been flown.
     fn next_side(&mut self, now_us: u64, side: i8) {
-        if self.tried & side_bit(-side) == 0 {
+        if self.legs < self.config.side_legs {
             self.start_side(now_us, -side);
         } else {
             self.phase = Phase::GiveUp;
@@ -545,7 +570,7 @@ impl Recovery {
                     self.last_free_us = Some(now_us);
                 } else if now_us.saturating_sub(last) >= us(self.config.stall_s) {
                     self.search_since_us = now_us;
-                    self.tried = 0;
+                    self.legs = 0;
                     match self.last_side {
                         Some((side, at))
                             if now_us.saturating_sub(at) <= us(self.config.side_memory_s) =>
@@ -616,12 +641,13 @@ impl Recovery {
             Phase::Detour { side, since_us } => {
                 if self.direct_free(now_us) {
                     self.back_to_track(now_us);
-                } else if now_us.saturating_sub(since_us) >= us(self.config.side_s) {
+                } else if now_us.saturating_sub(since_us) >= self.leg_us {
                     self.next_side(now_us, side);
                 } else if let Some(b) = self.nearest_free(now_us, side, true) {
                     self.flight = b;
                     self.flight_seen_us = now_us;
-                } else if now_us.saturating_sub(self.flight_seen_us) >= us(self.config.stall_s) {
+                } else if now_us.saturating_sub(self.flight_seen_us) >= us(self.config.side_stall_s)
+                {
                     self.next_side(now_us, side);
                 }
             }
@@ -727,7 +753,16 @@ mod tests {
     /// target at 90 deg/s, planning every 100 ms for `seconds`, in a world whose open
     /// bearings are `free`. Returns every (time, heading, plan) and the recovery.
     fn fly(free: &[(f32, f32)], seconds: f32) -> (Vec<(u64, f32, Plan)>, Recovery) {
-        let mut rec = Recovery::new(RecoveryConfig::DEFAULT, &CFG).unwrap();
+        fly_with(RecoveryConfig::DEFAULT, free, seconds)
+    }
+
+    /// [`fly`] with `config`.
+    fn fly_with(
+        config: RecoveryConfig,
+        free: &[(f32, f32)],
+        seconds: f32,
+    ) -> (Vec<(u64, f32, Plan)>, Recovery) {
+        let mut rec = Recovery::new(config, &CFG).unwrap();
         let mut heading = 0.0f32;
         let mut log = Vec::new();
         let steps = (seconds / 0.1) as u64;
@@ -779,6 +814,18 @@ mod tests {
             bad(|c| c.side_s = 1e9),
             Some(RecoveryError::OutOfRange("side_s"))
         );
+        assert_eq!(
+            bad(|c| c.side_stall_s = -0.1),
+            Some(RecoveryError::OutOfRange("side_stall_s"))
+        );
+        assert_eq!(
+            bad(|c| c.side_growth = f32::INFINITY),
+            Some(RecoveryError::OutOfRange("side_growth"))
+        );
+        assert_eq!(
+            bad(|c| c.side_legs = 0),
+            Some(RecoveryError::OutOfRange("side_legs"))
+        );
         // Half the 90-degree view minus half an 18-degree column: 36 degrees.
         assert_eq!(
             bad(|c| c.lean_deg = 36.0),
@@ -804,8 +851,8 @@ mod tests {
             .iter()
             .position(|(_, _, p)| p.guidance.manoeuvre == Manoeuvre::Scan)
             .unwrap();
-        // Plans at 0.0 .. 0.9 s track; the one at 1.0 s (stall_s) scans.
-        assert_eq!(log[first_scan].0, 1_000_000);
+        // Plans before `stall_s` (0.3 s) track; the one at 0.3 s scans.
+        assert_eq!(log[first_scan].0, 300_000);
         assert!(log[..first_scan]
             .iter()
             .all(|(_, _, p)| p.guidance == Guidance::TRACK));
@@ -867,6 +914,101 @@ mod tests {
         assert_eq!(p.guidance, Guidance::TRACK);
         // And the goal is no longer steered.
         assert_eq!(rec.steer(&st), st);
+    }
+
+    /// The (start time, side) of every detour leg in `log`.
+    fn legs(log: &[(u64, f32, Plan)], rec_log: &[Phase]) -> Vec<(u64, i8)> {
+        let mut out: Vec<(u64, i8)> = Vec::new();
+        for ((now, _, _), phase) in log.iter().zip(rec_log) {
+            if let Phase::Detour { side, since_us } = *phase {
+                if out.last().is_none_or(|&(at, _)| at != since_us) {
+                    assert_eq!(since_us, *now);
+                    out.push((since_us, side));
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn detour_legs_alternate_and_grow_until_side_legs_then_it_gives_up() {
+        // A wall across the goal direction, open along it on both sides, no gap.
+        let along = [(deg(60.0), deg(120.0)), (deg(-120.0), deg(-60.0))];
+        let config = RecoveryConfig {
+            side_s: 2.0,
+            side_growth: 1.5,
+            side_legs: 3,
+            ..RecoveryConfig::DEFAULT
+        };
+        let mut rec = Recovery::new(config, &CFG).unwrap();
+        let (mut heading, mut log, mut phases) = (0.0f32, Vec::new(), Vec::new());
+        for i in 0..200u64 {
+            let now = i * 100_000;
+            let admitted = mask(heading, &along);
+            let plan = rec.update(
+                now,
+                &CFG,
+                &state(heading, 20.0),
+                &network_plan(admitted),
+                admitted,
+            );
+            if let Some(y) = plan.guidance.yaw_target() {
+                heading = wrap(heading + y.clamp(-deg(9.0), deg(9.0)));
+            }
+            log.push((now, heading, plan));
+            phases.push(rec.phase());
+        }
+        let legs = legs(&log, &phases);
+        // Left first (no memory), then right, then left: 2 s, 3 s, 4.5 s.
+        assert_eq!(legs.iter().map(|l| l.1).collect::<Vec<_>>(), [1, -1, 1]);
+        assert_eq!(legs[1].0 - legs[0].0, 2_000_000);
+        assert_eq!(legs[2].0 - legs[1].0, 3_000_000);
+        let gave_up = phases.iter().position(|p| *p == Phase::GiveUp).unwrap();
+        assert_eq!(log[gave_up].0 - legs[2].0, 4_500_000);
+        assert!(phases[gave_up..].iter().all(|p| *p == Phase::GiveUp));
+        // The default: four legs, each twice the one before.
+        let d = RecoveryConfig::DEFAULT;
+        assert_eq!((d.side_legs, d.side_growth), (4, 2.0));
+    }
+
+    #[test]
+    fn a_side_that_shows_nothing_free_for_side_stall_s_is_given_up() {
+        // Open only along the wall to the left, and only until the camera first looks
+        // there: the left leg sees nothing free after that.
+        let config = RecoveryConfig {
+            side_stall_s: 0.6,
+            ..RecoveryConfig::DEFAULT
+        };
+        let mut rec = Recovery::new(config, &CFG).unwrap();
+        let mut heading = 0.0f32;
+        let (mut left_at, mut right_at) = (None, None);
+        for i in 0..100u64 {
+            let now = i * 100_000;
+            let open: &[(f32, f32)] = if left_at.is_none() {
+                &[(deg(60.0), deg(120.0))]
+            } else {
+                &[]
+            };
+            let admitted = mask(heading, open);
+            let plan = rec.update(
+                now,
+                &CFG,
+                &state(heading, 20.0),
+                &network_plan(admitted),
+                admitted,
+            );
+            if let Some(y) = plan.guidance.yaw_target() {
+                heading = wrap(heading + y.clamp(-deg(9.0), deg(9.0)));
+            }
+            match rec.phase() {
+                Phase::Detour { side: 1, since_us } => left_at = left_at.or(Some(since_us)),
+                Phase::Detour { side: -1, since_us } => right_at = right_at.or(Some(since_us)),
+                _ => {}
+            }
+        }
+        let (left, right) = (left_at.unwrap(), right_at.unwrap());
+        // The leg's flight bearing was last seen free at its start: given up 0.6 s later.
+        assert_eq!(right - left, 600_000);
     }
 
     #[test]

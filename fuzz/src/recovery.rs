@@ -5,7 +5,7 @@
 //!
 //! | bytes | field |
 //! |---|---|
-//! | 1 | configuration: even: the default; odd: every field of the default scaled by `b / 32` (`13 x u8` follow; `scan_both` from bit 1 of the selector), validated |
+//! | 1 | configuration: even: the default; odd: every `f32` field of the default scaled by `b / 32` (`16 x u8` follow), then `side_legs` (`u8`, 0 is refused), `scan_both` from bit 1 of the selector; validated |
 //! | 1 | camera field of view: `60 + b` degrees (the planner configuration the recovery checks its lean against) |
 //! | then, until the input ends, steps of 29 bytes: | |
 //! | 4 | clock step (`i32`, µs; negative steps go back) |
@@ -32,8 +32,10 @@ fn config(r: &mut Reader<'_>) -> RecoveryConfig {
     let selector = r.u8();
     let mut c = RecoveryConfig::DEFAULT;
     if selector & 1 == 1 {
-        let fields: [&mut f32; 14] = [
+        let fields: [&mut f32; 16] = [
             &mut c.stall_s,
+            &mut c.side_stall_s,
+            &mut c.side_growth,
             &mut c.scan_deg,
             &mut c.scan_step_s,
             &mut c.aligned_deg,
@@ -51,6 +53,7 @@ fn config(r: &mut Reader<'_>) -> RecoveryConfig {
         for f in fields {
             *f *= f32::from(r.u8()) / 32.0;
         }
+        c.side_legs = r.u8();
         c.scan_both = selector & 2 != 0;
     }
     c
