@@ -756,6 +756,17 @@ mod tests {
         fly_with(RecoveryConfig::DEFAULT, free, seconds)
     }
 
+    /// One plan at `now` with the goal 20 m away and `admitted`, the camera then turning
+    /// `heading` towards the plan's yaw target at 90 deg/s (a plan every 100 ms).
+    fn step(rec: &mut Recovery, now: u64, heading: &mut f32, admitted: u16) -> Plan {
+        let st = state(*heading, 20.0);
+        let plan = rec.update(now, &CFG, &st, &network_plan(admitted), admitted);
+        if let Some(y) = plan.guidance.yaw_target() {
+            *heading = wrap(*heading + y.clamp(-deg(9.0), deg(9.0)));
+        }
+        plan
+    }
+
     /// [`fly`] with `config`.
     fn fly_with(
         config: RecoveryConfig,
@@ -768,12 +779,8 @@ mod tests {
         let steps = (seconds / 0.1) as u64;
         for i in 0..steps {
             let now = i * 100_000;
-            let st = state(heading, 20.0);
             let admitted = mask(heading, free);
-            let plan = rec.update(now, &CFG, &st, &network_plan(admitted), admitted);
-            if let Some(y) = plan.guidance.yaw_target() {
-                heading = wrap(heading + y.clamp(-deg(9.0), deg(9.0)));
-            }
+            let plan = step(&mut rec, now, &mut heading, admitted);
             log.push((now, heading, plan));
         }
         (log, rec)
@@ -945,16 +952,7 @@ mod tests {
         for i in 0..200u64 {
             let now = i * 100_000;
             let admitted = mask(heading, &along);
-            let plan = rec.update(
-                now,
-                &CFG,
-                &state(heading, 20.0),
-                &network_plan(admitted),
-                admitted,
-            );
-            if let Some(y) = plan.guidance.yaw_target() {
-                heading = wrap(heading + y.clamp(-deg(9.0), deg(9.0)));
-            }
+            let plan = step(&mut rec, now, &mut heading, admitted);
             log.push((now, heading, plan));
             phases.push(rec.phase());
         }
@@ -990,16 +988,7 @@ mod tests {
                 &[]
             };
             let admitted = mask(heading, open);
-            let plan = rec.update(
-                now,
-                &CFG,
-                &state(heading, 20.0),
-                &network_plan(admitted),
-                admitted,
-            );
-            if let Some(y) = plan.guidance.yaw_target() {
-                heading = wrap(heading + y.clamp(-deg(9.0), deg(9.0)));
-            }
+            step(&mut rec, now, &mut heading, admitted);
             match rec.phase() {
                 Phase::Detour { side: 1, since_us } => left_at = left_at.or(Some(since_us)),
                 Phase::Detour { side: -1, since_us } => right_at = right_at.or(Some(since_us)),
