@@ -284,8 +284,8 @@ pub struct Recovery {
     flight_seen_us: u64,
     /// Detour sides started in this search.
     legs: u8,
-    /// How long the current side may be flown (µs).
-    leg_us: u64,
+    /// How long the current side may be flown (s).
+    leg_s: f32,
     /// The last detour's side and when it ended (a stall soon after goes back to it).
     last_side: Option<(i8, u64)>,
     /// The last state's goal distance and time, for new-goal detection.
@@ -336,7 +336,7 @@ impl Recovery {
             flight: 0.0,
             flight_seen_us: 0,
             legs: 0,
-            leg_us: 0,
+            leg_s: 0.0,
             last_side: None,
             last_goal: None,
             arriving: false,
@@ -457,11 +457,11 @@ impl Recovery {
     fn start_side(&mut self, now_us: u64, side: i8) {
         // The first leg flies `side_s`, each later one `side_growth` times the one before
         // (at most an hour, so the products stay finite).
-        let mut leg = self.config.side_s;
-        for _ in 0..self.legs {
-            leg = (leg * self.config.side_growth).min(3600.0);
-        }
-        self.leg_us = us(leg);
+        self.leg_s = if self.legs == 0 {
+            self.config.side_s
+        } else {
+            (self.leg_s * self.config.side_growth).min(3600.0)
+        };
         self.legs = self.legs.saturating_add(1);
         self.phase = Phase::Detour {
             side,
@@ -641,7 +641,7 @@ impl Recovery {
             Phase::Detour { side, since_us } => {
                 if self.direct_free(now_us) {
                     self.back_to_track(now_us);
-                } else if now_us.saturating_sub(since_us) >= self.leg_us {
+                } else if now_us.saturating_sub(since_us) >= us(self.leg_s) {
                     self.next_side(now_us, side);
                 } else if let Some(b) = self.nearest_free(now_us, side, true) {
                     self.flight = b;
@@ -753,7 +753,16 @@ mod tests {
     /// target at 90 deg/s, planning every 100 ms for `seconds`, in a world whose open
     /// bearings are `free`. Returns every (time, heading, plan) and the recovery.
     fn fly(free: &[(f32, f32)], seconds: f32) -> (Vec<(u64, f32, Plan)>, Recovery) {
-        fly_with(RecoveryConfig::DEFAULT, free, seconds)
+        let mut rec = Recovery::new(RecoveryConfig::DEFAULT, &CFG).unwrap();
+        let mut heading = 0.0f32;
+        let mut log = Vec::new();
+        for i in 0..(seconds / 0.1) as u64 {
+            let now = i * 100_000;
+            let admitted = mask(heading, free);
+            let plan = step(&mut rec, now, &mut heading, admitted);
+            log.push((now, heading, plan));
+        }
+        (log, rec)
     }
 
     /// One plan at `now` with the goal 20 m away and `admitted`, the camera then turning
@@ -765,25 +774,6 @@ mod tests {
             *heading = wrap(*heading + y.clamp(-deg(9.0), deg(9.0)));
         }
         plan
-    }
-
-    /// [`fly`] with `config`.
-    fn fly_with(
-        config: RecoveryConfig,
-        free: &[(f32, f32)],
-        seconds: f32,
-    ) -> (Vec<(u64, f32, Plan)>, Recovery) {
-        let mut rec = Recovery::new(config, &CFG).unwrap();
-        let mut heading = 0.0f32;
-        let mut log = Vec::new();
-        let steps = (seconds / 0.1) as u64;
-        for i in 0..steps {
-            let now = i * 100_000;
-            let admitted = mask(heading, free);
-            let plan = step(&mut rec, now, &mut heading, admitted);
-            log.push((now, heading, plan));
-        }
-        (log, rec)
     }
 
     extern crate std;
