@@ -14,7 +14,7 @@ set -euo pipefail
 cd "$(dirname "$0")"
 secs=${1:-60}
 jobs=${JOBS:-2}
-targets=${TARGETS:-"blob link mavlink head preprocess planner recovery"}
+targets=${TARGETS:-"blob link mavlink head preprocess planner recovery memory"}
 # Release code with debug assertions (overflow checks) on, no sanitizer: the core is safe Rust
 # on the host (its only `unsafe`, the Arm DSP module, compiles for Arm alone), so ASan would
 # only slow the search; integer overflow and out-of-bounds indexing panic either way.

@@ -14,6 +14,7 @@ use crate::link::spi::SpiError;
 use crate::link::uart::UartError;
 use crate::link::watch::StateRefusal;
 use crate::link::LinkError;
+use crate::memory::MemoryError;
 use crate::minco::MincoError;
 use crate::nn::arena::ArenaError;
 use crate::nn::exec::RunError;
@@ -493,15 +494,31 @@ fn config_observe_minco_and_planner_errors() {
         PlannerError::Camera(CameraError::NotFinite {
             field: CameraField::Cy,
         }),
+        PlannerError::Memory(MemoryError::BadPose),
     ];
-    check_all::<_, 6>(&planner, |e| match e {
+    check_all::<_, 7>(&planner, |e| match e {
         PlannerError::Config(_) => 0,
         PlannerError::Preprocess(_) => 1,
         PlannerError::Observe(_) => 2,
         PlannerError::ArenaTooSmall { .. } => 3,
         PlannerError::Run(_) => 4,
         PlannerError::Camera(_) => 5,
+        PlannerError::Memory(_) => 6,
     });
+    nests(&planner[6], &MemoryError::BadPose);
+    check_all::<_, 3>(
+        &[
+            MemoryError::OutOfRange("keep_s"),
+            MemoryError::BadPose,
+            MemoryError::DepthLength { found: 3 },
+        ],
+        |e| match e {
+            MemoryError::OutOfRange(_) => 0,
+            MemoryError::BadPose => 1,
+            MemoryError::DepthLength { .. } => 2,
+        },
+    );
+    assert!(readable(&MemoryError::OutOfRange("keep_s")).contains("keep_s"));
     nests(
         &planner[5],
         &CameraError::NotFinite {

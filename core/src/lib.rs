@@ -43,6 +43,12 @@
 //!    a failed solve, a stop trajectory is planned instead. The result is the [`plan::Plan`],
 //!    which the planner also keeps for the next step's continuity.
 //!
+//!    With an obstacle memory ([`memory`], optional,
+//!    [`planner::Planner::plan_remembering`]), the preprocessed frame is also remembered in the
+//!    flight controller's odometry frame, and a chosen trajectory that passes a remembered
+//!    obstacle now outside the view is refused for the next admitted candidate
+//!    ([`plan::plan_with_veto`]).
+//!
 //! 4. **Recovery** ([`recovery`], optional, run by the caller around the planner): the state's
 //!    goal is steered before planning, and the plan is passed through the recovery after it,
 //!    which turns a dead end (no admitted candidate for a while) into a scan in place, a
@@ -70,6 +76,7 @@
 //! | [`config`] | [`config::PlannerConfig`]: upstream defaults, deploy-speed scaling, validation; contract sizes |
 //! | [`decode`] | 35 raw head channels per anchor -> [`decode::Candidate`] |
 //! | [`link`] | the flight-controller link: versions, sizes, [`link::LinkError`] |
+//! | [`memory`] | the obstacle memory: recent depth points in the odometry frame, the veto of trajectories through them |
 //! | [`link::message`] | the four messages (state, plan, heartbeat, fault) and the plan-flag bits |
 //! | [`link::message::flag_bits`] | the wire bit of each [`plan::PlanFlags`] flag |
 //! | [`link::frame`] | framing (version, id, postcard, CRC-32C, COBS) and the streaming decoder |
@@ -133,6 +140,7 @@ pub mod camera;
 pub mod config;
 pub mod decode;
 pub mod link;
+pub mod memory;
 pub mod minco;
 pub mod nn;
 pub mod observe;

@@ -41,7 +41,7 @@
 //!
 //! `yaw` is a heading about body z at plan time (rad, FLU: positive turns left), reached at
 //! the flight controller's own yaw-rate limit.
-use crate::config::PlannerConfig;
+use crate::config::{PlannerConfig, N_ANCHORS};
 use crate::decode::{decode_all, Candidate, RawHead};
 use crate::minco::{MincoError, Pva, Trajectory};
 use crate::observe::State;
@@ -402,6 +402,74 @@ pub fn plan_and_admission(
     (plan, selection.admitted)
 }
 
+/// [`plan_and_admission`] with a veto on the chosen trajectory (the obstacle memory,
+/// [`crate::memory::ObstacleMemory::clear`]): the selected candidate's trajectory is offered
+/// to `clear`; when it is refused, the other admitted candidates are tried by score
+/// (descending, ties to the lower index) and the first one accepted is flown. When every
+/// admitted candidate is refused the plan brakes as if none had been admitted (the selected
+/// one, flagged `braking`). Returns the plan, the admission mask less the refused candidates,
+/// and the refused ones (bit `k` for candidate `k`).
+pub fn plan_with_veto(
+    config: &PlannerConfig,
+    state: &State,
+    raw: &RawHead,
+    previous: Option<&Plan>,
+    flags_in: PlanFlags,
+    mut clear: impl FnMut(&Trajectory) -> bool,
+) -> (Plan, u16, u16) {
+    let candidates = decode_all(config, raw);
+    let previous_inner = previous.filter(|p| p.anchor != NO_ANCHOR).map(Plan::inner);
+    let selection = select(config, &candidates, previous_inner);
+    let Some(chosen) = selection.index.filter(|_| !selection.brake) else {
+        let plan = plan_from_selection(config, state, &candidates, &selection, flags_in);
+        return (plan, selection.admitted, 0);
+    };
+    // The chosen one first, then the other admitted ones by score.
+    let mut order = [chosen; N_ANCHORS];
+    let mut n = 1usize;
+    let mut rest = selection.admitted & !(1u16 << chosen);
+    while rest != 0 {
+        let mut best: Option<(u8, f32)> = None;
+        for k in 0..N_ANCHORS as u8 {
+            if rest & (1u16 << k) == 0 {
+                continue;
+            }
+            let score = candidates
+                .get(k as usize)
+                .map_or(f32::NEG_INFINITY, |c| c.score);
+            if best.is_none_or(|(_, s)| score > s) {
+                best = Some((k, score));
+            }
+        }
+        let Some((k, _)) = best else { break };
+        rest &= !(1u16 << k);
+        if let Some(slot) = order.get_mut(n) {
+            *slot = k;
+            n += 1;
+        }
+    }
+    let mut refused = 0u16;
+    for &k in order.iter().take(n) {
+        let pick = Selection {
+            index: Some(k),
+            continuity: selection.continuity && k == chosen,
+            ..selection
+        };
+        let plan = plan_from_selection(config, state, &candidates, &pick, flags_in);
+        if clear(&plan.trajectory) {
+            return (plan, selection.admitted & !refused, refused);
+        }
+        refused |= 1u16 << k;
+    }
+    let braking = Selection {
+        brake: true,
+        continuity: false,
+        ..selection
+    };
+    let plan = plan_from_selection(config, state, &candidates, &braking, flags_in);
+    (plan, selection.admitted & !refused, refused)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -436,6 +504,37 @@ mod tests {
         for ax in 0..3 {
             assert!((end.p[ax] - cands[8].tail_pos[ax]).abs() < 1e-4);
         }
+    }
+
+    #[test]
+    fn a_veto_passes_to_the_next_admitted_candidate_by_score_then_brakes() {
+        let cfg = PlannerConfig::UPSTREAM;
+        let mut raw = [0.0f32; RAW_LEN];
+        raw[8 * 35 + 14] = 3.0;
+        raw[2 * 35 + 14] = 2.0;
+        raw[11 * 35 + 14] = 1.0;
+        let (plain, admitted) = plan_and_admission(&cfg, &state(), &raw, None, PlanFlags::NONE);
+        assert_eq!(plain.anchor, 8);
+        // Accepting everything is the plain plan.
+        let (p, a, refused) = plan_with_veto(&cfg, &state(), &raw, None, PlanFlags::NONE, |_| true);
+        assert_eq!((p, a, refused), (plain, admitted, 0));
+        // Refusing the first two trajectories offered flies the third best.
+        let mut offered = 0;
+        let (p, a, refused) = plan_with_veto(&cfg, &state(), &raw, None, PlanFlags::NONE, |_| {
+            offered += 1;
+            offered > 2
+        });
+        assert_eq!(p.anchor, 11);
+        assert_eq!(refused, (1 << 8) | (1 << 2));
+        assert_eq!(a, admitted & !refused);
+        assert!(!p.flags.braking);
+        // Refusing all: the selected candidate, braking, nothing admitted.
+        let (p, a, refused) =
+            plan_with_veto(&cfg, &state(), &raw, None, PlanFlags::NONE, |_| false);
+        assert_eq!(refused, admitted);
+        assert_eq!(a, 0);
+        assert_eq!(p.anchor, 8);
+        assert!(p.flags.braking);
     }
 
     #[test]

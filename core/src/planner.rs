@@ -18,9 +18,10 @@
 use crate::blob::Model;
 use crate::camera::{Camera, CameraError, Reprojection};
 use crate::config::{ConfigError, PlannerConfig, HEAD_CHANNELS, N_ANCHORS};
+use crate::memory::{MemoryError, ObstacleMemory, Pose};
 use crate::nn::exec::{Kernels, RunError};
 use crate::observe::{observation_map, ObserveError, State};
-use crate::plan::{plan_and_admission, Plan, PlanFlags};
+use crate::plan::{plan_and_admission, plan_with_veto, Plan, PlanFlags};
 use crate::preprocess::{
     DepthFrame, DepthStats, PreprocessConfig, PreprocessError, Preprocessor, INPUT_PIXELS,
 };
@@ -67,6 +68,8 @@ pub enum PlannerError {
     Run(RunError),
     /// The camera was rejected.
     Camera(CameraError),
+    /// The obstacle memory refused the pose.
+    Memory(MemoryError),
 }
 
 impl core::fmt::Display for PlannerError {
@@ -80,6 +83,7 @@ impl core::fmt::Display for PlannerError {
             }
             PlannerError::Run(e) => write!(f, "the network failed: {e}"),
             PlannerError::Camera(e) => write!(f, "cannot plan with this camera: {e}"),
+            PlannerError::Memory(e) => write!(f, "cannot remember this frame: {e}"),
         }
     }
 }
@@ -93,6 +97,7 @@ impl core::error::Error for PlannerError {
             PlannerError::ArenaTooSmall { .. } => None,
             PlannerError::Run(e) => Some(e),
             PlannerError::Camera(e) => Some(e),
+            PlannerError::Memory(e) => Some(e),
         }
     }
 }
@@ -107,8 +112,12 @@ pub struct PlanReport {
     /// The raw head output the plan was decoded from (HWC, `k * 35 + ch`).
     pub head: [f32; N_ANCHORS * HEAD_CHANNELS],
     /// Bit `k` set when candidate `k`'s corridor was admitted ([`crate::select`]); what the
-    /// dead-end recovery ([`crate::recovery`]) reads as free and blocked directions.
+    /// dead-end recovery ([`crate::recovery`]) reads as free and blocked directions; less the
+    /// candidates the obstacle memory refused.
     pub admitted: u16,
+    /// Bit `k` set when candidate `k` was admitted but its trajectory passed a remembered
+    /// obstacle ([`Planner::plan_remembering`]; always 0 otherwise).
+    pub refused: u16,
 }
 
 /// The int8 YOPO-MINCO planner over a validated model.
@@ -292,6 +301,33 @@ impl<'a> Planner<'a> {
         arena: &mut [u8],
         frame: &DepthFrame<'_>,
         state: &State,
+        on_stage: impl FnMut(Stage),
+    ) -> Result<PlanReport, PlannerError> {
+        self.plan_frame(arena, frame, state, None, on_stage)
+    }
+
+    /// [`Planner::plan`] with the obstacle memory ([`crate::memory`]): the preprocessed frame
+    /// is remembered as seen from `pose` (the estimate at the state's time, `now_us`), and a
+    /// candidate whose trajectory passes a remembered obstacle the camera no longer sees is
+    /// refused ([`crate::plan::plan_with_veto`], [`PlanReport::refused`]).
+    pub fn plan_remembering(
+        &mut self,
+        arena: &mut [u8],
+        frame: &DepthFrame<'_>,
+        state: &State,
+        memory: &mut ObstacleMemory,
+        pose: &Pose,
+        now_us: u64,
+    ) -> Result<PlanReport, PlannerError> {
+        self.plan_frame(arena, frame, state, Some((memory, pose, now_us)), |_| {})
+    }
+
+    fn plan_frame(
+        &mut self,
+        arena: &mut [u8],
+        frame: &DepthFrame<'_>,
+        state: &State,
+        memory: Option<(&mut ObstacleMemory, &Pose, u64)>,
         mut on_stage: impl FnMut(Stage),
     ) -> Result<PlanReport, PlannerError> {
         on_stage(Stage::Preprocess);
@@ -310,7 +346,24 @@ impl<'a> Planner<'a> {
             degraded_input: stats.degraded,
             ..PlanFlags::default()
         };
-        let mut report = self.plan_quantized(model_arena, depth, state, flags, &mut on_stage)?;
+        let memory = match memory {
+            Some((memory, pose, now_us)) => {
+                memory
+                    .remember(
+                        now_us,
+                        pose,
+                        depth,
+                        self.model.depth_quant(),
+                        self.config.max_depth,
+                    )
+                    .and_then(|_| memory.gather(now_us, pose, &self.config))
+                    .map_err(PlannerError::Memory)?;
+                Some(&*memory)
+            }
+            None => None,
+        };
+        let mut report =
+            self.plan_quantized(model_arena, depth, state, flags, memory, &mut on_stage)?;
         report.depth = Some(stats);
         Ok(report)
     }
@@ -325,7 +378,7 @@ impl<'a> Planner<'a> {
         state: &State,
         flags_in: PlanFlags,
     ) -> Result<PlanReport, PlannerError> {
-        self.plan_quantized(arena, depth_q, state, flags_in, &mut |_| {})
+        self.plan_quantized(arena, depth_q, state, flags_in, None, &mut |_| {})
     }
 
     fn plan_quantized(
@@ -334,6 +387,7 @@ impl<'a> Planner<'a> {
         depth_q: &[i8],
         state: &State,
         flags_in: PlanFlags,
+        memory: Option<&ObstacleMemory>,
         on_stage: &mut impl FnMut(Stage),
     ) -> Result<PlanReport, PlannerError> {
         on_stage(Stage::Backbone);
@@ -349,8 +403,17 @@ impl<'a> Planner<'a> {
                 other => PlannerError::Run(other),
             })?;
         on_stage(Stage::Decode);
-        let (plan, admitted) =
-            plan_and_admission(&self.config, state, &head, self.previous.as_ref(), flags_in);
+        let previous = self.previous.as_ref();
+        let (plan, admitted, refused) = match memory {
+            Some(m) => plan_with_veto(&self.config, state, &head, previous, flags_in, |t| {
+                m.clear(t)
+            }),
+            None => {
+                let (plan, admitted) =
+                    plan_and_admission(&self.config, state, &head, previous, flags_in);
+                (plan, admitted, 0)
+            }
+        };
         self.previous = Some(plan);
         on_stage(Stage::Done);
         Ok(PlanReport {
@@ -358,6 +421,7 @@ impl<'a> Planner<'a> {
             depth: None,
             head,
             admitted,
+            refused,
         })
     }
 }
@@ -415,6 +479,38 @@ mod tests {
         acc: [0.1, 0.0, 0.0],
         goal: [25.0, -3.0, 1.0],
     };
+
+    #[test]
+    fn remembering_plans_as_plain_planning_until_a_point_is_out_of_view() {
+        use crate::memory::{MemoryConfig, MemoryError, ObstacleMemory, Pose, Quaternion};
+        let blob = blob();
+        let model = Model::from_bytes(&blob).unwrap();
+        let mut plain = Planner::new(PlannerConfig::UPSTREAM, model.clone()).unwrap();
+        let mut remembering = Planner::new(PlannerConfig::UPSTREAM, model).unwrap();
+        let mut arena = vec![0u8; plain.arena_bytes()];
+        let data = frame_data(0.0);
+        let mut memory = ObstacleMemory::new(MemoryConfig::DEFAULT).unwrap();
+        let pose = Pose {
+            position: [0.0, 0.0, 1.0],
+            attitude: Quaternion::IDENTITY,
+        };
+        let a = plain.plan(&mut arena, &frame(&data), &STATE).unwrap();
+        let b = remembering
+            .plan_remembering(&mut arena, &frame(&data), &STATE, &mut memory, &pose, 0)
+            .unwrap();
+        // The near column (1.5 m) was remembered; all of it is in view: nothing refused.
+        assert!(!memory.is_empty());
+        assert_eq!(b.refused, 0);
+        assert_eq!((a.plan, a.admitted), (b.plan, b.admitted));
+        let bad = Pose {
+            attitude: Quaternion::new(0.0, 0.0, 0.0, 0.0),
+            ..pose
+        };
+        assert_eq!(
+            remembering.plan_remembering(&mut arena, &frame(&data), &STATE, &mut memory, &bad, 1),
+            Err(PlannerError::Memory(MemoryError::BadPose))
+        );
+    }
 
     #[test]
     fn end_to_end_plan_in_fixed_memory() {

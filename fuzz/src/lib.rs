@@ -9,6 +9,7 @@
 //! | [`head`] | configuration, state and 525 raw head values (any `f32`: NaN, infinities, subnormals) | candidates finite, inner waypoints inside their frustum, the selection rule or the braking flag, plans finite and starting at the state |
 //! | [`preprocess`] | frame geometry, encoding, byte order, configuration and pixels | supported frames are accepted, others refused with the right error; int8 equals the quantized float path; statistics consistent |
 //! | [`planner`] | a frame and a state for the shipped model | the plan equals decoding its own head output; deterministic; the [`head`] invariants |
+//! | [`memory`] | a memory configuration, a quantization and a stream of clock steps, poses, depth images and trajectories | bad poses refused with nothing changed; at most 60 points a frame, the ring and the gathered list within their capacities; an empty list clears everything; deterministic |
 //! | [`recovery`] | a recovery configuration and a stream of clock steps, states and admission masks | tracking passes plans through; scans and give-ups are braking stops; a detour's heading keeps the steered goal or the motion in view; steering keeps the goal's distance |
 //!
 //! Every check is a plain function, so the committed corpora (`fuzz/corpus/<target>/`) also run
@@ -23,6 +24,7 @@ pub mod invariants;
 pub mod link;
 #[cfg(feature = "mavlink")]
 pub mod mavlink;
+pub mod memory;
 pub mod planner;
 pub mod preprocess;
 pub mod recovery;
@@ -41,4 +43,5 @@ pub const TARGETS: &[(&str, Check)] = &[
     ("preprocess", preprocess::check),
     ("planner", planner::check),
     ("recovery", recovery::check),
+    ("memory", memory::check),
 ];

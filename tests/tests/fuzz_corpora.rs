@@ -297,6 +297,35 @@ fn seeds() -> Vec<(&'static str, String, Vec<u8>)> {
         "wall-open-right".into(),
         yopo_fuzz::recovery::input(&wall),
     ));
+    // The memory: a turn in place in front of a near wall (points leave the view and are
+    // gathered) with a path back into them, then a step ahead.
+    let mut turn: Vec<_> = (0..20)
+        .map(|i| {
+            (
+                100_000,
+                [0.0, 0.0, 1.5],
+                i as f32 * 0.15,
+                [i as u8, 0xa0],
+                [-1.0, 0.5, 0.0],
+                [-1.0, 1.0, 0.0],
+                [-2.0, 2.0],
+            )
+        })
+        .collect();
+    turn.push((
+        100_000,
+        [0.0; 3],
+        0.0,
+        [1, 0xa0],
+        [0.0; 3],
+        [1.0, 0.0, 0.0],
+        [2.0, 0.0],
+    ));
+    out.push((
+        "memory",
+        "turn-by-a-wall".into(),
+        yopo_fuzz::memory::input(&turn),
+    ));
     out
 }
 

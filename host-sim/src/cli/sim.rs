@@ -34,6 +34,7 @@ use clap::{Args, ValueEnum};
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use yopo_core::config::PlannerConfig;
+use yopo_core::memory::MemoryConfig;
 use yopo_core::preprocess::Resample;
 use yopo_core::recovery::RecoveryConfig;
 
@@ -179,6 +180,11 @@ pub struct SimArgs {
     /// labelled `-norecovery`). The baseline always flies bare.
     #[arg(long, value_delimiter = ',', default_value = "on", value_parser = ["on", "off"])]
     pub recovery: Vec<String>,
+    /// The obstacle memory of the learned planners: `on` (recent depth points kept in the
+    /// estimated odometry frame veto a candidate that passes one the camera no longer sees)
+    /// or `off` (the planner alone). The baseline always flies without.
+    #[arg(long, default_value = "off", value_parser = ["on", "off"])]
+    pub memory: String,
     /// `--fc mavlink`: both ends sign their frames (MAVLink 2 signing, a simulator key).
     #[arg(long)]
     pub mavlink_signing: bool,
@@ -634,6 +640,7 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
             &spec,
             choice,
             recovering.then_some(RecoveryConfig::DEFAULT),
+            (args.memory == "on").then_some(MemoryConfig::DEFAULT),
             &models,
             args.radius,
             args.resample,
@@ -812,6 +819,7 @@ fn fly_suite(
     spec: &SuiteSpec,
     choice: PlannerChoice,
     recovery: Option<RecoveryConfig>,
+    memory: Option<MemoryConfig>,
     models: &Models,
     radius: f32,
     resample: Resample,
@@ -844,7 +852,8 @@ fn fly_suite(
                     config,
                 )?
                 .with_camera(camera.as_ref(), resample)?
-                .with_recovery(recovery)?,
+                .with_recovery(recovery)?
+                .with_memory(memory)?,
             ),
             PlannerChoice::Firmware => Box::new(FirmwarePlanner::start(
                 firmware.ok_or_else(|| anyhow::anyhow!("firmware planner without an image"))?,
@@ -858,7 +867,8 @@ fn fly_suite(
                     config,
                 )
                 .with_camera(camera.as_ref(), resample)?
-                .with_recovery(recovery)?,
+                .with_recovery(recovery)?
+                .with_memory(memory)?,
             ),
             _ => {
                 let params = BaselineParams {

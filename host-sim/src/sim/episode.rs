@@ -394,6 +394,10 @@ pub fn fly(
                     goal: goal_body,
                     depth: depth.as_ref(),
                     previous: previous.as_ref(),
+                    estimate: Pose {
+                        position: b.pos,
+                        attitude: b.attitude,
+                    },
                     pose: truth,
                     world,
                 };
@@ -419,6 +423,7 @@ pub fn fly(
                 let d = params
                     .timing
                     .with_instructions(planner.instructions())
+                    .plus_instructions(planner.extra_instructions())
                     .delays(PHYSICS_HZ, wire);
                 free_at = tick + d.busy;
                 timing.planned(tick, d.active_after + tick.saturating_sub(b.tick));
@@ -706,6 +711,10 @@ mod tests {
                 goal: [10.0, 0.0, 0.0],
                 depth: None,
                 previous: None,
+                estimate: Pose {
+                    position: START,
+                    attitude: glam::Quat::IDENTITY,
+                },
                 pose: Pose {
                     position: START,
                     attitude: glam::Quat::IDENTITY,

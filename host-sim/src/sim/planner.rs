@@ -46,6 +46,9 @@ pub struct PlannerInput<'a> {
     pub depth: Option<&'a RawDepth>,
     /// The previous plan of this episode, if any.
     pub previous: Option<&'a Plan>,
+    /// The flight controller's estimate of the pose at the state's time (odometry frame):
+    /// what an obstacle memory is kept in.
+    pub estimate: Pose,
     /// Privileged: the pose at frame time.
     pub pose: Pose,
     /// Privileged: the world.
@@ -67,5 +70,10 @@ pub trait Planner: Send {
     /// after them instead of its fixed budget.
     fn instructions(&self) -> Option<u64> {
         None
+    }
+    /// Instructions the last plan cost beyond the timing model's per-plan figure (the
+    /// obstacle memory's work, [`super::timing::MemoryCost`]); 0 without.
+    fn extra_instructions(&self) -> u64 {
+        0
     }
 }

@@ -22,8 +22,9 @@ use std::path::Path;
 use yopo_core::blob::Model;
 use yopo_core::camera::{Camera, Reprojection};
 use yopo_core::config::{PlannerConfig, HEAD_CHANNELS, INPUT_HEIGHT, INPUT_WIDTH, N_ANCHORS};
+use yopo_core::memory::{MemoryConfig, ObstacleMemory, Pose as MemoryPose};
 use yopo_core::observe::{observation_map, State};
-use yopo_core::plan::{plan_and_admission, plan_from_head, Plan, PlanFlags};
+use yopo_core::plan::{plan_and_admission, plan_from_head, plan_with_veto, Plan, PlanFlags};
 use yopo_core::planner::Planner;
 use yopo_core::preprocess::{
     preprocess_f32, preprocess_with_f32, DepthFrame, PreprocessConfig, Resample,
@@ -45,6 +46,7 @@ pub struct FloatPlanner<'m> {
     depth: Vec<f32>,
     sim: SimAdapter,
     recovery: Option<Recovery>,
+    memory: Option<ObstacleMemory>,
 }
 
 impl<'m> FloatPlanner<'m> {
@@ -58,6 +60,7 @@ impl<'m> FloatPlanner<'m> {
             depth: vec![0.0; INPUT_HEIGHT * INPUT_WIDTH],
             sim: SimAdapter::new("float"),
             recovery: None,
+            memory: None,
         }
     }
 
@@ -65,6 +68,13 @@ impl<'m> FloatPlanner<'m> {
     /// simulator, as the firmware does; `None` flies the bare planner.
     pub fn with_recovery(mut self, config: Option<RecoveryConfig>) -> anyhow::Result<Self> {
         self.recovery = recovery(config, &self.config)?;
+        Ok(self)
+    }
+
+    /// Keeps an obstacle memory ([`yopo_core::memory`]) in the simulator's estimated pose;
+    /// `None` plans without.
+    pub fn with_memory(mut self, config: Option<MemoryConfig>) -> anyhow::Result<Self> {
+        self.memory = memory(config)?;
         Ok(self)
     }
 
@@ -85,14 +95,17 @@ impl<'m> FloatPlanner<'m> {
 
     /// Plans from one frame.
     pub fn plan(&mut self, frame: &DepthFrame<'_>, state: &State) -> anyhow::Result<Plan> {
-        self.plan_with_admission(frame, state).map(|(p, _)| p)
+        self.plan_with_admission(frame, state, None).map(|(p, _)| p)
     }
 
-    /// Forgets the previous plan and the recovery's memory.
+    /// Forgets the previous plan, the recovery's and the obstacle memory.
     pub fn reset(&mut self) {
         self.previous = None;
         if let Some(r) = self.recovery.as_mut() {
             r.reset();
+        }
+        if let Some(m) = self.memory.as_mut() {
+            m.reset();
         }
     }
 }
@@ -103,6 +116,7 @@ pub struct Int8Planner<'b> {
     arena: Vec<u8>,
     sim: SimAdapter,
     recovery: Option<Recovery>,
+    memory: Option<ObstacleMemory>,
 }
 
 impl<'b> Int8Planner<'b> {
@@ -116,6 +130,7 @@ impl<'b> Int8Planner<'b> {
             arena,
             sim: SimAdapter::new("int8"),
             recovery: None,
+            memory: None,
         })
     }
 
@@ -123,6 +138,13 @@ impl<'b> Int8Planner<'b> {
     /// simulator, as the firmware does; `None` flies the bare planner.
     pub fn with_recovery(mut self, config: Option<RecoveryConfig>) -> anyhow::Result<Self> {
         self.recovery = recovery(config, self.planner.config())?;
+        Ok(self)
+    }
+
+    /// Keeps an obstacle memory ([`yopo_core::memory`]) in the simulator's estimated pose, as
+    /// [`Planner::plan_remembering`]; `None` plans without.
+    pub fn with_memory(mut self, config: Option<MemoryConfig>) -> anyhow::Result<Self> {
+        self.memory = memory(config)?;
         Ok(self)
     }
 
@@ -157,16 +179,25 @@ impl<'b> Int8Planner<'b> {
 
     /// Plans from one frame.
     pub fn plan(&mut self, frame: &DepthFrame<'_>, state: &State) -> anyhow::Result<Plan> {
-        self.plan_with_admission(frame, state).map(|(p, _)| p)
+        self.plan_with_admission(frame, state, None).map(|(p, _)| p)
     }
 
-    /// Forgets the previous plan and the recovery's memory.
+    /// Forgets the previous plan, the recovery's and the obstacle memory.
     pub fn reset(&mut self) {
         self.planner.reset();
         if let Some(r) = self.recovery.as_mut() {
             r.reset();
         }
+        if let Some(m) = self.memory.as_mut() {
+            m.reset();
+        }
     }
+}
+
+fn memory(config: Option<MemoryConfig>) -> anyhow::Result<Option<ObstacleMemory>> {
+    config
+        .map(|c| ObstacleMemory::new(c).map_err(|e| anyhow::anyhow!("{e}")))
+        .transpose()
 }
 
 fn recovery(
@@ -179,17 +210,20 @@ fn recovery(
 }
 
 /// A host planner that can run the dead-end recovery around itself, as the co-processor
-/// image does ([`Int8Planner::with_recovery`], [`FloatPlanner::with_recovery`]).
+/// image does ([`Int8Planner::with_recovery`], [`FloatPlanner::with_recovery`]), and keep an
+/// obstacle memory ([`Int8Planner::with_memory`]).
 pub trait RecoveringPlanner {
     /// The planner's configuration.
     fn planner_config(&self) -> PlannerConfig;
     /// Where its recovery is kept (`None`: it plans bare).
     fn recovery_slot(&mut self) -> &mut Option<Recovery>;
-    /// Plans from one frame, with the selection's admission mask.
+    /// Plans from one frame, with the selection's admission mask; `pose` (the estimate at the
+    /// state's time, µs) feeds the obstacle memory when the planner keeps one.
     fn plan_with_admission(
         &mut self,
         frame: &DepthFrame<'_>,
         state: &State,
+        pose: Option<(&MemoryPose, u64)>,
     ) -> anyhow::Result<(Plan, u16)>;
 
     /// Plans from one frame through the recovery, when it has one, at `now_us` (the state's
@@ -200,12 +234,24 @@ pub trait RecoveringPlanner {
         frame: &DepthFrame<'_>,
         state: &State,
     ) -> anyhow::Result<Plan> {
+        self.plan_posed(now_us, frame, state, None)
+    }
+
+    /// [`RecoveringPlanner::plan_at`] with the estimated pose for the obstacle memory.
+    fn plan_posed(
+        &mut self,
+        now_us: u64,
+        frame: &DepthFrame<'_>,
+        state: &State,
+        pose: Option<&MemoryPose>,
+    ) -> anyhow::Result<Plan> {
         let config = self.planner_config();
+        let pose = pose.map(|p| (p, now_us));
         let Some(mut recovery) = self.recovery_slot().take() else {
-            return self.plan_with_admission(frame, state).map(|(p, _)| p);
+            return self.plan_with_admission(frame, state, pose).map(|(p, _)| p);
         };
         let out = self
-            .plan_with_admission(frame, &recovery.steer(state))
+            .plan_with_admission(frame, &recovery.steer(state), pose)
             .map(|(p, admitted)| recovery.update(now_us, &config, state, &p, admitted));
         *self.recovery_slot() = Some(recovery);
         out
@@ -223,11 +269,17 @@ impl RecoveringPlanner for Int8Planner<'_> {
         &mut self,
         frame: &DepthFrame<'_>,
         state: &State,
+        pose: Option<(&MemoryPose, u64)>,
     ) -> anyhow::Result<(Plan, u16)> {
-        self.planner
-            .plan(&mut self.arena, frame, state)
-            .map(|r| (r.plan, r.admitted))
-            .map_err(|e| anyhow::anyhow!("{e}"))
+        match (self.memory.as_mut(), pose) {
+            (Some(memory), Some((pose, now_us))) => {
+                self.planner
+                    .plan_remembering(&mut self.arena, frame, state, memory, pose, now_us)
+            }
+            _ => self.planner.plan(&mut self.arena, frame, state),
+        }
+        .map(|r| (r.plan, r.admitted))
+        .map_err(|e| anyhow::anyhow!("{e}"))
     }
 }
 
@@ -242,6 +294,7 @@ impl RecoveringPlanner for FloatPlanner<'_> {
         &mut self,
         frame: &DepthFrame<'_>,
         state: &State,
+        pose: Option<(&MemoryPose, u64)>,
     ) -> anyhow::Result<(Plan, u16)> {
         let stats = match &self.reprojection {
             Some(r) => preprocess_with_f32(frame, r, &self.preprocess, &mut self.depth),
@@ -250,13 +303,29 @@ impl RecoveringPlanner for FloatPlanner<'_> {
         .map_err(|e| anyhow::anyhow!("preprocessing: {e}"))?;
         let obs = observation_map(&self.config, state)
             .map_err(|e| anyhow::anyhow!("observation map: {e:?}"))?;
+        let memory = match (self.memory.as_mut(), pose) {
+            (Some(m), Some((pose, now_us))) => {
+                m.remember_normalised(now_us, pose, &self.depth, self.config.max_depth)
+                    .and_then(|_| m.gather(now_us, pose, &self.config))
+                    .map_err(|e| anyhow::anyhow!("obstacle memory: {e}"))?;
+                Some(&*m)
+            }
+            _ => None,
+        };
         let head: [f32; N_ANCHORS * HEAD_CHANNELS] = self.model.forward(&self.depth, &obs)?;
         let flags = PlanFlags {
             degraded_input: stats.degraded,
             ..PlanFlags::default()
         };
-        let (plan, admitted) =
-            plan_and_admission(&self.config, state, &head, self.previous.as_ref(), flags);
+        let previous = self.previous.as_ref();
+        let (plan, admitted) = match memory {
+            Some(m) => {
+                let (plan, admitted, _) =
+                    plan_with_veto(&self.config, state, &head, previous, flags, |t| m.clear(t));
+                (plan, admitted)
+            }
+            None => plan_and_admission(&self.config, state, &head, previous, flags),
+        };
         self.previous = Some(plan);
         Ok((plan, admitted))
     }
@@ -308,6 +377,15 @@ pub(crate) fn sim_state(input: &PlannerInput<'_>) -> State {
     }
 }
 
+/// The estimated pose of a simulator input, for the obstacle memory.
+pub(crate) fn sim_pose(input: &PlannerInput<'_>) -> MemoryPose {
+    let q = input.estimate.attitude;
+    MemoryPose {
+        position: input.estimate.position.to_array(),
+        attitude: yopo_core::memory::Quaternion::new(q.w, q.x, q.y, q.z),
+    }
+}
+
 /// The state's time of a simulator input on the co-processor clock (µs): what the firmware
 /// reads from the state's timestamp.
 pub(crate) fn sim_time_us(input: &PlannerInput<'_>) -> u64 {
@@ -335,7 +413,10 @@ impl crate::sim::planner::Planner for Int8Planner<'_> {
     fn plan(&mut self, input: &PlannerInput<'_>) -> Plan {
         let state = sim_state(input);
         let now_us = sim_time_us(input);
-        match sim_frame(input).and_then(|f| self.plan_at(now_us, &f.frame(), &state)) {
+        let pose = sim_pose(input);
+        match sim_frame(input)
+            .and_then(|f| self.plan_posed(now_us, &f.frame(), &state, Some(&pose)))
+        {
             Ok(p) => p,
             Err(e) => {
                 let config = *self.planner.config();
@@ -358,7 +439,10 @@ impl crate::sim::planner::Planner for FloatPlanner<'_> {
     fn plan(&mut self, input: &PlannerInput<'_>) -> Plan {
         let state = sim_state(input);
         let now_us = sim_time_us(input);
-        match sim_frame(input).and_then(|f| self.plan_at(now_us, &f.frame(), &state)) {
+        let pose = sim_pose(input);
+        match sim_frame(input)
+            .and_then(|f| self.plan_posed(now_us, &f.frame(), &state, Some(&pose)))
+        {
             Ok(p) => p,
             Err(e) => {
                 let config = self.config;

@@ -185,6 +185,18 @@ impl Timing {
         }
     }
 
+    /// The same model with `extra` instructions added to every plan's count (the co-processor
+    /// only; the host timing does not depend on it).
+    pub fn plus_instructions(self, extra: u64) -> Timing {
+        match self {
+            Timing::Coprocessor(c) => Timing::Coprocessor(Coprocessor {
+                instructions: c.instructions.saturating_add(extra),
+                ..c
+            }),
+            t => t,
+        }
+    }
+
     /// Whether a frame arriving at `tick` is planned, when the planner is free from `free_at`
     /// on (the host plans every frame).
     pub fn accepts(&self, tick: u32, free_at: u32) -> bool {
@@ -270,6 +282,24 @@ mod tests {
     }
 
     #[test]
+    fn the_memory_adds_its_work_to_a_coprocessor_plan_only() {
+        let t = Timing::Coprocessor(Coprocessor::m7_480(&budget()));
+        let Timing::Coprocessor(plus) = t.plus_instructions(1_000) else {
+            panic!("not a co-processor");
+        };
+        assert_eq!(plus.instructions, 68_501_000);
+        assert_eq!(Timing::HOST.plus_instructions(1_000), Timing::HOST);
+        let m = MemoryCost::M7;
+        assert_eq!(m.plan(false, 0, 20), m.gather);
+        assert_eq!(
+            m.plan(true, 3, 20),
+            m.gather + m.remember + 60 * m.clear_per_sample
+        );
+        // One clear of 20 samples is at least what the image measured.
+        assert!(20 * m.clear_per_sample >= 85_960);
+    }
+
+    #[test]
     fn the_host_plans_every_frame() {
         assert!(Timing::HOST.accepts(40, 1000));
         let d = Timing::HOST.delays(600, 0);
@@ -310,3 +340,40 @@ mod tests {
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }
+
+/// What the obstacle memory ([`yopo_core::memory`]) costs the Cortex-M7 (instructions), worst
+/// cases measured by `tests/firmware/run-qemu.sh` (the kernels image's `memory_*` lines: a
+/// turn before a wall 2 m away that fills every cell, the gathered list full).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct MemoryCost {
+    /// One `remember` of a frame.
+    pub remember: u64,
+    /// One `gather` (every plan).
+    pub gather: u64,
+    /// One `clear` per trajectory sample, against a full gathered list.
+    pub clear_per_sample: u64,
+}
+
+impl MemoryCost {
+    /// The measured figures.
+    pub const M7: MemoryCost = MemoryCost {
+        remember: REMEMBER_M7,
+        gather: GATHER_M7,
+        clear_per_sample: CLEAR_PER_SAMPLE_M7,
+    };
+
+    /// One plan's cost: a gather, a remember when the frame was remembered, and `tried`
+    /// trajectories checked over `samples` samples each.
+    pub fn plan(&self, remembered: bool, tried: u32, samples: u32) -> u64 {
+        let remember = if remembered { self.remember } else { 0 };
+        self.gather + remember + u64::from(tried) * u64::from(samples) * self.clear_per_sample
+    }
+}
+
+/// `memory_remember_instructions_max` of the memory image.
+const REMEMBER_M7: u64 = 390_080;
+/// `memory_gather_instructions_max` of the memory image.
+const GATHER_M7: u64 = 34_120;
+/// `memory_clear_instructions` of the memory image over its 20 samples (the default 1 s
+/// horizon at 50 ms), rounded up.
+const CLEAR_PER_SAMPLE_M7: u64 = 85_960_u64.div_ceil(20);
