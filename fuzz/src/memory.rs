@@ -137,10 +137,13 @@ pub fn check(data: &[u8]) {
     }
 }
 
+/// One seed step: clock step (µs), position (m), yaw (rad), depth seed and level, head
+/// velocity (m/s), inner waypoint (m), tail position (m).
+pub type SeedStep = (i32, [f32; 3], f32, [u8; 2], [f32; 3], [f32; 3], [f32; 2]);
+
 /// Encodes a seed input: the default configuration, a unit quantization over 20 m, and
-/// `steps` of (clock step µs, position m, yaw rad, depth seed and level, head velocity,
-/// inner waypoint, tail position).
-pub fn input(steps: &[(i32, [f32; 3], f32, [u8; 2], [f32; 3], [f32; 3], [f32; 2])]) -> Vec<u8> {
+/// `steps`.
+pub fn input(steps: &[SeedStep]) -> Vec<u8> {
     let mut w = Writer::default();
     w.u8(0).f32s(&[1.0 / 255.0]).u8(0x80).f32s(&[20.0]);
     for &(dt, p, yaw, [seed, level], v, inner, tail) in steps {

@@ -478,6 +478,11 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
     }
     anyhow::ensure!(!choices.is_empty(), "--planner: give at least one planner");
     anyhow::ensure!(
+        args.memory == "off" || !choices.contains(&PlannerChoice::Firmware),
+        "--memory on: the firmware image plans without the obstacle memory (its link carries no \
+         pose); fly it with --memory off, or the int8 planner with the memory"
+    );
+    anyhow::ensure!(
         !args.mazes.is_empty(),
         "--mazes: give at least one maze type"
     );
@@ -1084,5 +1089,35 @@ mod tests {
         ]);
         let e = run(a.sim).unwrap_err().to_string();
         assert!(e.contains("upstream camera"), "{e}");
+    }
+
+    #[test]
+    fn the_memory_flies_the_learned_planners_and_not_the_image() {
+        let a = Cli::parse_from(["yopo", "--planner", "firmware", "--memory", "on"]).sim;
+        let e = run(a).unwrap_err().to_string();
+        assert!(e.contains("without the obstacle memory"), "{e}");
+        let out = std::env::temp_dir().join(format!("yopo-sim-memory-{}", std::process::id()));
+        let a = Cli::parse_from([
+            "yopo",
+            "--planner",
+            "int8",
+            "--memory",
+            "on",
+            "--mazes",
+            "walls",
+            "--episodes",
+            "1",
+            "--no-pictures",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .sim;
+        run(a).unwrap();
+        let text = std::fs::read_to_string(out.join("int8/results.json")).unwrap();
+        let r: serde_json::Value = serde_json::from_str(&text).unwrap();
+        assert_eq!(r["overall"]["episodes"], 1);
+        let frames = r["episodes"][0]["metrics"]["frames"].as_u64().unwrap();
+        assert!(frames > 0);
+        std::fs::remove_dir_all(&out).ok();
     }
 }
