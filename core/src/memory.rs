@@ -34,6 +34,7 @@
 //! multiplies and adds, one `libm::sqrtf` per pose).
 use crate::camera::NETWORK_CAMERA;
 use crate::config::{PlannerConfig, INPUT_HEIGHT, INPUT_WIDTH};
+use crate::link::convert::normalized;
 use crate::minco::Trajectory;
 use crate::nn::graph::QuantParams;
 use crate::preprocess::INPUT_PIXELS;
@@ -125,7 +126,8 @@ impl Default for MemoryConfig {
 pub enum MemoryError {
     /// A configuration field is outside its range (its name).
     OutOfRange(&'static str),
-    /// The pose has a non-finite component or a degenerate attitude quaternion.
+    /// The pose has a non-finite component or an attitude quaternion whose squared norm is
+    /// below [`crate::link::convert::MIN_QUATERNION_NORM_SQ`] or not finite.
     BadPose,
     /// The depth image does not have [`INPUT_PIXELS`] pixels.
     DepthLength {
@@ -170,19 +172,12 @@ struct UnitPose {
 
 impl UnitPose {
     fn new(pose: &Pose) -> Result<UnitPose, MemoryError> {
-        let [w, x, y, z] = pose.attitude.to_array();
-        let finite = [w, x, y, z]
-            .iter()
-            .chain(&pose.position)
-            .all(|v| v.is_finite());
-        let n2 = w * w + x * x + y * y + z * z;
-        if !finite || !(1e-6..=1e6).contains(&n2) {
+        if !pose.position.iter().all(|v| v.is_finite()) {
             return Err(MemoryError::BadPose);
         }
-        let s = 1.0 / libm::sqrtf(n2);
         Ok(UnitPose {
             position: pose.position,
-            attitude: Quaternion::new(w * s, x * s, y * s, z * s),
+            attitude: normalized(pose.attitude).map_err(|_| MemoryError::BadPose)?,
         })
     }
 

@@ -41,11 +41,11 @@
 //!
 //! `yaw` is a heading about body z at plan time (rad, FLU: positive turns left), reached at
 //! the flight controller's own yaw-rate limit.
-use crate::config::{PlannerConfig, N_ANCHORS};
+use crate::config::PlannerConfig;
 use crate::decode::{decode_all, Candidate, RawHead};
 use crate::minco::{MincoError, Pva, Trajectory};
 use crate::observe::State;
-use crate::select::{select, Selection};
+use crate::select::{select, select_ranked, Selection};
 use postcard::experimental::max_size::MaxSize;
 use serde::{Deserialize, Serialize};
 
@@ -419,37 +419,16 @@ pub fn plan_with_veto(
 ) -> (Plan, u16, u16) {
     let candidates = decode_all(config, raw);
     let previous_inner = previous.filter(|p| p.anchor != NO_ANCHOR).map(Plan::inner);
-    let selection = select(config, &candidates, previous_inner);
+    let (selection, (ranked, n_ranked)) = select_ranked(config, &candidates, previous_inner);
     let Some(chosen) = selection.index.filter(|_| !selection.brake) else {
         let plan = plan_from_selection(config, state, &candidates, &selection, flags_in);
         return (plan, selection.admitted, 0);
     };
     // The chosen one first, then the other admitted ones by score.
-    let mut order = [chosen; N_ANCHORS];
-    let mut n = 1usize;
-    let mut rest = selection.admitted & !(1u16 << chosen);
-    while rest != 0 {
-        let mut best: Option<(u8, f32)> = None;
-        for k in 0..N_ANCHORS as u8 {
-            if rest & (1u16 << k) == 0 {
-                continue;
-            }
-            let score = candidates
-                .get(k as usize)
-                .map_or(f32::NEG_INFINITY, |c| c.score);
-            if best.is_none_or(|(_, s)| score > s) {
-                best = Some((k, score));
-            }
-        }
-        let Some((k, _)) = best else { break };
-        rest &= !(1u16 << k);
-        if let Some(slot) = order.get_mut(n) {
-            *slot = k;
-            n += 1;
-        }
-    }
+    let others = ranked.iter().take(n_ranked).filter(|&&k| k != chosen);
+    let order = core::iter::once(&chosen).chain(others);
     let mut refused = 0u16;
-    for &k in order.iter().take(n) {
+    for &k in order {
         let pick = Selection {
             index: Some(k),
             continuity: selection.continuity && k == chosen,

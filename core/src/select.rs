@@ -69,6 +69,16 @@ pub fn select(
     candidates: &[Candidate; N_ANCHORS],
     previous_inner: Option<[f32; 3]>,
 ) -> Selection {
+    select_ranked(config, candidates, previous_inner).0
+}
+
+/// [`select`], with the admitted candidates' image indices ranked by score (descending, equal
+/// scores in index order): the first `.1` entries of `.0`.
+pub fn select_ranked(
+    config: &PlannerConfig,
+    candidates: &[Candidate; N_ANCHORS],
+    previous_inner: Option<[f32; 3]>,
+) -> (Selection, ([u8; N_ANCHORS], usize)) {
     let mut admitted = 0u16;
     // Admitted indices ranked by score, descending; insertion keeps equal scores in index
     // order (stable), which is the tie-break.
@@ -114,13 +124,14 @@ pub fn select(
                 }
             }
         }
-        return Selection {
+        let selection = Selection {
             index: Some(chosen),
             brake: false,
             all_invalid: false,
             continuity: chosen != best,
             admitted,
         };
+        return (selection, (ranked, n_ranked));
     }
 
     // Nothing admitted: best valid candidate, flagged.
@@ -130,13 +141,14 @@ pub fn select(
             best = Some((k as u8, c.score));
         }
     }
-    Selection {
+    let selection = Selection {
         index: best.map(|(k, _)| k),
         brake: true,
         all_invalid: best.is_none(),
         continuity: false,
         admitted,
-    }
+    };
+    (selection, (ranked, 0))
 }
 
 #[cfg(test)]

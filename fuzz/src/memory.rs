@@ -15,7 +15,7 @@
 //!
 //! Steps are capped at [`MAX_STEPS`]. Invariants: the configuration is refused with a typed
 //! error or accepted; a pose is refused (`BadPose`) exactly when it has a non-finite component or
-//! a quaternion norm outside `[1e-3, 1e3]`, and then nothing changes; a frame adds at most
+//! a squared quaternion norm below `1e-6` or not finite, and then nothing changes; a frame adds at most
 //! [`CELLS`] points; the ring never holds more than [`MEMORY_POINTS`], the gathered list never
 //! more than [`NEAR_POINTS`]; an empty list clears every trajectory; the same calls on a copy
 //! give the same answers.
@@ -91,9 +91,11 @@ pub fn check(data: &[u8]) {
         };
         let depth = image(r.u8(), r.u8());
         let [vx, vy, vz, ix, iy, iz, tx, ty] = r.f32s::<8>();
-        let n2 = w * w + x * x + y * y + z * z;
-        let good =
-            [px, py, pz, w, x, y, z].iter().all(|v| v.is_finite()) && (1e-6..=1e6).contains(&n2);
+        // The link's normalisation decides: finite, squared norm finite and not too small.
+        let n2 = Quaternion::new(w, x, y, z).norm();
+        let good = [px, py, pz, w, x, y, z].iter().all(|v| v.is_finite())
+            && n2.is_finite()
+            && n2 >= yopo_core::link::convert::MIN_QUATERNION_NORM_SQ;
         let before = (memory.len(), memory.near().len());
         let twin = memory.clone();
         match memory.remember(now, &pose, &depth, quant, max_depth) {
