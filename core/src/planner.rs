@@ -303,7 +303,7 @@ impl<'a> Planner<'a> {
         state: &State,
         on_stage: impl FnMut(Stage),
     ) -> Result<PlanReport, PlannerError> {
-        self.plan_frame(arena, frame, state, None, on_stage)
+        self.plan_staged_remembering(arena, frame, state, None, on_stage)
     }
 
     /// [`Planner::plan`] with the obstacle memory ([`crate::memory`]): the preprocessed frame
@@ -319,10 +319,14 @@ impl<'a> Planner<'a> {
         pose: &Pose,
         now_us: u64,
     ) -> Result<PlanReport, PlannerError> {
-        self.plan_frame(arena, frame, state, Some((memory, pose, now_us)), |_| {})
+        self.plan_staged_remembering(arena, frame, state, Some((memory, pose, now_us)), |_| {})
     }
 
-    fn plan_frame(
+    /// The general form of [`Planner::plan_staged`] and [`Planner::plan_remembering`]: with
+    /// the obstacle memory, the pose and the state's time (µs) when `memory` is `Some`,
+    /// without it otherwise; `on_stage` is called at every [`Stage`] boundary (the memory's
+    /// `remember` and `gather` count to [`Stage::HoleFill`], its veto to [`Stage::Decode`]).
+    pub fn plan_staged_remembering(
         &mut self,
         arena: &mut [u8],
         frame: &DepthFrame<'_>,
@@ -510,6 +514,41 @@ mod tests {
             remembering.plan_remembering(&mut arena, &frame(&data), &STATE, &mut memory, &bad, 1),
             Err(PlannerError::Memory(MemoryError::BadPose))
         );
+        // The staged form, as the co-processor image calls it: the same plans, every stage
+        // boundary in order, and the memory's work inside the preprocessing span.
+        let mut staged =
+            Planner::new(PlannerConfig::UPSTREAM, Model::from_bytes(&blob).unwrap()).unwrap();
+        let mut again = ObstacleMemory::new(MemoryConfig::DEFAULT).unwrap();
+        let mut stages = std::vec::Vec::new();
+        let c = staged
+            .plan_staged_remembering(
+                &mut arena,
+                &frame(&data),
+                &STATE,
+                Some((&mut again, &pose, 0)),
+                |s| stages.push(s),
+            )
+            .unwrap();
+        assert_eq!(
+            (c.plan, c.admitted, c.refused),
+            (b.plan, b.admitted, b.refused)
+        );
+        assert_eq!(again.len(), memory.len());
+        assert_eq!(
+            stages,
+            [
+                Stage::Preprocess,
+                Stage::HoleFill,
+                Stage::Backbone,
+                Stage::Decode,
+                Stage::Done
+            ]
+        );
+        staged.reset();
+        let d = staged
+            .plan_staged_remembering(&mut arena, &frame(&data), &STATE, None, |_| {})
+            .unwrap();
+        assert_eq!((d.plan, d.admitted, d.refused), (a.plan, a.admitted, 0));
     }
 
     #[test]

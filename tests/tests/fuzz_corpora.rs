@@ -15,7 +15,7 @@ use yopo_core::config::PlannerConfig;
 use yopo_core::config::GRID_COLS;
 use yopo_core::decode::RAW_LEN;
 use yopo_core::link::{
-    encode, Fault, FaultCode, Health, Heartbeat, Message, PlanMsg, Role, StateMsg,
+    encode, Fault, FaultCode, Health, Heartbeat, Message, PlanMsg, PoseMsg, Role, StateMsg,
     MAX_ENCODED_FRAME,
 };
 use yopo_core::nn::synth::{tiny_model, TINY_WEIGHTS_BYTES};
@@ -74,6 +74,10 @@ fn messages() -> Vec<(&'static str, Message)> {
         vel: [3.0, 0.1, -0.2],
         acc: [0.5, 0.0, 0.1],
         goal: [15.0, -2.0, 0.5],
+        pose: Some(PoseMsg {
+            position: [4.0, -1.5, 2.0],
+            attitude: [0.96, 0.0, 0.0, 0.28],
+        }),
     };
     let cfg = PlannerConfig::UPSTREAM;
     let mut raw = [0.0f32; RAW_LEN];

@@ -14,7 +14,7 @@
 //! The quaternion is normalised here (one `libm::sqrtf`); the rotation itself is
 //! micromath's [`Quaternion::rotate`], plain multiplies and adds (none of micromath's
 //! approximate functions are used), so the result is the same on every target.
-use super::message::StateMsg;
+use super::message::{PoseMsg, StateMsg};
 pub use micromath::vector::F32x3;
 pub use micromath::Quaternion;
 
@@ -107,6 +107,28 @@ pub fn body_from_world(
     Ok(b)
 }
 
+/// The attitude that rotates FLU body vectors into the world frame, from a flight
+/// controller's `attitude` of the `frame` convention: ENU's as it is; NED's FRD attitude
+/// composed with the half turn about x that takes FLU to FRD (`q (0, 1, 0, 0)`: only a
+/// permutation and sign changes of its components, exact).
+pub fn flu_attitude(frame: WorldFrame, attitude: Quaternion) -> Quaternion {
+    match frame {
+        WorldFrame::Enu => attitude,
+        WorldFrame::Ned => {
+            let [w, x, y, z] = attitude.to_array();
+            Quaternion::new(-x, w, z, -y)
+        }
+    }
+}
+
+/// The link's pose of a world-frame position and attitude (see [`flu_attitude`]).
+pub fn pose_from_world(frame: WorldFrame, attitude: Quaternion, position: F32x3) -> PoseMsg {
+    PoseMsg {
+        position: arr(position),
+        attitude: flu_attitude(frame, attitude).to_array(),
+    }
+}
+
 /// A flight controller's state estimate in its world frame.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct WorldState {
@@ -130,7 +152,8 @@ fn arr(v: F32x3) -> [f32; 3] {
 
 impl StateMsg {
     /// The state message of a world-frame estimate: velocity, acceleration and the goal
-    /// relative to the vehicle, rotated into the FLU body frame.
+    /// relative to the vehicle, rotated into the FLU body frame, and the pose
+    /// ([`pose_from_world`]).
     pub fn from_world(
         seq: u32,
         timestamp_us: u64,
@@ -150,6 +173,7 @@ impl StateMsg {
             vel: arr(body_from_world(w.frame, w.attitude, w.velocity)?),
             acc: arr(body_from_world(w.frame, w.attitude, w.acceleration)?),
             goal: arr(body_from_world(w.frame, w.attitude, rel)?),
+            pose: Some(pose_from_world(w.frame, w.attitude, w.position)),
         })
     }
 }
@@ -281,6 +305,35 @@ mod tests {
         close(v(s.acc[0], s.acc[1], s.acc[2]), [0.0, 1.0, 0.5]);
         let g = v(s.goal[0], s.goal[1], s.goal[2]);
         assert!((g.x - 30.0).abs() < 1e-5 && g.y.abs() < 1e-5 && g.z.abs() < 1e-5);
+        let pose = s.pose.unwrap();
+        assert_eq!(pose.position, [10.0, 20.0, 2.0]);
+        assert_eq!(pose.attitude, YAW90.scale(3.0).to_array());
+    }
+
+    #[test]
+    fn the_pose_attitude_rotates_flu_body_vectors_into_the_world() {
+        // A body vector through the FLU attitude lands where the same vector, as FRD
+        // (x, -y, -z), lands through the flight controller's NED attitude.
+        let qs = [
+            IDENTITY,
+            YAW90,
+            ROLL90,
+            PITCH90,
+            Quaternion::new(0.3, -0.5, 0.7, 0.2),
+        ];
+        for q in qs {
+            let unit = normalized(q).unwrap();
+            let flu = flu_attitude(WorldFrame::Ned, unit);
+            for b in [v(1.0, 0.0, 0.0), v(0.0, 1.0, 0.0), v(0.2, -0.4, 3.0)] {
+                let a = flu.rotate(b);
+                let want = unit.rotate(v(b.x, -b.y, -b.z));
+                close(a, [want.x, want.y, want.z]);
+                // ... and back: the inverse of what `body_from_world` does.
+                let back = body_from_world(WorldFrame::Ned, unit, a).unwrap();
+                close(back, [b.x, b.y, b.z]);
+            }
+            assert_eq!(flu_attitude(WorldFrame::Enu, q), q);
+        }
     }
 
     #[test]

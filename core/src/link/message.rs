@@ -14,6 +14,7 @@
 //! The payload is the postcard encoding of the message struct (varint integers, little-endian
 //! `f32`, `bool` as one byte 0/1, enums as a varint variant index). Field order is part of
 //! the protocol version: a new field, a reordering or a new enum variant bumps it.
+use crate::memory::{Pose, Quaternion};
 use crate::minco::Trajectory;
 use crate::observe::State;
 use crate::plan::{Guidance, Manoeuvre, Plan, PlanFlags};
@@ -74,6 +75,10 @@ pub struct StateMsg {
     pub acc: [f32; 3],
     /// Goal position relative to the vehicle (m), FLU body frame.
     pub goal: [f32; 3],
+    /// The estimate's pose at `timestamp_us`, for the planner's obstacle memory
+    /// ([`crate::memory`]); `None` when the flight controller shares none (the planner then
+    /// plans without the memory).
+    pub pose: Option<PoseMsg>,
 }
 
 impl StateMsg {
@@ -83,6 +88,47 @@ impl StateMsg {
             vel: self.vel,
             acc: self.acc,
             goal: self.goal,
+        }
+    }
+
+    /// The obstacle memory's pose of this state, when it carries one.
+    pub fn pose(&self) -> Option<Pose> {
+        self.pose.map(|p| p.pose())
+    }
+
+    /// Whether every field is finite (the pose too, when there is one).
+    pub fn is_finite(&self) -> bool {
+        let pose = self
+            .pose
+            .is_none_or(|p| p.position.iter().chain(&p.attitude).all(|v| v.is_finite()));
+        pose && self
+            .vel
+            .iter()
+            .chain(&self.acc)
+            .chain(&self.goal)
+            .all(|v| v.is_finite())
+    }
+}
+
+/// Where the vehicle is: position and attitude in the flight controller's local world frame
+/// (any right-handed frame fixed to the ground, e.g. local NED or ENU; only its consistency
+/// from state to state matters). [`StateMsg::from_world`](super::convert) fills it.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize, MaxSize)]
+pub struct PoseMsg {
+    /// Position (m), world frame.
+    pub position: [f32; 3],
+    /// Attitude quaternion `[w, x, y, z]` rotating FLU body vectors into the world frame; any
+    /// non-zero norm (the planner normalises it, and refuses a degenerate one).
+    pub attitude: [f32; 4],
+}
+
+impl PoseMsg {
+    /// The obstacle memory's pose.
+    pub fn pose(&self) -> Pose {
+        let [w, x, y, z] = self.attitude;
+        Pose {
+            position: self.position,
+            attitude: Quaternion::new(w, x, y, z),
         }
     }
 }

@@ -60,14 +60,15 @@ pub mod watch;
 
 pub use frame::{decode, encode, Decoder};
 pub use message::{
-    Fault, FaultCode, Health, Heartbeat, Message, MessageId, PlanMsg, Role, StateMsg,
+    Fault, FaultCode, Health, Heartbeat, Message, MessageId, PlanMsg, PoseMsg, Role, StateMsg,
 };
 
 /// Protocol version: the first byte of every raw frame. A receiver refuses other versions
 /// ([`LinkError::BadVersion`]). Version 2 added [`FaultCode::InferenceOverrun`]; version 3
 /// added the plan's guidance ([`PlanMsg::manoeuvre`], [`PlanMsg::yaw`]) and
-/// [`FaultCode::NoWayOn`].
-pub const PROTOCOL_VERSION: u8 = 3;
+/// [`FaultCode::NoWayOn`]; version 4 added the state's pose ([`StateMsg::pose`], for the
+/// planner's obstacle memory).
+pub const PROTOCOL_VERSION: u8 = 4;
 
 /// Version and id bytes.
 pub const HEADER_LEN: usize = 2;

@@ -16,6 +16,10 @@ fn state_msg() -> StateMsg {
         vel: [4.0, -0.5, 0.25],
         acc: [0.5, 0.0, -1.0],
         goal: [25.0, 3.0, -0.5],
+        pose: Some(PoseMsg {
+            position: [-120.5, 48.25, 3.0],
+            attitude: [0.5, -0.5, 0.5, 0.5],
+        }),
     }
 }
 
@@ -44,6 +48,10 @@ fn all_messages() -> [Message; 6] {
             seq: u32::MAX,
             timestamp_us: u64::MAX,
             vel: [f32::MAX, f32::MIN_POSITIVE, -0.0],
+            pose: Some(PoseMsg {
+                position: [f32::MAX; 3],
+                attitude: [f32::MIN; 4],
+            }),
             ..StateMsg::default()
         }),
         Message::Plan(plan_msg()),
@@ -114,12 +122,12 @@ fn every_message_round_trips_within_its_compile_time_size() {
 #[test]
 fn frame_sizes_are_the_documented_ones() {
     // docs/INTEGRATION.md and the transports' timing notes quote these.
-    assert_eq!(StateMsg::POSTCARD_MAX_SIZE, 5 + 10 + 36);
+    assert_eq!(StateMsg::POSTCARD_MAX_SIZE, 5 + 10 + 36 + 1 + 28);
     assert_eq!(
         PlanMsg::POSTCARD_MAX_SIZE,
         5 + 5 + 10 + 1 + 1 + 4 + 8 + 144 + 1 + 4
     );
-    assert_eq!(max_frame_len(MessageId::State), 59);
+    assert_eq!(max_frame_len(MessageId::State), 88);
     assert_eq!(max_frame_len(MessageId::Plan), 191);
     assert_eq!(max_frame_len(MessageId::Heartbeat), 30);
     assert_eq!(max_frame_len(MessageId::Fault), 29);
@@ -191,9 +199,10 @@ fn truncated_frames_are_typed_errors() {
 
 #[test]
 fn well_formed_frames_with_bad_contents_get_their_own_errors() {
-    // A peer of an earlier version (1: no `InferenceOverrun`; 2: plans without guidance) or of
-    // a later one is refused, whatever its payload, before the payload is read.
-    for v in [0, 1, 2, PROTOCOL_VERSION + 1, 0xFF] {
+    // A peer of an earlier version (1: no `InferenceOverrun`; 2: plans without guidance; 3:
+    // states without a pose) or of a later one is refused, whatever its payload, before the
+    // payload is read.
+    for v in [0, 1, 2, 3, PROTOCOL_VERSION + 1, 0xFF] {
         let (f, n) = forge(v, 0x01, &[0; 10]);
         assert_eq!(decode(&f[..n]), Err(LinkError::BadVersion(v)));
     }
@@ -206,6 +215,21 @@ fn well_formed_frames_with_bad_contents_get_their_own_errors() {
     let (f, n) = forge(2, 0x02, v2);
     assert_eq!(decode(&f[..n]), Err(LinkError::BadVersion(2)));
     let (f, n) = forge(PROTOCOL_VERSION, 0x02, v2);
+    assert!(matches!(decode(&f[..n]), Err(LinkError::Postcard(_))));
+    // A version-3 state (no pose): refused by its version; with this version's byte, a state
+    // cut short. A pose tag other than 0 / 1 does not decode.
+    let s = StateMsg {
+        pose: None,
+        ..state_msg()
+    };
+    let mut sl = [0u8; 128];
+    let k3 = postcard::to_slice(&s, &mut sl).unwrap().len() - 1;
+    let (f, n) = forge(3, 0x01, &sl[..k3]);
+    assert_eq!(decode(&f[..n]), Err(LinkError::BadVersion(3)));
+    let (f, n) = forge(PROTOCOL_VERSION, 0x01, &sl[..k3]);
+    assert!(matches!(decode(&f[..n]), Err(LinkError::Postcard(_))));
+    sl[k3] = 2;
+    let (f, n) = forge(PROTOCOL_VERSION, 0x01, &sl[..=k3]);
     assert!(matches!(decode(&f[..n]), Err(LinkError::Postcard(_))));
     // A manoeuvre this version does not know, and a NaN yaw.
     let (f, n) = forge(
@@ -534,20 +558,33 @@ proptest! {
     /// Any state or heartbeat content round-trips (NaN payloads bit for bit).
     #[test]
     fn arbitrary_states_round_trip(
-        seq in any::<u32>(), ts in any::<u64>(), v in any::<[u32; 9]>(),
+        seq in any::<u32>(), ts in any::<u64>(), v in any::<[u32; 16]>(), posed in any::<bool>(),
     ) {
         let f = |i: usize| f32::from_bits(v[i]);
+        let pose = posed.then(|| PoseMsg {
+            position: [f(9), f(10), f(11)],
+            attitude: [f(12), f(13), f(14), f(15)],
+        });
         let m = Message::State(StateMsg {
             seq, timestamp_us: ts,
             vel: [f(0), f(1), f(2)], acc: [f(3), f(4), f(5)], goal: [f(6), f(7), f(8)],
+            pose,
         });
         let (out, n) = frame(&m);
         let Ok(Message::State(back)) = decode(&out[..n - 1]) else { panic!() };
         let bits = |s: &StateMsg| {
-            let mut a = [0u32; 9];
-            for (i, x) in s.vel.iter().chain(&s.acc).chain(&s.goal).enumerate() { a[i] = x.to_bits(); }
+            let mut a = [0u32; 16];
+            let pose = s.pose.iter().flat_map(|p| p.position.iter().chain(&p.attitude));
+            for (i, x) in s.vel.iter().chain(&s.acc).chain(&s.goal).chain(pose).enumerate() {
+                a[i] = x.to_bits();
+            }
             a
         };
-        prop_assert_eq!((back.seq, back.timestamp_us, bits(&back)), (seq, ts, v));
+        let mut want = v;
+        if !posed {
+            want[9..].fill(0);
+        }
+        prop_assert_eq!(back.pose.is_some(), posed);
+        prop_assert_eq!((back.seq, back.timestamp_us, bits(&back)), (seq, ts, want));
     }
 }

@@ -220,6 +220,7 @@ mod tests {
                 vel: [1.0, 0.0, 0.0],
                 acc: [0.0; 3],
                 goal: [20.0, 0.0, 1.0],
+                pose: None,
             }),
             Message::Heartbeat(Heartbeat {
                 seq: 9,

@@ -71,7 +71,7 @@ impl Default for WatchConfig {
 /// Why a state was refused.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum StateRefusal {
-    /// Velocity, acceleration or goal not finite.
+    /// Velocity, acceleration, goal or pose not finite.
     NotFinite,
     /// Its stamp is not after the last accepted state's (µs, flight-controller clock).
     Backwards {
@@ -152,13 +152,7 @@ impl StateWatch {
 
     /// Checks `state`, received at `now_us`, and keeps it when it is accepted.
     pub fn accept(&mut self, state: &StateMsg, now_us: u64) -> Result<(), StateRefusal> {
-        let finite = state
-            .vel
-            .iter()
-            .chain(&state.acc)
-            .chain(&state.goal)
-            .all(|v| v.is_finite());
-        let verdict = if !finite {
+        let verdict = if !state.is_finite() {
             Err(StateRefusal::NotFinite)
         } else {
             match self.last.filter(|_| !self.stale(now_us)) {
@@ -360,6 +354,7 @@ impl PeerWatch {
 
 #[cfg(test)]
 mod tests {
+    use super::super::message::PoseMsg;
     use super::*;
 
     fn state(seq: u32, timestamp_us: u64) -> StateMsg {
@@ -369,6 +364,7 @@ mod tests {
             vel: [2.0, 0.5, 0.0],
             acc: [0.5, 0.0, 0.0],
             goal: [10.0, 0.0, 0.0],
+            pose: None,
         }
     }
 
@@ -412,6 +408,17 @@ mod tests {
             ..state(11, latest + 10_000)
         };
         assert_eq!(w.accept(&bad, now + 10_000), Err(StateRefusal::NotFinite));
+        let bad_pose = StateMsg {
+            pose: Some(PoseMsg {
+                position: [0.0, f32::INFINITY, 0.0],
+                attitude: [1.0, 0.0, 0.0, 0.0],
+            }),
+            ..state(11, latest + 10_000)
+        };
+        assert_eq!(
+            w.accept(&bad_pose, now + 10_000),
+            Err(StateRefusal::NotFinite)
+        );
         assert_eq!(w.current(now + 10_000).map(|s| s.seq), Some(10));
     }
 

@@ -180,10 +180,12 @@ pub struct SimArgs {
     /// labelled `-norecovery`). The baseline always flies bare.
     #[arg(long, value_delimiter = ',', default_value = "on", value_parser = ["on", "off"])]
     pub recovery: Vec<String>,
-    /// The obstacle memory of the learned planners: `on` (recent depth points kept in the
+    /// The obstacle memory of the learned planners and the image: `on` (the firmware's
+    /// behaviour when the flight controller shares its pose: recent depth points kept in the
     /// estimated odometry frame veto a candidate that passes one the camera no longer sees)
-    /// or `off` (the planner alone). The baseline always flies without.
-    #[arg(long, default_value = "off", value_parser = ["on", "off"])]
+    /// or `off` (the planner alone; the image gets states without a pose). The baseline always
+    /// flies without.
+    #[arg(long, default_value = "on", value_parser = ["on", "off"])]
     pub memory: String,
     /// `--fc mavlink`: both ends sign their frames (MAVLink 2 signing, a simulator key).
     #[arg(long)]
@@ -477,11 +479,6 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
         }
     }
     anyhow::ensure!(!choices.is_empty(), "--planner: give at least one planner");
-    anyhow::ensure!(
-        args.memory == "off" || !choices.contains(&PlannerChoice::Firmware),
-        "--memory on: the firmware image plans without the obstacle memory (its link carries no \
-         pose); fly it with --memory off, or the int8 planner with the memory"
-    );
     anyhow::ensure!(
         !args.mazes.is_empty(),
         "--mazes: give at least one maze type"
@@ -864,6 +861,7 @@ fn fly_suite(
                 firmware.ok_or_else(|| anyhow::anyhow!("firmware planner without an image"))?,
                 blob.ok_or_else(|| anyhow::anyhow!("firmware planner without a blob"))?,
                 config,
+                memory,
                 tally.clone(),
             )?),
             PlannerChoice::Float => Box::new(
@@ -1092,10 +1090,7 @@ mod tests {
     }
 
     #[test]
-    fn the_memory_flies_the_learned_planners_and_not_the_image() {
-        let a = Cli::parse_from(["yopo", "--planner", "firmware", "--memory", "on"]).sim;
-        let e = run(a).unwrap_err().to_string();
-        assert!(e.contains("without the obstacle memory"), "{e}");
+    fn the_memory_flies_the_learned_planners() {
         let out = std::env::temp_dir().join(format!("yopo-sim-memory-{}", std::process::id()));
         let a = Cli::parse_from([
             "yopo",

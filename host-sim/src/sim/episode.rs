@@ -253,6 +253,7 @@ pub fn plan_wire_bytes(plan: &Plan) -> usize {
         vel: [0.0; 3],
         acc: [0.0; 3],
         goal: [0.0; 3],
+        pose: None,
     };
     let msg = Message::Plan(PlanMsg::from_plan(0, &state, plan));
     let mut buf = [0u8; MAX_ENCODED_FRAME];

@@ -36,10 +36,15 @@ use embedded_io_adapters::std::FromStd;
 use yopo_core::config::PlannerConfig;
 use yopo_core::link::bench::{self, FrameHeader, Kind, Outcome, Ready, Report};
 use yopo_core::link::uart::{UartError, UartLink};
-use yopo_core::link::{encode, Message, PlanMsg, StateMsg, DECODER_BUFFER_LEN, MAX_ENCODED_FRAME};
+use yopo_core::link::{
+    encode, Message, PlanMsg, PoseMsg, StateMsg, DECODER_BUFFER_LEN, MAX_ENCODED_FRAME,
+};
+use yopo_core::memory::MemoryConfig;
 
 use super::planner::{Plan, PlannerInput};
-use super::planners::{failed_plan, sim_frame, sim_state, Int8Planner, RecoveringPlanner};
+use super::planners::{
+    failed_plan, sim_frame, sim_pose, sim_state, Int8Planner, RecoveringPlanner,
+};
 
 /// Where the co-processor image is built (relative to the repository root).
 pub const IMAGE: &str = "tests/firmware/target/thumbv7em-none-eabihf/release/coprocessor";
@@ -424,6 +429,9 @@ pub struct FirmwarePlanner<'b> {
     host: Int8Planner<'b>,
     config: PlannerConfig,
     tally: Arc<Mutex<FirmwareTally>>,
+    /// Whether states carry the estimated pose (the image then plans with its obstacle
+    /// memory, and so does the host).
+    posed: bool,
     state_seq: u32,
     frame_seq: u32,
     last_instructions: Option<u64>,
@@ -434,12 +442,22 @@ pub struct FirmwarePlanner<'b> {
 
 impl<'b> FirmwarePlanner<'b> {
     /// Starts QEMU with the image, checks that it embeds `blob`, and configures its planner.
+    /// With `memory` the states carry the estimated pose, so the image plans with its obstacle
+    /// memory (the image's default configuration: `memory` must be
+    /// [`MemoryConfig::DEFAULT`]).
     pub fn start(
         options: &FirmwareOptions,
         blob: &'b [u8],
         config: PlannerConfig,
+        memory: Option<MemoryConfig>,
         tally: Arc<Mutex<FirmwareTally>>,
     ) -> Result<Self> {
+        if let Some(m) = memory {
+            anyhow::ensure!(
+                m == MemoryConfig::DEFAULT,
+                "the image's obstacle memory has the default configuration, not {m:?}"
+            );
+        }
         let mut session = Session::start(options)?;
         session.send_bench(Kind::Configure, &config, &[])?;
         let ready: Ready = session.bench_answer(Kind::Ready)?;
@@ -461,9 +479,11 @@ impl<'b> FirmwarePlanner<'b> {
         if !ready.configured {
             bail!("the image refused the planner configuration {config:?}");
         }
-        // The image runs the recovery with its default configuration; so does the host.
+        // The image runs the recovery and the memory with their default configurations; so
+        // does the host.
         let host = Int8Planner::new(blob, config)?
-            .with_recovery(Some(yopo_core::recovery::RecoveryConfig::DEFAULT))?;
+            .with_recovery(Some(yopo_core::recovery::RecoveryConfig::DEFAULT))?
+            .with_memory(memory)?;
         {
             let mut t = tally
                 .lock()
@@ -475,6 +495,7 @@ impl<'b> FirmwarePlanner<'b> {
             host,
             config,
             tally,
+            posed: memory.is_some(),
             state_seq: 0,
             frame_seq: 0,
             last_instructions: None,
@@ -492,6 +513,13 @@ impl<'b> FirmwarePlanner<'b> {
             vel: input.vel,
             acc: input.acc,
             goal: input.goal,
+            pose: self.posed.then(|| {
+                let p = sim_pose(input);
+                PoseMsg {
+                    position: p.position,
+                    attitude: p.attitude.to_array(),
+                }
+            }),
         };
         self.state_seq = self.state_seq.wrapping_add(1);
         let frame = sim_frame(input)?;
@@ -515,9 +543,12 @@ impl<'b> FirmwarePlanner<'b> {
             }
             _ => None,
         };
-        let host = self
-            .host
-            .plan_at(state.timestamp_us, &frame, &sim_state(input));
+        let host = self.host.plan_posed(
+            state.timestamp_us,
+            &frame,
+            &sim_state(input),
+            state.pose().as_ref(),
+        );
         let note = match (&answer, &host) {
             (Some(fw), Ok(h)) => {
                 let want = PlanMsg::from_plan(fw.seq, &state, h);

@@ -587,6 +587,8 @@ pub fn run(params: &SoakParams, blob: &[u8], mut on_frames: impl FnMut(u64)) -> 
                     vel: (inv * quad.vel).to_array(),
                     acc: (inv * last_ref_acc).to_array(),
                     goal: (inv * (GOAL - quad.pos)).to_array(),
+                    // The soak's planner keeps no obstacle memory: no pose to share.
+                    pose: None,
                 };
                 fc.seq = fc.seq.wrapping_add(1);
                 fc.history

@@ -38,7 +38,9 @@
 //! [`MavlinkError`] and counted in [`MavlinkStats`]; nothing in this module panics.
 pub mod signing;
 
-use super::convert::{body_from_world, normalized, ConvertError, F32x3, Quaternion, WorldFrame};
+use super::convert::{
+    body_from_world, normalized, pose_from_world, ConvertError, F32x3, Quaternion, WorldFrame,
+};
 use super::message::{flag_bits, PlanMsg, StateMsg};
 use mavlink::dialects::common::{
     MavAutopilot, MavFrame, MavModeFlag, MavState, MavType, PositionTargetTypemask,
@@ -569,6 +571,7 @@ impl MavlinkEndpoint {
                 vel: body(pose.velocity)?,
                 acc: body(self.commanded_acc)?,
                 goal: body(rel)?,
+                pose: Some(pose_from_world(WorldFrame::Ned, q, pose.position)),
             })
         })();
         if let Ok(s) = &state {

@@ -14,7 +14,9 @@
 //!
 //! Every plan goes through the dead-end recovery (`yopo_core::recovery`, default
 //! configuration, clocked by the state's timestamp); when it gives up the image sends a
-//! `NoWayOn` fault. A configuration resets it.
+//! `NoWayOn` fault. A state that carries a pose is planned with the obstacle memory
+//! (`yopo_core::memory`, default configuration, `Planner::plan_remembering`); one without is
+//! planned without it. A configuration resets both.
 //!
 //! At boot it validates the embedded model (the `YOPO_FW_BLOB` the image was built with,
 //! `weights/compact.blob` by default) and runs its boot self-test; a planner that fails it
@@ -38,6 +40,7 @@ use yopo_core::link::watch::{InferenceWatch, StateWatch, WatchConfig};
 use yopo_core::link::{
     Fault, FaultCode, Health, Heartbeat, Message, PlanMsg, Role, StateMsg, DECODER_BUFFER_LEN,
 };
+use yopo_core::memory::{MemoryConfig, ObstacleMemory};
 use yopo_core::plan::Manoeuvre;
 use yopo_core::planner::{Planner, PlannerError, Stage};
 use yopo_core::recovery::{Recovery, RecoveryConfig};
@@ -126,6 +129,8 @@ struct Image<'c> {
     plan_seq: u32,
     /// The recovery of the configured planner.
     recovery: Option<Recovery>,
+    /// The obstacle memory (`None` only if its default configuration were refused).
+    memory: Option<ObstacleMemory>,
 }
 
 impl<'c> Image<'c> {
@@ -140,6 +145,7 @@ impl<'c> Image<'c> {
             fault_seq: 0,
             plan_seq: 0,
             recovery: None,
+            memory: ObstacleMemory::new(MemoryConfig::DEFAULT).ok(),
         }
     }
 
@@ -200,6 +206,9 @@ impl<'c> Image<'c> {
                     self.recovery = planner
                         .as_ref()
                         .and_then(|p| Recovery::new(RecoveryConfig::DEFAULT, p.config()).ok());
+                    if let Some(m) = self.memory.as_mut() {
+                        m.reset();
+                    }
                     self.watch = StateWatch::new(WATCH);
                     self.last = None;
                     let ready = Ready {
@@ -343,7 +352,12 @@ impl<'c> Image<'c> {
             None => state.state(),
         };
         let steer_instructions = self.counter.instructions() - start;
-        let result = planner.plan_staged(arena, &frame, &steered, |s| {
+        let pose = state.pose();
+        let memory = match (self.memory.as_mut(), &pose) {
+            (Some(m), Some(p)) => Some((m, p, state.timestamp_us)),
+            _ => None,
+        };
+        let result = planner.plan_staged_remembering(arena, &frame, &steered, memory, |s| {
             let i = match s {
                 Stage::Preprocess => 0,
                 Stage::HoleFill => 1,
