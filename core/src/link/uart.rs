@@ -9,8 +9,8 @@
 //! blocks.
 //!
 //! At 921 600 baud (8N1, 92 160 B/s) a full plan frame (186 B with its leading delimiter:
-//! 187 B) takes 2.0 ms; a state frame (60 B with its leading delimiter) 0.65 ms, so 100 Hz of
-//! states use 6.5 % of the line.
+//! 187 B) takes 2.0 ms; a state frame with its pose (89 B with its leading delimiter) 0.97 ms,
+//! so 100 Hz of states use 9.7 % of the line (without a pose: 61 B, 6.6 %).
 use super::frame::{encode, Decoder};
 use super::{LinkError, LinkStats, Message, MAX_ENCODED_FRAME};
 use embedded_io::{Read, ReadReady, Write};
