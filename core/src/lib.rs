@@ -56,7 +56,9 @@
 //!    [`plan::Guidance`] (manoeuvre and heading) for the flight controller.
 //!
 //! The planner never touches the link: the firmware reads the state from a
-//! [`link::StateMsg`] and sends the plan as [`link::PlanMsg::from_plan`] over its transport.
+//! [`link::StateMsg`] (and the memory's pose from [`link::StateMsg::pose`], when the flight
+//! controller sends one) and sends the plan as [`link::PlanMsg::from_plan`] over its
+//! transport.
 //!
 //! ## Modules
 //!

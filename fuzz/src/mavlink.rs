@@ -174,6 +174,10 @@ fn setpoints(ep: &mut MavlinkEndpoint, now: u64) {
         finite(&state.vel) && finite(&state.acc) && finite(&state.goal),
         "{state:?}"
     );
+    // The pose the obstacle memory gets: there, finite, and a unit attitude.
+    let pose = state.pose.expect("the endpoint's states carry its pose");
+    let norm: f32 = pose.attitude.iter().map(|x| x * x).sum();
+    assert!(state.is_finite() && (norm - 1.0).abs() < 1e-3, "{state:?}");
     let head = Pva {
         p: [0.0; 3],
         v: state.vel,
