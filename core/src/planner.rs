@@ -484,6 +484,15 @@ mod tests {
         goal: [25.0, -3.0, 1.0],
     };
 
+    /// The stage boundaries of one plan, in order.
+    const EVERY_STAGE: [Stage; 5] = [
+        Stage::Preprocess,
+        Stage::HoleFill,
+        Stage::Backbone,
+        Stage::Decode,
+        Stage::Done,
+    ];
+
     #[test]
     fn remembering_plans_as_plain_planning_until_a_point_is_out_of_view() {
         use crate::memory::{MemoryConfig, MemoryError, ObstacleMemory, Pose, Quaternion};
@@ -534,16 +543,7 @@ mod tests {
             (b.plan, b.admitted, b.refused)
         );
         assert_eq!(again.len(), memory.len());
-        assert_eq!(
-            stages,
-            [
-                Stage::Preprocess,
-                Stage::HoleFill,
-                Stage::Backbone,
-                Stage::Decode,
-                Stage::Done
-            ]
-        );
+        assert_eq!(stages, EVERY_STAGE);
         staged.reset();
         let d = staged
             .plan_staged_remembering(&mut arena, &frame(&data), &STATE, None, |_| {})
@@ -603,16 +603,7 @@ mod tests {
             .plan_staged(&mut arena, &frame(&data), &STATE, |s| stages.push(s))
             .unwrap();
         assert_eq!(r3, report);
-        assert_eq!(
-            stages,
-            [
-                Stage::Preprocess,
-                Stage::HoleFill,
-                Stage::Backbone,
-                Stage::Decode,
-                Stage::Done
-            ]
-        );
+        assert_eq!(stages, EVERY_STAGE);
     }
 
     #[test]
