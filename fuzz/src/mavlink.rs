@@ -170,14 +170,11 @@ fn setpoints(ep: &mut MavlinkEndpoint, now: u64) {
     let Some(state) = ep.state() else { return };
     let Ok(state) = state else { return };
     let finite = |v: &[f32]| v.iter().all(|x| x.is_finite());
-    assert!(
-        finite(&state.vel) && finite(&state.acc) && finite(&state.goal),
-        "{state:?}"
-    );
-    // The pose the obstacle memory gets: there, finite, and a unit attitude.
+    // Every field finite, and the pose the obstacle memory gets there with a unit attitude.
+    assert!(state.is_finite(), "{state:?}");
     let pose = state.pose.expect("the endpoint's states carry its pose");
     let norm: f32 = pose.attitude.iter().map(|x| x * x).sum();
-    assert!(state.is_finite() && (norm - 1.0).abs() < 1e-3, "{state:?}");
+    assert!((norm - 1.0).abs() < 1e-3, "{state:?}");
     let head = Pva {
         p: [0.0; 3],
         v: state.vel,

@@ -133,6 +133,16 @@ impl PoseMsg {
     }
 }
 
+impl From<Pose> for PoseMsg {
+    /// The link's pose of an obstacle-memory pose (the inverse of [`PoseMsg::pose`]).
+    fn from(p: Pose) -> Self {
+        PoseMsg {
+            position: p.position,
+            attitude: p.attitude.to_array(),
+        }
+    }
+}
+
 /// Bit positions of [`PlanFlags`] in [`PlanMsg::flags`]; bit 7 is reserved (zero).
 pub mod flag_bits {
     /// `braking`.

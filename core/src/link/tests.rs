@@ -23,6 +23,13 @@ fn state_msg() -> StateMsg {
     }
 }
 
+#[test]
+fn the_link_pose_and_the_memory_pose_convert_bit_for_bit() {
+    let p = state_msg().pose.unwrap();
+    assert_eq!(PoseMsg::from(p.pose()), p);
+    assert_eq!(state_msg().pose().map(PoseMsg::from), Some(p));
+}
+
 fn plan_msg() -> PlanMsg {
     let cfg = PlannerConfig::UPSTREAM;
     let mut raw = [0.0f32; RAW_LEN];

@@ -36,9 +36,7 @@ use embedded_io_adapters::std::FromStd;
 use yopo_core::config::PlannerConfig;
 use yopo_core::link::bench::{self, FrameHeader, Kind, Outcome, Ready, Report};
 use yopo_core::link::uart::{UartError, UartLink};
-use yopo_core::link::{
-    encode, Message, PlanMsg, PoseMsg, StateMsg, DECODER_BUFFER_LEN, MAX_ENCODED_FRAME,
-};
+use yopo_core::link::{encode, Message, PlanMsg, StateMsg, DECODER_BUFFER_LEN, MAX_ENCODED_FRAME};
 use yopo_core::memory::MemoryConfig;
 
 use super::planner::{Plan, PlannerInput};
@@ -429,9 +427,6 @@ pub struct FirmwarePlanner<'b> {
     host: Int8Planner<'b>,
     config: PlannerConfig,
     tally: Arc<Mutex<FirmwareTally>>,
-    /// Whether states carry the estimated pose (the image then plans with its obstacle
-    /// memory, and so does the host).
-    posed: bool,
     state_seq: u32,
     frame_seq: u32,
     last_instructions: Option<u64>,
@@ -495,7 +490,6 @@ impl<'b> FirmwarePlanner<'b> {
             host,
             config,
             tally,
-            posed: memory.is_some(),
             state_seq: 0,
             frame_seq: 0,
             last_instructions: None,
@@ -513,13 +507,7 @@ impl<'b> FirmwarePlanner<'b> {
             vel: input.vel,
             acc: input.acc,
             goal: input.goal,
-            pose: self.posed.then(|| {
-                let p = sim_pose(input);
-                PoseMsg {
-                    position: p.position,
-                    attitude: p.attitude.to_array(),
-                }
-            }),
+            pose: self.host.remembers().then(|| sim_pose(input).into()),
         };
         self.state_seq = self.state_seq.wrapping_add(1);
         let frame = sim_frame(input)?;

@@ -148,6 +148,12 @@ impl<'b> Int8Planner<'b> {
         Ok(self)
     }
 
+    /// Whether it keeps an obstacle memory ([`Int8Planner::with_memory`]); a co-processor
+    /// beside it then gets the estimated pose in its states.
+    pub fn remembers(&self) -> bool {
+        self.memory.is_some()
+    }
+
     /// Plans on frames of `camera` (the core's [`Planner::set_camera`]), sampled by
     /// `resample`; `None` keeps upstream's resize.
     pub fn with_camera(
