@@ -24,12 +24,15 @@
 //!    Observations older than [`RecoveryConfig::memory_s`] are forgotten, so the bearing
 //!    closes towards the goal as soon as a gap shows.
 //! 4. **Back to track** as soon as a bearing within [`RecoveryConfig::direct_deg`] of the goal
-//!    is seen free. A side that shows nothing free for [`RecoveryConfig::side_stall_s`], or
-//!    is flown for longer than its leg time, is given up for the other one. The first leg may
-//!    last [`RecoveryConfig::side_s`], each later one [`RecoveryConfig::side_growth`] times
-//!    the one before, so that a search that turns back (over ground already seen) reaches
-//!    farther along the obstacle every time; a stall soon after a detour goes back to the
-//!    same side without a scan.
+//!    is seen free while the goal is [`RecoveryConfig::progress_m`] nearer than where the
+//!    search began: a bug algorithm's leave rule. Without it, a detour that has climbed past
+//!    a wall's end sees the goal bearing free along the wall it came up, and the network flies
+//!    it back down that side into the same dead end. A side that shows nothing free for
+//!    [`RecoveryConfig::side_stall_s`], or is flown for longer than its leg time, is given up
+//!    for the other one. The first leg may last [`RecoveryConfig::side_s`], each later one
+//!    [`RecoveryConfig::side_growth`] times the one before, so that a search that turns back
+//!    (over ground already seen) reaches farther along the obstacle every time; a stall soon
+//!    after a detour goes back to the same side without a scan.
 //! 5. **Give up.** When [`RecoveryConfig::side_legs`] sides have failed, or the scan saw
 //!    nothing free, the plan is a stop in place ([`Manoeuvre::GiveUp`]) until the goal
 //!    changes; the caller reports [`crate::link::FaultCode::NoWayOn`].
@@ -124,6 +127,9 @@ pub struct RecoveryConfig {
     pub new_goal_m: f32,
     /// Within this of the goal the plan becomes a stop at the goal (m; 0: never).
     pub arrive_m: f32,
+    /// A detour ends only once the goal is this much nearer than where its search began (m;
+    /// negative: on the first free bearing near the goal, whatever the distance).
+    pub progress_m: f32,
 }
 
 impl RecoveryConfig {
@@ -140,13 +146,14 @@ impl RecoveryConfig {
         lean_deg: 15.0,
         view_deg: 35.0,
         moving_mps: 0.5,
-        side_s: 12.0,
+        side_s: 20.0,
         side_growth: 2.0,
         side_legs: 4,
         side_memory_s: 5.0,
         near_goal_m: 1.5,
         new_goal_m: 2.0,
         arrive_m: 2.5,
+        progress_m: 1.0,
     };
 
     /// Checks every field (finite, positive, and the lean inside the field of view of
@@ -189,6 +196,9 @@ impl RecoveryConfig {
         }
         if self.side_legs == 0 {
             return Err(RecoveryError::OutOfRange("side_legs"));
+        }
+        if !(-3600.0..=3600.0).contains(&self.progress_m) {
+            return Err(RecoveryError::OutOfRange("progress_m"));
         }
         let half_column = 0.5 * planner.camera_hfov_deg / GRID_COLS as f32;
         if self.lean_deg >= 0.5 * planner.camera_hfov_deg - half_column {
@@ -279,6 +289,8 @@ pub struct Recovery {
     last_free_us: Option<u64>,
     /// When the current search started.
     search_since_us: u64,
+    /// The goal distance when it started (m).
+    search_dist: f32,
     /// Detour: the flight bearing from the goal (rad) and when a free one was last seen.
     flight: f32,
     flight_seen_us: u64,
@@ -333,6 +345,7 @@ impl Recovery {
             }; BEARING_BINS],
             last_free_us: None,
             search_since_us: 0,
+            search_dist: 0.0,
             flight: 0.0,
             flight_seen_us: 0,
             legs: 0,
@@ -570,6 +583,7 @@ impl Recovery {
                     self.last_free_us = Some(now_us);
                 } else if now_us.saturating_sub(last) >= us(self.config.stall_s) {
                     self.search_since_us = now_us;
+                    self.search_dist = dist;
                     self.legs = 0;
                     match self.last_side {
                         Some((side, at))
@@ -639,7 +653,9 @@ impl Recovery {
                 }
             }
             Phase::Detour { side, since_us } => {
-                if self.direct_free(now_us) {
+                let progressed = self.config.progress_m < 0.0
+                    || dist <= self.search_dist - self.config.progress_m;
+                if progressed && self.direct_free(now_us) {
                     self.back_to_track(now_us);
                 } else if now_us.saturating_sub(since_us) >= us(self.leg_s) {
                     self.next_side(now_us, side);
@@ -823,6 +839,12 @@ mod tests {
             bad(|c| c.side_legs = 0),
             Some(RecoveryError::OutOfRange("side_legs"))
         );
+        assert_eq!(
+            bad(|c| c.progress_m = f32::NAN),
+            Some(RecoveryError::OutOfRange("progress_m"))
+        );
+        // A negative progress turns the leave rule off.
+        assert_eq!(bad(|c| c.progress_m = -1.0), None);
         // Half the 90-degree view minus half an 18-degree column: 36 degrees.
         assert_eq!(
             bad(|c| c.lean_deg = 36.0),
@@ -903,14 +925,43 @@ mod tests {
             now += 100_000;
             assert!(now < 20_000_000);
         }
-        // The gap opens straight at the goal: the camera leaning to it sees it.
-        let st = state(deg(-30.0), 20.0);
-        let m = mask(deg(-30.0), &[(deg(-15.0), deg(15.0))]);
-        let p = rec.update(now, &CFG, &st, &network_plan(m), m);
+        // The gap opens straight at the goal: the camera leaning to it sees it. While the goal
+        // is no nearer than where the search began, the detour goes on (the leave rule)...
+        let gap = mask(deg(-30.0), &[(deg(-15.0), deg(15.0))]);
+        let p = rec.update(now, &CFG, &state(deg(-30.0), 20.0), &network_plan(gap), gap);
+        assert!(matches!(rec.phase(), Phase::Detour { side: -1, .. }));
+        assert_eq!(p.guidance.manoeuvre, Manoeuvre::Detour);
+        // ... and ends once it is `progress_m` nearer.
+        now += 100_000;
+        let near = 20.0 - 1.5 * RecoveryConfig::DEFAULT.progress_m;
+        let st = state(deg(-30.0), near);
+        let p = rec.update(now, &CFG, &st, &network_plan(gap), gap);
         assert_eq!(rec.phase(), Phase::Track);
         assert_eq!(p.guidance, Guidance::TRACK);
         // And the goal is no longer steered.
         assert_eq!(rec.steer(&st), st);
+    }
+
+    #[test]
+    fn without_the_leave_rule_a_detour_ends_on_the_first_free_bearing_near_the_goal() {
+        let config = RecoveryConfig {
+            progress_m: -1.0,
+            ..RecoveryConfig::DEFAULT
+        };
+        let mut rec = Recovery::new(config, &CFG).unwrap();
+        let right = &[(deg(-120.0), deg(-60.0))];
+        let mut heading = 0.0;
+        let mut now = 0;
+        while !matches!(rec.phase(), Phase::Detour { .. }) {
+            let m = mask(heading, right);
+            let p = rec.update(now, &CFG, &state(heading, 20.0), &network_plan(m), m);
+            heading = wrap(heading + p.guidance.yaw.clamp(-deg(9.0), deg(9.0)));
+            now += 100_000;
+            assert!(now < 20_000_000);
+        }
+        let gap = mask(deg(-30.0), &[(deg(-15.0), deg(15.0))]);
+        rec.update(now, &CFG, &state(deg(-30.0), 20.0), &network_plan(gap), gap);
+        assert_eq!(rec.phase(), Phase::Track);
     }
 
     /// The (start time, side) of every detour leg in `log`.

@@ -32,7 +32,7 @@ fn config(r: &mut Reader<'_>) -> RecoveryConfig {
     let selector = r.u8();
     let mut c = RecoveryConfig::DEFAULT;
     if selector & 1 == 1 {
-        let fields: [&mut f32; 16] = [
+        let fields: [&mut f32; 17] = [
             &mut c.stall_s,
             &mut c.side_stall_s,
             &mut c.side_growth,
@@ -49,12 +49,17 @@ fn config(r: &mut Reader<'_>) -> RecoveryConfig {
             &mut c.near_goal_m,
             &mut c.new_goal_m,
             &mut c.arrive_m,
+            &mut c.progress_m,
         ];
         for f in fields {
             *f *= f32::from(r.u8()) / 32.0;
         }
         c.side_legs = r.u8();
         c.scan_both = selector & 2 != 0;
+        if selector & 4 != 0 {
+            // The leave rule off.
+            c.progress_m = -c.progress_m;
+        }
     }
     c
 }
