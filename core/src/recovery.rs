@@ -911,20 +911,26 @@ mod tests {
         assert!((len(steered.goal) - 20.0).abs() < 1e-3);
     }
 
-    #[test]
-    fn a_detour_ends_when_a_bearing_near_the_goal_is_seen_free() {
-        let mut rec = Recovery::new(RecoveryConfig::DEFAULT, &CFG).unwrap();
+    /// A recovery with `config` flown (goal 20 m away, free only 60-120 deg to its right) until
+    /// it detours; returns it and the time of the next plan.
+    fn detouring_right(config: RecoveryConfig) -> (Recovery, u64) {
+        let mut rec = Recovery::new(config, &CFG).unwrap();
         let right = &[(deg(-120.0), deg(-60.0))];
         let mut heading = 0.0;
         let mut now = 0;
         while !matches!(rec.phase(), Phase::Detour { .. }) {
-            let st = state(heading, 20.0);
             let m = mask(heading, right);
-            let p = rec.update(now, &CFG, &st, &network_plan(m), m);
+            let p = rec.update(now, &CFG, &state(heading, 20.0), &network_plan(m), m);
             heading = wrap(heading + p.guidance.yaw.clamp(-deg(9.0), deg(9.0)));
             now += 100_000;
             assert!(now < 20_000_000);
         }
+        (rec, now)
+    }
+
+    #[test]
+    fn a_detour_ends_when_a_bearing_near_the_goal_is_seen_free() {
+        let (mut rec, mut now) = detouring_right(RecoveryConfig::DEFAULT);
         // The gap opens straight at the goal: the camera leaning to it sees it. While the goal
         // is no nearer than where the search began, the detour goes on (the leave rule)...
         let gap = mask(deg(-30.0), &[(deg(-15.0), deg(15.0))]);
@@ -948,17 +954,7 @@ mod tests {
             progress_m: -1.0,
             ..RecoveryConfig::DEFAULT
         };
-        let mut rec = Recovery::new(config, &CFG).unwrap();
-        let right = &[(deg(-120.0), deg(-60.0))];
-        let mut heading = 0.0;
-        let mut now = 0;
-        while !matches!(rec.phase(), Phase::Detour { .. }) {
-            let m = mask(heading, right);
-            let p = rec.update(now, &CFG, &state(heading, 20.0), &network_plan(m), m);
-            heading = wrap(heading + p.guidance.yaw.clamp(-deg(9.0), deg(9.0)));
-            now += 100_000;
-            assert!(now < 20_000_000);
-        }
+        let (mut rec, now) = detouring_right(config);
         let gap = mask(deg(-30.0), &[(deg(-15.0), deg(15.0))]);
         rec.update(now, &CFG, &state(deg(-30.0), 20.0), &network_plan(gap), gap);
         assert_eq!(rec.phase(), Phase::Track);
