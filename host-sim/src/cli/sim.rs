@@ -325,6 +325,8 @@ struct Models {
     float: Option<(FloatModel, String)>,
     /// The model cards (seen world seeds) of the loaded files, where they have one.
     cards: Vec<ModelSeeds>,
+    /// The card files that the loaded weights lack.
+    missing_cards: Vec<PathBuf>,
     /// Deploy-speed gain of the learned planners (`--speed-gain`, else the card's).
     speed_gain: f32,
 }
@@ -396,6 +398,14 @@ impl Models {
             }
             None => m.cards.first().map_or(1.0, |c| c.speed_gain),
         };
+        for card in &m.missing_cards {
+            eprintln!(
+                "note: no model card {}: deploy speed {} x the episode's{} and no check that the seeds flown are unseen",
+                card.display(),
+                m.speed_gain,
+                if args.speed_gain.is_none() { " (give --speed-gain)" } else { "" }
+            );
+        }
         Ok(m)
     }
 
@@ -403,6 +413,8 @@ impl Models {
         let p = ModelSeeds::card_path(weights);
         if p.exists() {
             self.cards.push(ModelSeeds::load(&p)?);
+        } else {
+            self.missing_cards.push(p);
         }
         Ok(())
     }
@@ -1041,6 +1053,42 @@ mod tests {
         let a = Cli::parse_from(["yopo", "--model", "nonexistent", "--planner", "int8"]).sim;
         let e = run(a).unwrap_err().to_string();
         assert!(e.contains("model `nonexistent`"), "{e}");
+    }
+
+    #[test]
+    fn a_blob_without_its_card_flies_at_gain_one_and_names_the_missing_card() {
+        let shipped = Cli::parse_from(["yopo", "--planner", "int8"]).sim;
+        let m = Models::load(&shipped, &[PlannerChoice::Int8]).unwrap();
+        assert!(m.missing_cards.is_empty());
+        assert_eq!(m.speed_gain, m.cards[0].speed_gain);
+        assert!(m.speed_gain > 1.0, "the shipped default model has a gain");
+
+        let dir = std::env::temp_dir().join(format!("yopo-card-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let blob = dir.join("candidate.blob");
+        std::fs::copy(shipped.shipped("blob").unwrap(), &blob).unwrap();
+        let path = blob.to_str().unwrap();
+        let a = Cli::parse_from(["yopo", "--planner", "int8", "--blob", path]).sim;
+        let m = Models::load(&a, &[PlannerChoice::Int8]).unwrap();
+        assert_eq!(m.missing_cards, vec![dir.join("candidate.card.json")]);
+        assert!(m.cards.is_empty());
+        assert_eq!(m.speed_gain, 1.0);
+        let a = Cli::parse_from([
+            "yopo",
+            "--planner",
+            "int8",
+            "--blob",
+            path,
+            "--speed-gain",
+            "1.5",
+        ]);
+        assert_eq!(
+            Models::load(&a.sim, &[PlannerChoice::Int8])
+                .unwrap()
+                .speed_gain,
+            1.5
+        );
+        std::fs::remove_dir_all(&dir).ok();
     }
 
     #[test]

@@ -17,7 +17,7 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use anyhow::{Context, Result};
+use anyhow::{ensure, Context, Result};
 use clap::Args;
 
 use super::choice;
@@ -101,6 +101,11 @@ pub struct TrainArgs {
     /// Dataset: maze kinds (comma-separated; default: the four benchmark kinds).
     #[arg(long, value_delimiter = ',', value_parser = choice::<MazeKind>(&MazeKind::NAMES))]
     pub kinds: Vec<MazeKind>,
+    /// Collision margin (m): trajectories passing nearer than this to an obstacle count as
+    /// colliding in the costs and the ranking (`CostConfig::collision_margin`; upstream 0, the
+    /// drone a point). Give it again with `--resume`.
+    #[arg(long, default_value_t = 0.0)]
+    pub collision_margin: f32,
     /// Dataset: skip the geodesic goal fields (Euclidean goal cost everywhere).
     #[arg(long)]
     pub no_fmm: bool,
@@ -130,6 +135,11 @@ pub fn dataset_config(a: &TrainArgs) -> DatasetConfig {
 
 /// Runs `yopo train`: returns the run's outcome.
 pub fn train(a: &TrainArgs) -> Result<TrainOutcome> {
+    ensure!(
+        (0.0..=1.0).contains(&a.collision_margin),
+        "--collision-margin {} m: give 0 to 1 m",
+        a.collision_margin
+    );
     let arch = Arch::load(&resolve(&a.arch))?;
     let dcfg = dataset_config(a);
     let t = Instant::now();
@@ -142,7 +152,8 @@ pub fn train(a: &TrainArgs) -> Result<TrainOutcome> {
         dcfg.seed,
         t.elapsed().as_secs_f64()
     );
-    let loss = LossConfig::default();
+    let mut loss = LossConfig::default();
+    loss.cost.collision_margin = a.collision_margin;
     let device = crate::train::device::parse(&a.device)?.autodiff();
     let tcfg = TrainConfig {
         lr: a.lr,
@@ -282,6 +293,34 @@ mod tests {
             .sum::<f32>()
             / n;
         (err, std)
+    }
+
+    #[test]
+    fn a_collision_margin_outside_0_to_1_m_is_refused_before_any_work() {
+        use clap::Parser;
+        #[derive(Parser)]
+        struct Cli {
+            #[command(flatten)]
+            train: TrainArgs,
+        }
+        for m in ["1.5", "-0.1", "NaN"] {
+            let margin = format!("--collision-margin={m}");
+            let a = Cli::parse_from(["yopo", &margin, "--arch", "/nonexistent"]);
+            let e = train(&a.train).unwrap_err().to_string();
+            assert!(e.contains("--collision-margin"), "{m}: {e}");
+        }
+        let a = Cli::parse_from([
+            "yopo",
+            "--collision-margin",
+            "0.3",
+            "--arch",
+            "/nonexistent",
+        ]);
+        let e = format!("{:#}", train(&a.train).unwrap_err());
+        assert!(
+            e.contains("/nonexistent"),
+            "a valid margin goes on to the work: {e}"
+        );
     }
 
     /// CI-sized end to end: data -> loss -> step -> checkpoint -> resume -> export -> quantize.

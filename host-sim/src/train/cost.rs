@@ -20,8 +20,10 @@
 //! ## Terms
 //!
 //! * **Safety.** Barrier `c(d) = relu(exp(-(d - d0)/r) - exp(-(d_safe - d0)/r))`. Free-ball
-//!   chain over the 30 samples: sample `i` fails if `d_i <= 0`; the segment `i -> i+1` fails
-//!   (at `i + 1`) if `|p_{i+1} - p_i| > d_i + d_{i+1}`. Collision-free: LogSumExp soft maximum
+//!   chain over the 30 samples, on the distances less the collision margin `m` (upstream 0: the
+//!   drone a point; the simulator's drone is a 0.25 m ball): sample `i` fails if `d_i <= m`;
+//!   the segment `i -> i+1` fails (at `i + 1`) if `|p_{i+1} - p_i| > (d_i - m) + (d_{i+1} - m)`.
+//!   A trajectory that fails is colliding for the costs and for the ranking. Collision-free: LogSumExp soft maximum
 //!   `(logsumexp(beta c) - ln 30) / beta`. Colliding: `c` of the sample just before the first
 //!   failure (sample 0 if the first sample fails).
 //! * **Smoothness.** `ws int|j|^2 + wa int|a|^2` in closed form.
@@ -90,6 +92,10 @@ pub struct CostConfig {
     pub goal_perp_weight: f32,
     /// Goal clipping length `L` (m), as the observation.
     pub goal_length: f32,
+    /// Collision margin `m` (m): the free-ball chain runs on `d - m`, so a trajectory passing
+    /// nearer than `m` to an obstacle counts as colliding. Upstream 0.
+    #[serde(default)]
+    pub collision_margin: f32,
 }
 
 impl Default for CostConfig {
@@ -128,6 +134,7 @@ impl CostConfig {
             safety_beta: 4.0,
             goal_perp_weight: 0.3,
             goal_length: planner.goal_length,
+            collision_margin: 0.0,
         }
     }
 
@@ -219,20 +226,27 @@ pub fn sdf_samples(
 }
 
 /// First failure of the free-ball chain of one trajectory: `positions` `3 x S` (axis-major),
-/// `sdf` `S`. `None` when the chain holds.
-pub fn first_failure(positions: &[f32], sdf: &[f32]) -> Option<usize> {
+/// `sdf` `S`, obstacles grown by `margin` (m). `None` when the chain holds.
+pub fn first_failure(positions: &[f32], sdf: &[f32], margin: f32) -> Option<usize> {
     let s = sdf.len();
     let p = |i: usize| Vec3::new(positions[i], positions[s + i], positions[2 * s + i]);
-    (0..s).find(|&i| sdf[i] <= 0.0 || (i > 0 && p(i).distance(p(i - 1)) > sdf[i - 1] + sdf[i]))
+    let d = |i: usize| sdf[i] - margin;
+    (0..s).find(|&i| d(i) <= 0.0 || (i > 0 && p(i).distance(p(i - 1)) > d(i - 1) + d(i)))
 }
 
 /// First failures of every trajectory of a batch (`pos` `[B, 3, S]`, `sdf` its `B * S`
-/// values).
-pub fn failures(pos: &Tensor<3>, sdf: &[f32]) -> Vec<Option<usize>> {
+/// values), obstacles grown by `margin` (m).
+pub fn failures(pos: &Tensor<3>, sdf: &[f32], margin: f32) -> Vec<Option<usize>> {
     let [b, _, s] = pos.dims();
     let p = values(pos);
     (0..b)
-        .map(|t| first_failure(&p[t * 3 * s..(t + 1) * 3 * s], &sdf[t * s..(t + 1) * s]))
+        .map(|t| {
+            first_failure(
+                &p[t * 3 * s..(t + 1) * 3 * s],
+                &sdf[t * s..(t + 1) * s],
+                margin,
+            )
+        })
         .collect()
 }
 
@@ -424,7 +438,7 @@ pub fn trajectory_costs(
     let b = d.len();
     debug_assert_eq!(ctx.len(), d.images);
     let (dist, sdf) = sdf_samples(&r.pos, ctx, field);
-    let fails = failures(&r.pos, &sdf);
+    let fails = failures(&r.pos, &sdf, cfg.collision_margin);
     let safety = safety(barrier(dist, cfg), &fails, cfg);
 
     let limits: Vec<Option<f32>> = (0..b)
@@ -634,16 +648,23 @@ mod tests {
         for i in 0..s {
             p[i] = i as f32;
         }
-        assert_eq!(first_failure(&p, &[1.0; 5]), None);
-        assert_eq!(first_failure(&p, &[1.0, 1.0, -0.1, 1.0, 1.0]), Some(2));
+        assert_eq!(first_failure(&p, &[1.0; 5], 0.0), None);
+        assert_eq!(first_failure(&p, &[1.0, 1.0, -0.1, 1.0, 1.0], 0.0), Some(2));
         assert_eq!(
-            first_failure(&p, &[1.0, 1.0, 0.0, 1.0, 1.0]),
+            first_failure(&p, &[1.0, 1.0, 0.0, 1.0, 1.0], 0.0),
             Some(2),
             "d = 0 fails"
         );
         // Balls of 0.4 and 0.5 m do not cover the 1 m segment 1 -> 2.
-        assert_eq!(first_failure(&p, &[1.0, 0.4, 0.5, 1.0, 1.0]), Some(2));
-        assert_eq!(first_failure(&p, &[-1.0, 1.0, 1.0, 1.0, 1.0]), Some(0));
+        assert_eq!(first_failure(&p, &[1.0, 0.4, 0.5, 1.0, 1.0], 0.0), Some(2));
+        assert_eq!(first_failure(&p, &[-1.0, 1.0, 1.0, 1.0, 1.0], 0.0), Some(0));
+        // A 0.3 m margin: 0.25 m from the obstacle fails, and balls of 0.9 m less the margin
+        // (0.6 + 0.6) cover the 1 m segments while 0.7 m ones (0.4 + 0.4) do not.
+        assert_eq!(first_failure(&p, &[1.0, 1.0, 0.25, 1.0, 1.0], 0.3), Some(2));
+        assert_eq!(first_failure(&p, &[1.0, 1.0, 0.25, 1.0, 1.0], 0.0), None);
+        assert_eq!(first_failure(&p, &[0.9; 5], 0.3), None);
+        assert_eq!(first_failure(&p, &[0.7; 5], 0.3), Some(1));
+        assert_eq!(first_failure(&p, &[0.7; 5], 0.0), None);
     }
 
     #[test]
@@ -725,10 +746,10 @@ mod tests {
         let dev = Device::flex();
         let p = konst(pos.clone(), [1, 3, SAMPLES], &dev);
         let (_, dv) = sdf_samples(&p, &ctx, &world);
-        assert_eq!(failures(&p, &dv), vec![None]);
+        assert_eq!(failures(&p, &dv, 0.0), vec![None]);
         let f = |p: Tensor<3>| {
             let (d, dv) = sdf_samples(&p, &ctx, &world);
-            let fl = failures(&p, &dv);
+            let fl = failures(&p, &dv, 0.0);
             safety(barrier(d, &c), &fl, &c)
         };
         assert!(scalar(f(p)) > 0.05, "the barrier is active");
