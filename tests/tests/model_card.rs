@@ -6,7 +6,8 @@
 //!
 //! * `compact`: datasets 0, 1 and 3; chosen on world seeds 0-9.
 //! * `rt-wide`: datasets 0, 1 and 3 (40 % near goals); the architecture chosen against
-//!   `rt-deep` on world seeds 300-303, and its deploy-speed gain on the same seeds.
+//!   `rt-deep` on world seeds 300-303, and its deploy-speed gain on the same seeds; its stage 3
+//!   kept against two later fourth stages on those and on the walls tuning seeds 120-159.
 //!
 //! Regenerate after a training run: `UPDATE_CARD=1 cargo test -p yopo-tests --test model_card`.
 
@@ -21,7 +22,7 @@ use yopo_host::train::data::DatasetConfig;
 struct Shipped {
     model: &'static str,
     training_data: &'static [(u64, usize)],
-    selection_seeds: std::ops::Range<u64>,
+    selection_seeds: &'static [std::ops::Range<u64>],
     /// Deploy-speed gain, chosen on the selection seeds.
     speed_gain: f32,
 }
@@ -38,13 +39,13 @@ const SHIPPED: [Shipped; 2] = [
     Shipped {
         model: "compact",
         training_data: &[(0, 8), (1, 8), (3, 8)],
-        selection_seeds: 0..10,
+        selection_seeds: &[0..10],
         speed_gain: COMPACT_GAIN,
     },
     Shipped {
         model: "rt-wide",
         training_data: &[(0, 8), (1, 8), (3, 8)],
-        selection_seeds: 300..304,
+        selection_seeds: &[120..160, 300..304],
         speed_gain: RT_WIDE_GAIN,
     },
 ];
@@ -58,7 +59,7 @@ fn expected(m: &Shipped) -> ModelSeeds {
     ModelSeeds {
         model: m.model.into(),
         train_world_seeds,
-        selection_world_seeds: m.selection_seeds.clone().collect(),
+        selection_world_seeds: m.selection_seeds.iter().cloned().flatten().collect(),
         speed_gain: m.speed_gain,
     }
 }
@@ -90,7 +91,8 @@ fn the_shipped_cards_list_what_the_models_have_seen() {
         .is_ok());
         let seen = *card.train_world_seeds.iter().next().unwrap();
         assert!(check_report_seeds(&[seen], Some(&card), false).is_err());
-        let chosen = m.selection_seeds.start;
-        assert!(check_report_seeds(&[chosen], Some(&card), false).is_err());
+        for chosen in m.selection_seeds {
+            assert!(check_report_seeds(&[chosen.start], Some(&card), false).is_err());
+        }
     }
 }
