@@ -23,9 +23,9 @@
 //!   chain over the 30 samples, on the distances less the collision margin `m` (upstream 0: the
 //!   drone a point; the simulator's drone is a 0.25 m ball): sample `i` fails if `d_i <= m`;
 //!   the segment `i -> i+1` fails (at `i + 1`) if `|p_{i+1} - p_i| > (d_i - m) + (d_{i+1} - m)`.
-//!   A trajectory that fails is colliding for the costs and for the ranking. Collision-free: LogSumExp soft maximum
-//!   `(logsumexp(beta c) - ln 30) / beta`. Colliding: `c` of the sample just before the first
-//!   failure (sample 0 if the first sample fails).
+//!   A trajectory that fails is colliding for the costs and for the ranking. Collision-free:
+//!   LogSumExp soft maximum `(logsumexp(beta c) - ln 30) / beta`. Colliding: `c` of the sample
+//!   just before the first failure (sample 0 if the first sample fails).
 //! * **Smoothness.** `ws int|j|^2 + wa int|a|^2` in closed form.
 //! * **Time.** `wt (T0 + T1)`.
 //! * **Feasible** (times `wf`): peak hinges `max relu(|v| - v_max) + max relu(|a| - a_max) +
