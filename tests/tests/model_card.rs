@@ -22,7 +22,8 @@ use yopo_host::train::data::DatasetConfig;
 struct Shipped {
     model: &'static str,
     training_data: &'static [(u64, usize)],
-    selection_seeds: &'static [std::ops::Range<u64>],
+    /// `(first, end)`: the seeds `first..end`.
+    selection_seeds: &'static [(u64, u64)],
     /// Deploy-speed gain, chosen on the selection seeds.
     speed_gain: f32,
 }
@@ -39,13 +40,13 @@ const SHIPPED: [Shipped; 2] = [
     Shipped {
         model: "compact",
         training_data: &[(0, 8), (1, 8), (3, 8)],
-        selection_seeds: &[0..10],
+        selection_seeds: &[(0, 10)],
         speed_gain: COMPACT_GAIN,
     },
     Shipped {
         model: "rt-wide",
         training_data: &[(0, 8), (1, 8), (3, 8)],
-        selection_seeds: &[120..160, 300..304],
+        selection_seeds: &[(120, 160), (300, 304)],
         speed_gain: RT_WIDE_GAIN,
     },
 ];
@@ -59,7 +60,7 @@ fn expected(m: &Shipped) -> ModelSeeds {
     ModelSeeds {
         model: m.model.into(),
         train_world_seeds,
-        selection_world_seeds: m.selection_seeds.iter().cloned().flatten().collect(),
+        selection_world_seeds: m.selection_seeds.iter().flat_map(|&(a, b)| a..b).collect(),
         speed_gain: m.speed_gain,
     }
 }
@@ -91,8 +92,8 @@ fn the_shipped_cards_list_what_the_models_have_seen() {
         .is_ok());
         let seen = *card.train_world_seeds.iter().next().unwrap();
         assert!(check_report_seeds(&[seen], Some(&card), false).is_err());
-        for chosen in m.selection_seeds {
-            assert!(check_report_seeds(&[chosen.start], Some(&card), false).is_err());
+        for &(chosen, _) in m.selection_seeds {
+            assert!(check_report_seeds(&[chosen], Some(&card), false).is_err());
         }
     }
 }
