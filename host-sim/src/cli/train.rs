@@ -298,25 +298,20 @@ mod tests {
     #[test]
     fn a_collision_margin_outside_0_to_1_m_is_refused_before_any_work() {
         use clap::Parser;
-        #[derive(Parser)]
-        struct Cli {
-            #[command(flatten)]
-            train: TrainArgs,
-        }
+        let train_args = |margin: &str| {
+            let margin = format!("--collision-margin={margin}");
+            match crate::cli::Cli::parse_from(["yopo", "train", &margin, "--arch", "/nonexistent"])
+                .command
+            {
+                crate::cli::Command::Train(a) => a,
+                _ => unreachable!("parsed `yopo train`"),
+            }
+        };
         for m in ["1.5", "-0.1", "NaN"] {
-            let margin = format!("--collision-margin={m}");
-            let a = Cli::parse_from(["yopo", &margin, "--arch", "/nonexistent"]);
-            let e = train(&a.train).unwrap_err().to_string();
+            let e = train(&train_args(m)).unwrap_err().to_string();
             assert!(e.contains("--collision-margin"), "{m}: {e}");
         }
-        let a = Cli::parse_from([
-            "yopo",
-            "--collision-margin",
-            "0.3",
-            "--arch",
-            "/nonexistent",
-        ]);
-        let e = format!("{:#}", train(&a.train).unwrap_err());
+        let e = format!("{:#}", train(&train_args("0.3")).unwrap_err());
         assert!(
             e.contains("/nonexistent"),
             "a valid margin goes on to the work: {e}"
